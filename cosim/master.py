@@ -45,43 +45,18 @@ where the stale value survives the visiting order; under feedthrough, none.
 from __future__ import annotations
 
 import collections
-import logging
 import math
 import os
-import shutil
 import signal
 import sys
-import tempfile
 import threading
-import weakref
-from ctypes import byref
-from typing import Any
 
-from fmpy import extract
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (
-    FMU2Slave,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-)
 
+from cosim.exchange import Plan, Read, Write, plan
+from cosim.instance import Instance
 from cosim.results import Result, make_data
-from cosim.scenario import (
-    Component,
-    Connection,
-    Scenario,
-    ScenarioError,
-    topological_connections,
-)
-
-log = logging.getLogger("bikefmu.cosim")
-_INSTANCES: weakref.WeakValueDictionary[str, Any] = weakref.WeakValueDictionary()
-
-_FMI2_FATAL = 4
-_LEVELS = {0: logging.DEBUG, 1: logging.WARNING, 2: logging.WARNING, 3: logging.ERROR,
-           4: logging.CRITICAL}
+from cosim.scenario import Connection, Scenario, ScenarioError
 
 
 class SimulationInterrupted(KeyboardInterrupt):
@@ -96,128 +71,6 @@ class _Failure(Exception):
     def __init__(self, reason: str, time: float):
         super().__init__(reason)
         self.reason, self.time = reason, time
-
-
-class _Instance:
-    """One running FMU with a snapshot of the values it exposes."""
-
-    def __init__(self, comp: Component, read_vars: list[str]):
-        from fmpy import calloc, free
-        from fmpy.logging import addLoggerProxy
-
-        self.comp = comp
-        self.name = comp.name
-        self.N = comp.step_multiple
-        self.messages: collections.deque[tuple[int, int, str]] = collections.deque(maxlen=50)
-        self.n_messages = 0
-        self.fatal = False
-        self.fmu: FMU2Slave | None = None
-        self.unzipdir = tempfile.mkdtemp(prefix=f"bikefmu-{comp.name}-")
-        extract(str(comp.fmu), unzipdir=self.unzipdir)
-        self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
-        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(byref(self._callbacks))
-        _INSTANCES[comp.name] = self
-        self.fmu = FMU2Slave(guid=comp.guid, unzipDirectory=self.unzipdir,
-                             modelIdentifier=comp.model_identifier, instanceName=comp.name)
-        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
-        self.vars = comp.variables
-        self.read_vars = list(dict.fromkeys(read_vars))
-        self._by_type: dict[str, tuple[list[str], list[int]]] = {}
-        for name in self.read_vars:
-            kind = self.vars[name].type
-            names, vrs = self._by_type.setdefault(kind, ([], []))
-            names.append(name)
-            vrs.append(self.vars[name].value_reference)
-        self.values: dict[str, float] = {}
-        self.has_fallen = ("fallen" in self.vars and self.vars["fallen"].type == "Boolean"
-                           and self.vars["fallen"].causality == "output")
-
-    def _log(self, _env, instance_name, status, _category, message):
-        # FMPy's native logger proxy keeps one Python callback for all instances, so the
-        # message goes to the component named by the FMU's instanceName.
-        name = instance_name.decode("utf-8", "replace") if isinstance(instance_name, bytes) else ""
-        _INSTANCES.get(name, self)._record(status, message)
-
-    def _record(self, status, message):
-        text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
-        self.messages.append((self.n_messages, status, " ".join(text.split())))
-        self.n_messages += 1
-        log.log(_LEVELS.get(status, logging.INFO), "%s: %s", self.name, text)
-
-    def last_error(self, since: int = -1) -> str:
-        """The component's own error message logged since message number ``since``.
-
-        Prefers the first message of status warning or worse that is not pythonfmu's generic
-        report of a Python exception; falls back to the last message.
-        """
-        recent = [m for m in self.messages if m[0] >= since] or list(self.messages)[-1:]
-        if not recent:
-            return "no message"
-        own = [t for _, st, t in recent if st >= 1 and not t.startswith("Fatal py exception")]
-        return own[0] if own else recent[-1][2]
-
-    def set(self, name: str, value: Any) -> None:
-        v = self.vars[name]
-        vr = [v.value_reference]
-        if v.type == "Real":
-            self.fmu.setReal(vr, [float(value)])
-        elif v.type in ("Integer", "Enumeration"):
-            self.fmu.setInteger(vr, [int(value)])
-        elif v.type == "Boolean":
-            self.fmu.setBoolean(vr, [bool(value)])
-        else:
-            self.fmu.setString(vr, [str(value)])
-
-    def get(self, name: str) -> Any:
-        v = self.vars[name]
-        vr = [v.value_reference]
-        if v.type == "Real":
-            return self.fmu.getReal(vr)[0]
-        if v.type in ("Integer", "Enumeration"):
-            return self.fmu.getInteger(vr)[0]
-        if v.type == "Boolean":
-            return self.fmu.getBoolean(vr)[0]
-        return self.fmu.getString(vr)[0]
-
-    def refresh(self) -> None:
-        """Snapshot every read variable (live values)."""
-        for kind, (names, vrs) in self._by_type.items():
-            if kind == "Real":
-                vals = self.fmu.getReal(vrs)
-            elif kind == "Boolean":
-                vals = [float(bool(b)) for b in self.fmu.getBoolean(vrs)]
-            else:
-                vals = self.fmu.getInteger(vrs)
-            self.values.update(zip(names, vals))
-
-    def initialize(self, start: float, stop: float) -> None:
-        self.fmu.setupExperiment(startTime=start, stopTime=stop)
-        self.fmu.enterInitializationMode()
-        for name, value in self.comp.start.items():
-            self.set(name, value)
-        try:
-            self.fmu.exitInitializationMode()
-        except FMICallException as exc:
-            self.fatal = exc.status == _FMI2_FATAL
-            raise
-
-    def fallen(self) -> bool:
-        return self.has_fallen and bool(self.fmu.getBoolean([self.vars["fallen"].value_reference])[0])
-
-    def close(self) -> None:
-        try:
-            if self.fmu is not None:
-                if not self.fatal:
-                    try:
-                        self.fmu.terminate()
-                    except FMICallException as exc:  # after a failure terminate may be refused
-                        log.debug("%s: terminate: %s", self.name, exc)
-                self.fmu.freeInstance()
-        finally:
-            shutil.rmtree(self.unzipdir, ignore_errors=True)
 
 
 def _forget_imports(dirs: list[str]) -> None:
@@ -309,37 +162,31 @@ class _SigintFlag:
 def simulate(scenario: Scenario) -> Result:
     """Run ``scenario`` (module docstring) and return the Result."""
     exp = scenario.experiment
-    h = exp.step
-    comps = scenario.components
     columns = list(scenario.outputs.variables)
-    read: dict[str, list[str]] = {name: [] for name in comps}
-    for col in columns:
-        comp, var = col.split(".", 1)
-        read[comp].append(var)
-    for c in scenario.connections:
-        read[c.src].append(c.src_var)
-
     result = Result(
         data=make_data(columns, []), scenario=str(scenario.path), overrides=scenario.overrides,
-        coupling=exp.coupling, step=h, delays={c.label: c.delay for c in scenario.connections},
+        coupling=exp.coupling, step=exp.step,
+        delays={c.label: c.delay for c in scenario.connections},
         loops=loop_latencies(scenario))
-    instances: dict[str, _Instance] = {}
-    rows: list[tuple] = []
+    instances: dict[str, Instance] = {}
+    rows: list[list] = []
+    exchange: Plan | None = None
     try:
-        for name, comp in comps.items():
-            instances[name] = inst = _Instance(comp, read[name])
+        for name, comp in scenario.components.items():
+            instances[name] = inst = Instance(comp)
             mark = inst.n_messages
             try:
                 inst.initialize(exp.start, exp.stop)
             except FMICallException:
                 raise ScenarioError(f"{scenario.path}: components.{name}.start: {name} failed "
                                     f"to initialize: {inst.last_error(mark)}") from None
-        for inst in instances.values():
-            inst.refresh()
+        exchange = plan(scenario, instances)
         with _SigintFlag() as sigint:
-            _run(scenario, instances, columns, rows, result, sigint)
+            _run(scenario, instances, exchange, rows, result, sigint)
     finally:
-        result.data = make_data(columns, rows)
+        if exchange is not None and rows:
+            result.data = make_data(columns, [[r[0], *(r[j] for j in exchange.columns)]
+                                              for r in rows])
         for inst in instances.values():
             inst.close()
         _forget_imports([inst.unzipdir for inst in instances.values()])
@@ -348,43 +195,96 @@ def simulate(scenario: Scenario) -> Result:
     return result
 
 
-def _run(scenario: Scenario, inst: dict[str, _Instance], columns: list[str],
-         rows: list[tuple], result: Result, sigint: _SigintFlag) -> None:
+def _operation(item: Read | Write, buffers: dict[int, collections.deque], jacobi: bool,
+               source_of: dict):
+    """The call of one plan item as a function of no argument."""
+    batch = item.batch
+    if isinstance(item, Read):
+        return batch.read
+    dst, src, pairs, buffered = batch.values, item.source, item.pairs, item.buffered
+    write = batch.write
+    if not buffered:
+        def set_inputs():
+            for i, s in pairs:
+                dst[i] = src[s]
+            write()
+        return set_inputs
+    lines = [(i, buffers[j], *source_of[j]) for i, j in buffered]
+
+    def set_buffered_inputs():
+        for i, s in pairs:
+            dst[i] = src[s]
+        for i, line, table, s in lines:
+            if jacobi:  # the source's value now enters the line, the oldest leaves it
+                line.append(table[s])
+                dst[i] = line.popleft()
+            else:  # feedthrough: the oldest value; the line advances after the reads
+                dst[i] = line[0]
+        write()
+    return set_buffered_inputs
+
+
+def _run(scenario: Scenario, inst: dict[str, Instance], exchange: Plan, rows: list[list],
+         result: Result, sigint: _SigintFlag) -> None:
     exp = scenario.experiment
     h, n, t0 = exp.step, exp.n_steps, exp.start
-    conns = list(scenario.connections)
-    delayed = [c for c in conns if c.delay_steps > 0]
-    topo = topological_connections(scenario.components, conns)
-    into: dict[str, list[Connection]] = collections.defaultdict(list)
-    for c in conns:
-        into[c.dst].append(c)
-    buffers = {id(c): collections.deque([inst[c.src].values[c.src_var]] * c.delay_steps)
-               for c in delayed}
-    col_src = [(inst[col.split(".", 1)[0]], col.split(".", 1)[1]) for col in columns]
+    conns: list[Connection] = list(scenario.connections)
+    jacobi, gauss_seidel = exp.coupling == "jacobi", exp.coupling == "gauss-seidel"
+    multi_rate = any(i.N != 1 for i in inst.values())
+    tables, row_names = exchange.tables, exchange.row_names
+    source_of = exchange.source_of
 
-    def active(name: str, k: int) -> bool:
-        return k % inst[name].N == 0
+    def read_all() -> None:  # every value, right after initialization
+        for item in exchange.sequence:
+            if isinstance(item, Read):
+                item.batch.read()
+        for reads in exchange.reads_of.values():
+            for item in reads:
+                item.batch.read()
 
-    def source(c: Connection, k: int):
-        src = inst[c.src]
-        return src.get(c.src_var) if active(c.src, k) else src.values[c.src_var]
+    def failed_call(name: str, exc: FMICallException, t: float) -> _Failure:
+        i = inst[name]
+        i.fatal = i.fatal or exc.status == 4
+        return _Failure(f"{name}: an FMI call at t = {t!r} s failed with status {exc.status}: "
+                        f"{i.last_error()}", t)
 
-    def deliver(c: Connection, value) -> None:
-        """Set the receiver's input through the connection's delay line."""
-        if c.delay_steps:
-            buf = buffers[id(c)]
-            buf.append(value)
-            value = buf.popleft()
-        inst[c.dst].set(c.dst_var, value)
+    try:
+        read_all()
+    except FMICallException as exc:
+        raise ScenarioError(f"{scenario.path}: reading the initial values failed: {exc}") \
+            from None
+    buffers = {j: collections.deque([source_of[j][0][source_of[j][1]]] * c.delay_steps)
+               for j, c in enumerate(conns) if c.delay_steps}
+    # (buffer, source table, source slot, receiver) of the feedthrough delay lines
+    advancing = [] if jacobi or gauss_seidel else [
+        (buffers[j], *source_of[j], c.dst) for j, c in enumerate(conns) if c.delay_steps]
+    steppers = [(name, i) for name, i in inst.items()]
 
-    def step(i: _Instance, k: int) -> None:
+    operations = [(item.component, _operation(item, buffers, jacobi, source_of))
+                  for item in exchange.sequence]
+    rereads = [(item.component, item.batch.read) for item in exchange.rereads]
+    schedules: dict[tuple, tuple] = {}
+
+    def schedule(k: int) -> tuple:
+        """(operations, rereads, steppers, delay lines) of the components active at t_k."""
+        if not multi_rate:
+            return operations, rereads, steppers, advancing
+        active = tuple(k % i.N == 0 for i in inst.values())
+        if active not in schedules:
+            on = {name for name, a in zip(inst, active) if a}
+            schedules[active] = ([op for op in operations if op[0] in on],
+                                 [op for op in rereads if op[0] in on],
+                                 [s for s in steppers if s[0] in on],
+                                 [a for a in advancing if a[3] in on])
+        return schedules[active]
+
+    def step(i: Instance, k: int) -> None:
         t, t_end = t0 + k * h, t0 + (k + i.N) * h
         hc = h * i.N
         mark = i.n_messages
         try:
-            i.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=hc)
+            i.do_step(t, hc)
         except FMICallException as exc:
-            i.fatal = exc.status == _FMI2_FATAL
             if i.fallen():
                 raise _Failure(f"{i.name} fell (fallen = true) in the step from t = {t!r} s: "
                                f"{i.last_error(mark)}", t_end) from None
@@ -394,69 +294,73 @@ def _run(scenario: Scenario, inst: dict[str, _Instance], columns: list[str],
             raise _Failure(f"{i.name} fell (fallen = true) in the step from t = {t!r} s",
                            t_end)
 
-    def exchange(k: int) -> None:
-        """Feedthrough or Jacobi exchange at t_k (sets inputs, refreshes snapshots)."""
-        if exp.coupling == "jacobi":
-            values = [(c, source(c, k)) for c in conns if active(c.dst, k)]
-            for c, v in values:
-                deliver(c, v)
-        else:  # feedthrough: delayed values first, then undelayed in topological order
-            for c in delayed:
-                if active(c.dst, k):
-                    inst[c.dst].set(c.dst_var, buffers[id(c)][0])
-            for c in topo:
-                if active(c.dst, k):
-                    inst[c.dst].set(c.dst_var, source(c, k))
-        for name, i in inst.items():
-            if active(name, k):
-                i.refresh()
-        if exp.coupling != "jacobi":
-            for c in delayed:
-                if active(c.dst, k):
-                    buf = buffers[id(c)]
-                    buf.append(inst[c.src].values[c.src_var])
-                    buf.popleft()
-
-    def record(k: int) -> None:
-        t = t0 + k * h
-        row = (t, *(i.values[var] for i, var in col_src))
+    def record(t: float) -> None:
+        row = [t]
+        for table in tables:
+            row += table[:]
         rows.append(row)
-        bad = [col for col, v in zip(columns, row[1:]) if isinstance(v, float) and math.isnan(v)]
-        if bad:
-            raise _Failure(f"NaN in {', '.join(bad)} at t = {t!r} s", t)
+        total = sum(row)
+        if total != total:  # NaN somewhere (or inf - inf: then none is found below)
+            bad = [name for name, v in zip(row_names, row[1:]) if math.isnan(v)]
+            if bad:
+                raise _Failure(f"NaN in {', '.join(bad)} at t = {t!r} s", t)
 
-    k = 0
+    def visit(name: str, k: int, last: bool) -> None:
+        """Gauss-Seidel: the freshest inputs of one component, its values, its step."""
+        i = inst[name]
+        for w in exchange.writes_of.get(name, ()):
+            for slot, j in w.entries:  # live values, also from an idle source
+                c = conns[j]
+                value = inst[c.src].get(c.src_var)
+                if c.delay_steps:
+                    buffers[j].append(value)
+                    value = buffers[j].popleft()
+                w.batch.values[slot] = value
+            w.batch.write()
+        for r in exchange.reads_of.get(name, ()):
+            r.batch.read()
+        if not last:
+            step(i, k)
+
+    current = None
     try:
         for k in range(n + 1):
             last = k == n
-            if exp.coupling == "gauss-seidel":
+            t = t0 + k * h
+            if gauss_seidel:
                 failure = None
                 for name in exp.order:
-                    i = inst[name]
-                    if not active(name, k):
+                    if k % inst[name].N:
                         continue
-                    for c in into[name]:  # freshest: live, also from an idle source
-                        deliver(c, inst[c.src].get(c.src_var))
-                    i.refresh()
-                    if not last and failure is None:
-                        try:
-                            step(i, k)
-                        except _Failure as f:
-                            failure = f
-                record(k)
+                    try:
+                        visit(name, k, last or failure is not None)
+                    except _Failure as f:
+                        failure = f
+                    except FMICallException as exc:
+                        failure = failed_call(name, exc, t)
+                record(t)
                 if failure is not None:
                     raise failure
             else:
-                exchange(k)
-                record(k)
+                ops, reads, stepping, lines = schedule(k)
+                try:
+                    for current, op in ops:
+                        op()
+                    for current, op in reads:
+                        op()
+                except FMICallException as exc:
+                    raise failed_call(current, exc, t) from None
+                for line, table, slot, _ in lines:
+                    line.append(table[slot])
+                    line.popleft()
+                record(t)
                 if not last:
-                    for name, i in inst.items():
-                        if active(name, k):
-                            step(i, k)
+                    for _, i in stepping:
+                        step(i, k)
             if sigint.hit and not last:
                 result.status = "interrupted"
-                result.reason = f"interrupted (SIGINT) at t = {t0 + k * h!r} s"
-                result.fail_time = t0 + k * h
+                result.reason = f"interrupted (SIGINT) at t = {t!r} s"
+                result.fail_time = t
                 return
     except _Failure as f:
         result.status, result.reason, result.fail_time = "failed", f.reason, f.time

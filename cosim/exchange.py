@@ -1,0 +1,236 @@
+"""What the master reads and sets at a communication point, planned once per run.
+
+Every value the run needs (recorded variables and connection sources) has a slot in a table
+of current values, one ctypes array per FMI type; every connected input has a slot in a table
+of input values.  A :class:`~cosim.instance.Batch` reads or writes a contiguous run of slots
+of one component in one FMI call, so one communication point costs one get per component
+and level and one set per receiving component and level, not one call per connection.
+
+Levels (coupling ``feedthrough``): a variable is read at level 0 when none of the inputs it
+depends on directly (ModelStructure/Outputs) is fed by an undelayed connection; otherwise at
+one more than the highest level of the sources of those inputs.  An input is set right after
+its source's level is read.  A component's variables that nothing read later depends on are
+moved to its highest level, so that a controller is read once, after its input was set.
+Delayed inputs are set first, from their ring buffers.
+
+Coupling ``jacobi``: every component is read (level 0), every input is set, then the outputs
+that depend directly on a connected input are read again (the recorded values are those after
+the exchange; the first read includes them, with the inputs of the previous step).  Coupling
+``gauss-seidel`` uses the same tables; its visiting order is the
+master's (``cosim.master``).
+
+Rows: ``time`` then every slot of every table (:attr:`Plan.tables`, in order);
+:attr:`Plan.columns` gives the row index of each recorded column.
+"""
+
+from __future__ import annotations
+
+import collections
+import ctypes
+from dataclasses import dataclass, field
+
+from cosim.instance import Batch, Instance, value_array, view
+from cosim.scenario import Connection, Scenario, ScenarioError
+
+#: FMI types a connection or a recorded column may have
+KINDS = ("Real", "Integer", "Enumeration", "Boolean")
+
+
+@dataclass
+class Read:
+    """A batch read of variables of one component into their slots."""
+
+    component: str
+    batch: Batch
+
+
+@dataclass
+class Write:
+    """A batch set of inputs of one component.
+
+    Before the call, ``batch.values[i] = source[s]`` for every ``(i, s)`` in ``pairs``
+    (``source`` is the table of current values of the kind); the entries of ``buffered``,
+    ``(i, connection index)``, come from the connections' delay lines (set by the master).
+    ``entries`` lists ``(i, connection index)`` for every input of the batch.
+    """
+
+    component: str
+    batch: Batch
+    source: ctypes.Array
+    pairs: list[tuple[int, int]]
+    buffered: list[tuple[int, int]]
+    entries: list[tuple[int, int]]
+
+
+@dataclass
+class Plan:
+    """Tables, batches and the order of the FMI calls of one communication point."""
+
+    #: ctypes arrays whose elements make up a row after ``time``
+    tables: list[ctypes.Array]
+    #: row index (time = 0) of every recorded column, in the scenario's order
+    columns: list[int]
+    #: "component.variable" of every row entry after time
+    row_names: list[str]
+    #: feedthrough and jacobi: the reads and writes of a communication point, in order
+    sequence: list[Read | Write]
+    #: jacobi: the reads after the inputs were set
+    rereads: list[Read]
+    #: gauss-seidel: per component, the reads of all its variables and writes of all its inputs
+    reads_of: dict[str, list[Read]]
+    writes_of: dict[str, list[Write]]
+    #: connection index -> (table, slot) of its source value
+    source_of: dict[int, tuple[ctypes.Array, int]]
+
+
+def _kind(scenario: Scenario, comp: str, var: str) -> str:
+    kind = scenario.components[comp].variables[var].type
+    if kind not in KINDS:
+        raise ScenarioError(f"{scenario.path}: {comp}.{var} is a {kind} variable; the master "
+                            f"exchanges and records only {', '.join(KINDS)} variables")
+    return kind
+
+
+def _read_levels(scenario: Scenario, reads: dict[str, list[str]]) -> dict[tuple[str, str], int]:
+    """Level of every read variable under feedthrough coupling (module docstring)."""
+    comps, conns = scenario.components, scenario.connections
+    feeding = {(c.dst, c.dst_var): c for c in conns if c.delay_steps == 0}
+    memo: dict[tuple[str, str], int] = {}
+
+    def deps(comp: str, var: str) -> tuple[str, ...]:
+        output = comps[comp].variables[var].causality == "output"
+        return comps[comp].feedthrough(var) if output else ()
+
+    def level(comp: str, var: str) -> int:
+        if (comp, var) not in memo:
+            sources = [feeding[(comp, d)] for d in deps(comp, var) if (comp, d) in feeding]
+            memo[(comp, var)] = max((1 + level(c.src, c.src_var) for c in sources), default=0)
+        return memo[(comp, var)]
+
+    levels = {(comp, var): level(comp, var) for comp, names in reads.items() for var in names}
+    needed = {(comp, d) for (comp, var) in levels for d in deps(comp, var)}
+    for comp, names in reads.items():
+        top = max((levels[(comp, v)] for v in names), default=0)
+        for var in names:
+            fed = [(c.dst, c.dst_var) for c in conns
+                   if (c.src, c.src_var) == (comp, var) and c.delay_steps == 0]
+            if not any(f in needed for f in fed):
+                levels[(comp, var)] = top
+    return levels
+
+
+def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
+    """The tables, batches and call order of ``scenario`` for the running ``instances``."""
+    comps, coupling = scenario.components, scenario.experiment.coupling
+    conns = list(scenario.connections)
+    order = {name: i for i, name in enumerate(comps)}
+    connected = {(c.dst, c.dst_var) for c in conns}
+    wanted = [tuple(col.split(".", 1)) for col in scenario.outputs.variables]
+    reads = [cv for cv in dict.fromkeys([cv for cv in wanted if cv not in connected]
+                                        + [(c.src, c.src_var) for c in conns])]
+
+    # read group (kind, component, level, after-set) and write group of every connection
+    if coupling == "feedthrough":
+        by_comp: dict[str, list[str]] = collections.defaultdict(list)
+        for comp, var in reads:
+            by_comp[comp].append(var)
+        levels = _read_levels(scenario, by_comp)
+        rgroup = {cv: (order[cv[0]], levels[cv], 0) for cv in reads}
+    else:
+        fed = {(c.dst, c.dst_var) for c in conns}
+
+        def after_set(comp: str, var: str) -> int:
+            c = comps[comp]
+            return int(c.variables[var].causality == "output"
+                       and any((comp, d) in fed for d in c.feedthrough(var)))
+        rgroup = {cv: (order[cv[0]], 0, after_set(*cv)) for cv in reads}
+    rgroup = {cv: (_kind(scenario, *cv), *g) for cv, g in rgroup.items()}
+
+    def write_level(c: Connection) -> int:
+        if coupling != "feedthrough":
+            return 0
+        return -1 if c.delay_steps else rgroup[(c.src, c.src_var)][2]
+    wgroup = {j: (_kind(scenario, c.dst, c.dst_var), order[c.dst], write_level(c))
+              for j, c in enumerate(conns)}
+
+    # slots, contiguous per group
+    slot: dict[tuple[str, str], int] = {}
+    values: dict[str, ctypes.Array] = {}
+    for kind in KINDS:
+        members = sorted((g, i, cv) for i, (cv, g) in enumerate(rgroup.items()) if g[0] == kind)
+        slot.update({cv: n for n, (_, _, cv) in enumerate(members)})
+        if members:
+            values[kind] = value_array(kind, len(members))
+    in_slot: dict[int, int] = {}
+    inputs: dict[str, ctypes.Array] = {}
+    for kind in KINDS:
+        members = sorted((g, j) for j, g in wgroup.items() if g[0] == kind)
+        in_slot.update({j: n for n, (_, j) in enumerate(members)})
+        if members:
+            inputs[kind] = value_array(kind, len(members))
+
+    # rows: time, the tables of current values, then the input tables
+    tables, names, index = [], [], {}
+    row = 1
+    for kind, arr in values.items():
+        tables.append(arr)
+        entries = sorted((n, cv) for cv, n in slot.items() if rgroup[cv][0] == kind)
+        for n, cv in entries:
+            index[cv] = row + n
+            names.append(".".join(cv))
+        row += len(arr)
+    for kind, arr in inputs.items():
+        tables.append(arr)
+        entries = sorted((n, j) for j, n in in_slot.items() if wgroup[j][0] == kind)
+        for n, j in entries:
+            index[(conns[j].dst, conns[j].dst_var)] = row + n
+            names.append(f"{conns[j].dst}.{conns[j].dst_var}")
+        row += len(arr)
+
+    def read(g: tuple, cvs: list[tuple[str, str]]) -> Read:
+        comp = cvs[0][0]
+        start = slot[cvs[0]]
+        return Read(comp, Batch(instances[comp], [v for _, v in cvs],
+                                view(values[g[0]], start, len(cvs))))
+
+    def write(g: tuple, js: list[int]) -> Write:
+        comp, kind = conns[js[0]].dst, g[0]
+        start = in_slot[js[0]]
+        batch = Batch(instances[comp], [conns[j].dst_var for j in js],
+                      view(inputs[kind], start, len(js)))
+        pairs = [(in_slot[j] - start, slot[(conns[j].src, conns[j].src_var)])
+                 for j in js if not conns[j].delay_steps]
+        buffered = [(in_slot[j] - start, j) for j in js if conns[j].delay_steps]
+        return Write(comp, batch, values[kind], pairs, buffered,
+                     [(in_slot[j] - start, j) for j in js])
+
+    def grouped(groups: dict, members, key) -> dict[tuple, list]:
+        out: dict[tuple, list] = {}
+        for m in sorted(members, key=key):
+            out.setdefault(groups[m], []).append(m)
+        return dict(sorted(out.items(), key=lambda kv: (kv[0][2], kv[0][1], kv[0][0])))
+
+    source_of = {j: (values[rgroup[(c.src, c.src_var)][0]], slot[(c.src, c.src_var)])
+                 for j, c in enumerate(conns)}
+    reads_of: dict[str, list[Read]] = collections.defaultdict(list)
+    writes_of: dict[str, list[Write]] = collections.defaultdict(list)
+    if coupling == "gauss-seidel":  # one read and one write per component and kind
+        for g, cvs in grouped({cv: (k, o, 0) for cv, (k, o, _, _) in rgroup.items()}, reads,
+                              slot.get).items():
+            reads_of[cvs[0][0]].append(read(g, cvs))
+        for g, js in grouped(wgroup, wgroup, in_slot.get).items():
+            writes_of[conns[js[0]].dst].append(write(g, js))
+        return Plan(tables, [index[cv] for cv in wanted], names, [], [], dict(reads_of),
+                    dict(writes_of), source_of)
+
+    rgroups = grouped({cv: (g[0], g[1], g[2], g[3]) for cv, g in rgroup.items()}, reads,
+                      slot.get)
+    wgroups = grouped(wgroup, wgroup, in_slot.get)
+    sequence: list[Read | Write] = []
+    top = max([g[2] for g in rgroups] + [g[2] for g in wgroups], default=0)
+    for level in range(-1, top + 1):
+        sequence += [read(g, cvs) for g, cvs in rgroups.items() if g[2] == level]
+        sequence += [write(g, js) for g, js in wgroups.items() if g[2] == level]
+    rereads = [read(g, cvs) for g, cvs in rgroups.items() if g[3]]
+    return Plan(tables, [index[cv] for cv in wanted], names, sequence, rereads, {}, {},
+                source_of)

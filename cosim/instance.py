@@ -1,0 +1,225 @@
+"""One running FMU of a co-simulation: FMPy's ``FMU2Slave`` with batched FMI calls.
+
+:class:`Instance` unzips an FMU into its own temporary directory, instantiates it with
+``loggingOn`` (its messages go to the ``bikefmu.cosim`` logger and are kept for error reports)
+and sets the start values in initialization mode.
+
+:class:`Batch` is the master's hot path: one ``fmi2GetReal``/``fmi2SetReal`` (or Integer,
+Boolean) of a fixed list of variables through value-reference and value arrays allocated
+once, calling the ctypes function that FMPy loaded directly (FMPy's ``getReal`` builds both
+arrays and a list on every call).  The value array may be a view into a larger array, so that
+a batch reads straight into the master's table of current values.  A status worse than
+fmi2Warning raises FMPy's ``FMICallException``, as FMPy's own wrappers do.
+"""
+
+from __future__ import annotations
+
+import collections
+import ctypes
+import logging
+import shutil
+import tempfile
+import weakref
+from ctypes import byref
+from typing import Any
+
+from fmpy import calloc, extract, free
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2Integer,
+    fmi2Real,
+    fmi2ValueReference,
+)
+from fmpy.logging import addLoggerProxy
+
+from cosim.scenario import Component
+
+log = logging.getLogger("bikefmu.cosim")
+
+#: instanceName -> Instance, for routing log messages (FMPy keeps one logger callback)
+_INSTANCES: weakref.WeakValueDictionary[str, Instance] = weakref.WeakValueDictionary()
+
+FMI2_WARNING = 1
+FMI2_FATAL = 4
+_LEVELS = {0: logging.DEBUG, 1: logging.WARNING, 2: logging.WARNING, 3: logging.ERROR,
+           4: logging.CRITICAL}
+
+#: FMI type -> (ctypes element type of the value array, getter name, setter name)
+_TYPES = {
+    "Real": (fmi2Real, "fmi2GetReal", "fmi2SetReal"),
+    "Integer": (fmi2Integer, "fmi2GetInteger", "fmi2SetInteger"),
+    "Enumeration": (fmi2Integer, "fmi2GetInteger", "fmi2SetInteger"),
+    "Boolean": (fmi2Integer, "fmi2GetBoolean", "fmi2SetBoolean"),  # fmi2Boolean is an int
+}
+
+
+def value_array(kind: str, n: int) -> ctypes.Array:
+    """A zeroed ctypes array for ``n`` values of FMI type ``kind`` (Real, Integer, Boolean)."""
+    return (_TYPES[kind][0] * n)()
+
+
+class Batch:
+    """Get or set a fixed list of variables of one type in one FMI call.
+
+    ``values`` is the ctypes value array (or a view into one, see :func:`view`) that ``read``
+    fills and ``write`` sends.
+    """
+
+    __slots__ = ("_component", "_get", "_n", "_set", "_vrs", "names", "values")
+
+    def __init__(self, instance: Instance, names: list[str], values: ctypes.Array):
+        kinds = {instance.vars[n].type for n in names}
+        if len(kinds) != 1 or not kinds <= _TYPES.keys():
+            raise ValueError(f"{instance.name}: a batch needs variables of one type out of "
+                             f"{sorted(_TYPES)}, got {sorted(kinds)} for {names}")
+        _, getter, setter = _TYPES[kinds.pop()]
+        functions = instance.fmu._functions
+        self.names = list(names)
+        self.values = values
+        self._n = len(names)
+        self._vrs = (fmi2ValueReference * self._n)(
+            *(instance.vars[n].value_reference for n in names))
+        self._component = instance.fmu.component
+        self._get, self._set = functions[getter], functions[setter]
+
+    def read(self) -> None:
+        status = self._get(self._component, self._vrs, self._n, self.values)
+        if status > FMI2_WARNING:
+            raise FMICallException(function=self._get.__name__, status=status)
+
+    def write(self) -> None:
+        status = self._set(self._component, self._vrs, self._n, self.values)
+        if status > FMI2_WARNING:
+            raise FMICallException(function=self._set.__name__, status=status)
+
+
+def view(array: ctypes.Array, start: int, n: int) -> ctypes.Array:
+    """The ``n`` elements of ``array`` from index ``start``, sharing its memory."""
+    return (array._type_ * n).from_buffer(array, start * ctypes.sizeof(array._type_))
+
+
+class Instance:
+    """One running FMU (instantiated on construction; :meth:`close` frees it)."""
+
+    def __init__(self, comp: Component):
+        self.comp = comp
+        self.name = comp.name
+        self.N = comp.step_multiple
+        self.vars = comp.variables
+        self.messages: collections.deque[tuple[int, int, str]] = collections.deque(maxlen=50)
+        self.n_messages = 0
+        self.fatal = False
+        self.fmu: FMU2Slave | None = None
+        self.unzipdir = tempfile.mkdtemp(prefix=f"bikefmu-{comp.name}-")
+        extract(str(comp.fmu), unzipdir=self.unzipdir)
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(byref(self._callbacks))
+        _INSTANCES[comp.name] = self
+        self.fmu = FMU2Slave(guid=comp.guid, unzipDirectory=self.unzipdir,
+                             modelIdentifier=comp.model_identifier, instanceName=comp.name)
+        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        fallen = self.vars.get("fallen")
+        self._fallen = None
+        if fallen is not None and fallen.type == "Boolean" and fallen.causality == "output":
+            self._fallen = Batch(self, ["fallen"], value_array("Boolean", 1))
+        self._do_step = self.fmu._functions["fmi2DoStep"]
+
+    # --- messages ---------------------------------------------------------------------------
+
+    def _log(self, _env, instance_name, status, _category, message):
+        # FMPy's native logger proxy keeps one Python callback for all instances, so the
+        # message goes to the component named by the FMU's instanceName.
+        name = instance_name.decode("utf-8", "replace") if isinstance(instance_name, bytes) else ""
+        _INSTANCES.get(name, self)._record(status, message)
+
+    def _record(self, status, message):
+        text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
+        self.messages.append((self.n_messages, status, " ".join(text.split())))
+        self.n_messages += 1
+        log.log(_LEVELS.get(status, logging.INFO), "%s: %s", self.name, text)
+
+    def last_error(self, since: int = -1) -> str:
+        """The component's own error message logged since message number ``since``.
+
+        Prefers the first message of status warning or worse that is not pythonfmu's generic
+        report of a Python exception; falls back to the last message.
+        """
+        recent = [m for m in self.messages if m[0] >= since] or list(self.messages)[-1:]
+        if not recent:
+            return "no message"
+        own = [t for _, st, t in recent if st >= 1 and not t.startswith("Fatal py exception")]
+        return own[0] if own else recent[-1][2]
+
+    # --- FMI calls --------------------------------------------------------------------------
+
+    def set(self, name: str, value: Any) -> None:
+        """Set one variable (any type) through FMPy."""
+        v = self.vars[name]
+        vr = [v.value_reference]
+        if v.type == "Real":
+            self.fmu.setReal(vr, [float(value)])
+        elif v.type in ("Integer", "Enumeration"):
+            self.fmu.setInteger(vr, [int(value)])
+        elif v.type == "Boolean":
+            self.fmu.setBoolean(vr, [bool(value)])
+        else:
+            self.fmu.setString(vr, [str(value)])
+
+    def get(self, name: str) -> Any:
+        """Get one variable (any type) through FMPy."""
+        v = self.vars[name]
+        vr = [v.value_reference]
+        if v.type == "Real":
+            return self.fmu.getReal(vr)[0]
+        if v.type in ("Integer", "Enumeration"):
+            return self.fmu.getInteger(vr)[0]
+        if v.type == "Boolean":
+            return self.fmu.getBoolean(vr)[0]
+        return self.fmu.getString(vr)[0]
+
+    def initialize(self, start: float, stop: float) -> None:
+        """setupExperiment, the start values in initialization mode, exitInitializationMode."""
+        self.fmu.setupExperiment(startTime=start, stopTime=stop)
+        self.fmu.enterInitializationMode()
+        for name, value in self.comp.start.items():
+            self.set(name, value)
+        try:
+            self.fmu.exitInitializationMode()
+        except FMICallException as exc:
+            self.fatal = exc.status == FMI2_FATAL
+            raise
+
+    def do_step(self, t: float, h: float) -> None:
+        """fmi2DoStep(t, h, noSetFMUStatePriorToCurrentPoint = true); FMICallException if worse
+        than fmi2Warning (``fatal`` is then set for fmi2Fatal)."""
+        status = self._do_step(self.fmu.component, t, h, 1)
+        if status > FMI2_WARNING:
+            self.fatal = status == FMI2_FATAL
+            raise FMICallException(function="fmi2DoStep", status=status)
+
+    def fallen(self) -> bool:
+        """The Boolean output ``fallen``, False for an FMU without one."""
+        if self._fallen is None:
+            return False
+        self._fallen.read()
+        return bool(self._fallen.values[0])
+
+    def close(self) -> None:
+        try:
+            if self.fmu is not None:
+                if not self.fatal:
+                    try:
+                        self.fmu.terminate()
+                    except FMICallException as exc:  # after a failure terminate may be refused
+                        log.debug("%s: terminate: %s", self.name, exc)
+                self.fmu.freeInstance()
+        finally:
+            shutil.rmtree(self.unzipdir, ignore_errors=True)
