@@ -13,6 +13,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from cosim.build_cli import add_build_parser
+from cosim.export_cli import add_export_parser
 from cosim.run_cli import add_run_parser
 from cosim.sweep_cli import add_sweep_parser
 from fmu_plant.analysis_cli import add_analyze_parser
@@ -74,6 +75,7 @@ SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     add_build_parser,
     add_run_parser,
     add_sweep_parser,
+    add_export_parser,
 ]
 
 

@@ -42,6 +42,16 @@ def parse_value(text: str):
         return text
 
 
+def parse_overrides(items: list[str]) -> dict:
+    """``--set KEY=VALUE`` items as {dotted key: value}; ValueError naming a malformed item."""
+    overrides = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--set {item!r}: expected KEY=VALUE")
+        overrides[key.strip()] = parse_value(value.strip())
+    return overrides
+
 
 def _fail(message: str) -> int:
     print(" ".join(f"bikefmu run: error: {message}".split()), file=sys.stderr)
@@ -85,12 +95,10 @@ def _simulate(args: argparse.Namespace) -> int:
     from cosim.master import SimulationInterrupted, simulate
     from cosim.scenario import ScenarioError, load_scenario, resolve_scenario
 
-    overrides = {}
-    for item in args.set:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            return _fail(f"--set {item!r}: expected KEY=VALUE")
-        overrides[key.strip()] = parse_value(value.strip())
+    try:
+        overrides = parse_overrides(args.set)
+    except ValueError as err:
+        return _fail(str(err))
     out_dir = Path(args.output_dir)
     try:
         scenario = load_scenario(resolve_scenario(args.scenario), overrides)
