@@ -53,13 +53,13 @@ def _scenario_export(args: argparse.Namespace) -> int:
 
 
 def _modelica(args: argparse.Namespace) -> int:
-    from fmu_plant.modelica import export_modelica
     from fmu_plant.params import ParameterError, get_parameters
 
     try:
         params = get_parameters(args.params)
     except (ParameterError, OSError) as err:
         return _fail(f"--params {args.params}: {err}")
+    from fmu_plant.modelica import export_modelica
     try:
         written = export_modelica(Path(args.output), params, args.mode, args.standalone)
     except OSError as err:
