@@ -39,7 +39,10 @@ intercept steers left, the bicycle leans right, ``c1 * theta`` pulls the steer b
 so a step changes ``c0~`` by at most ``eps * h``.
 
 This module is pure Python + numpy; it is also bundled (under another module name) inside the
-controller FMU, which imports the law from that copy.
+controller FMU, which imports the law from that copy.  Its scalar core (the end of the module:
+:func:`clipped_steer`, :func:`advanced_intercept`, the parameter predicates) is written in a
+restricted subset of Python that ``tools/gen_native_controller.py`` translates to C for the
+native controller FMU (``SteeringControllerNative.fmu``, no Python needed).
 """
 
 from __future__ import annotations
@@ -54,8 +57,11 @@ __all__ = [
     "LAWS",
     "ControlLaw",
     "advance_intercept",
+    "advanced_intercept",
+    "clipped_steer",
     "intercept_rate",
     "linear_steer",
+    "parameter_checks",
     "sat",
     "steer_command",
 ]
@@ -111,20 +117,7 @@ class ControlLaw:
     def __post_init__(self) -> None:
         if not isinstance(self.law, str) or self.law not in LAWS:
             raise ValueError(f"law = {self.law!r} is not allowed; allowed: one of {list(LAWS)}")
-        checks = {
-            "c1": ("a finite real number", lambda v: math.isfinite(v)),
-            "c0": ("a finite real number", lambda v: math.isfinite(v)),
-            "omega0": ("finite and > 0", lambda v: math.isfinite(v) and v > 0.0),
-            "eps": (
-                "finite and > 0 for law 'modified'" if self.law == "modified"
-                else "finite and >= 0",
-                (lambda v: math.isfinite(v) and v > 0.0) if self.law == "modified"
-                else (lambda v: math.isfinite(v) and v >= 0.0),
-            ),
-            "delta1": ("finite and > 0", lambda v: math.isfinite(v) and v > 0.0),
-            "delta_star": ("a finite real number", lambda v: math.isfinite(v)),
-            "steer_limit": ("> 0 (inf allowed)", lambda v: v > 0.0),  # NaN fails v > 0
-        }
+        checks = parameter_checks(self.law)
         for name, (allowed, ok) in checks.items():
             value = _real(name, getattr(self, name), allowed)
             if not ok(value):
@@ -158,10 +151,13 @@ def linear_steer(law: ControlLaw, theta_measured: Any, c0_tilde: Any) -> Any:
 def steer_command(law: ControlLaw, theta_measured: Any, c0_tilde: Any) -> Any:
     """Steer command ``clip(c1 * theta_measured + c0_tilde, -steer_limit, steer_limit)`` (rad).
 
-    For the linear law pass ``c0_tilde = law.c0``. Scalars or arrays.
+    For the linear law pass ``c0_tilde = law.c0``. Scalars or arrays (:func:`clipped_steer`
+    element by element).
     """
-    raw = np.asarray(linear_steer(law, theta_measured, c0_tilde), dtype=float)
-    return _as_output(np.clip(raw, -law.steer_limit, law.steer_limit))
+    if isinstance(theta_measured, float) and isinstance(c0_tilde, float):  # the FMU's hot path
+        return float(clipped_steer(law.c1, theta_measured, c0_tilde, law.steer_limit))
+    return _as_output(_clipped_steer_array(law.c1, np.asarray(theta_measured, dtype=float),
+                                           np.asarray(c0_tilde, dtype=float), law.steer_limit))
 
 
 def intercept_rate(law: ControlLaw, delta: Any) -> Any:
@@ -204,17 +200,88 @@ def advance_intercept(law: ControlLaw, c0_tilde: float, theta_measured: float, h
         raise ValueError(f"theta_measured = {theta!r} is not finite")
     if not math.isfinite(c0):
         raise ValueError(f"c0_tilde = {c0!r} is not finite")
-    if law.law == "linear" or law.eps == 0.0 or h == 0.0:
-        return c0
-    e0 = law.c1 * theta + c0 - law.delta_star
-    a = abs(e0)
-    if a >= law.delta1:  # saturated for the whole step (|u| only grows)
-        return c0 + math.copysign(law.eps * h, e0)
+    return advanced_intercept(law.law == "modified", law.c1, law.eps, law.delta1,
+                              law.delta_star, c0, theta, h)
+
+
+# --- the scalar core -------------------------------------------------------------------------
+# The functions below are written in a restricted subset of Python (float and bool arguments,
+# float arithmetic, comparisons, and/or/not, if/else, single assignments, return,
+# math.isfinite/fabs/copysign/expm1/log and calls of each other) so that
+# tools/gen_native_controller.py can translate them to C for the native controller FMU
+# (fmu_controller/native/controller_law.c); the Python FMU and the native FMU thus compute from
+# this one definition.  parameter_checks is not translated: the generator evaluates it.
+
+def is_finite(v: float) -> bool:
+    """``v`` is a finite real number."""
+    return math.isfinite(v)
+
+
+def is_finite_positive(v: float) -> bool:
+    """``v`` is finite and > 0."""
+    return math.isfinite(v) and v > 0.0
+
+
+def is_finite_nonnegative(v: float) -> bool:
+    """``v`` is finite and >= 0."""
+    return math.isfinite(v) and v >= 0.0
+
+
+def is_positive(v: float) -> bool:
+    """``v > 0`` (``inf`` allowed, NaN fails)."""
+    return v > 0.0
+
+
+def parameter_checks(law: str) -> dict[str, tuple[str, Any]]:
+    """Real parameter name -> (allowed range as text, predicate) for the law named ``law``.
+
+    The names are the fields of :class:`ControlLaw` after ``law``, in their order.
+    """
+    modified = law == "modified"
+    return {
+        "c1": ("a finite real number", is_finite),
+        "c0": ("a finite real number", is_finite),
+        "omega0": ("finite and > 0", is_finite_positive),
+        "eps": (("finite and > 0 for law 'modified'", is_finite_positive) if modified
+                else ("finite and >= 0", is_finite_nonnegative)),
+        "delta1": ("finite and > 0", is_finite_positive),
+        "delta_star": ("a finite real number", is_finite),
+        "steer_limit": ("> 0 (inf allowed)", is_positive),
+    }
+
+
+def clipped_steer(c1: float, theta_measured: float, c0_tilde: float,
+                  steer_limit: float) -> float:
+    """``clip(c1*theta_measured + c0_tilde, -steer_limit, steer_limit)`` (rad); NaN propagates."""
+    raw = c1 * theta_measured + c0_tilde
+    if raw > steer_limit:
+        return steer_limit
+    if raw < -steer_limit:
+        return -steer_limit
+    return raw
+
+
+def advanced_intercept(modified: bool, c1: float, eps: float, delta1: float,
+                       delta_star: float, c0_tilde: float, theta_measured: float,
+                       h: float) -> float:
+    """``c0~`` after a step ``h`` with ``theta_measured`` held (see :func:`advance_intercept`).
+
+    Inputs are finite and ``h >= 0``; ``modified`` is False for the linear law.
+    """
+    if not modified or eps == 0.0 or h == 0.0:
+        return c0_tilde
+    e0 = c1 * theta_measured + c0_tilde - delta_star
+    a = math.fabs(e0)
+    if a >= delta1:  # saturated for the whole step (|u| only grows)
+        return c0_tilde + math.copysign(eps * h, e0)
     if e0 == 0.0:  # equilibrium of the held-input equation
-        return c0
-    k = law.eps / law.delta1
+        return c0_tilde
+    k = eps / delta1
     growth = math.expm1(k * h)
-    if a * (1.0 + growth) <= law.delta1:  # stays in the linear branch
-        return c0 + e0 * growth
-    t_star = math.log(law.delta1 / a) / k  # time at which |e| reaches delta1, 0 < t* < h
-    return c0 + math.copysign((law.delta1 - a) + law.eps * (h - t_star), e0)
+    if a * (1.0 + growth) <= delta1:  # stays in the linear branch
+        return c0_tilde + e0 * growth
+    t_star = math.log(delta1 / a) / k  # time at which |e| reaches delta1, 0 < t* < h
+    return c0_tilde + math.copysign((delta1 - a) + eps * (h - t_star), e0)
+
+
+_clipped_steer_array = np.vectorize(clipped_steer, otypes=[float])
