@@ -1,4 +1,8 @@
-"""``bikefmu build [--out DIR] [--params SET]``: build BicyclePlant.fmu and SteeringController.fmu."""
+"""``bikefmu build [--out DIR] [--params SET] [--native]``: build the project's FMUs.
+
+BicyclePlant.fmu and SteeringController.fmu; with ``--native`` also
+SteeringControllerNative.fmu (the controller compiled from C with gcc, no Python needed).
+"""
 
 from __future__ import annotations
 
@@ -20,6 +24,13 @@ def _build(args: argparse.Namespace) -> int:
     out = Path(args.out)
     print(build_plant_fmu(out, params))
     print(build_controller_fmu(out))
+    if args.native:
+        from fmu_controller.build_native import NativeBuildError, build_native_controller_fmu
+        try:
+            print(build_native_controller_fmu(out))
+        except NativeBuildError as err:
+            print(f"bikefmu: error: {err}", file=sys.stderr)
+            return 1
     return 0
 
 
@@ -31,4 +42,7 @@ def add_build_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--params", default="paper", metavar="SET",
                         help="plant parameter set: paper, benchmark or a .toml/.json file "
                              "(default: paper)")
+    parser.add_argument("--native", action="store_true",
+                        help="also build SteeringControllerNative.fmu: the controller as a C "
+                             "source FMU with a binary compiled by gcc (no Python needed)")
     parser.set_defaults(func=_build)

@@ -126,12 +126,19 @@ def postprocess_model_description(xml: bytes, units: Mapping[str, str],
         unknown.set("dependencies", " ".join(deps))
         unknown.set("dependenciesKind", " ".join("dependent" for _ in deps))
 
+    set_content_guid(root, sources, guid_namespace)
+    return serialize_xml(root)
+
+
+def set_content_guid(root: ET.Element, sources: Mapping[str, bytes],
+                     guid_namespace: uuid.UUID) -> None:
+    """Set the GUID to a UUID-5 of a SHA-256 of ``sources`` and of the XML with an empty GUID."""
+    root.set("guid", "")
     digest = hashlib.sha256()
     for name in sorted(sources):
         digest.update(name.encode("utf-8") + b"\0" + sources[name] + b"\0")
     digest.update(serialize_xml(root))
     root.set("guid", f"{{{uuid.uuid5(guid_namespace, digest.hexdigest())}}}")
-    return serialize_xml(root)
 
 
 def write_deterministic_zip(entries: Mapping[str, bytes], dest: Path) -> None:

@@ -1,6 +1,7 @@
 """The project's own FMUs, built on first use into a cache directory.
 
-``project_fmu(name)`` returns the path of ``BicyclePlant.fmu`` or ``SteeringController.fmu``.
+``project_fmu(name)`` returns the path of ``BicyclePlant.fmu``, ``SteeringController.fmu`` or
+``SteeringControllerNative.fmu`` (the controller compiled from C; needs gcc).
 The FMU lives in ``<cache>/<name>-<hash>/<name>.fmu`` where ``<cache>`` is ``$BIKEFMU_CACHE``
 (default ``~/.cache/bikefmu``) and ``<hash>`` is a SHA-256 (first 16 hex digits) of every source
 file that goes into that FMU (slave module, bundled model files, build scripts, the shared
@@ -26,13 +27,18 @@ ROOT = Path(__file__).resolve().parent.parent
 
 PLANT = "BicyclePlant"
 CONTROLLER = "SteeringController"
-NAMES = (PLANT, CONTROLLER)
+NATIVE_CONTROLLER = "SteeringControllerNative"
+NAMES = (PLANT, CONTROLLER, NATIVE_CONTROLLER)
 
 _COMMON = ("cosim/fmu_tools.py", "cosim/fmu_guard.py")
 _PLANT_SOURCES = ("fmu_plant/bikefmu_bicycle_plant.py", "fmu_plant/whipple.py",
                   "fmu_plant/whipple_generated.py", "fmu_plant/params.py", "fmu_plant/build.py")
 _CONTROLLER_SOURCES = ("fmu_controller/bikefmu_steering_controller.py",
                        "fmu_controller/laws.py", "fmu_controller/build.py")
+_NATIVE_SOURCES = ("fmu_controller/build_native.py",
+                   "fmu_controller/native/fmi2_steering_controller.c",
+                   "fmu_controller/native/controller_law.c",
+                   "fmu_controller/native/controller_law.h")
 
 
 def cache_dir() -> Path:
@@ -48,6 +54,8 @@ def source_files(name: str) -> list[Path]:
         files += sorted((ROOT / "fmu_plant").glob("_whipple_ext*.so"))
     elif name == CONTROLLER:
         files = [ROOT / p for p in _CONTROLLER_SOURCES + _COMMON]
+    elif name == NATIVE_CONTROLLER:  # its modelDescription.xml is derived from the controller's
+        files = [ROOT / p for p in _CONTROLLER_SOURCES + _COMMON + _NATIVE_SOURCES]
     else:
         raise ValueError(f"unknown project FMU {name!r}: expected one of {', '.join(NAMES)}")
     return files
@@ -72,6 +80,9 @@ def _builder(name: str) -> Callable[[Path], Path]:
     if name == PLANT:
         from fmu_plant.build import build_plant_fmu
         return build_plant_fmu
+    if name == NATIVE_CONTROLLER:
+        from fmu_controller.build_native import build_native_controller_fmu
+        return build_native_controller_fmu
     from fmu_controller.build import build_controller_fmu
     return build_controller_fmu
 
@@ -85,7 +96,7 @@ def _valid(fmu: Path) -> bool:
 
 
 def project_fmu(name: str) -> Path:
-    """Path of the project's FMU ``name`` ("BicyclePlant" or "SteeringController").
+    """Path of the project's FMU ``name`` (one of ``NAMES``).
 
     Built into the cache on first use or when its sources changed (module docstring).
     """

@@ -1,0 +1,59 @@
+/* controller_law.h: GENERATED CODE, do not edit.
+ *
+ * Regenerate from the repository root with: python tools/gen_native_controller.py
+ * Generated from fmu_controller/laws.py (sha256 405df395a1a4cdd5) and the variables of
+ * fmu_controller/bikefmu_steering_controller.py.
+ */
+
+#ifndef BIKEFMU_CONTROLLER_LAW_H
+#define BIKEFMU_CONTROLLER_LAW_H
+
+/* value references of the controller FMU's variables */
+#define VR_THETA_MEASURED 0u
+#define VR_DELTA_MEASURED 1u
+#define VR_STEER_COMMAND 2u
+#define VR_WHEEL_SPEED_COMMAND 3u
+#define VR_INTERCEPT 4u
+#define VR_LAW 5u
+#define VR_C1 6u
+#define VR_C0 7u
+#define VR_OMEGA0 8u
+#define VR_EPS 9u
+#define VR_DELTA1 10u
+#define VR_DELTA_STAR 11u
+#define VR_STEER_LIMIT 12u
+
+/* the values of the String parameter law; LAW_START is its start value */
+#define N_LAWS 2
+#define LAW_MODIFIED 1
+#define LAW_START "linear"
+extern const char *const law_names[N_LAWS];
+
+/* the Real parameters, in the order of ControlLaw's fields */
+#define N_REAL_PARAMETERS 7
+#define P_C1 0
+#define P_C0 1
+#define P_OMEGA0 2
+#define P_EPS 3
+#define P_DELTA1 4
+#define P_DELTA_STAR 5
+#define P_STEER_LIMIT 6
+
+typedef struct {
+    const char *name;
+    unsigned int value_reference;
+    double start;
+    const char *allowed[N_LAWS];     /* allowed range per law, as text */
+    int (*valid[N_LAWS])(double v);  /* its predicate per law */
+} RealParameter;
+
+extern const RealParameter real_parameters[N_REAL_PARAMETERS];
+
+int law_is_finite(double v);
+int law_is_finite_positive(double v);
+int law_is_finite_nonnegative(double v);
+int law_is_positive(double v);
+double law_clipped_steer(double c1, double theta_measured, double c0_tilde, double steer_limit);
+double law_advanced_intercept(int modified, double c1, double eps, double delta1, double delta_star, double c0_tilde, double theta_measured, double h);
+
+#endif

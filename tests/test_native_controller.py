@@ -1,0 +1,466 @@
+"""Tests of SteeringControllerNative.fmu: the controller law compiled from generated C.
+
+The native FMU is checked against the one Python definition (fmu_controller/laws.py) for exact
+equality: the generated C evaluates the same operations in the same order, and the build
+forbids fused multiply-adds, so every output is the same double.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib.util
+import math
+import re
+import shutil
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import numpy as np
+import pytest
+
+fmpy = pytest.importorskip("fmpy")
+pytest.importorskip("pythonfmu")
+
+from fmpy import extract, instantiate_fmu, read_model_description, simulate_fmu
+from fmpy.fmi1 import FMICallException
+from fmpy.validation import validate_fmu
+
+from fmu_controller.build import build_controller_fmu
+from fmu_controller.build_native import (
+    SOURCE_FILES,
+    NativeBuildError,
+    build_native_controller_fmu,
+    compile_shared_object,
+)
+from fmu_controller.laws import ControlLaw, advance_intercept, steer_command
+
+ROOT = Path(__file__).resolve().parents[1]
+GENERATOR = ROOT / "tools" / "gen_native_controller.py"
+
+FMI2_DISCARD = 2
+FMI2_ERROR = 3
+
+MODIFIED = {"law": "modified", "c1": -2.0, "c0": 0.05, "omega0": 12.0, "eps": 0.3,
+            "delta1": 0.05, "delta_star": 0.02, "steer_limit": 0.12}
+LINEAR = dict(MODIFIED, law="linear")
+
+
+def load_generator():
+    spec = importlib.util.spec_from_file_location("gen_native_controller", GENERATOR)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def native_fmu(tmp_path_factory) -> Path:
+    return build_native_controller_fmu(tmp_path_factory.mktemp("native_fmu"))
+
+
+@pytest.fixture(scope="module")
+def python_fmu(tmp_path_factory) -> Path:
+    return build_controller_fmu(tmp_path_factory.mktemp("python_fmu"))
+
+
+@pytest.fixture(scope="module")
+def md(native_fmu):
+    return read_model_description(str(native_fmu))
+
+
+@pytest.fixture(scope="module")
+def vr(md):
+    return {v.name: v.valueReference for v in md.modelVariables}
+
+
+@pytest.fixture(scope="module")
+def unzipdir(native_fmu):
+    return extract(str(native_fmu))
+
+
+class Native:
+    """One FMU2Slave of the native FMU with its log messages (status, text)."""
+
+    def __init__(self, unzipdir, md, vr):
+        self.messages: list[tuple[int, str]] = []
+        self.vr = vr
+        self.fmu = instantiate_fmu(unzipdir, md, fmi_type="CoSimulation",
+                                   logger=lambda _e, _n, status, _c, text:
+                                   self.messages.append((status, text.decode())))
+
+    def init(self, params, theta=0.0):
+        self.fmu.setupExperiment(startTime=0.0)
+        self.fmu.enterInitializationMode()
+        self.set_parameters(params)
+        self.set(theta_measured=theta)
+        self.fmu.exitInitializationMode()
+        return self
+
+    def set_parameters(self, params):
+        for name, value in params.items():
+            if isinstance(value, str):
+                self.fmu.setString([self.vr[name]], [value])
+            else:
+                self.fmu.setReal([self.vr[name]], [float(value)])
+
+    def set(self, **values):
+        self.fmu.setReal([self.vr[k] for k in values], list(values.values()))
+
+    def get(self, *names):
+        return self.fmu.getReal([self.vr[n] for n in names])
+
+    def run(self, t, thetas, h):
+        """Set theta, doStep, read (steer_command, intercept) for each theta; (rows, t_end)."""
+        rows = []
+        for theta in thetas:
+            self.set(theta_measured=float(theta))
+            self.fmu.doStep(t, h)
+            t += h
+            rows.append(self.get("steer_command", "intercept"))
+        return rows, t
+
+    def errors(self):
+        return " ".join(text for _, text in self.messages)
+
+
+@pytest.fixture
+def make(unzipdir, md, vr):
+    made = []
+
+    def factory():
+        made.append(Native(unzipdir, md, vr))
+        return made[-1]
+
+    yield factory
+    for inst in made:
+        inst.fmu.terminate()
+        inst.fmu.freeInstance()
+
+
+def law_run(params, c0, thetas, h):
+    """The reference of Native.run from fmu_controller.laws."""
+    law = ControlLaw(**params)
+    rows = []
+    for theta in thetas:
+        c0 = advance_intercept(law, c0, float(theta), h)
+        rows.append([steer_command(law, float(theta), c0), c0])
+    return rows
+
+
+def source_files(md) -> list[str]:
+    """The <SourceFiles> list of the CoSimulation element, as FMPy reads it."""
+    (config,) = md.buildConfigurations
+    return [f for file_set in config.sourceFileSets for f in file_set.sourceFiles]
+
+
+def thetas(n, seed=0):
+    return 0.06 * np.sin(0.05 * np.arange(n)) + 0.01 * np.random.default_rng(seed).normal(size=n)
+
+
+# --- the FMU archive and its model description ---------------------------------------------
+
+def test_validate_fmu(native_fmu):
+    assert validate_fmu(str(native_fmu)) == []
+
+
+def _variables(fmu):
+    with zipfile.ZipFile(fmu) as zf:
+        root = ET.fromstring(zf.read("modelDescription.xml"))
+    return root
+
+
+def test_model_description_equals_the_python_controllers(native_fmu, python_fmu, md):
+    native, python = _variables(native_fmu), _variables(python_fmu)
+    for part in ("ModelVariables", "ModelStructure", "UnitDefinitions", "DefaultExperiment",
+                 "LogCategories"):
+        assert ET.tostring(native.find(part)) == ET.tostring(python.find(part)), part
+    assert native.get("description") == python.get("description")
+    py_md = read_model_description(str(python_fmu))
+    assert len(md.modelVariables) == len(py_md.modelVariables) == 13
+    for a, b in zip(md.modelVariables, py_md.modelVariables):
+        for attr in ("name", "valueReference", "type", "causality", "variability", "initial",
+                     "start", "unit", "description"):
+            assert getattr(a, attr) == getattr(b, attr), (a.name, attr)
+    cs = md.coSimulation
+    assert cs.modelIdentifier == "SteeringControllerNative"
+    assert not cs.needsExecutionTool
+    assert cs.canGetAndSetFMUstate and cs.canSerializeFMUstate
+    assert source_files(md) == list(SOURCE_FILES)
+    assert native.get("guid") != python.get("guid")
+
+
+def test_archive_holds_sources_and_a_python_free_binary(native_fmu):
+    with zipfile.ZipFile(native_fmu) as zf:
+        names = set(zf.namelist())
+        binary = zf.read("binaries/linux64/SteeringControllerNative.so")
+    assert names == {"modelDescription.xml", "binaries/linux64/SteeringControllerNative.so",
+                     "sources/fmi2_steering_controller.c", "sources/controller_law.c",
+                     "sources/controller_law.h"}
+    for name in ("fmi2_steering_controller.c", "controller_law.c", "controller_law.h"):
+        with zipfile.ZipFile(native_fmu) as zf:
+            assert zf.read(f"sources/{name}") == (ROOT / "fmu_controller/native" / name).read_bytes()
+    assert b"libpython" not in binary and b"Py_Initialize" not in binary
+
+
+def test_reproducible_build(native_fmu, tmp_path):
+    assert build_native_controller_fmu(tmp_path).read_bytes() == native_fmu.read_bytes()
+
+
+def test_missing_gcc_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setenv("PATH", str(tmp_path))  # an empty folder: no gcc on PATH
+    with pytest.raises(NativeBuildError, match="gcc not found on PATH"):
+        build_native_controller_fmu(tmp_path / "out")
+    assert not (tmp_path / "out" / "SteeringControllerNative.fmu").exists()
+
+
+def test_compile_error_names_the_file(tmp_path):
+    (tmp_path / "broken.c").write_text("int f(void) { return }\n")
+    with pytest.raises(NativeBuildError, match=r"gcc failed .*broken\.c"):
+        compile_shared_object(tmp_path, tmp_path / "x.so", files=("broken.c",))
+
+
+def test_build_cli_native(tmp_path, capsys):
+    from cosim.cli import main
+    assert main(["build", "--out", str(tmp_path), "--native"]) == 0
+    printed = capsys.readouterr().out.split()
+    assert str(tmp_path / "SteeringControllerNative.fmu") in printed
+    assert validate_fmu(str(tmp_path / "SteeringControllerNative.fmu")) == []
+
+
+# --- the generated C ---------------------------------------------------------------------
+
+def test_generated_code_is_fresh():
+    for path, text in load_generator().generate().items():
+        assert path.read_text(encoding="utf-8") == text, (
+            f"{path.relative_to(ROOT)} is stale: regenerate with "
+            "python tools/gen_native_controller.py")
+
+
+@pytest.mark.parametrize("source, what", [
+    ("def f(x: float) -> float:\n    while x > 0.0:\n        x = x - 1.0\n    return x",
+     "While"),
+    ("def f(x: float) -> float:\n    return x + 1", "'1'"),
+    ("def f(x: float) -> float:\n    y = x\n    y = 2.0 * x\n    return y",
+     "second assignment"),
+    ("def f(x: float) -> float:\n    return math.sin(x)", "math.sin"),
+    ("def f(x: int) -> float:\n    return x", "annotation"),
+    ("def f(x: float) -> float:\n    return x ** 2.0", "x ** 2.0"),
+])
+def test_translator_refuses_code_outside_the_subset(source, what):
+    gen = load_generator()
+    with pytest.raises(gen.TranslationError, match=re.escape(what)):
+        gen.Translator(ast.parse(source).body[0]).translate()
+
+
+def test_translator_keeps_the_evaluation_order():
+    gen = load_generator()
+    fn = ast.parse("def f(a: float, b: float) -> float:\n    return a - b - a * b / 3.0"
+                   ).body[0]
+    assert "return (a - b) - ((a * b) / 3.0);" in gen.Translator(fn).translate()
+
+
+# --- the FMU against the law, bit for bit ---------------------------------------------------
+
+@pytest.mark.parametrize("params", [MODIFIED, LINEAR, dict(MODIFIED, steer_limit=math.inf),
+                                    dict(MODIFIED, eps=2.0, delta1=0.01, c0=0.0)])
+def test_steps_equal_the_python_law(make, params):
+    inst = make().init(params, theta=0.0)
+    h = 0.01
+    theta = thetas(400)
+    got, _ = inst.run(0.0, theta, h)
+    expected = law_run(params, params["c0"], theta, h)
+    assert got == expected  # exact
+    assert inst.get("wheel_speed_command") == [params["omega0"]]
+    if params is MODIFIED:
+        law = ControlLaw(**params)
+        c0 = np.array([params["c0"]] + [row[1] for row in expected[:-1]])
+        u = (law.c1 * theta + c0 - law.delta_star) / law.delta1
+        assert np.any(np.abs(u) < 1) and np.any(np.abs(u) > 1)  # both branches, and crossings
+
+
+def test_variable_steps_equal_the_python_law(make):
+    inst = make().init(MODIFIED)
+    rng = np.random.default_rng(3)
+    law = ControlLaw(**MODIFIED)
+    t, c0 = 0.0, law.c0
+    for theta, h in zip(thetas(300, seed=1), rng.uniform(1e-4, 0.2, 300)):
+        inst.set(theta_measured=float(theta))
+        inst.fmu.doStep(t, float(h))
+        t += float(h)
+        c0 = advance_intercept(law, c0, float(theta), float(h))
+        assert inst.get("steer_command", "intercept") == [steer_command(law, float(theta), c0),
+                                                          c0]
+
+
+def test_feedthrough_and_outputs_before_initialization(make):
+    inst = make()
+    inst.fmu.setupExperiment(startTime=0.0)
+    inst.fmu.enterInitializationMode()
+    inst.set(c0=0.07, c1=-3.0, theta_measured=0.01)
+    assert inst.get("intercept") == [0.07]
+    assert inst.get("steer_command") == [steer_command(ControlLaw(c0=0.07, c1=-3.0), 0.01, 0.07)]
+    inst.set(omega0=-1.0)  # invalid parameters: no command
+    assert math.isnan(inst.get("steer_command")[0])
+    inst.set(omega0=4.0)
+    inst.fmu.exitInitializationMode()
+    for theta in (0.02, -0.5, 3.0):  # direct feedthrough, no doStep
+        inst.set(theta_measured=theta)
+        assert inst.get("steer_command") == [steer_command(ControlLaw(c0=0.07, c1=-3.0),
+                                                           theta, 0.07)]
+    assert inst.get("wheel_speed_command") == [4.0]
+
+
+def test_law_string_parameter(make, vr):
+    inst = make()
+    assert inst.fmu.getString([vr["law"]]) == [b"linear"]
+    inst.init(MODIFIED)
+    assert inst.fmu.getString([vr["law"]]) == [b"modified"]
+    with pytest.raises(FMICallException) as info:
+        inst.fmu.setString([vr["law"]], ["linear"])
+    assert info.value.status == FMI2_ERROR
+    assert inst.fmu.getString([vr["law"]]) == [b"modified"]
+    assert "law is fixed" in inst.errors()
+
+
+# --- FMU state ------------------------------------------------------------------------------
+
+def test_get_set_fmu_state_round_trip(make):
+    inst = make().init(MODIFIED)
+    h = 0.01
+    _, t1 = inst.run(0.0, thetas(50), h)
+    state = inst.fmu.getFMUstate()
+    later = thetas(120, seed=5)
+    first, t2 = inst.run(t1, later, h)
+    inst.fmu.setFMUstate(state)
+    second, t2b = inst.run(t1, later, h)
+    inst.fmu.freeFMUstate(state)
+    assert second == first and t2b == t2  # bit-identical
+    assert np.ptp([row[1] for row in first]) > 0.01  # the intercept moved in between
+
+
+def test_serialized_state_into_a_fresh_instance(make):
+    a = make().init(MODIFIED)
+    h = 0.01
+    _, t1 = a.run(0.0, thetas(40), h)
+    state = a.fmu.getFMUstate()
+    blob = a.fmu.serializeFMUstate(state)
+    a.fmu.freeFMUstate(state)
+    later = thetas(60, seed=2)
+    expected, _ = a.run(t1, later, h)
+
+    b = make()  # instantiated only, default parameters
+    restored = b.fmu.deSerializeFMUstate(blob)
+    b.fmu.setFMUstate(restored)
+    b.fmu.freeFMUstate(restored)
+    assert b.fmu.getString([b.vr["law"]]) == [b"modified"]
+    got, _ = b.run(t1, later, h)
+    assert got == expected
+    with pytest.raises(FMICallException) as info:
+        b.fmu.deSerializeFMUstate(bytes(len(blob)))  # not a state of this FMU
+    assert info.value.status == FMI2_ERROR
+
+
+# --- refusals ------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("params, field, shown", [
+    ({"eps": -0.5}, "eps", "-0.5"),
+    ({"law": "modified", "eps": 0.0}, "eps", "0.0"),
+    ({"omega0": 0.0}, "omega0", "0.0"),
+    ({"delta1": -1.0}, "delta1", "-1.0"),
+    ({"steer_limit": 0.0}, "steer_limit", "0.0"),
+    ({"c1": math.nan}, "c1", "nan"),
+    ({"law": "pid"}, "law", "'pid'"),
+])
+def test_bad_parameter_fails_initialization(make, params, field, shown):
+    inst = make()
+    with pytest.raises(FMICallException) as info:
+        inst.init(params)
+    assert info.value.status == FMI2_ERROR
+    with pytest.raises(ValueError) as python:  # the same verdict and text as the Python law
+        ControlLaw(**params)
+    assert f"{field} = {shown}" in inst.errors()
+    assert str(python.value).split(" (use")[0] in inst.errors()
+    # the instance stays in initialization mode: a valid value lets it proceed
+    inst.set_parameters({k: MODIFIED[k] for k in params})
+    inst.fmu.exitInitializationMode()
+    inst.fmu.doStep(0.0, 0.01)
+
+
+@pytest.mark.parametrize("h", [0.0, -0.01, math.nan, math.inf])
+def test_non_positive_step_is_discarded(make, h):
+    inst = make().init(MODIFIED, theta=0.01)
+    before = inst.get("intercept")
+    with pytest.raises(FMICallException) as info:
+        inst.fmu.doStep(0.0, h)
+    assert info.value.status == FMI2_DISCARD
+    assert "step size" in inst.errors()
+    assert inst.get("intercept") == before
+    inst.fmu.doStep(0.0, 0.01)
+    assert inst.get("intercept") == [advance_intercept(ControlLaw(**MODIFIED), before[0],
+                                                       0.01, 0.01)]
+
+
+@pytest.mark.parametrize("name, bad", [("theta_measured", math.nan),
+                                       ("theta_measured", -math.inf),
+                                       ("delta_measured", math.inf)])
+def test_non_finite_input_is_discarded(make, name, bad):
+    inst = make().init(MODIFIED)
+    _, t = inst.run(0.0, [0.01], 0.05)
+    state_before = inst.fmu.serializeFMUstate(inst.fmu.getFMUstate())
+    inst.set(**{name: bad})
+    with pytest.raises(FMICallException) as info:
+        inst.fmu.doStep(t, 0.05)
+    assert info.value.status == FMI2_DISCARD
+    assert f"input {name}" in inst.errors() and "not finite" in inst.errors()
+    inst.set(theta_measured=0.01, delta_measured=0.0)
+    assert inst.fmu.serializeFMUstate(inst.fmu.getFMUstate()) == state_before
+
+
+def test_step_before_initialization_is_discarded(make):
+    inst = make()
+    with pytest.raises(FMICallException) as info:
+        inst.fmu.doStep(0.0, 0.01)
+    assert info.value.status == FMI2_DISCARD
+
+
+def test_fixed_parameters_and_outputs_cannot_be_set(make):
+    inst = make().init(MODIFIED)
+    for name, value in (("c1", 5.0), ("intercept", 1.0)):
+        with pytest.raises(FMICallException) as info:
+            inst.set(**{name: value})
+        assert info.value.status == FMI2_ERROR
+    assert inst.get("c1", "intercept") == [MODIFIED["c1"], MODIFIED["c0"]]
+    assert "c1 is fixed" in inst.errors() and "intercept cannot be set" in inst.errors()
+
+
+def test_simulate_fmu_bad_parameter_fails(native_fmu):
+    with pytest.raises(FMICallException):
+        simulate_fmu(str(native_fmu), start_values={"law": "modified", "eps": 0.0},
+                     stop_time=0.1)
+
+
+# --- compiled from its sources ---------------------------------------------------------------
+
+def test_compiles_from_its_source_files(native_fmu, md, tmp_path):
+    """A user's build: the <SourceFiles> list compiled with plain gcc, and with FMPy (cmake)."""
+    from fmpy.build import build_platform_binary
+
+    results = []
+    for how in ("gcc", "fmpy"):
+        unzip = Path(extract(str(native_fmu), unzipdir=str(tmp_path / how)))
+        library = unzip / "binaries" / "linux64" / "SteeringControllerNative.so"
+        library.unlink()
+        if how == "gcc":
+            compile_shared_object(unzip / "sources", library, files=tuple(source_files(md)))
+        else:
+            if not shutil.which("cmake"):
+                pytest.skip("cmake is not installed")
+            build_platform_binary(unzip)
+        assert library.is_file()
+        results.append(simulate_fmu(str(unzip), start_values=MODIFIED, stop_time=2.0,
+                                    output_interval=0.01, output=["intercept"]))
+    shipped = simulate_fmu(str(native_fmu), start_values=MODIFIED, stop_time=2.0,
+                           output_interval=0.01, output=["intercept"])
+    for result in results:
+        np.testing.assert_array_equal(result["intercept"], shipped["intercept"])
+    assert np.ptp(shipped["intercept"]) > 0.01
