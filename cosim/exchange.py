@@ -223,13 +223,14 @@ def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
         return Plan(tables, [index[cv] for cv in wanted], names, [], [], dict(reads_of),
                     dict(writes_of), source_of)
 
-    rgroups = grouped({cv: (g[0], g[1], g[2], g[3]) for cv, g in rgroup.items()}, reads,
-                      slot.get)
+    rgroups = grouped(rgroup, reads, slot.get)
+    # the first reads of a component under jacobi span both its after-set flags (adjacent slots)
+    first = grouped({cv: (*g[:3], 0) for cv, g in rgroup.items()}, reads, slot.get)
     wgroups = grouped(wgroup, wgroup, in_slot.get)
     sequence: list[Read | Write] = []
-    top = max([g[2] for g in rgroups] + [g[2] for g in wgroups], default=0)
+    top = max([g[2] for g in first] + [g[2] for g in wgroups], default=0)
     for level in range(-1, top + 1):
-        sequence += [read(g, cvs) for g, cvs in rgroups.items() if g[2] == level]
+        sequence += [read(g, cvs) for g, cvs in first.items() if g[2] == level]
         sequence += [write(g, js) for g, js in wgroups.items() if g[2] == level]
     rereads = [read(g, cvs) for g, cvs in rgroups.items() if g[3]]
     return Plan(tables, [index[cv] for cv in wanted], names, sequence, rereads, {}, {},

@@ -1,4 +1,5 @@
-"""Exception guard for pythonfmu 0.7.0 slaves (runtime code, standard library only).
+"""Exception guard and fast variable access for pythonfmu 0.7.0 slaves (runtime code, standard
+library only).
 
 Each FMU bundles a copy of this file under its own module name (``bikefmu_controller_guard``,
 ``bikefmu_plant_guard``) so that the FMU needs nothing from this package at run time.
@@ -36,6 +37,43 @@ def guarded(method: Callable) -> Callable:
     return wrapper
 
 
+def _accessors(slave, kind: str) -> tuple[dict, dict]:
+    """({value reference: getter}, {value reference: setter}) of the slave's ``kind`` variables
+    (the pythonfmu class name: Real, Integer, Boolean, String), built at the first call."""
+    cache = slave.__dict__.setdefault("_bikefmu_accessors", {})
+    if kind not in cache:
+        found = [(vr, v) for vr, v in slave.vars.items() if type(v).__name__ == kind]
+        cache[kind] = ({vr: v.getter for vr, v in found}, {vr: v.setter for vr, v in found})
+    return cache[kind]
+
+
+def fast_get_real(base: type) -> Callable:
+    """``get_real`` of ``base`` (pythonfmu's Fmi2Slave) with the getters looked up once.
+
+    Same values as the base method; a value reference that is not a Real variable falls
+    back to it, so the error is the base method's.
+    """
+    def get_real(self, vrs):
+        getters = _accessors(self, "Real")[0]
+        try:
+            return [float(getters[vr]()) for vr in vrs]
+        except KeyError:
+            return base.get_real(self, vrs)
+    return get_real
+
+
+def fast_set_real(base: type) -> Callable:
+    """``set_real`` of ``base`` with the setters looked up once (fallback as ``fast_get_real``)."""
+    def set_real(self, vrs, values):
+        setters = _accessors(self, "Real")[1]
+        if not all(vr in setters for vr in vrs):
+            return base.set_real(self, vrs, values)
+        for vr, value in zip(vrs, values):
+            setters[vr](value)
+        return None
+    return set_real
+
+
 #: names of the Fmi2Slave entry points a slave wraps with ``guarded`` via ``guard_entry_points``
 ENTRY_POINTS = ("enter_initialization_mode", "terminate", "get_real", "get_integer",
                 "get_boolean", "get_string", "set_real", "set_integer", "set_boolean",
@@ -44,4 +82,5 @@ ENTRY_POINTS = ("enter_initialization_mode", "terminate", "get_real", "get_integ
 
 def guard_entry_points(base: type) -> dict[str, Callable]:
     """{name: guarded base method} for the generic entry points (assign them in the class body)."""
-    return {name: guarded(getattr(base, name)) for name in ENTRY_POINTS}
+    fast = {"get_real": fast_get_real(base), "set_real": fast_set_real(base)}
+    return {name: guarded(fast.get(name) or getattr(base, name)) for name in ENTRY_POINTS}

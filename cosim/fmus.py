@@ -15,6 +15,7 @@ the winner's.
 
 from __future__ import annotations
 
+import compileall
 import hashlib
 import os
 import shutil
@@ -124,3 +125,35 @@ def project_fmu(name: str) -> Path:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
     return fmu
+
+
+def unpacked(fmu: Path) -> Path:
+    """The directory holding the files of the archive ``fmu``, extracted once.
+
+    ``<cache>/unpacked/<SHA-256 of the archive, 16 hex digits>``: every later run of the same
+    FMU (any path) reuses it.  The Python modules under ``resources/`` (Python-based FMUs) are
+    byte-compiled at extraction (``compileall``; also when ``PYTHONDONTWRITEBYTECODE`` is set),
+    so they are compiled once, not at every instantiation.  The extraction is atomic (temporary
+    directory, then rename), like the builds.
+    """
+    digest = hashlib.sha256(Path(fmu).read_bytes()).hexdigest()[:16]
+    root = cache_dir() / "unpacked"
+    final = root / digest
+    if (final / "modelDescription.xml").is_file():
+        return final
+    root.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{digest}-", dir=root))
+    try:
+        with zipfile.ZipFile(fmu) as zf:
+            zf.extractall(tmp)
+        if (tmp / "resources").is_dir():  # a module that does not compile is left to import
+            compileall.compile_dir(tmp / "resources", quiet=2)
+        try:
+            os.rename(tmp, final)
+        except OSError:
+            if not (final / "modelDescription.xml").is_file():
+                raise
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return final

@@ -2,7 +2,8 @@
 
 :class:`Instance` unzips an FMU into its own temporary directory, instantiates it with
 ``loggingOn`` (its messages go to the ``bikefmu.cosim`` logger and are kept for error reports)
-and sets the start values in initialization mode.
+and sets the start values in initialization mode.  The FMU's files come from
+:func:`cosim.fmus.unpacked` (extracted once per archive content and reused).
 
 :class:`Batch` is the master's hot path: one ``fmi2GetReal``/``fmi2SetReal`` (or Integer,
 Boolean) of a fixed list of variables through value-reference and value arrays allocated
@@ -17,13 +18,11 @@ from __future__ import annotations
 import collections
 import ctypes
 import logging
-import shutil
-import tempfile
 import weakref
 from ctypes import byref
 from typing import Any
 
-from fmpy import calloc, extract, free
+from fmpy import calloc, free
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
     FMU2Slave,
@@ -37,6 +36,7 @@ from fmpy.fmi2 import (
 )
 from fmpy.logging import addLoggerProxy
 
+from cosim.fmus import unpacked
 from cosim.scenario import Component
 
 log = logging.getLogger("bikefmu.cosim")
@@ -115,8 +115,7 @@ class Instance:
         self.n_messages = 0
         self.fatal = False
         self.fmu: FMU2Slave | None = None
-        self.unzipdir = tempfile.mkdtemp(prefix=f"bikefmu-{comp.name}-")
-        extract(str(comp.fmu), unzipdir=self.unzipdir)
+        self.unzipdir = str(unpacked(comp.fmu))
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
@@ -213,13 +212,10 @@ class Instance:
         return bool(self._fallen.values[0])
 
     def close(self) -> None:
-        try:
-            if self.fmu is not None:
-                if not self.fatal:
-                    try:
-                        self.fmu.terminate()
-                    except FMICallException as exc:  # after a failure terminate may be refused
-                        log.debug("%s: terminate: %s", self.name, exc)
-                self.fmu.freeInstance()
-        finally:
-            shutil.rmtree(self.unzipdir, ignore_errors=True)
+        if self.fmu is not None:
+            if not self.fatal:
+                try:
+                    self.fmu.terminate()
+                except FMICallException as exc:  # after a failure terminate may be refused
+                    log.debug("%s: terminate: %s", self.name, exc)
+            self.fmu.freeInstance()

@@ -79,12 +79,12 @@ def _forget_imports(dirs: list[str]) -> None:
     pythonfmu puts an FMU's ``resources`` folder on sys.path and imports its slave module by
     name; left behind, a later instance of a rebuilt FMU would get the stale module.
     """
-    roots = tuple(os.path.join(os.path.realpath(d), "") for d in dirs)
+    roots = tuple({os.path.join(p, "") for d in dirs for p in (d, os.path.realpath(d))})
     if not roots:
         return
 
-    def inside(path) -> bool:
-        return bool(path) and os.path.join(os.path.realpath(path), "").startswith(roots)
+    def inside(path: str) -> bool:  # no realpath per module: it costs a syscall per part
+        return bool(path) and os.path.join(os.path.normpath(path), "").startswith(roots)
 
     sys.path[:] = [p for p in sys.path if not inside(p)]
     for name, module in list(sys.modules.items()):

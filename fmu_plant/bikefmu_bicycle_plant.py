@@ -576,11 +576,11 @@ class BicyclePlant(Fmi2Slave):
 
     enter_initialization_mode = _guarded(Fmi2Slave.enter_initialization_mode)
     terminate = _guarded(Fmi2Slave.terminate)
-    get_real = _guarded(Fmi2Slave.get_real)
+    get_real = _guarded(_guard.fast_get_real(Fmi2Slave))
     get_integer = _guarded(Fmi2Slave.get_integer)
     get_boolean = _guarded(Fmi2Slave.get_boolean)
     get_string = _guarded(Fmi2Slave.get_string)
-    set_real = _guarded(Fmi2Slave.set_real)
+    set_real = _guarded(_guard.fast_set_real(Fmi2Slave))
     set_integer = _guarded(Fmi2Slave.set_integer)
     set_boolean = _guarded(Fmi2Slave.set_boolean)
     set_string = _guarded(Fmi2Slave.set_string)
