@@ -2,7 +2,8 @@
  *
  * Wraps the generated kernels of whipple_generated.h (the same straight-line code as
  * whipple_generated.py) with the pitch Newton iteration of fmu_plant.whipple, so that one
- * call from Python returns the pitch and the coefficients at r = (theta, delta).
+ * call from Python returns the pitch and the coefficients at r = (theta, delta); and
+ * servo_field and servo_rk4, the generated servo-mode vector field and an RK4 step of it.
  * K is a contiguous float64 buffer holding whipple_generated.constants(*parameters).
  */
 #define PY_SSIZE_T_CLEAN
@@ -191,100 +192,124 @@ static PyObject *py_dynamics_state(PyObject *self, PyObject *const *args, Py_ssi
     return evaluate_state(args, nargs, equations, N_EQUATIONS);
 }
 
-/* Servo-mode vector field with the ideal rear wheel (phi_r_ddot = 0) at z (8 states), the same
- * arithmetic as Plant._servo in bikefmu_bicycle_plant.py; g = (dc, ref_gain, rate_gain, limit,
- * R_r).  0 on success, -1 if the pitch is not found (then *mu is unchanged). */
-static int servo_field(const double *z, const double *g, double *mu, const double *K, double *dz)
+/* Servo-mode z_dot with the ideal rear wheel (phi_r_ddot = 0) at z (8 states): the generated
+ * servo_field kernel on the lean row, yaw coefficients and pitch partials at (theta, delta);
+ * servo = (dc, ref_gain, rate_gain, rate_limit).  0 on success, -1 if the pitch is not found
+ * (then *mu is unchanged). */
+static int servo_derivative(const double *z, const double *servo, double *mu, const double *K,
+                            double *dz)
 {
-    double theta = z[0], delta = z[1], thd = z[2], dd = z[3], w = z[4], psi = z[7];
-    double ref = g[1] * (g[0] - delta);
-    if (ref > g[3])
-        ref = g[3];
-    else if (ref < -g[3])
-        ref = -g[3];
-    double dd_dot = g[2] * (ref - dd);
     double a[11], row[N_LEAN_ROW], kin[N_KINEMATICS], m = *mu;
-    if (configuration(theta, delta, &m, a, K))
+    if (configuration(z[0], z[1], &m, a, K))
         return -1;
     *mu = m;
     lean_row(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], K, row);
     kinematics(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], K, kin);
-    double q = row[3] * thd * thd + row[6] * dd * dd + row[8] * w * w
-               + 2.0 * (row[4] * thd * dd + row[5] * thd * w + row[7] * dd * w);
-    double v = g[4] * (w + a[6] * thd + a[7] * dd);
-    dz[0] = thd;
-    dz[1] = dd;
-    dz[2] = (row[2] - q - row[1] * dd_dot) / row[0];
-    dz[3] = dd_dot;
-    dz[4] = 0.0;
-    dz[5] = v * cos(psi);
-    dz[6] = v * sin(psi);
-    dz[7] = kin[0] * thd + kin[1] * dd + kin[2] * w;
+    /* m11, m12, m13 (unused: phi_r_ddot = 0), P1, c111..c133, Psi1..3, mu_t, mu_d */
+    servo_field(row[0], row[1], 0.0, row[2], row[3], row[4], row[5], row[6], row[7], row[8],
+                kin[0], kin[1], kin[2], a[6], a[7], z[1], z[2], z[3], z[4], 0.0, sin(z[7]),
+                cos(z[7]), servo[0], servo[1], servo[2], servo[3], K, dz);
     return 0;
 }
 
-/* servo_rk4(z, dt, dc, ref_gain, rate_gain, limit, R_r, mu_guess, K) -> (mu, z(dt) (8)):
- * one classical RK4 step of the servo mode with the ideal wheel (arithmetic of _rk4_step). */
-static PyObject *py_servo_rk4(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+/* Parse the state z (a sequence of 8 floats) and the n floats args[0..n-1]: 0, or -1 with a
+ * Python error set. */
+static int servo_arguments(PyObject *state, PyObject *const *args, int n, double *z, double *x)
 {
-    if (nargs != 9) {
-        PyErr_SetString(PyExc_TypeError,
-                        "expected (z, dt, dc, ref_gain, rate_gain, limit, R_r, mu_guess, K)");
-        return NULL;
-    }
-    double z[8], g[5], dt = PyFloat_AsDouble(args[1]), mu = PyFloat_AsDouble(args[7]);
-    for (int i = 0; i < 5; i++)
-        g[i] = PyFloat_AsDouble(args[2 + i]);
+    for (int i = 0; i < n; i++)
+        x[i] = PyFloat_AsDouble(args[i]);
     if (PyErr_Occurred())
-        return NULL;
-    PyObject *seq = PySequence_Fast(args[0], "z must be a sequence of 8 floats");
+        return -1;
+    PyObject *seq = PySequence_Fast(state, "z must be a sequence of 8 floats");
     if (!seq)
-        return NULL;
+        return -1;
     if (PySequence_Fast_GET_SIZE(seq) != 8) {
         Py_DECREF(seq);
         PyErr_SetString(PyExc_ValueError, "z must have 8 elements");
-        return NULL;
+        return -1;
     }
     for (int i = 0; i < 8; i++)
         z[i] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(seq, i));
     Py_DECREF(seq);
-    if (PyErr_Occurred())
+    return PyErr_Occurred() ? -1 : 0;
+}
+
+/* (mu, z_dot (8)) from the pitch and the state derivative. */
+static PyObject *servo_result(double mu, const double *z_dot)
+{
+    PyObject *result = PyTuple_New(9);
+    if (!result)
+        return NULL;
+    set_floats(result, 0, &mu, 1);
+    set_floats(result, 1, z_dot, 8);
+    return result;
+}
+
+/* servo_field(z, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, z_dot (8)): the
+ * servo-mode vector field with the ideal wheel. */
+static PyObject *py_servo_field(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 7) {
+        PyErr_SetString(PyExc_TypeError,
+                        "expected (z, dc, ref_gain, rate_gain, rate_limit, mu_guess, K)");
+        return NULL;
+    }
+    double z[8], x[5], z_dot[8];  /* x = (servo (4), mu) */
+    if (servo_arguments(args[0], args + 1, 5, z, x) < 0)
         return NULL;
     Py_buffer view;
-    if (get_constants(args[8], &view) < 0)
+    if (get_constants(args[6], &view) < 0)
         return NULL;
-    const double *K = view.buf;
-    double half = 0.5 * dt, sixth = dt / 6.0;
+    int failed = servo_derivative(z, x, &x[4], view.buf, z_dot);
+    PyBuffer_Release(&view);
+    if (failed)
+        return pitch_error(z[0], z[1]);
+    return servo_result(x[4], z_dot);
+}
+
+/* servo_rk4(z, dt, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, z(dt) (8)):
+ * one classical RK4 step (the tableau of _rk4_step in bikefmu_bicycle_plant.py) of the servo
+ * mode with the ideal wheel. */
+static PyObject *py_servo_rk4(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 8) {
+        PyErr_SetString(PyExc_TypeError,
+                        "expected (z, dt, dc, ref_gain, rate_gain, rate_limit, mu_guess, K)");
+        return NULL;
+    }
+    double z[8], x[6];  /* x = (dt, servo (4), mu) */
+    if (servo_arguments(args[0], args + 1, 6, z, x) < 0)
+        return NULL;
+    Py_buffer view;
+    if (get_constants(args[7], &view) < 0)
+        return NULL;
+    const double *K = view.buf, *servo = x + 1, dt = x[0];
+    double mu = x[5], half = 0.5 * dt, sixth = dt / 6.0;
     double k1[8], k2[8], k3[8], k4[8], y[8];
     for (int i = 0; i < 8; i++)
         y[i] = z[i];
-    int failed = servo_field(z, g, &mu, K, k1);
+    int failed = servo_derivative(z, servo, &mu, K, k1);
     if (!failed) {
         for (int i = 0; i < 8; i++)
             y[i] = z[i] + half * k1[i];
-        failed = servo_field(y, g, &mu, K, k2);
+        failed = servo_derivative(y, servo, &mu, K, k2);
     }
     if (!failed) {
         for (int i = 0; i < 8; i++)
             y[i] = z[i] + half * k2[i];
-        failed = servo_field(y, g, &mu, K, k3);
+        failed = servo_derivative(y, servo, &mu, K, k3);
     }
     if (!failed) {
         for (int i = 0; i < 8; i++)
             y[i] = z[i] + dt * k3[i];
-        failed = servo_field(y, g, &mu, K, k4);
+        failed = servo_derivative(y, servo, &mu, K, k4);
     }
     PyBuffer_Release(&view);
     if (failed)
         return pitch_error(y[0], y[1]);
-    PyObject *result = PyTuple_New(9);
-    if (!result)
-        return NULL;
-    PyTuple_SET_ITEM(result, 0, PyFloat_FromDouble(mu));
     for (int i = 0; i < 8; i++)
-        PyTuple_SET_ITEM(result, i + 1, PyFloat_FromDouble(
-            z[i] + sixth * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])));
-    return result;
+        y[i] = z[i] + sixth * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+    return servo_result(mu, y);
 }
 
 /* lean_row_batch(theta, delta, K, out): out[i] = (mu, lean_row...) for float64 arrays. */
@@ -347,8 +372,11 @@ static PyMethodDef methods[] = {
     {"dynamics_state", (PyCFunction)(void (*)(void))py_dynamics_state, METH_FASTCALL,
      "dynamics_state(theta, delta, mu_guess, K) -> (mu, mu_t, mu_d, equations (27), Psi1..3, "
      "Phi_f1..3)"},
+    {"servo_field", (PyCFunction)(void (*)(void))py_servo_field, METH_FASTCALL,
+     "servo_field(z, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, z_dot): the "
+     "servo-mode vector field with the ideal rear wheel"},
     {"servo_rk4", (PyCFunction)(void (*)(void))py_servo_rk4, METH_FASTCALL,
-     "servo_rk4(z, dt, dc, ref_gain, rate_gain, limit, R_r, mu_guess, K) -> (mu, z(dt)): one "
+     "servo_rk4(z, dt, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, z(dt)): one "
      "RK4 step of the servo mode with the ideal rear wheel"},
     {"set_pitch_error", py_set_pitch_error, METH_O,
      "set_pitch_error(cls): the exception class raised when no pitch is found"},

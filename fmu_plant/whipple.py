@@ -29,6 +29,8 @@ try:  # compiled from the same generated code (whipple_generated.h) at install
     from . import _whipple_ext
 except ImportError:  # no C compiler at install time: the generated Python code is used
     _whipple_ext = None
+if not hasattr(_whipple_ext, "servo_field"):  # a build of an older source: not used
+    _whipple_ext = None
 
 PITCH_TOL = 1e-14  # rad, Newton step size at which the pitch is converged
 PITCH_MAX_ITER = 50
@@ -38,7 +40,7 @@ class PitchError(ArithmeticError):
     """The front-contact condition has no solution near the guess (Newton failed)."""
 
 
-if _whipple_ext is not None and hasattr(_whipple_ext, "set_pitch_error"):
+if _whipple_ext is not None:
     _whipple_ext.set_pitch_error(PitchError)  # also right for the copy bundled in the FMU
 
 

@@ -1,7 +1,7 @@
 /* Whipple bicycle equations of motion: GENERATED CODE, do not edit.
  *
  * Regenerate from the repository root with: python tools/derive_whipple.py
- * Generator: tools/derive_whipple.py (sha256 12b4a9a3a4aa3b65), sympy 1.14.0.
+ * Generator: tools/derive_whipple.py (sha256 95e5c23ea00e5552), sympy 1.14.0.
  * The same straight-line code as whipple_generated.py; K = constants(*parameters).
  */
 #include <math.h>
@@ -5666,4 +5666,46 @@ static void potential(double s_theta, double c_theta, double s_delta, double c_d
     const double rF_2 = RE_6*k5 + RE_8*k3 + x1;
     const double V = c_theta*k134 + k131*rF_2 + k132*rH_2 + k133*rS_2;
     out[0] = V;
+}
+
+/* Servo-mode z_dot (tools/derive_whipple.py servo_kernels); floats only (min, max). */
+static void servo_field(double m11, double m12, double m13, double P1, double c111, double c112, double c113, double c122, double c123, double c133, double yaw1, double yaw2, double yaw3, double mu_t, double mu_d, double delta, double theta_dot, double delta_dot, double phi_r_dot, double phi_r_ddot, double s_psi, double c_psi, double delta_c, double ref_gain, double rate_gain, double rate_limit, const double *K, double *out)
+{
+    const double k0 = K[0];
+    const double x0 = 2*theta_dot;
+    const double x1 = -rate_limit;
+    const double x2 = delta - delta_c;
+    const double x3 = k0*(delta_dot*mu_d + mu_t*theta_dot + phi_r_dot);
+    const double d_theta = theta_dot;
+    const double d_delta = delta_dot;
+    const double d_phi_r_dot = phi_r_ddot;
+    const double d_psi = delta_dot*yaw2 + phi_r_dot*yaw3 + theta_dot*yaw1;
+    const double d_theta_dot = -(-P1 + c111*(theta_dot*theta_dot) + c112*delta_dot*x0 + c113*phi_r_dot*x0 + c122*(delta_dot*delta_dot) + 2*c123*delta_dot*phi_r_dot + c133*(phi_r_dot*phi_r_dot) - m12*rate_gain*(delta_dot - fmin(rate_limit, fmax(x1, -ref_gain*x2))) + m13*phi_r_ddot)/m11;
+    const double d_delta_dot = -rate_gain*(delta_dot - fmin(rate_limit, fmax(x1, -ref_gain*x2)));
+    const double d_x = c_psi*x3;
+    const double d_y = s_psi*x3;
+    out[0] = d_theta;
+    out[1] = d_delta;
+    out[2] = d_theta_dot;
+    out[3] = d_delta_dot;
+    out[4] = d_phi_r_dot;
+    out[5] = d_x;
+    out[6] = d_y;
+    out[7] = d_psi;
+}
+
+/* Steer torque (N m) of the servo mode (tools/derive_whipple.py servo_kernels). */
+static void servo_torque(double m11, double m12, double m13, double P1, double c111, double c112, double c113, double c122, double c123, double c133, double m22, double m23, double P2, double c211, double c212, double c213, double c222, double c223, double c233, double delta, double theta_dot, double delta_dot, double phi_r_dot, double phi_r_ddot, double delta_c, double ref_gain, double rate_gain, double rate_limit, const double *K, double *out)
+{
+    const double x0 = (theta_dot*theta_dot);
+    const double x1 = (delta_dot*delta_dot);
+    const double x2 = (phi_r_dot*phi_r_dot);
+    const double x3 = 2*theta_dot;
+    const double x6 = 2*delta_dot*phi_r_dot;
+    const double x7 = -rate_limit;
+    const double x8 = delta - delta_c;
+    const double x4 = delta_dot*x3;
+    const double x5 = phi_r_dot*x3;
+    const double steer_torque = -P2 + c211*x0 + c212*x4 + c213*x5 + c222*x1 + c223*x6 + c233*x2 - m22*rate_gain*(delta_dot - fmin(rate_limit, fmax(x7, -ref_gain*x8))) + m23*phi_r_ddot - m12*(-P1 + c111*x0 + c112*x4 + c113*x5 + c122*x1 + c123*x6 + c133*x2 - m12*rate_gain*(delta_dot - fmin(rate_limit, fmax(x7, -ref_gain*x8))) + m13*phi_r_ddot)/m11;
+    out[0] = steer_torque;
 }

@@ -4,10 +4,11 @@ Regenerate from the repository root with::
 
     python tools/derive_whipple.py
 
-Generator: tools/derive_whipple.py (sha256 12b4a9a3a4aa3b65), sympy 1.14.0.
+Generator: tools/derive_whipple.py (sha256 95e5c23ea00e5552), sympy 1.14.0.
 Arguments: sines and cosines of lean, steer and pitch (s_theta, c_theta, ...), the
 pitch partials mu_t = dmu/dtheta, ..., and K = constants(*parameters).  The
-functions use plain arithmetic and accept floats or numpy arrays.
+functions use plain arithmetic and accept floats or numpy arrays, except servo_field
+and servo_torque (the servo mode from those coefficients; floats only).
 """
 
 import math
@@ -5484,3 +5485,36 @@ def potential(s_theta, c_theta, s_delta, c_delta, s_mu, c_mu, K):
     rF_2 = RE_6*k5 + RE_8*k3 + x1
     V = c_theta*k134 + k131*rF_2 + k132*rH_2 + k133*rS_2
     return (V,)
+
+
+def servo_field(m11, m12, m13, P1, c111, c112, c113, c122, c123, c133, yaw1, yaw2, yaw3, mu_t, mu_d, delta, theta_dot, delta_dot, phi_r_dot, phi_r_ddot, s_psi, c_psi, delta_c, ref_gain, rate_gain, rate_limit, K):
+    """Servo-mode z_dot (tools/derive_whipple.py servo_kernels); floats only (min, max)."""
+    k0, = K[0],
+    x0 = 2*theta_dot
+    x1 = -rate_limit
+    x2 = delta - delta_c
+    x3 = k0*(delta_dot*mu_d + mu_t*theta_dot + phi_r_dot)
+    d_theta = theta_dot
+    d_delta = delta_dot
+    d_phi_r_dot = phi_r_ddot
+    d_psi = delta_dot*yaw2 + phi_r_dot*yaw3 + theta_dot*yaw1
+    d_theta_dot = -(-P1 + c111*(theta_dot*theta_dot) + c112*delta_dot*x0 + c113*phi_r_dot*x0 + c122*(delta_dot*delta_dot) + 2*c123*delta_dot*phi_r_dot + c133*(phi_r_dot*phi_r_dot) - m12*rate_gain*(delta_dot - min(rate_limit, max(x1, -ref_gain*x2))) + m13*phi_r_ddot)/m11
+    d_delta_dot = -rate_gain*(delta_dot - min(rate_limit, max(x1, -ref_gain*x2)))
+    d_x = c_psi*x3
+    d_y = s_psi*x3
+    return (d_theta, d_delta, d_theta_dot, d_delta_dot, d_phi_r_dot, d_x, d_y, d_psi,)
+
+
+def servo_torque(m11, m12, m13, P1, c111, c112, c113, c122, c123, c133, m22, m23, P2, c211, c212, c213, c222, c223, c233, delta, theta_dot, delta_dot, phi_r_dot, phi_r_ddot, delta_c, ref_gain, rate_gain, rate_limit, K):
+    """Steer torque (N m) of the servo mode (tools/derive_whipple.py servo_kernels)."""
+    x0 = (theta_dot*theta_dot)
+    x1 = (delta_dot*delta_dot)
+    x2 = (phi_r_dot*phi_r_dot)
+    x3 = 2*theta_dot
+    x6 = 2*delta_dot*phi_r_dot
+    x7 = -rate_limit
+    x8 = delta - delta_c
+    x4 = delta_dot*x3
+    x5 = phi_r_dot*x3
+    steer_torque = -P2 + c211*x0 + c212*x4 + c213*x5 + c222*x1 + c223*x6 + c233*x2 - m22*rate_gain*(delta_dot - min(rate_limit, max(x7, -ref_gain*x8))) + m23*phi_r_ddot - m12*(-P1 + c111*x0 + c112*x4 + c113*x5 + c122*x1 + c123*x6 + c133*x2 - m12*rate_gain*(delta_dot - min(rate_limit, max(x7, -ref_gain*x8))) + m13*phi_r_ddot)/m11
+    return (steer_torque,)

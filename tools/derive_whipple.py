@@ -5,6 +5,10 @@ Run from the repository root::
     python tools/derive_whipple.py            # rewrites fmu_plant/whipple_generated.{py,h}
     python tools/derive_whipple.py --check    # exit 1 if a committed file is stale
 
+Besides the equations below it emits ``servo_field`` and ``servo_torque``, the plant's
+servo-mode vector field and steer torque (``servo_kernels``): the one definition that both the
+Python plant and the compiled accelerator evaluate.
+
 Kane's method with the independent speeds u = (theta_dot, delta_dot, phi_r_dot)
 (equivalently the Voronets equations) gives, for a = 1..3,
 
@@ -266,6 +270,59 @@ def derive():
 SYM_PAIRS = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
 
 
+def servo_kernels():
+    """(name, arguments, outputs, doc) of the plant FMU's servo mode: servo_field and servo_torque.
+
+    State z = (theta, delta, theta_dot, delta_dot, phi_r_dot, x, y, psi).  The rate-limited
+    second-order steer servo with the clipped command delta_c,
+
+        delta_dot_ref = clip(ref_gain (delta_c - delta), +-rate_limit),  ref_gain = wn / (2 zeta)
+        delta_ddot    = rate_gain (delta_dot_ref - delta_dot),          rate_gain = 2 zeta wn,
+
+    the lean equation (a = 1) solved for theta_ddot with the wheel acceleration phi_r_ddot
+    given, theta_ddot = (P1 - c_1bg s^b s^g - m12 delta_ddot - m13 phi_r_ddot) / m11 with
+    s = (theta_dot, delta_dot, phi_r_dot), and the rear contact moving along the heading at
+    v = R_r (phi_r_dot + mu_t theta_dot + mu_d delta_dot), psi_dot = Psi . s.  The steer torque
+    the servo applies is the residual of the steer equation (a = 2),
+    m2b s_dot^b + c_2bg s^b s^g - P2.  The arguments are the coefficients at r = (theta, delta)
+    (from the kernels lean_row, equations and kinematics), the state and the servo settings.
+    """
+    def coefficients(names):
+        return dict(zip(names.split(), sp.symbols(names, real=True)))
+
+    row = coefficients("m11 m12 m13 P1 c111 c112 c113 c122 c123 c133")
+    row2 = coefficients("m22 m23 P2 c211 c212 c213 c222 c223 c233")
+    yaw = sp.symbols("yaw1 yaw2 yaw3", real=True)  # Psi1..3 (not the intermediates' names)
+    delta, thd, dd, w, w_dot, s_psi, c_psi = sp.symbols(
+        "delta theta_dot delta_dot phi_r_dot phi_r_ddot s_psi c_psi", real=True)
+    servo = [*sp.symbols("delta_c ref_gain rate_gain", real=True),
+             sp.Symbol("rate_limit", positive=True)]
+    delta_c, ref_gain, rate_gain, limit = servo
+    speeds = (thd, dd, w)
+
+    def quadratic(c, a):
+        return sum((1 if b == g else 2) * c[f"c{a}{b + 1}{g + 1}"] * speeds[b] * speeds[g]
+                   for b, g in SYM_PAIRS)
+
+    rate_ref = sp.Min(sp.Max(ref_gain * (delta_c - delta), -limit), limit)
+    dd_dot = rate_gain * (rate_ref - dd)
+    thdd = (row["P1"] - quadratic(row, 1) - row["m12"] * dd_dot - row["m13"] * w_dot) / row["m11"]
+    torque = (row["m12"] * thdd + row2["m22"] * dd_dot + row2["m23"] * w_dot + quadratic(row2, 2)
+              - row2["P2"])
+    v = Rr * (w + mt * thd + md * dd)
+    state = [delta, thd, dd, w, w_dot]
+    field = [("d_theta", thd), ("d_delta", dd), ("d_theta_dot", thdd), ("d_delta_dot", dd_dot),
+             ("d_phi_r_dot", w_dot), ("d_x", v * c_psi), ("d_y", v * s_psi),
+             ("d_psi", sum(k * s for k, s in zip(yaw, speeds)))]
+    return [
+        ("servo_field", names([*row.values(), *yaw, mt, md, *state, s_psi, c_psi, *servo]), field,
+         "Servo-mode z_dot (tools/derive_whipple.py servo_kernels); floats only (min, max)."),
+        ("servo_torque", names([*row.values(), *row2.values(), *state, *servo]),
+         [("steer_torque", torque)],
+         "Steer torque (N m) of the servo mode (tools/derive_whipple.py servo_kernels)."),
+    ]
+
+
 # -- code generation -----------------------------------------------------------
 PARAM_SET = frozenset(P.values())
 
@@ -434,6 +491,7 @@ def generate():
          "psi_dot = Psi.u, phi_f_dot = Phi_f.u (rad/s per unit speed); front contact (m) in heading axes."),
         ("potential", trig, [("V", d["potential"])],
          "Gravitational potential energy (J) relative to the ground."),
+        *servo_kernels(),
     ]
     body, c_body = [], []
     for name, args, outputs, doc in functions:
@@ -452,7 +510,8 @@ def generate():
         f"Generator: tools/derive_whipple.py (sha256 {generator_hash}), sympy {sp.__version__}.",
         "Arguments: sines and cosines of lean, steer and pitch (s_theta, c_theta, ...), the",
         "pitch partials mu_t = dmu/dtheta, ..., and K = constants(*parameters).  The",
-        "functions use plain arithmetic and accept floats or numpy arrays.",
+        "functions use plain arithmetic and accept floats or numpy arrays, except servo_field",
+        "and servo_torque (the servo mode from those coefficients; floats only).",
         '"""',
         "",
         "import math",

@@ -1,0 +1,82 @@
+"""The plant's servo mode from its one definition (tools/derive_whipple.py servo_kernels).
+
+The generated ``servo_field`` and ``servo_torque`` against the equations of motion
+M u_dot + c(u, u) = P + tau of ``Bicycle.equations`` and the servo law of the plant's
+docstring, with and without the rear-wheel lag and in the three regions of the rate limit;
+the compiled kernel against the generated Python one.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fmu_plant import bikefmu_bicycle_plant as slave
+from fmu_plant.whipple import Bicycle
+
+WN, ZETA, LIMIT = 20.0, 0.7, 0.5  # rad/s, 1, rad/s
+# (steer command, state): rate reference inside the band, clipped at +L and at -L
+CASES = [
+    (0.01, [0.05, 0.0, 0.3, 0.1, 7.0, 1.0, -0.5, 0.2]),
+    (0.40, [-0.04, 0.05, -0.2, 0.3, 6.5, 0.0, 0.0, -1.0]),
+    (-0.40, [0.1, 0.2, 0.5, -0.6, 7.5, 2.0, 1.0, 3.0]),
+]
+
+
+def _plant(**settings):
+    p = {**slave.PHYSICAL_DEFAULTS, "mode": "servo", "seed": 0,
+         **{k: v[0] for k, v in slave._OTHER_PARAMETERS.items()},
+         "actuator_frequency": WN, "actuator_damping": ZETA, "steer_rate_limit": LIMIT,
+         **settings}
+    return slave.Plant(p)
+
+
+def _servo_law(dc, delta, delta_dot):
+    """delta_ddot of the rate-limited servo, as written in the plant's docstring."""
+    ref = WN / (2 * ZETA) * (dc - delta)
+    return 2 * ZETA * WN * (min(max(ref, -LIMIT), LIMIT) - delta_dot)
+
+
+@pytest.mark.parametrize("tau_w", [0.0, 0.2])
+@pytest.mark.parametrize("dc, z", CASES)
+def test_servo_field_solves_the_lean_equation(dc, z, tau_w):
+    wc = 8.0
+    plant = _plant(wheel_speed_time_constant=tau_w)
+    plant.bike.ext = None  # the generated Python kernel
+    z_dot = plant._servo(z, dc, wc)
+    w_dot = (wc - z[4]) / tau_w if tau_w else 0.0
+    assert z_dot[3] == pytest.approx(_servo_law(dc, z[1], z[3]), rel=1e-14, abs=1e-14)
+    assert z_dot[4] == w_dot
+    M, C, P = Bicycle().equations(z[0], z[1])
+    u, u_dot = np.array(z[2:5]), np.array(z_dot[2:5])
+    assert abs(M[0] @ u_dot + u @ C[0] @ u - P[0]) < 1e-12  # lean: no torque
+    rates = Bicycle().rates(z[0], z[1], u)
+    v = rates["speed"]
+    np.testing.assert_allclose(z_dot[:2], z[2:4], rtol=0, atol=0)
+    np.testing.assert_allclose(z_dot[5:], [v * math.cos(z[7]), v * math.sin(z[7]),
+                                           rates["yaw_rate"]], rtol=1e-13, atol=1e-14)
+
+
+@pytest.mark.parametrize("tau_w", [0.0, 0.2])
+@pytest.mark.parametrize("dc, z", CASES)
+def test_servo_torque_is_the_steer_equation_residual(dc, z, tau_w):
+    inputs = (dc, 8.0, 0.0, 0.0)
+    plant = _plant(wheel_speed_time_constant=tau_w)
+    M, C, P = Bicycle().equations(z[0], z[1])
+    u = np.array(z[2:5])
+    u_dot = np.array(plant.servo_accelerations(z, dc, inputs[1]))
+    expected = M[1] @ u_dot + u @ C[1] @ u - P[1]
+    assert abs(plant.steer_torque(z, inputs) - expected) < 1e-10 * max(1.0, abs(expected))
+
+
+@pytest.mark.parametrize("dc, z", CASES)
+def test_compiled_servo_field_matches_generated_python(dc, z):
+    compiled, python = _plant(), _plant()
+    python.bike.ext = None
+    assert compiled.bike.ext is not None
+    got = compiled._servo(z, dc, z[4])
+    ref = python._servo(z, dc, z[4])
+    np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-13)
+    assert compiled.bike.last_pitch == pytest.approx(python.bike.last_pitch, abs=1e-14)
