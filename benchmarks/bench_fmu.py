@@ -108,9 +108,11 @@ def in_process_per_step(integrator: str, h: float, with_torque: bool) -> float:
     return (time.perf_counter() - t0) / n
 
 
-def controller_fmu_per_step(path: Path, unzipdir: str, h: float, n: int = 20000) -> float:
+def controller_fmu_per_step(path: Path, unzipdir: str, h: float, n: int = 20000,
+                            reals: dict[str, float] | None = None,
+                            strings: dict[str, str] | None = None) -> float:
     fmu = Fmu(path, unzipdir, "ctl")
-    fmu.init({})
+    fmu.init(reals or {}, strings)
     s, vr = fmu.slave, fmu.vr
     inputs = [vr["theta_measured"], vr["delta_measured"]]
     outputs = [vr["steer_command"], vr["wheel_speed_command"]]

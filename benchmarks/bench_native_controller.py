@@ -1,0 +1,189 @@
+"""Cost per step of the native and the Python controller FMU (run: python benchmarks/bench_native_controller.py).
+
+Builds SteeringController.fmu and SteeringControllerNative.fmu into a temporary directory and
+measures, for each, the cost of one communication step = setReal(theta_measured,
+delta_measured) + doStep + getReal(steer_command, wheel_speed_command), law 'modified', h = 1 ms:
+
+(a) in FMPy (``fmpy.fmi2.FMU2Slave``, ``bench_fmu.controller_fmu_per_step``), the median over
+    REPEATS runs of the mean over 20 000 steps;
+(b) in a native host: a small C driver compiled here with gcc that loads the FMU's shared
+    library with dlopen and calls the FMI functions in a loop (clock_gettime; N_C steps for the
+    native FMU, N_C / 10 for the Python one; best of REPEATS runs).  The Python FMU needs libpython in the process there: the driver runs with
+    LD_PRELOAD for it, and without for the native FMU.
+
+Also (c), for scale, the Python law alone in this interpreter (advance_intercept +
+steer_command, no FMI).  Prints microseconds per step and the ratios Python / native.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
+
+from bench_fmu import controller_fmu_per_step  # noqa: E402
+from fmpy import extract, read_model_description  # noqa: E402
+
+from fmu_controller.build import build_controller_fmu  # noqa: E402
+from fmu_controller.build_native import build_native_controller_fmu, fmi2_headers  # noqa: E402
+from fmu_controller.laws import ControlLaw, advance_intercept, steer_command  # noqa: E402
+
+H = 1e-3
+N_FMPY = 20_000
+N_C = 200_000
+REPEATS = 5
+PARAMS = {"c1": -2.0, "c0": 0.05, "eps": 0.3, "delta1": 0.05, "delta_star": 0.02}
+
+DRIVER = r"""
+#include <dlfcn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "fmi2Functions.h"
+
+static void logger(fmi2ComponentEnvironment e, fmi2String name, fmi2Status status,
+                   fmi2String category, fmi2String message, ...)
+{
+    va_list args;
+    va_start(args, message);
+    fprintf(stderr, "%s [%s]: ", name, category);
+    vfprintf(stderr, message, args);
+    fprintf(stderr, "\n");
+    va_end(args);
+}
+
+#define LOAD(name) name##TYPE *name = (name##TYPE *)dlsym(lib, #name); if (!name) return 2
+
+/* driver LIBRARY GUID RESOURCE_URI N VR_THETA VR_DELTA VR_STEER VR_WHEEL VR_LAW then
+   pairs of (VR VALUE) for Real parameters; prints the best ns per step of REPEATS runs */
+int main(int argc, char **argv)
+{
+    void *lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
+    if (!lib) { fprintf(stderr, "%s\n", dlerror()); return 2; }
+    LOAD(fmi2Instantiate); LOAD(fmi2SetupExperiment); LOAD(fmi2EnterInitializationMode);
+    LOAD(fmi2ExitInitializationMode); LOAD(fmi2SetReal); LOAD(fmi2GetReal); LOAD(fmi2SetString);
+    LOAD(fmi2DoStep); LOAD(fmi2Terminate); LOAD(fmi2FreeInstance);
+    long n = atol(argv[4]);
+    fmi2ValueReference in[2] = {atoi(argv[5]), atoi(argv[6])};
+    fmi2ValueReference out[2] = {atoi(argv[7]), atoi(argv[8])};
+    fmi2ValueReference law = atoi(argv[9]);
+    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    double best = 1e300;
+    for (int run = 0; run < REPEATS; run++) {
+        fmi2Component c = fmi2Instantiate("bench", fmi2CoSimulation, argv[2], argv[3], &cb,
+                                          fmi2False, fmi2False);
+        if (!c) return 3;
+        fmi2String modified = "modified";
+        if (fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) > fmi2Warning ||
+            fmi2EnterInitializationMode(c) > fmi2Warning ||
+            fmi2SetString(c, &law, 1, &modified) > fmi2Warning) return 4;
+        for (int i = 10; i + 1 < argc; i += 2) {
+            fmi2ValueReference vr = atoi(argv[i]);
+            fmi2Real v = atof(argv[i + 1]);
+            if (fmi2SetReal(c, &vr, 1, &v) > fmi2Warning) return 4;
+        }
+        if (fmi2ExitInitializationMode(c) > fmi2Warning) return 5;
+        double theta = 0.05, y[2];
+        struct timespec t0, t1;
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        for (long k = 0; k < n; k++) {
+            fmi2Real u[2] = {theta, 0.0};
+            if (fmi2SetReal(c, in, 2, u) > fmi2Warning ||
+                fmi2DoStep(c, k * H, H, fmi2True) > fmi2Warning ||
+                fmi2GetReal(c, out, 2, y) > fmi2Warning) return 6;
+            theta = 0.999 * theta - 0.001 * y[0];
+        }
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        double ns = ((t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec)) / n;
+        if (ns < best) best = ns;
+        fmi2Terminate(c);
+        fmi2FreeInstance(c);
+    }
+    printf("%.3f\n", best);
+    return 0;
+}
+"""
+
+
+def libpython() -> str:
+    import sysconfig
+    return os.path.join(sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME"))
+
+
+def compile_driver(work: Path) -> Path:
+    """gcc the C driver (it includes FMPy's fmi2Functions.h for the function types)."""
+    (work / "driver.c").write_text(DRIVER)
+    exe = work / "driver"
+    subprocess.run(["gcc", "-O2", f"-DH={H!r}", f"-DREPEATS={REPEATS}", "-I",
+                    str(fmi2_headers()), "-o", str(exe), "driver.c", "-ldl"],
+                   cwd=work, check=True)
+    return exe
+
+
+def driver_per_step(driver: Path, path: Path, unzipdir: str, preload: bool) -> float:
+    """(b): best seconds per step of the C driver."""
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    library = Path(unzipdir) / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
+    args = [str(driver), str(library), md.guid, (Path(unzipdir) / "resources").as_uri(),
+            str(N_C // 10 if preload else N_C),
+            *(str(vr[n]) for n in ("theta_measured", "delta_measured", "steer_command",
+                                   "wheel_speed_command", "law"))]
+    for name, value in PARAMS.items():
+        args += [str(vr[name]), repr(value)]
+    env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
+    if preload:
+        env["LD_PRELOAD"] = libpython()
+    proc = subprocess.run(args, capture_output=True, text=True, env=env, timeout=600,
+                          check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"driver failed ({proc.returncode}): {proc.stderr[-2000:]}")
+    return float(proc.stdout) * 1e-9
+
+
+def law_per_step() -> float:
+    """(c): the Python law alone, mean seconds per step."""
+    law = ControlLaw(law="modified", **PARAMS)
+    c0, theta = law.c0, 0.05
+    t0 = time.perf_counter()
+    for _ in range(N_FMPY):
+        c0 = advance_intercept(law, c0, theta, H)
+        theta = 0.999 * theta - 0.001 * steer_command(law, theta, c0)
+    return (time.perf_counter() - t0) / N_FMPY
+
+
+def main() -> int:
+    with tempfile.TemporaryDirectory(prefix="bikefmu_bench_native_") as tmp:
+        work = Path(tmp)
+        fmus = {"python": build_controller_fmu(work), "native": build_native_controller_fmu(work)}
+        dirs = {k: extract(str(p), unzipdir=str(work / k)) for k, p in fmus.items()}
+        driver = compile_driver(work)
+        fmpy = {k: statistics.median(
+            controller_fmu_per_step(fmus[k], dirs[k], H, N_FMPY, PARAMS, {"law": "modified"})
+            for _ in range(REPEATS)) for k in fmus}
+        host = {k: driver_per_step(driver, fmus[k], dirs[k], preload=k == "python")
+                for k in fmus}
+        law = statistics.median(law_per_step() for _ in range(REPEATS))
+    print(f"controller FMU, law 'modified', h = {H * 1e3:g} ms: setReal(2) + doStep + "
+          f"getReal(2) per step")
+    print(f"{'host':<34}{'Python FMU':>12}{'native FMU':>12}{'Python/native':>15}")
+    rows = [("(a) FMPy (median of 5 x 20000)", fmpy["python"], fmpy["native"]),
+            ("(b) C driver, dlopen (best of 5)", host["python"], host["native"])]
+    for label, py, nat in rows:
+        print(f"{label:<34}{py * 1e6:>10.3f}us{nat * 1e6:>10.3f}us{py / nat:>14.1f}x")
+    print(f"(c) Python law alone, no FMI: {law * 1e6:.3f} us per step")
+    print(f"C driver: Python FMU with LD_PRELOAD={libpython()}, native FMU without")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
