@@ -81,10 +81,10 @@ def unzipdir(native_fmu):
 class Native:
     """One FMU2Slave of the native FMU with its log messages (status, text)."""
 
-    def __init__(self, unzipdir, md, vr):
+    def __init__(self, unzipdir, md, vr, logging=True):
         self.messages: list[tuple[int, str]] = []
         self.vr = vr
-        self.fmu = instantiate_fmu(unzipdir, md, fmi_type="CoSimulation",
+        self.fmu = instantiate_fmu(unzipdir, md, fmi_type="CoSimulation", debug_logging=logging,
                                    logger=lambda _e, _n, status, _c, text:
                                    self.messages.append((status, text.decode())))
 
@@ -127,8 +127,8 @@ class Native:
 def make(unzipdir, md, vr):
     made = []
 
-    def factory():
-        made.append(Native(unzipdir, md, vr))
+    def factory(logging=True):
+        made.append(Native(unzipdir, md, vr, logging))
         return made[-1]
 
     yield factory
@@ -154,6 +154,7 @@ def source_files(md) -> list[str]:
 
 
 def thetas(n, seed=0):
+    """A lean signal (rad) that drives the modified law through both of its branches."""
     return 0.06 * np.sin(0.05 * np.arange(n)) + 0.01 * np.random.default_rng(seed).normal(size=n)
 
 
@@ -163,14 +164,13 @@ def test_validate_fmu(native_fmu):
     assert validate_fmu(str(native_fmu)) == []
 
 
-def _variables(fmu):
+def _xml_root(fmu):
     with zipfile.ZipFile(fmu) as zf:
-        root = ET.fromstring(zf.read("modelDescription.xml"))
-    return root
+        return ET.fromstring(zf.read("modelDescription.xml"))
 
 
 def test_model_description_equals_the_python_controllers(native_fmu, python_fmu, md):
-    native, python = _variables(native_fmu), _variables(python_fmu)
+    native, python = _xml_root(native_fmu), _xml_root(python_fmu)
     for part in ("ModelVariables", "ModelStructure", "UnitDefinitions", "DefaultExperiment",
                  "LogCategories"):
         assert ET.tostring(native.find(part)) == ET.tostring(python.find(part)), part
@@ -193,12 +193,12 @@ def test_archive_holds_sources_and_a_python_free_binary(native_fmu):
     with zipfile.ZipFile(native_fmu) as zf:
         names = set(zf.namelist())
         binary = zf.read("binaries/linux64/SteeringControllerNative.so")
+        sources = {name: zf.read(f"sources/{name}") for name in
+                   ("fmi2_steering_controller.c", "controller_law.c", "controller_law.h")}
     assert names == {"modelDescription.xml", "binaries/linux64/SteeringControllerNative.so",
-                     "sources/fmi2_steering_controller.c", "sources/controller_law.c",
-                     "sources/controller_law.h"}
-    for name in ("fmi2_steering_controller.c", "controller_law.c", "controller_law.h"):
-        with zipfile.ZipFile(native_fmu) as zf:
-            assert zf.read(f"sources/{name}") == (ROOT / "fmu_controller/native" / name).read_bytes()
+                     *(f"sources/{name}" for name in sources)}
+    for name, content in sources.items():
+        assert content == (ROOT / "fmu_controller" / "native" / name).read_bytes(), name
     assert b"libpython" not in binary and b"Py_Initialize" not in binary
 
 
@@ -431,6 +431,19 @@ def test_fixed_parameters_and_outputs_cannot_be_set(make):
         assert info.value.status == FMI2_ERROR
     assert inst.get("c1", "intercept") == [MODIFIED["c1"], MODIFIED["c0"]]
     assert "c1 is fixed" in inst.errors() and "intercept cannot be set" in inst.errors()
+
+
+def test_messages_only_while_logging_is_on(make):
+    """As the Python controller FMU (pythonfmu filters every message when logging is off)."""
+    inst = make(logging=False).init(MODIFIED)
+    with pytest.raises(FMICallException):
+        inst.fmu.doStep(0.0, -1.0)
+    assert inst.messages == []
+    inst.fmu.setDebugLogging(True, [])
+    with pytest.raises(FMICallException):
+        inst.fmu.doStep(0.0, -1.0)
+    assert [status for status, _ in inst.messages] == [FMI2_DISCARD]
+    assert "step size h = -1" in inst.errors()
 
 
 def test_simulate_fmu_bad_parameter_fails(native_fmu):

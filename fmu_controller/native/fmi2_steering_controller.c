@@ -15,7 +15,8 @@
  *   it: setting one, or an output, is refused with fmi2Error and the value kept.
  * - FMU state: a copy of ControllerState; serialized as MAGIC followed by its bytes (valid on
  *   the platform that wrote it).
- * - Error messages always reach the logger; fmi2SetDebugLogging only records the flag.
+ * - Messages reach the logger only while logging is on (loggingOn of fmi2Instantiate, or
+ *   fmi2SetDebugLogging), as with the Python controller FMU; the categories are not filtered.
  *
  * Compile: gcc -shared -fPIC -O2 -ffp-contract=off -I<FMI 2 headers> *.c -lm
  */
@@ -59,7 +60,7 @@ static fmi2Status report(Instance *inst, fmi2Status status, const char *format, 
     va_start(args, format);
     vsnprintf(message, sizeof message, format, args);
     va_end(args);
-    if (inst->logger) {
+    if (inst->logger && inst->logging_on) {
         const char *category = status == fmi2Discard ? "logStatusDiscard" : "logStatusError";
         inst->logger(inst->environment, inst->name, status, category, "%s", message);
     }
