@@ -35,11 +35,26 @@ at the next communication point and raises :class:`SimulationInterrupted` carryi
 Result (``status = "interrupted"``).  A component that fails to initialise (a parameter out of
 range) raises :class:`~cosim.scenario.ScenarioError`.
 
-Effective loop latency (``Result.loops``): for every feedback loop through the connections,
-the configured delays plus the implicit step of the scheme: under Jacobi, one step of the
-component for each connection whose source output depends directly on the loop's input into
-that component (one step on plant -> controller -> plant); under Gauss-Seidel, the same only
-where the stale value survives the visiting order; under feedthrough, none.
+Effective loop latency (``Result.loops``, seconds): for every feedback loop through the
+connections, the worst case over the loop's state components c (those whose loop output does
+not depend directly on the loop's input into them, e.g. the plant; every component of a loop
+of direct outputs) and over c's steps t_k of the age t_k - t_j of the information that
+reaches c's inputs at t_k after going once round the loop, where t_j is the time of the
+output of c it started from.  A component's own step is not counted (its outputs at t_j count
+as of t_j; so a single-rate feedthrough loop without delays has 0).  Going back one connection from a receiver stepping at t_k: the configured delay
+(``delay_steps`` of the receiver's steps) gives the exchange at t_k' = t_k - delay; there the
+source (step multiple N) gives its output as of
+
+* feedthrough: its last step t_j <= t_k' (zero-order hold of a multi-rate source);
+* Jacobi: t_k' - N h if it steps at t_k' and the output depends directly on the loop's input
+  into it (read before the new inputs are set), else its last step t_j <= t_k';
+* Gauss-Seidel: when it steps at t_k', t_k' if visited before the receiver and t_k' - N h
+  after it for a direct output; t_k' + N h before and t_k' after it for a state output; when
+  idle, its last step t_j for a direct output and t_j + N h for a state output (it has run
+  ahead to the end of its current step).
+
+The walk is exact (integer steps over one hyperperiod of the step multiples).  For example a
+plant at h with a controller at 4 h under feedthrough: (4 - 1) h plus the configured delays.
 """
 
 from __future__ import annotations
@@ -265,24 +280,48 @@ def _cycles(scenario: Scenario) -> list[list[Connection]]:
 def loop_latencies(scenario: Scenario) -> dict[str, float]:
     """{"a -> b -> a": worst effective latency (s)} of each feedback loop (module docstring)."""
     exp, comps = scenario.experiment, scenario.components
-    pos = {name: i for i, name in enumerate(exp.order)}
     loops: dict[str, float] = {}
     for cycle in _cycles(scenario):
-        latency = 0.0
-        for j, c in enumerate(cycle):
-            latency += c.delay
-            incoming = cycle[j - 1]  # into c.src (the cycle is closed)
-            direct = incoming.dst_var in comps[c.src].feedthrough(c.src_var)
-            if not direct:
-                continue
-            if exp.coupling == "jacobi":
-                latency += exp.step * comps[c.src].step_multiple
-            elif exp.coupling == "gauss-seidel" and \
-                    pos[c.dst] < pos[c.src] < pos[incoming.src]:
-                latency += exp.step * comps[incoming.src].step_multiple
+        states = [j for j, c in enumerate(cycle)  # outputs not directly fed by the loop
+                  if cycle[j - 1].dst_var not in comps[c.src].feedthrough(c.src_var)]
+        steps = max(_loop_age(cycle[j:] + cycle[:j], comps, exp)
+                    for j in states or range(len(cycle)))
         label = " -> ".join([c.src for c in cycle] + [cycle[0].src])
-        loops[label] = max(loops.get(label, 0.0), latency)
+        loops[label] = max(loops.get(label, 0.0), steps * exp.step)
     return dict(sorted(loops.items()))
+
+
+def _loop_age(cycle: list[Connection], comps: dict[str, Component], exp) -> int:
+    """Worst age (base steps) at cycle[0].src's steps of what comes back round ``cycle``."""
+    n = {name: comps[name].step_multiple for name in {c.src for c in cycle}}
+    period = math.lcm(*n.values())
+    start = period * (2 + sum(c.delay_steps * n[c.dst] + 2 * n[c.src] for c in cycle))
+    worst = 0
+    for k0 in range(start, start + period, n[cycle[0].src]):
+        k = k0
+        for j in range(len(cycle) - 1, -1, -1):  # back along the loop
+            k = _source_time(cycle[j], cycle[j - 1], k - cycle[j].delay_steps * n[cycle[j].dst],
+                             n, comps, exp)
+        worst = max(worst, k0 - k)
+    return worst
+
+
+def _source_time(c: Connection, incoming: Connection, k: int, n: dict[str, int],
+                 comps: dict[str, Component], exp) -> int:
+    """The step index as of which c's source output is that its receiver gets at step k."""
+    N = n[c.src]
+    last = k - k % N
+    direct = incoming.dst_var in comps[c.src].feedthrough(c.src_var)
+    if exp.coupling == "jacobi":
+        return k - N if k == last and direct else last
+    if exp.coupling == "gauss-seidel":
+        if k != last:  # idle: its last step (direct) or the end of its current step
+            return last if direct else last + N
+        before = exp.order.index(c.src) < exp.order.index(c.dst)
+        if direct:
+            return k if before else k - N
+        return k + N if before else k
+    return last
 
 
 class _SigintFlag:
