@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import collections
 import ctypes
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from cosim.instance import Batch, Instance, value_array, view
 from cosim.scenario import Connection, Scenario, ScenarioError
@@ -38,10 +38,16 @@ KINDS = ("Real", "Integer", "Enumeration", "Boolean")
 
 @dataclass
 class Read:
-    """A batch read of variables of one component into their slots."""
+    """A batch read of variables of one component into their slots.
+
+    ``batch.values`` is the view of ``table`` (the kind's table of current values) from slot
+    ``start``.
+    """
 
     component: str
     batch: Batch
+    table: ctypes.Array
+    start: int
 
 
 @dataclass
@@ -70,8 +76,6 @@ class Plan:
     tables: list[ctypes.Array]
     #: row index (time = 0) of every recorded column, in the scenario's order
     columns: list[int]
-    #: "component.variable" of every row entry after time
-    row_names: list[str]
     #: feedthrough and jacobi: the reads and writes of a communication point, in order
     sequence: list[Read | Write]
     #: jacobi: the reads after the inputs were set
@@ -170,28 +174,26 @@ def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
             inputs[kind] = value_array(kind, len(members))
 
     # rows: time, the tables of current values, then the input tables
-    tables, names, index = [], [], {}
+    tables, index = [], {}
     row = 1
     for kind, arr in values.items():
         tables.append(arr)
         entries = sorted((n, cv) for cv, n in slot.items() if rgroup[cv][0] == kind)
         for n, cv in entries:
             index[cv] = row + n
-            names.append(".".join(cv))
         row += len(arr)
     for kind, arr in inputs.items():
         tables.append(arr)
         entries = sorted((n, j) for j, n in in_slot.items() if wgroup[j][0] == kind)
         for n, j in entries:
             index[(conns[j].dst, conns[j].dst_var)] = row + n
-            names.append(f"{conns[j].dst}.{conns[j].dst_var}")
         row += len(arr)
 
     def read(g: tuple, cvs: list[tuple[str, str]]) -> Read:
         comp = cvs[0][0]
         start = slot[cvs[0]]
         return Read(comp, Batch(instances[comp], [v for _, v in cvs],
-                                view(values[g[0]], start, len(cvs))))
+                                view(values[g[0]], start, len(cvs))), values[g[0]], start)
 
     def write(g: tuple, js: list[int]) -> Write:
         comp, kind = conns[js[0]].dst, g[0]
@@ -220,7 +222,7 @@ def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
             reads_of[cvs[0][0]].append(read(g, cvs))
         for g, js in grouped(wgroup, wgroup, in_slot.get).items():
             writes_of[conns[js[0]].dst].append(write(g, js))
-        return Plan(tables, [index[cv] for cv in wanted], names, [], [], dict(reads_of),
+        return Plan(tables, [index[cv] for cv in wanted], [], [], dict(reads_of),
                     dict(writes_of), source_of)
 
     rgroups = grouped(rgroup, reads, slot.get)
@@ -233,5 +235,5 @@ def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
         sequence += [read(g, cvs) for g, cvs in first.items() if g[2] == level]
         sequence += [write(g, js) for g, js in wgroups.items() if g[2] == level]
     rereads = [read(g, cvs) for g, cvs in rgroups.items() if g[3]]
-    return Plan(tables, [index[cv] for cv in wanted], names, sequence, rereads, {}, {},
+    return Plan(tables, [index[cv] for cv in wanted], sequence, rereads, {}, {},
                 source_of)

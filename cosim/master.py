@@ -71,7 +71,7 @@ from fmpy.fmi1 import FMICallException
 from cosim.exchange import Plan, Read, Write, plan
 from cosim.instance import Instance
 from cosim.results import Result, make_data
-from cosim.scenario import Connection, Scenario, ScenarioError
+from cosim.scenario import Component, Connection, Scenario, ScenarioError
 
 
 class SimulationInterrupted(KeyboardInterrupt):
@@ -270,7 +270,7 @@ def _run(scenario: Scenario, inst: dict[str, Instance], exchange: Plan, rows: li
     conns: list[Connection] = list(scenario.connections)
     jacobi, gauss_seidel = exp.coupling == "jacobi", exp.coupling == "gauss-seidel"
     multi_rate = any(i.N != 1 for i in inst.values())
-    tables, row_names = exchange.tables, exchange.row_names
+    tables, columns = exchange.tables, scenario.outputs.variables
     source_of = exchange.source_of
 
     def read_all() -> None:  # every value, right after initialization
@@ -338,9 +338,8 @@ def _run(scenario: Scenario, inst: dict[str, Instance], exchange: Plan, rows: li
         for table in tables:
             row += table[:]
         rows.append(row)
-        total = sum(row)
-        if total != total:  # NaN somewhere (or inf - inf: then none is found below)
-            bad = [name for name, v in zip(row_names, row[1:]) if math.isnan(v)]
+        if math.isnan(sum(row)):  # NaN somewhere (or inf - inf): which recorded ones?
+            bad = [name for name, j in zip(columns, exchange.columns) if math.isnan(row[j])]
             if bad:
                 raise _Failure(f"NaN in {', '.join(bad)} at t = {t!r} s", t)
 
