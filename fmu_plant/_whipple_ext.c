@@ -267,9 +267,37 @@ static PyObject *py_servo_field(PyObject *self, PyObject *const *args, Py_ssize_
     return servo_result(x[4], z_dot);
 }
 
+/* One classical RK4 step (the tableau of _rk4_step in bikefmu_bicycle_plant.py) of the servo
+ * mode with the ideal wheel from z to y: 0, or -1 if the pitch is not found (y then holds the
+ * stage where it failed, *mu the last pitch found). */
+static int servo_rk4_step(const double *z, double dt, const double *servo, double *mu,
+                          const double *K, double *y)
+{
+    double half = 0.5 * dt, sixth = dt / 6.0;
+    double k1[8], k2[8], k3[8], k4[8];
+    for (int i = 0; i < 8; i++)
+        y[i] = z[i];
+    if (servo_derivative(z, servo, mu, K, k1))
+        return -1;
+    for (int i = 0; i < 8; i++)
+        y[i] = z[i] + half * k1[i];
+    if (servo_derivative(y, servo, mu, K, k2))
+        return -1;
+    for (int i = 0; i < 8; i++)
+        y[i] = z[i] + half * k2[i];
+    if (servo_derivative(y, servo, mu, K, k3))
+        return -1;
+    for (int i = 0; i < 8; i++)
+        y[i] = z[i] + dt * k3[i];
+    if (servo_derivative(y, servo, mu, K, k4))
+        return -1;
+    for (int i = 0; i < 8; i++)
+        y[i] = z[i] + sixth * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+    return 0;
+}
+
 /* servo_rk4(z, dt, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, z(dt) (8)):
- * one classical RK4 step (the tableau of _rk4_step in bikefmu_bicycle_plant.py) of the servo
- * mode with the ideal wheel. */
+ * one RK4 step of the servo mode with the ideal wheel. */
 static PyObject *py_servo_rk4(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     if (nargs != 8) {
@@ -277,39 +305,100 @@ static PyObject *py_servo_rk4(PyObject *self, PyObject *const *args, Py_ssize_t 
                         "expected (z, dt, dc, ref_gain, rate_gain, rate_limit, mu_guess, K)");
         return NULL;
     }
-    double z[8], x[6];  /* x = (dt, servo (4), mu) */
+    double z[8], x[6], y[8];  /* x = (dt, servo (4), mu) */
     if (servo_arguments(args[0], args + 1, 6, z, x) < 0)
         return NULL;
     Py_buffer view;
     if (get_constants(args[7], &view) < 0)
         return NULL;
-    const double *K = view.buf, *servo = x + 1, dt = x[0];
-    double mu = x[5], half = 0.5 * dt, sixth = dt / 6.0;
-    double k1[8], k2[8], k3[8], k4[8], y[8];
-    for (int i = 0; i < 8; i++)
-        y[i] = z[i];
-    int failed = servo_derivative(z, servo, &mu, K, k1);
-    if (!failed) {
-        for (int i = 0; i < 8; i++)
-            y[i] = z[i] + half * k1[i];
-        failed = servo_derivative(y, servo, &mu, K, k2);
+    double mu = x[5];
+    int failed = servo_rk4_step(z, x[0], x + 1, &mu, view.buf, y);
+    PyBuffer_Release(&view);
+    if (failed)
+        return pitch_error(y[0], y[1]);
+    return servo_result(mu, y);
+}
+
+/* Rate-limit region of the servo at steer delta: +1 (reference clipped at +L), -1 (at -L), 0
+ * (unsaturated); the test of region() in Plant._split_substep. */
+static int rate_region(double delta, const double *servo)
+{
+    double e = servo[0] - delta, band = servo[3] / servo[1];
+    return e > band ? 1 : (e < -band ? -1 : 0);
+}
+
+/* servo_rk4_steps(z, dt, n, dc, ref_gain, rate_gain, rate_limit, mu_guess, K)
+ * -> (mu, k, z (8)): up to n RK4 steps of length dt (servo_rk4 n times), stopping before a
+ * step whose end lies in another rate-limit region than its start; k is the number of steps
+ * taken (k < n: z is the start of the step that changes region, which the caller splits). */
+static PyObject *py_servo_rk4_steps(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 9) {
+        PyErr_SetString(PyExc_TypeError, "expected (z, dt, n, dc, ref_gain, rate_gain, "
+                                         "rate_limit, mu_guess, K)");
+        return NULL;
     }
-    if (!failed) {
+    double z[8], x[7], y[8];  /* x = (dt, n, servo (4), mu) */
+    if (servo_arguments(args[0], args + 1, 7, z, x) < 0)
+        return NULL;
+    Py_buffer view;
+    if (get_constants(args[8], &view) < 0)
+        return NULL;
+    const double *servo = x + 2;
+    double mu = x[6];
+    long n = (long)x[1], k = 0;
+    int failed = 0;
+    for (; k < n; k++) {
+        double m = mu;
+        failed = servo_rk4_step(z, x[0], servo, &m, view.buf, y);
+        if (failed || rate_region(y[1], servo) != rate_region(z[1], servo))
+            break;
+        mu = m;
         for (int i = 0; i < 8; i++)
-            y[i] = z[i] + half * k2[i];
-        failed = servo_derivative(y, servo, &mu, K, k3);
-    }
-    if (!failed) {
-        for (int i = 0; i < 8; i++)
-            y[i] = z[i] + dt * k3[i];
-        failed = servo_derivative(y, servo, &mu, K, k4);
+            z[i] = y[i];
     }
     PyBuffer_Release(&view);
     if (failed)
         return pitch_error(y[0], y[1]);
-    for (int i = 0; i < 8; i++)
-        y[i] = z[i] + sixth * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
-    return servo_result(mu, y);
+    PyObject *result = PyTuple_New(10);
+    if (!result)
+        return NULL;
+    set_floats(result, 0, &mu, 1);
+    PyTuple_SET_ITEM(result, 1, PyLong_FromLong(k));
+    set_floats(result, 2, z, 8);
+    return result;
+}
+
+/* servo_torque(z, phi_r_ddot, dc, ref_gain, rate_gain, rate_limit, mu_guess, K)
+ * -> (mu, steer torque): the generated servo_torque kernel on rows 1 and 2 of the equations
+ * at (theta, delta). */
+static PyObject *py_servo_torque(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 8) {
+        PyErr_SetString(PyExc_TypeError, "expected (z, phi_r_ddot, dc, ref_gain, rate_gain, "
+                                         "rate_limit, mu_guess, K)");
+        return NULL;
+    }
+    double z[8], x[6], a[11], e[N_EQUATIONS], torque;  /* x = (phi_r_ddot, servo (4), mu) */
+    if (servo_arguments(args[0], args + 1, 6, z, x) < 0)
+        return NULL;
+    Py_buffer view;
+    if (get_constants(args[7], &view) < 0)
+        return NULL;
+    const double *K = view.buf;
+    double mu = x[5];
+    int failed = configuration(z[0], z[1], &mu, a, K);
+    if (!failed) {
+        equations(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], K, e);
+        /* e: m11 m12 m13 m22 m23 m33, c_1bg (6), c_2bg (6), c_3bg (6), P1 P2 P3 */
+        servo_torque(e[0], e[1], e[2], e[24], e[6], e[7], e[8], e[9], e[10], e[11], e[3], e[4],
+                     e[25], e[12], e[13], e[14], e[15], e[16], e[17], z[1], z[2], z[3], z[4],
+                     x[0], x[1], x[2], x[3], x[4], K, &torque);
+    }
+    PyBuffer_Release(&view);
+    if (failed)
+        return pitch_error(z[0], z[1]);
+    return Py_BuildValue("(dd)", mu, torque);
 }
 
 /* lean_row_batch(theta, delta, K, out): out[i] = (mu, lean_row...) for float64 arrays. */
@@ -378,6 +467,12 @@ static PyMethodDef methods[] = {
     {"servo_rk4", (PyCFunction)(void (*)(void))py_servo_rk4, METH_FASTCALL,
      "servo_rk4(z, dt, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, z(dt)): one "
      "RK4 step of the servo mode with the ideal rear wheel"},
+    {"servo_rk4_steps", (PyCFunction)(void (*)(void))py_servo_rk4_steps, METH_FASTCALL,
+     "servo_rk4_steps(z, dt, n, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, k, "
+     "z (8)): up to n servo_rk4 steps, stopping before one that changes rate-limit region."},
+    {"servo_torque", (PyCFunction)(void (*)(void))py_servo_torque, METH_FASTCALL,
+     "servo_torque(z, phi_r_ddot, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, "
+     "steer torque): the servo's steer torque at z."},
     {"set_pitch_error", py_set_pitch_error, METH_O,
      "set_pitch_error(cls): the exception class raised when no pitch is found"},
     {"lean_row_batch", (PyCFunction)(void (*)(void))py_lean_row_batch, METH_FASTCALL,

@@ -367,10 +367,16 @@ class Plant:
             self.bike.last_pitch = last_pitch
 
     def _servo_torque(self, z, inputs) -> float:
-        """The generated ``servo_torque`` from ``Bicycle.dynamics_state`` (rows 1 and 2)."""
+        """The generated ``servo_torque`` on rows 1 and 2 of the equations (the accelerator's
+        ``servo_torque``, or ``Bicycle.dynamics_state`` and the Python kernel)."""
         theta, delta, thd, dd, w = z[0], z[1], z[2], z[3], z[4]
         dc = min(max(inputs[0], -self.travel), self.travel)
         w_dot = (inputs[1] - w) / self.tau_w if self.tau_w > 0.0 else 0.0
+        if self.bike.ext is not None:
+            _, torque = self.bike.ext.servo_torque(
+                z, w_dot, dc, self._ref_gain, self._rate_gain, self.rate_limit,
+                self.bike.last_pitch, self.bike.K_array)
+            return torque
         s = self.bike.dynamics_state(theta, delta)
         return float(_servo_torque(s[3], s[4], s[5], s[27], *s[9:15], s[6], s[7], s[28],
                                    *s[15:21], delta, thd, dd, w, w_dot, dc, self._ref_gain,
@@ -396,11 +402,30 @@ class Plant:
         enters or leaves the limit, i.e. where delta crosses dc -+ L / (wn / (2 zeta)) (dc is
         held over the step).  A substep that crosses such a boundary is split at the crossing
         (located by the Illinois method on the RK4 solution), so that RK4 only integrates
-        smooth pieces and keeps its fourth order.
+        smooth pieces and keeps its fourth order.  Servo mode with the ideal wheel and the
+        compiled accelerator: its ``servo_rk4_steps`` takes the substeps that stay in one
+        region (``servo_rk4`` in a C loop) and hands back the one that does not, which is
+        split here; the arithmetic is that of the substep-by-substep loop.
         """
-        step = self._rk4_stepper(inputs)
         n = substeps(h, self.max_substep)
         dt = h / n
+        bike = self.bike
+        if self.mode == "servo" and self.tau_w == 0.0 and bike.ext is not None:
+            # the compiled loop takes the substeps that stay in one rate-limit region
+            servo = (min(max(float(inputs[0]), -self.travel), self.travel), self._ref_gain,
+                     self._rate_gain, self.rate_limit)
+            band = self.rate_limit / self._ref_gain
+            done = 0
+            while done < n:
+                mu, k, *z = bike.ext.servo_rk4_steps(z, dt, n - done, *servo, bike.last_pitch,
+                                                     bike.K_array)
+                bike.last_pitch = mu
+                done += k
+                if done < n:  # this substep changes region: split it
+                    z = self._split_substep(self._rk4_stepper(inputs), z, dt, servo[0], band)
+                    done += 1
+            return self._finite(z)
+        step = self._rk4_stepper(inputs)
         if self.mode == "servo" and math.isfinite(self.rate_limit):
             dc = min(max(inputs[0], -self.travel), self.travel)
             band = self.rate_limit / self._ref_gain  # half-width of the unsaturated band
@@ -409,6 +434,11 @@ class Plant:
         else:
             for _ in range(n):
                 z = step(z, dt)
+        return self._finite(z)
+
+    @staticmethod
+    def _finite(z):
+        """z, or RuntimeError if a component is not finite."""
         if not all(map(math.isfinite, z)):
             raise RuntimeError(f"RK4 produced a non-finite state {z}")
         return z
