@@ -11,7 +11,8 @@ depends on directly (ModelStructure/Outputs) is fed by an undelayed connection; 
 one more than the highest level of the sources of those inputs.  An input is set right after
 its source's level is read.  A component's variables that nothing read later depends on are
 moved to its highest level, so that a controller is read once, after its input was set.
-Delayed inputs are set first, from their ring buffers.
+Delayed inputs are set first, from their ring buffers.  A component's Boolean output ``fallen``
+is read by the master's check after each of its steps, into its slot, not again.
 
 Coupling ``jacobi``: every component is read (level 0), every input is set, then the outputs
 that depend directly on a connected input are read again (the recorded values are those after
@@ -157,12 +158,18 @@ def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
     wgroup = {j: (_kind(scenario, c.dst, c.dst_var), order[c.dst], write_level(c))
               for j, c in enumerate(conns)}
 
-    # slots, contiguous per group
+    # a component's "fallen" output is read by its check after every step (Instance.fallen),
+    # into its slot: no batch reads it
+    checked = {(name, "fallen") for name, i in instances.items() if i.checks_fallen}
+    batched = [cv for cv in reads if cv not in checked]
+
+    # slots, contiguous per group (the checked ones last in theirs)
     slot: dict[tuple[str, str], int] = {}
     values: dict[str, ctypes.Array] = {}
     for kind in KINDS:
-        members = sorted((g, i, cv) for i, (cv, g) in enumerate(rgroup.items()) if g[0] == kind)
-        slot.update({cv: n for n, (_, _, cv) in enumerate(members)})
+        members = sorted((g, cv in checked, i, cv) for i, (cv, g) in enumerate(rgroup.items())
+                         if g[0] == kind)
+        slot.update({cv: n for n, (*_, cv) in enumerate(members)})
         if members:
             values[kind] = value_array(kind, len(members))
     in_slot: dict[int, int] = {}
@@ -172,6 +179,9 @@ def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
         in_slot.update({j: n for n, (_, j) in enumerate(members)})
         if members:
             inputs[kind] = value_array(kind, len(members))
+
+    for comp, var in checked & set(reads):
+        instances[comp].fallen_into(view(values["Boolean"], slot[(comp, var)], 1))
 
     # rows: time, the tables of current values, then the input tables
     tables, index = [], {}
@@ -217,17 +227,17 @@ def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
     reads_of: dict[str, list[Read]] = collections.defaultdict(list)
     writes_of: dict[str, list[Write]] = collections.defaultdict(list)
     if coupling == "gauss-seidel":  # one read and one write per component and kind
-        for g, cvs in grouped({cv: (k, o, 0) for cv, (k, o, _, _) in rgroup.items()}, reads,
-                              slot.get).items():
+        for g, cvs in grouped({cv: (k, o, 0) for cv, (k, o, _, _) in rgroup.items()},
+                              batched, slot.get).items():
             reads_of[cvs[0][0]].append(read(g, cvs))
         for g, js in grouped(wgroup, wgroup, in_slot.get).items():
             writes_of[conns[js[0]].dst].append(write(g, js))
         return Plan(tables, [index[cv] for cv in wanted], [], [], dict(reads_of),
                     dict(writes_of), source_of)
 
-    rgroups = grouped(rgroup, reads, slot.get)
+    rgroups = grouped(rgroup, batched, slot.get)
     # the first reads of a component under jacobi span both its after-set flags (adjacent slots)
-    first = grouped({cv: (*g[:3], 0) for cv, g in rgroup.items()}, reads, slot.get)
+    first = grouped({cv: (*g[:3], 0) for cv, g in rgroup.items()}, batched, slot.get)
     wgroups = grouped(wgroup, wgroup, in_slot.get)
     sequence: list[Read | Write] = []
     top = max([g[2] for g in first] + [g[2] for g in wgroups], default=0)

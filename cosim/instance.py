@@ -204,8 +204,17 @@ class Instance:
             self.fatal = status == FMI2_FATAL
             raise FMICallException(function="fmi2DoStep", status=status)
 
+    @property
+    def checks_fallen(self) -> bool:
+        """The FMU has a Boolean output ``fallen`` (read by :meth:`fallen`)."""
+        return self._fallen is not None
+
+    def fallen_into(self, values: ctypes.Array) -> None:
+        """Let :meth:`fallen` read into ``values`` (one element, e.g. a slot of a table)."""
+        self._fallen.values = values
+
     def fallen(self) -> bool:
-        """The Boolean output ``fallen``, False for an FMU without one."""
+        """The Boolean output ``fallen`` (read now), False for an FMU without one."""
         if self._fallen is None:
             return False
         self._fallen.read()

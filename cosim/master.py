@@ -280,6 +280,8 @@ def _run(scenario: Scenario, inst: dict[str, Instance], exchange: Plan, rows: li
         for reads in exchange.reads_of.values():
             for item in reads:
                 item.batch.read()
+        for i in inst.values():
+            i.fallen()
 
     def failed_call(name: str, exc: FMICallException, t: float) -> _Failure:
         i = inst[name]
