@@ -7,19 +7,26 @@ import pytest
 
 REFERENCE = Path(__file__).resolve().parents[1].parent / "shared" / "reference"
 
+def toml_connections(*links: tuple[str, str]) -> str:
+    """The [[connections]] tables of a scenario file (TOML) for (from, to) pairs."""
+    return "".join(f'[[connections]]\nfrom = "{a}"\nto = "{b}"\n\n' for a, b in links)
+
+
 #: the closed loop plant -> controller -> plant of a scenario file (TOML)
-CLOSED_LOOP_CONNECTIONS = """\
-[[connections]]
-from = "plant.theta_measured"
-to = "controller.theta_measured"
+CLOSED_LOOP_CONNECTIONS = toml_connections(
+    ("plant.theta_measured", "controller.theta_measured"),
+    ("controller.steer_command", "plant.steer_command"),
+    ("controller.wheel_speed_command", "plant.wheel_speed_command"))
 
-[[connections]]
-from = "controller.steer_command"
-to = "plant.steer_command"
-
-[[connections]]
-from = "controller.wheel_speed_command"
-to = "plant.wheel_speed_command"
+#: an uncontrolled slow bicycle that falls within 10 s (scenario file, TOML)
+FALLING_BICYCLE = """\
+description = "uncontrolled slow bicycle"
+[components.plant]
+type = "plant"
+start = { theta0 = 0.05, wheel_speed_command = 5.0 }
+[experiment]
+stop = 10.0
+step = 0.02
 """
 
 
@@ -55,3 +62,21 @@ def project_fmu_cache(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("BIKEFMU_CACHE", str(tmp_path_factory.getbasetemp() / "bikefmu-cache"))
         yield
+
+
+@pytest.fixture
+def fmu_instance():
+    """factory(path, name=..., unzipdir=...) -> a FmuInstance (tests/fmu_instance.py) of the FMU
+    at path; every instance made is freed at teardown."""
+    from fmu_instance import FmuInstance
+
+    made = []
+
+    def factory(path, **kwargs):
+        inst = FmuInstance(path, **kwargs)
+        made.append(inst)
+        return inst
+
+    yield factory
+    for inst in made:
+        inst.free()

@@ -11,6 +11,7 @@ input at ``t_0``.  The reference below reproduces exactly that (and FMPy's commu
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
 import zipfile
@@ -22,7 +23,7 @@ import pytest
 fmpy = pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
-from fmpy import extract, instantiate_fmu, read_model_description, simulate_fmu
+from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
@@ -51,67 +52,10 @@ def vr(md):
     return {v.name: v.valueReference for v in md.modelVariables}
 
 
-class Instance:
-    """A low-level FMU2Slave with captured log messages."""
-
-    def __init__(self, fmu_path, md, vr, unzipdir=None, name="ctl"):
-        self.messages: list[tuple[int, str]] = []
-        self.fatal = False
-        self.unzipdir = unzipdir or extract(str(fmu_path))
-        self.vr = vr
-        self.fmu = instantiate_fmu(self.unzipdir, md, fmi_type="CoSimulation",
-                                   debug_logging=True, logger=self._log)
-        self.fmu.instanceName = name
-
-    def _log(self, _env, _name, status, _category, message):
-        self.messages.append((status, message.decode("utf-8")))
-
-    def init(self, params=None, theta=0.0, start=0.0):
-        f = self.fmu
-        f.setupExperiment(startTime=start)
-        f.enterInitializationMode()
-        for name, value in (params or {}).items():
-            if isinstance(value, str):
-                f.setString([self.vr[name]], [value])
-            else:
-                f.setReal([self.vr[name]], [float(value)])
-        f.setReal([self.vr["theta_measured"]], [theta])
-        try:
-            f.exitInitializationMode()
-        except FMICallException as exc:
-            # pythonfmu destroys the Python object on fmi2Fatal: any later call but
-            # fmi2FreeInstance (even fmi2Terminate) would crash the process
-            self.fatal = exc.status == FMI2_FATAL
-            raise
-        return self
-
-    def set(self, **values):
-        self.fmu.setReal([self.vr[k] for k in values], [float(v) for v in values.values()])
-
-    def get(self, *names):
-        return self.fmu.getReal([self.vr[n] for n in names])
-
-    def step(self, t, h):
-        self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
-
-    def free(self):
-        if not self.fatal:
-            self.fmu.terminate()
-        self.fmu.freeInstance()
-
-
 @pytest.fixture
-def make(fmu_path, md, vr):
-    made = []
-
-    def factory(**kwargs):
-        inst = Instance(fmu_path, md, vr, **kwargs)
-        made.append(inst)
-        return inst
-
-    yield factory
-    for inst in made:
-        inst.free()
+def make(fmu_instance, fmu_path):
+    """factory(name=..., unzipdir=...) -> an instance of the controller FMU."""
+    return functools.partial(fmu_instance, fmu_path, name="ctl")
 
 
 def theta_signal(t):
@@ -244,7 +188,7 @@ def test_simulate_fmu_modified_visits_all_branches():
 # --- low-level FMU2Slave -------------------------------------------------------------------
 
 def test_feedthrough_without_dostep(make):
-    inst = make().init(MODIFIED, theta=0.0)
+    inst = make().init(MODIFIED, {"theta_measured": 0.0})
     law = ControlLaw(**MODIFIED)
     assert inst.get("steer_command", "intercept") == [law.c0, law.c0]
     for theta in (0.01, -0.02, 0.5):
@@ -433,7 +377,7 @@ def test_non_finite_input_refused_state_unchanged(make, name, bad):
 
 @pytest.mark.parametrize("h", [0.0, -0.01, math.nan, math.inf])
 def test_non_positive_step_refused(make, h):
-    inst = make().init(MODIFIED, theta=0.01)
+    inst = make().init(MODIFIED, {"theta_measured": 0.01})
     before = inst.get("intercept")
     with pytest.raises(FMICallException) as info:
         inst.step(0.0, h)

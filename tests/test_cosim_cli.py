@@ -8,6 +8,7 @@ import threading
 
 import numpy as np
 import pytest
+from conftest import FALLING_BICYCLE
 
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
@@ -53,15 +54,7 @@ def test_shipped_scenario_end_to_end(tmp_path, capsys):
 
 def test_failed_run_exit_1_and_complete_csv(tmp_path, capsys):
     scen = tmp_path / "fall.toml"
-    scen.write_text("""
-description = "uncontrolled slow bicycle"
-[components.plant]
-type = "plant"
-start = { theta0 = 0.05, wheel_speed_command = 5.0 }
-[experiment]
-stop = 10.0
-step = 0.02
-""")
+    scen.write_text(FALLING_BICYCLE)
     assert main(["run", str(scen), "--output-dir", str(tmp_path / "out")]) == 1
     err = capsys.readouterr().err
     assert "failed at t =" in err and "fell" in err

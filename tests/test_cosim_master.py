@@ -6,6 +6,7 @@ import shutil
 
 import numpy as np
 import pytest
+from conftest import FALLING_BICYCLE, toml_connections
 
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
@@ -28,22 +29,11 @@ start = { theta0 = 0.02, gyro_drift = 0.02 }
 type = "controller"
 start = { law = "modified", c1 = -4.0, c0 = -0.1, omega0 = 7.0, eps = 0.01, delta1 = 0.05, delta_star = 0.0, steer_limit = 1.0 }
 
-[[connections]]
-from = "plant.theta_measured"
-to = "controller.theta_measured"
-
-[[connections]]
-from = "plant.delta_measured"
-to = "controller.delta_measured"
-
-[[connections]]
-from = "controller.steer_command"
-to = "plant.steer_command"
-
-[[connections]]
-from = "controller.wheel_speed_command"
-to = "plant.wheel_speed_command"
-
+""" + toml_connections(
+    ("plant.theta_measured", "controller.theta_measured"),
+    ("plant.delta_measured", "controller.delta_measured"),
+    ("controller.steer_command", "plant.steer_command"),
+    ("controller.wheel_speed_command", "plant.wheel_speed_command")) + """
 [experiment]
 stop = 1.0
 step = 0.01
@@ -181,14 +171,7 @@ def test_multi_rate_controller_output_is_piecewise_constant(loop):
 
 def test_falling_bicycle_keeps_rows_up_to_the_fall(tmp_path):
     path = tmp_path / "fall.toml"
-    path.write_text("""
-[components.plant]
-type = "plant"
-start = { theta0 = 0.05, wheel_speed_command = 5.0 }
-[experiment]
-stop = 10.0
-step = 0.02
-[outputs]
+    path.write_text(FALLING_BICYCLE + """[outputs]
 variables = ["plant.theta", "plant.fallen"]
 """)
     res = simulate(load_scenario(path))

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import toml_connections
 
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
@@ -43,22 +44,7 @@ start = {{ nan_time = {nan_time} }}
 type = "controller"
 start = {{ law = "linear", c1 = -4.0, c0 = 0.0, omega0 = 7.0 }}
 
-[[connections]]
-from = "plant.theta_measured"
-to = "sensor.u"
-
-[[connections]]
-from = "sensor.y"
-to = "controller.theta_measured"
-
-[[connections]]
-from = "controller.steer_command"
-to = "plant.steer_command"
-
-[[connections]]
-from = "controller.wheel_speed_command"
-to = "plant.wheel_speed_command"
-
+{connections}
 [experiment]
 stop = 1.0
 step = {h}
@@ -66,6 +52,12 @@ step = {h}
 [outputs]
 variables = ["plant.theta", "plant.delta", "sensor.y", "controller.steer_command"]
 """
+
+#: the closed loop with the sensor in the lean connection
+CONNECTIONS = toml_connections(
+    ("plant.theta_measured", "sensor.u"), ("sensor.y", "controller.theta_measured"),
+    ("controller.steer_command", "plant.steer_command"),
+    ("controller.wheel_speed_command", "plant.wheel_speed_command"))
 
 pytestmark = pytest.mark.usefixtures("project_fmu_cache")
 
@@ -82,7 +74,8 @@ def sensor_fmu(tmp_path_factory):
 def scenario(tmp_path, sensor_fmu):
     def write(nan_time=NAN_TIME, name="faulty_sensor"):
         path = tmp_path / f"{name}.toml"
-        path.write_text(SCENARIO.format(fmu=sensor_fmu.as_posix(), nan_time=nan_time, h=H))
+        path.write_text(SCENARIO.format(fmu=sensor_fmu.as_posix(), nan_time=nan_time, h=H,
+                                       connections=CONNECTIONS))
         return path
     return write
 

@@ -17,8 +17,8 @@ plant step used is found by equality in the recorded columns.
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
+from conftest import CLOSED_LOOP_CONNECTIONS
 
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
@@ -38,19 +38,7 @@ type = "controller"
 start = {{ law = "linear", c1 = {C1}, c0 = 0.0, omega0 = 7.0 }}
 step_multiple = {N}
 
-[[connections]]
-from = "plant.theta_measured"
-to = "controller.theta_measured"
-
-[[connections]]
-from = "controller.steer_command"
-to = "plant.steer_command"
-delay = {DELAY}
-
-[[connections]]
-from = "controller.wheel_speed_command"
-to = "plant.wheel_speed_command"
-
+{CLOSED_LOOP_CONNECTIONS}
 [experiment]
 stop = 0.4
 step = {H}
@@ -58,6 +46,8 @@ step = {H}
 [outputs]
 variables = ["plant.theta_measured", "plant.steer_command"]
 """
+
+STEER_DELAY = {"connections.1.delay": DELAY}  # controller.steer_command -> plant.steer_command
 
 pytestmark = pytest.mark.usefixtures("project_fmu_cache")
 
@@ -82,7 +72,7 @@ def measured_ages(res, warm=12) -> list[int]:
 def test_multi_rate_loop_latency(tmp_path, coupling, order, latency, ages):
     path = tmp_path / "multi_rate.toml"
     path.write_text(SCENARIO)
-    overrides = {"experiment.coupling": coupling}
+    overrides = {"experiment.coupling": coupling, **STEER_DELAY}
     if order:
         overrides["experiment.order"] = order
     scenario = load_scenario(path, overrides)
@@ -97,7 +87,7 @@ def test_multi_rate_loop_latency(tmp_path, coupling, order, latency, ages):
 def test_single_rate_loop_latency_is_the_delay(tmp_path):
     path = tmp_path / "single_rate.toml"
     path.write_text(SCENARIO.replace(f"step_multiple = {N}", "step_multiple = 1"))
-    assert loop_latencies(load_scenario(path)) == {
+    assert loop_latencies(load_scenario(path, STEER_DELAY)) == {
         "plant -> controller -> plant": pytest.approx(DELAY)}
-    jacobi = load_scenario(path, {"experiment.coupling": "jacobi"})
+    jacobi = load_scenario(path, {"experiment.coupling": "jacobi", **STEER_DELAY})
     assert loop_latencies(jacobi) == {"plant -> controller -> plant": pytest.approx(DELAY + H)}

@@ -18,7 +18,7 @@ import pytest
 fmpy = pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
-from fmpy import extract, instantiate_fmu, read_model_description, simulate_fmu
+from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 from scipy.integrate import solve_ivp
@@ -27,8 +27,6 @@ from fmu_controller.build import build_controller_fmu
 from fmu_plant.build import build_plant_fmu
 from fmu_plant.systems import FullSystem, LinearLawSystem
 from fmu_plant.whipple import Bicycle
-
-FMI2_FATAL = 4
 
 
 @pytest.fixture(scope="module")
@@ -42,71 +40,6 @@ def fmu_dir(tmp_path_factory):
 @pytest.fixture(scope="module")
 def fmu_path(fmu_dir):
     return fmu_dir / "BicyclePlant.fmu"
-
-
-class Instance:
-    def __init__(self, path, name="plant", unzipdir=None):
-        self.md = read_model_description(str(path))
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.types = {v.name: v.type for v in self.md.modelVariables}
-        self.messages = []
-        self.fatal = False
-        self.fmu = instantiate_fmu(unzipdir or extract(str(path)), self.md,
-                                   fmi_type="CoSimulation", debug_logging=True,
-                                   logger=self._log)
-
-    def _log(self, _env, _name, _status, _category, message):
-        self.messages.append(message.decode("utf-8"))
-
-    def _set(self, name, value):
-        kind = self.types[name]
-        if kind == "String":
-            self.fmu.setString([self.vr[name]], [value])
-        elif kind == "Integer":
-            self.fmu.setInteger([self.vr[name]], [int(value)])
-        else:
-            self.fmu.setReal([self.vr[name]], [float(value)])
-
-    def init(self, params=None, inputs=None):
-        self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
-        for k, v in {**(params or {}), **(inputs or {})}.items():
-            self._set(k, v)
-        try:
-            self.fmu.exitInitializationMode()
-        except FMICallException as exc:
-            self.fatal = exc.status == FMI2_FATAL
-            raise
-        return self
-
-    def set(self, **values):
-        for k, v in values.items():
-            self._set(k, v)
-
-    def get(self, *names):
-        return self.fmu.getReal([self.vr[n] for n in names])
-
-    def step(self, t, h):
-        self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
-
-    def free(self):
-        if not self.fatal:
-            self.fmu.terminate()
-        self.fmu.freeInstance()
-
-
-@pytest.fixture
-def make():
-    made = []
-
-    def factory(path, **kw):
-        inst = Instance(path, **kw)
-        made.append(inst)
-        return inst
-
-    yield factory
-    for inst in made:
-        inst.free()
 
 
 def test_validate_and_interface(fmu_path):
@@ -192,7 +125,7 @@ def test_servo_mode_matches_in_process_servo(fmu_path):
     assert np.max(np.abs(res["delta_dot"])) <= 0.5 + 1e-9  # the rate limit holds
 
 
-def test_ideal_servo_limit_approaches_linear_law(fmu_path, make):
+def test_ideal_servo_limit_approaches_linear_law(fmu_path, fmu_instance):
     c1, c0, omega, dt, stop = -3.0, 0.01, 15.0, 0.005, 1.0
     n = round(stop / dt)
     ref_sys = LinearLawSystem(Bicycle(), c1, c0, omega)
@@ -200,7 +133,7 @@ def test_ideal_servo_limit_approaches_linear_law(fmu_path, make):
                     atol=1e-12, dense_output=True)
     errors = []
     for wn in (50.0, 200.0, 800.0):
-        inst = make(fmu_path).init({"theta0": 0.05, "delta0": c1 * 0.05 + c0,
+        inst = fmu_instance(fmu_path).init({"theta0": 0.05, "delta0": c1 * 0.05 + c0,
                                     "actuator_frequency": wn, "steer_rate_limit": math.inf},
                                    {"wheel_speed_command": omega})
         err = 0.0
@@ -215,9 +148,9 @@ def test_ideal_servo_limit_approaches_linear_law(fmu_path, make):
     assert errors[2] < 2e-3
 
 
-def test_state_save_restore_and_serialize(fmu_path, make):
+def test_state_save_restore_and_serialize(fmu_path, fmu_instance):
     params = {"theta0": 0.02, "noise_std": 0.001, "bias_walk_std": 0.001, "seed": 7}
-    a = make(fmu_path).init(params)
+    a = fmu_instance(fmu_path).init(params)
     names = ("theta", "delta", "x", "psi", "theta_measured", "delta_measured", "steer_torque")
     h = 0.01
     for k in range(10):
@@ -237,7 +170,7 @@ def test_state_save_restore_and_serialize(fmu_path, make):
     first = run(a)
     a.fmu.setFMUstate(saved)
     assert run(a) == first
-    b = make(fmu_path, name="b").init()
+    b = fmu_instance(fmu_path, name="b").init()
     b.fmu.setFMUstate(b.fmu.deSerializeFMUstate(blob))
     assert run(b) == first
     a.fmu.freeFMUstate(saved)
@@ -248,29 +181,29 @@ def test_state_save_restore_and_serialize(fmu_path, make):
                                              ("mode", "fly", "mode"),
                                              ("integrator", "euler", "integrator"),
                                              ("max_substep", 0.0, "max_substep")])
-def test_bad_parameter_fails_initialization(fmu_path, make, name, value, text):
-    inst = make(fmu_path)
+def test_bad_parameter_fails_initialization(fmu_path, fmu_instance, name, value, text):
+    inst = fmu_instance(fmu_path)
     with pytest.raises(FMICallException):
         inst.init({name: value})
-    assert any(text in m and repr(value) in m and "out of range" in m for m in inst.messages)
+    assert any(text in m and repr(value) in m and "out of range" in m for _, m in inst.messages)
 
 
-def test_nan_input_refused_state_unchanged(fmu_path, make):
-    inst = make(fmu_path).init({"theta0": 0.01})
+def test_nan_input_refused_state_unchanged(fmu_path, fmu_instance):
+    inst = fmu_instance(fmu_path).init({"theta0": 0.01})
     before = inst.get("theta", "delta", "x")
     inst.set(steer_command=math.nan)
     with pytest.raises(FMICallException):
         inst.step(0.0, 0.01)
     assert inst.get("theta", "delta", "x") == before
-    assert any("steer_command" in m and "nan" in m for m in inst.messages)
+    assert any("steer_command" in m and "nan" in m for _, m in inst.messages)
     inst.set(steer_command=0.0)
     inst.step(0.0, 0.01)  # still usable
     with pytest.raises(FMICallException):
         inst.step(0.01, 0.0)
 
 
-def test_uncontrolled_slow_bicycle_falls(fmu_path, make):
-    inst = make(fmu_path).init({"theta0": 0.05}, {"wheel_speed_command": 5.0})
+def test_uncontrolled_slow_bicycle_falls(fmu_path, fmu_instance):
+    inst = fmu_instance(fmu_path).init({"theta0": 0.05}, {"wheel_speed_command": 5.0})
     h, k = 0.02, 0
     with pytest.raises(FMICallException):
         while k < 500:
@@ -278,15 +211,15 @@ def test_uncontrolled_slow_bicycle_falls(fmu_path, make):
             k += 1
     assert inst.fmu.getBoolean([inst.vr["fallen"]]) == [True]
     assert abs(inst.get("theta")[0]) > 1.0
-    assert any("fell" in m for m in inst.messages)
+    assert any("fell" in m for _, m in inst.messages)
     with pytest.raises(FMICallException):
         inst.step(k * h, h)
 
 
-def _closed_loop(fmu_dir, make, delta_star, stop, h):
-    plant = make(fmu_dir / "BicyclePlant.fmu", name="plant").init(
+def _closed_loop(fmu_dir, fmu_instance, delta_star, stop, h):
+    plant = fmu_instance(fmu_dir / "BicyclePlant.fmu", name="plant").init(
         {"theta0": 0.02, "gyro_drift": 0.02})
-    ctl = make(fmu_dir / "SteeringController.fmu", name="ctl").init(
+    ctl = fmu_instance(fmu_dir / "SteeringController.fmu", name="ctl").init(
         {"law": "modified", "c1": -4.0, "omega0": 7.0, "eps": 0.01, "delta1": 0.05,
          "delta_star": delta_star, "c0": -0.1, "steer_limit": 1.0})
     n = round(stop / h)
@@ -302,8 +235,8 @@ def _closed_loop(fmu_dir, make, delta_star, stop, h):
     return plant, ctl, per_step
 
 
-def test_closed_loop_intercept_converges_to_drift_compensation(fmu_dir, make):
-    plant, ctl, per_step = _closed_loop(fmu_dir, make, 0.0, 200.0, 0.05)
+def test_closed_loop_intercept_converges_to_drift_compensation(fmu_dir, fmu_instance):
+    plant, ctl, per_step = _closed_loop(fmu_dir, fmu_instance, 0.0, 200.0, 0.05)
     theta, delta = plant.get("theta", "delta")
     intercept, = ctl.get("intercept")
     print(f"closed loop delta*=0: theta {theta:.3e}, delta {delta:.3e}, intercept "
@@ -312,8 +245,8 @@ def test_closed_loop_intercept_converges_to_drift_compensation(fmu_dir, make):
     assert abs(delta) < 1e-3 and abs(theta) < 1e-3
 
 
-def test_closed_loop_steer_settles_to_delta_star(fmu_dir, make):
-    plant, ctl, _ = _closed_loop(fmu_dir, make, 0.5, 200.0, 0.05)
+def test_closed_loop_steer_settles_to_delta_star(fmu_dir, fmu_instance):
+    plant, ctl, _ = _closed_loop(fmu_dir, fmu_instance, 0.5, 200.0, 0.05)
     delta, = plant.get("delta")
     print(f"closed loop delta*=0.5: delta {delta:.6f}")
     assert abs(delta - 0.5) < 1e-3
@@ -422,10 +355,10 @@ def test_rk4_keeps_fourth_order_through_rate_limit_switches():
     assert errors[0] < 1e-8 and errors[0] / errors[1] > 10.0
 
 
-def test_rk4_fmu_matches_in_process_and_restores_exactly(fmu_path, make):
+def test_rk4_fmu_matches_in_process_and_restores_exactly(fmu_path, fmu_instance):
     params = {"integrator": "rk4", "max_substep": 5e-4, "theta0": 0.05, "noise_std": 0.001,
               "seed": 3}
-    a = make(fmu_path).init(params, {"wheel_speed_command": 7.0})
+    a = fmu_instance(fmu_path).init(params, {"wheel_speed_command": 7.0})
     plant = _plant(integrator="rk4", max_substep=5e-4)
     z = [0.05, 0.0, 0.0, 0.0, 7.0, 0.0, 0.0, 0.0]
     h = 0.002
@@ -455,8 +388,8 @@ def test_rk4_fmu_matches_in_process_and_restores_exactly(fmu_path, make):
     a.fmu.freeFMUstate(saved)
 
 
-def test_steer_torque_read_lazily_matches_eager_value(fmu_path, make):
-    inst = make(fmu_path).init({"theta0": 0.03, "actuator_frequency": 20.0},
+def test_steer_torque_read_lazily_matches_eager_value(fmu_path, fmu_instance):
+    inst = fmu_instance(fmu_path).init({"theta0": 0.03, "actuator_frequency": 20.0},
                                {"wheel_speed_command": 7.0, "steer_command": 0.1})
     plant = _plant(actuator_frequency=20.0)
     for k in range(5):
