@@ -1,4 +1,5 @@
-"""Exception guard for pythonfmu 0.7.0 slaves (runtime code, standard library only).
+"""Runtime support of the pythonfmu 0.7.0 slaves (standard library only): the exception guard
+and the import of their bundled modules.
 
 Each FMU bundles a copy of this file under its own module name (``bikefmu_controller_guard``,
 ``bikefmu_plant_guard``) so that the FMU needs nothing from this package at run time.
@@ -8,7 +9,23 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import importlib
 from collections.abc import Callable
+from types import ModuleType
+
+
+def bundled_module(bundled: str, source: str) -> ModuleType:
+    """The FMU's bundled copy ``bundled`` of a module, else ``source`` (the module itself, when
+    the slave runs from the source tree and not from an FMU).
+
+    Only a missing ``bundled`` module (or package) falls back; any other import error is raised.
+    """
+    try:
+        return importlib.import_module(bundled)
+    except ModuleNotFoundError as exc:
+        if exc.name not in (bundled, bundled.partition(".")[0]):
+            raise
+        return importlib.import_module(source)
 
 
 def balance_exception_cleanup(slave) -> None:

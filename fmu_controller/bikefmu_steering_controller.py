@@ -62,19 +62,13 @@ from pythonfmu import (
 )
 from pythonfmu.enums import Fmi2Status
 
-try:  # inside the FMU: the bundled copy of fmu_controller/laws.py
-    import bikefmu_controller_laws as _laws
-except ModuleNotFoundError as _exc:  # running from the source tree (not from an FMU)
-    if _exc.name != "bikefmu_controller_laws":
-        raise
-    from fmu_controller import laws as _laws
-
-try:  # inside the FMU: the bundled copy of cosim/fmu_guard.py
+try:  # inside the FMU: the bundled copy of cosim/fmu_guard.py (standard library only)
     import bikefmu_controller_guard as _guard
-except ModuleNotFoundError as _exc:
-    if _exc.name != "bikefmu_controller_guard":
-        raise
+except ModuleNotFoundError:  # running from the source tree (not from an FMU)
     from cosim import fmu_guard as _guard
+
+# inside the FMU: the bundled copy of fmu_controller/laws.py
+_laws = _guard.bundled_module("bikefmu_controller_laws", "fmu_controller.laws")
 
 _guarded = _guard.guarded
 

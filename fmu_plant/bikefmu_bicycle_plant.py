@@ -116,21 +116,14 @@ from pythonfmu import (
 from pythonfmu.enums import Fmi2Status
 from scipy.integrate import solve_ivp
 
-try:  # inside the FMU: the bundled package
-    from bikefmu_plant_model import params as _params
-    from bikefmu_plant_model import whipple as _whipple
-except ModuleNotFoundError as _exc:  # running from the source tree (not from an FMU)
-    if _exc.name != "bikefmu_plant_model":
-        raise
-    from fmu_plant import params as _params
-    from fmu_plant import whipple as _whipple
-
-try:  # inside the FMU: the bundled copy of cosim/fmu_guard.py
+try:  # inside the FMU: the bundled copy of cosim/fmu_guard.py (standard library only)
     import bikefmu_plant_guard as _guard
-except ModuleNotFoundError as _exc:
-    if _exc.name != "bikefmu_plant_guard":
-        raise
+except ModuleNotFoundError:  # running from the source tree (not from an FMU)
     from cosim import fmu_guard as _guard
+
+# inside the FMU: the bundled package bikefmu_plant_model
+_params = _guard.bundled_module("bikefmu_plant_model.params", "fmu_plant.params")
+_whipple = _guard.bundled_module("bikefmu_plant_model.whipple", "fmu_plant.whipple")
 
 _guarded = _guard.guarded
 
