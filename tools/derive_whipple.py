@@ -532,12 +532,13 @@ def generate():
     }
 
 
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv=None, doc=__doc__, outputs=generate):
+    """Command line of a generator: write the files of outputs() or, with --check, compare."""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
     parser.add_argument("--check", action="store_true", help="exit 1 if a committed file is stale")
     args = parser.parse_args(argv)
     stale = 0
-    for path, text in generate().items():
+    for path, text in outputs().items():
         name = path.relative_to(ROOT)
         if args.check:
             fresh = path.exists() and path.read_text() == text

@@ -1,0 +1,224 @@
+"""The exported Modelica plant: structure, parameters and derivatives through Modelica front ends.
+
+rumoca compiles each exported file (balance, parameter units/descriptions/values) and pymoca's
+CasADi backend evaluates its DAE (``tests/modelica_frontends.py``, in a subprocess): at 20
+random states per mode the derivatives and the algebraics mu (pitch) and steer_torque, with
+the pitch solved from the model's front-contact equation, must equal the plant FMU's
+right-hand side (``Plant.rhs``, ``Plant.steer_torque``) to 1e-9 relative.  Corrupted copies (an
+equation deleted, a sign changed) must fail the balance check or the comparison.
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+from modelica_frontends import check_model
+
+from fmu_plant import bikefmu_bicycle_plant as plant_fmu
+from fmu_plant.modelica import STATES, export_modelica
+from fmu_plant.params import FIELD_INFO, get_parameters
+from fmu_plant.whipple import Bicycle
+
+pytest.importorskip("rumoca", reason="rumoca compiles the exported Modelica model")
+pytest.importorskip("pymoca", reason="pymoca evaluates the exported Modelica model")
+
+RTOL = 1e-9
+N_POINTS = 20
+SET = {"servo": "paper", "torque": "benchmark"}  # parameter set of each mode's export
+MSL_STUB = """package Modelica "The two connectors of the Modelica Standard Library the plant uses"
+  package Blocks
+    package Interfaces
+      connector RealInput = input Real "'input Real' as connector";
+      connector RealOutput = output Real "'output Real' as connector";
+    end Interfaces;
+  end Blocks;
+end Modelica;
+"""
+
+
+def random_points(mode: str, n: int, seed: int = 5) -> list[dict]:
+    """n states |theta| < 0.3 rad, |delta| < 0.5 rad, rates < 2 rad/s, phi_r_dot 5..15 rad/s.
+
+    Mode 'servo': commands inside and beyond the steer travel and, at every fourth point, close
+    to the steer angle (the rate limit not engaged); servo settings varied; the wheel lag on at
+    odd points.  Mode 'torque': steer and drive torques.
+    """
+    rng = np.random.default_rng(seed)
+    points = []
+    for i in range(n):
+        z = dict(zip(STATES, [rng.uniform(-0.3, 0.3), rng.uniform(-0.5, 0.5),
+                              rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(5, 15),
+                              rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-3, 3)]))
+        if mode == "servo":
+            command = z["delta"] + rng.uniform(-0.02, 0.02) if i % 4 == 0 else rng.uniform(-2, 2)
+            inputs = {"steer_command": command, "wheel_speed_command": rng.uniform(5, 15)}
+            parameters = {"actuator_frequency": rng.uniform(20, 60),
+                          "actuator_damping": rng.uniform(0.5, 1.2),
+                          "steer_rate_limit": rng.uniform(0.5, 3.0),
+                          "wheel_speed_time_constant": 0.15 if i % 2 else 0.0}
+        else:
+            inputs = {"steer_torque_input": rng.uniform(-5, 5), "drive_torque": rng.uniform(-5, 5)}
+            parameters = {}
+        points.append({"states": z, "inputs": inputs, "parameters": parameters})
+    return points
+
+
+def python_plant(mode: str, point: dict, defaults: dict[str, float]):
+    """(z_dot, steer_torque, pitch) of the plant FMU's right-hand side at the point."""
+    settings = {name: v[0] for name, v in plant_fmu._OTHER_PARAMETERS.items()}
+    p = {**settings, **defaults, **point["parameters"], "mode": mode}
+    plant = plant_fmu.Plant(p)
+    z = [point["states"][n] for n in STATES]
+    held = {name: 0.0 for name in plant_fmu._INPUTS} | point["inputs"]
+    inputs = tuple(held[name] for name in plant_fmu._INPUTS)
+    pitch = Bicycle(plant.bike.params, compiled=False).pitch(z[0], z[1])
+    return np.array(plant.rhs(0.0, z, inputs)), plant.steer_torque(z, inputs), pitch
+
+
+def worst_error(mode: str, points: list[dict], answer: dict) -> float:
+    """Largest relative difference of der(x), mu and steer_torque from the Python plant."""
+    defaults = {name: info["value"] for name, info in answer["parameters"].items()}
+    worst = 0.0
+    for point, result in zip(points, answer["points"], strict=True):
+        z_dot, torque, pitch = python_plant(mode, point, defaults)
+        model = np.array([result["der"][n] for n in STATES])
+        got = np.append(model, [result["algebraics"]["steer_torque"],
+                                result["algebraics"]["mu"]])
+        want = np.append(z_dot, [torque, pitch])
+        scale = np.maximum(np.abs(want), 1e-6)  # 1e-6: absolute floor for values near zero
+        worst = max(worst, float(np.max(np.abs(got - want) / scale)))
+    return worst
+
+
+def export(tmp_path, mode: str, standalone: bool = True, name: str = "BicyclePlant"):
+    out = tmp_path / f"{mode}{'' if standalone else '_msl'}" / f"{name}.mo"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return export_modelica(out, get_parameters(SET[mode]), mode, standalone)
+
+
+@pytest.fixture(scope="module")
+def checked(tmp_path_factory):
+    """{mode: (points, answer)} for the standalone export of each mode (one child per mode)."""
+    work = tmp_path_factory.mktemp("modelica")
+    result = {}
+    for mode in ("servo", "torque"):
+        points = random_points(mode, N_POINTS)
+        result[mode] = points, check_model(export(work, mode), points, work / mode)
+    return result
+
+
+@pytest.mark.parametrize("mode", ["servo", "torque"])
+def test_model_is_balanced(checked, mode):
+    _, answer = checked[mode]
+    s = answer["structure"]
+    assert s["is_balanced"]
+    assert s["n_equations"] == s["n_unknowns"] > 1000
+    assert s["n_states"] == 8
+    assert sorted(answer["states"]) == sorted(STATES)
+    assert sorted(answer["inputs"]) == sorted(
+        {"servo": ["steer_command", "wheel_speed_command"],
+         "torque": ["drive_torque", "steer_torque_input"]}[mode])
+    assert sorted(answer["outputs"]) == ["delta_measured", "steer_torque", "theta_measured"]
+
+
+@pytest.mark.parametrize("mode", ["servo", "torque"])
+def test_derivatives_equal_the_python_plant(checked, mode):
+    points, answer = checked[mode]
+    assert len(answer["points"]) == N_POINTS
+    assert max(r["residual"] for r in answer["points"]) < 1e-10
+    assert worst_error(mode, points, answer) < RTOL
+
+
+@pytest.mark.parametrize("mode", ["servo", "torque"])
+def test_parameters_have_units_descriptions_and_the_sets_defaults(checked, mode):
+    parameters = checked[mode][1]["parameters"]
+    values = get_parameters(SET[mode]).to_dict()
+    for info in FIELD_INFO:
+        p = parameters[info.key]
+        assert p["unit"] == plant_fmu.UNITS[info.key]
+        assert p["description"] == info.doc
+        assert p["value"] == pytest.approx(values[info.key], rel=1e-15)
+    settings = [n for n in parameters if n not in values and not re.fullmatch(r"kt?\d+", n)]
+    assert "gyro_drift" in settings and ("actuator_frequency" in settings) == (mode == "servo")
+    for name in settings:
+        default, unit, *_ = plant_fmu._OTHER_PARAMETERS[name]
+        assert parameters[name]["value"] == default
+        assert parameters[name]["unit"] == unit
+        assert parameters[name]["description"]
+
+
+def test_msl_connectors_give_the_same_model(tmp_path, checked):
+    """Without --standalone the connectors are the Modelica Standard Library's (a stub here)."""
+    library = tmp_path / "lib" / "Modelica"
+    library.mkdir(parents=True)
+    (library / "package.mo").write_text(MSL_STUB)
+    model = export(tmp_path, "servo", standalone=False)
+    text = model.read_text()
+    assert "Modelica.Blocks.Interfaces.RealInput steer_command" in text
+    assert "Modelica.Blocks.Interfaces.RealOutput theta(" in text
+    answer = check_model(model, [], tmp_path, library=library.parent)
+    assert answer["structure"] == checked["servo"][1]["structure"]
+
+
+def delete_statement(text: str, name: str) -> str:
+    """text without the equation ``name = ...;`` (which may span lines)."""
+    corrupted, n = re.subn(rf"\n  {re.escape(name)} = [^;]*;", "", text)
+    assert n == 1, f"no single equation for {name}"
+    return corrupted
+
+
+@pytest.mark.parametrize("deleted", ["der(psi)", "m11", "front_height"])
+def test_a_deleted_equation_fails_the_balance_check(tmp_path, deleted):
+    model = export(tmp_path, "torque")
+    if deleted == "front_height":  # the constraint itself, not the height's definition
+        corrupted = model.read_text().replace("\n  front_height = 0;", "")
+    else:
+        corrupted = delete_statement(model.read_text(), deleted)
+    assert corrupted != model.read_text()
+    model.write_text(corrupted)
+    answer = check_model(model, random_points("torque", 2), tmp_path)
+    assert not answer["structure"]["is_balanced"]
+    assert "unbalanced model" in answer["structure"]["error"]
+    assert "points" not in answer
+
+
+def test_a_changed_equation_fails_the_comparison(tmp_path):
+    """A sign error in one generated equation keeps the balance but not the derivatives."""
+    model = export(tmp_path, "torque")
+    text = model.read_text()
+    corrupted, n = re.subn(r"\n  P1 = ", "\n  P1 = -", text)
+    assert n == 1
+    model.write_text(corrupted)
+    points = random_points("torque", 3)
+    answer = check_model(model, points, tmp_path)
+    assert answer["structure"]["is_balanced"]
+    assert worst_error("torque", points, answer) > 1e-3
+
+
+@pytest.mark.parametrize("mode", ["servo", "torque"])
+@pytest.mark.parametrize("standalone", [True, False])
+def test_file_is_readable_and_self_contained(tmp_path, mode, standalone):
+    text = export(tmp_path, mode, standalone).read_text()
+    assert max(len(line) for line in text.splitlines()) <= 120
+    assert ("Modelica." in text) != standalone
+    assert text.startswith("model BicyclePlant ") and text.rstrip().endswith("end BicyclePlant;")
+    assert re.search(r"annotation\(experiment\(StartTime = 0\.0, StopTime = 10\.0, "
+                     r"Interval = 0\.01", text)
+    for state in STATES:
+        assert re.search(rf"^  der\({state}\) = |\*der\({state}\)", text, re.MULTILINE), state
+    assert re.search(r"^  Real mu\(unit = \"rad\", start = [-0-9.e]+\)", text, re.MULTILINE)
+    assert "\n  front_height = 0;" in text
+    public, rest = text.split("\nprotected\n", 1)
+    protected = rest.split("\nequation\n", 1)[0]
+    assert re.search(r"^  (final parameter )?Real (e|kt?)\d+\b", public, re.MULTILINE) is None
+    assert re.search(r"^  Real e\d+;$", protected, re.MULTILINE)
+    assert re.search(r"^  final parameter Real kt?\d+ = ", protected, re.MULTILINE)
+
+
+def test_bad_mode_is_refused(tmp_path):
+    with pytest.raises(ValueError, match=r"mode = 'speed' is not allowed: must be one of "
+                                         r"'servo', 'torque'"):
+        export_modelica(tmp_path / "x.mo", get_parameters("paper"), "speed", True)
+    assert not (tmp_path / "x.mo").exists()
