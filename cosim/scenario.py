@@ -415,7 +415,9 @@ def _multiple_of(value: float, unit: float) -> bool:
     return n >= 1 and abs(n * unit - value) <= _MULTIPLE_RTOL * max(abs(value), unit)
 
 
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+#: the shipped scenarios: the top-level scenarios/ directory, through the link cosim/scenarios
+#: in a checkout and as the package data cosim/scenarios of an installed wheel
+SCENARIO_DIR = (Path(__file__).resolve().parent / "scenarios").resolve()
 
 
 def resolve_scenario(name: str) -> Path:

@@ -1,0 +1,41 @@
+"""The wheel carries the shipped scenarios: ``pip wheel`` of a copy of the source tree, then
+``bikefmu run --list`` from the unpacked wheel (no checkout on the path) lists all of them."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = sorted(p.name for p in (ROOT / "scenarios").glob("*.toml"))
+
+
+def test_wheel_contains_the_shipped_scenarios(tmp_path):
+    assert len(SHIPPED) == 7
+    src = tmp_path / "src"  # a copy, so that the build writes nothing into the source tree
+    src.mkdir()
+    for name in ("pyproject.toml", "setup.py", "README.md"):
+        shutil.copy2(ROOT / name, src / name)
+    for name in ("fmu_plant", "fmu_controller", "cosim", "scenarios"):
+        shutil.copytree(ROOT / name, src / name, symlinks=True, ignore=shutil.ignore_patterns(
+            "__pycache__", "*.so", "*.fmu"))
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", str(src), "-w",
+                    str(tmp_path / "dist")], check=True, timeout=600, capture_output=True)
+    wheel, = (tmp_path / "dist").glob("bikefmu-*.whl")
+    with zipfile.ZipFile(wheel) as zf:
+        names = zf.namelist()
+        packaged = sorted(n.split("/")[-1] for n in names if n.startswith("cosim/scenarios/"))
+        assert packaged == SHIPPED
+        for name in SHIPPED:
+            assert zf.read(f"cosim/scenarios/{name}") == (ROOT / "scenarios" / name).read_bytes()
+        zf.extractall(tmp_path / "site")
+    out = subprocess.run(
+        [sys.executable, "-c", "import sys; sys.path[0:0] = [sys.argv[1]]; "
+         "import cosim; from cosim.cli import main; print(cosim.__file__); main(['run', '--list'])",
+         str(tmp_path / "site")],
+        cwd=tmp_path, check=True, timeout=120, capture_output=True, text=True).stdout.splitlines()
+    assert out[0] == str(tmp_path / "site" / "cosim" / "__init__.py")
+    assert sorted(line.split()[0] + ".toml" for line in out[1:]) == SHIPPED
