@@ -16,8 +16,9 @@ import numpy as np
 import pytest
 from modelica_frontends import check_model
 
+from cosim.cli import main
 from fmu_plant import bikefmu_bicycle_plant as plant_fmu
-from fmu_plant.modelica import STATES, export_modelica
+from fmu_plant.modelica import STATES, export_modelica, model_text
 from fmu_plant.params import FIELD_INFO, get_parameters
 from fmu_plant.whipple import Bicycle
 
@@ -222,3 +223,40 @@ def test_bad_mode_is_refused(tmp_path):
                                          r"'servo', 'torque'"):
         export_modelica(tmp_path / "x.mo", get_parameters("paper"), "speed", True)
     assert not (tmp_path / "x.mo").exists()
+
+
+def test_cli_writes_the_model(tmp_path, capsys):
+    out = tmp_path / "BicyclePlant.mo"
+    assert main(["export", "modelica", "--params", "benchmark", "--mode", "torque",
+                 "--standalone", "-o", str(out)]) == 0
+    assert capsys.readouterr().out.strip() == str(out)
+    text = out.read_text()
+    assert text == model_text(get_parameters("benchmark"), "torque", True)
+    assert f'parameter Real w(unit = "m") = {get_parameters("benchmark").w!r} ' in text
+    assert main(["export", "modelica", "-o", str(out)]) == 0  # defaults: paper, servo, MSL
+    assert out.read_text() == model_text(get_parameters("paper"), "servo", False)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--mode", "speed"], (r"argument --mode: invalid choice: 'speed' \(choose from '?servo'?, "
+                          r"'?torque'?\)")),  # quotes depend on the Python version
+    (["--params", "nosuchset"], (r"bikefmu export: error: --params nosuchset: unknown parameter "
+                                r"set 'nosuchset'")),
+])
+def test_cli_bad_arguments_exit_2(tmp_path, capsys, argv, message):
+    out = tmp_path / "BicyclePlant.mo"
+    try:
+        status = main(["export", "modelica", *argv, "-o", str(out)])
+    except SystemExit as exc:  # argparse's own errors
+        status = exc.code
+    assert status == 2
+    assert re.search(message, capsys.readouterr().err)
+    assert not out.exists()
+
+
+def test_cli_unwritable_output_exits_2(tmp_path, capsys):
+    out = tmp_path / "missing" / "BicyclePlant.mo"
+    assert main(["export", "modelica", "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("bikefmu export: error: ") and "cannot write" in err
+    assert str(out) in err
