@@ -22,7 +22,7 @@ import pytest
 fmpy = pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
-from fmpy import extract, instantiate_fmu, read_model_description, simulate_fmu
+from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
@@ -78,67 +78,29 @@ def unzipdir(native_fmu):
     return extract(str(native_fmu))
 
 
-class Native:
-    """One FMU2Slave of the native FMU with its log messages (status, text)."""
-
-    def __init__(self, unzipdir, md, vr, logging=True):
-        self.messages: list[tuple[int, str]] = []
-        self.vr = vr
-        self.fmu = instantiate_fmu(unzipdir, md, fmi_type="CoSimulation", debug_logging=logging,
-                                   logger=lambda _e, _n, status, _c, text:
-                                   self.messages.append((status, text.decode())))
-
-    def init(self, params, theta=0.0):
-        self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
-        self.set_parameters(params)
-        self.set(theta_measured=theta)
-        self.fmu.exitInitializationMode()
-        return self
-
-    def set_parameters(self, params):
-        for name, value in params.items():
-            if isinstance(value, str):
-                self.fmu.setString([self.vr[name]], [value])
-            else:
-                self.fmu.setReal([self.vr[name]], [float(value)])
-
-    def set(self, **values):
-        self.fmu.setReal([self.vr[k] for k in values], list(values.values()))
-
-    def get(self, *names):
-        return self.fmu.getReal([self.vr[n] for n in names])
-
-    def run(self, t, thetas, h):
-        """Set theta, doStep, read (steer_command, intercept) for each theta; (rows, t_end)."""
-        rows = []
-        for theta in thetas:
-            self.set(theta_measured=float(theta))
-            self.fmu.doStep(t, h)
-            t += h
-            rows.append(self.get("steer_command", "intercept"))
-        return rows, t
-
-    def errors(self):
-        return " ".join(text for _, text in self.messages)
-
-
 @pytest.fixture
-def make(unzipdir, md, vr):
-    made = []
+def make(fmu_instance, native_fmu, unzipdir):
+    """factory() -> a FmuInstance (tests/fmu_instance.py) of the native FMU, freed at teardown."""
+    return lambda: fmu_instance(native_fmu, unzipdir=unzipdir)
 
-    def factory(logging=True):
-        made.append(Native(unzipdir, md, vr, logging))
-        return made[-1]
 
-    yield factory
-    for inst in made:
-        inst.fmu.terminate()
-        inst.fmu.freeInstance()
+def run(inst, t, thetas, h):
+    """Set theta, doStep, read (steer_command, intercept) for each theta; (rows, t_end)."""
+    rows = []
+    for theta in thetas:
+        inst.set(theta_measured=float(theta))
+        inst.step(t, h)
+        t += h
+        rows.append(inst.get("steer_command", "intercept"))
+    return rows, t
+
+
+def errors(inst) -> str:
+    return " ".join(text for _, text in inst.messages)
 
 
 def law_run(params, c0, thetas, h):
-    """The reference of Native.run from fmu_controller.laws."""
+    """The reference of run() from fmu_controller.laws."""
     law = ControlLaw(**params)
     rows = []
     for theta in thetas:
@@ -264,10 +226,10 @@ def test_translator_keeps_the_evaluation_order():
 @pytest.mark.parametrize("params", [MODIFIED, LINEAR, dict(MODIFIED, steer_limit=math.inf),
                                     dict(MODIFIED, eps=2.0, delta1=0.01, c0=0.0)])
 def test_steps_equal_the_python_law(make, params):
-    inst = make().init(params, theta=0.0)
+    inst = make().init(params, {"theta_measured": 0.0})
     h = 0.01
     theta = thetas(400)
-    got, _ = inst.run(0.0, theta, h)
+    got, _ = run(inst, 0.0, theta, h)
     expected = law_run(params, params["c0"], theta, h)
     assert got == expected  # exact
     assert inst.get("wheel_speed_command") == [params["omega0"]]
@@ -319,7 +281,7 @@ def test_law_string_parameter(make, vr):
         inst.fmu.setString([vr["law"]], ["linear"])
     assert info.value.status == FMI2_ERROR
     assert inst.fmu.getString([vr["law"]]) == [b"modified"]
-    assert "law is fixed" in inst.errors()
+    assert "law is fixed" in errors(inst)
 
 
 # --- FMU state ------------------------------------------------------------------------------
@@ -327,12 +289,12 @@ def test_law_string_parameter(make, vr):
 def test_get_set_fmu_state_round_trip(make):
     inst = make().init(MODIFIED)
     h = 0.01
-    _, t1 = inst.run(0.0, thetas(50), h)
+    _, t1 = run(inst, 0.0, thetas(50), h)
     state = inst.fmu.getFMUstate()
     later = thetas(120, seed=5)
-    first, t2 = inst.run(t1, later, h)
+    first, t2 = run(inst, t1, later, h)
     inst.fmu.setFMUstate(state)
-    second, t2b = inst.run(t1, later, h)
+    second, t2b = run(inst, t1, later, h)
     inst.fmu.freeFMUstate(state)
     assert second == first and t2b == t2  # bit-identical
     assert np.ptp([row[1] for row in first]) > 0.01  # the intercept moved in between
@@ -341,19 +303,19 @@ def test_get_set_fmu_state_round_trip(make):
 def test_serialized_state_into_a_fresh_instance(make):
     a = make().init(MODIFIED)
     h = 0.01
-    _, t1 = a.run(0.0, thetas(40), h)
+    _, t1 = run(a, 0.0, thetas(40), h)
     state = a.fmu.getFMUstate()
     blob = a.fmu.serializeFMUstate(state)
     a.fmu.freeFMUstate(state)
     later = thetas(60, seed=2)
-    expected, _ = a.run(t1, later, h)
+    expected, _ = run(a, t1, later, h)
 
     b = make()  # instantiated only, default parameters
     restored = b.fmu.deSerializeFMUstate(blob)
     b.fmu.setFMUstate(restored)
     b.fmu.freeFMUstate(restored)
     assert b.fmu.getString([b.vr["law"]]) == [b"modified"]
-    got, _ = b.run(t1, later, h)
+    got, _ = run(b, t1, later, h)
     assert got == expected
     with pytest.raises(FMICallException) as info:
         b.fmu.deSerializeFMUstate(bytes(len(blob)))  # not a state of this FMU
@@ -378,22 +340,22 @@ def test_bad_parameter_fails_initialization(make, params, field, shown):
     assert info.value.status == FMI2_ERROR
     with pytest.raises(ValueError) as python:  # the same verdict and text as the Python law
         ControlLaw(**params)
-    assert f"{field} = {shown}" in inst.errors()
-    assert str(python.value).split(" (use")[0] in inst.errors()
+    assert f"{field} = {shown}" in errors(inst)
+    assert str(python.value).split(" (use")[0] in errors(inst)
     # the instance stays in initialization mode: a valid value lets it proceed
-    inst.set_parameters({k: MODIFIED[k] for k in params})
+    inst.set(**{k: MODIFIED[k] for k in params})
     inst.fmu.exitInitializationMode()
     inst.fmu.doStep(0.0, 0.01)
 
 
 @pytest.mark.parametrize("h", [0.0, -0.01, math.nan, math.inf])
 def test_non_positive_step_is_discarded(make, h):
-    inst = make().init(MODIFIED, theta=0.01)
+    inst = make().init(MODIFIED, {"theta_measured": 0.01})
     before = inst.get("intercept")
     with pytest.raises(FMICallException) as info:
         inst.fmu.doStep(0.0, h)
     assert info.value.status == FMI2_DISCARD
-    assert "step size" in inst.errors()
+    assert "step size" in errors(inst)
     assert inst.get("intercept") == before
     inst.fmu.doStep(0.0, 0.01)
     assert inst.get("intercept") == [advance_intercept(ControlLaw(**MODIFIED), before[0],
@@ -405,13 +367,13 @@ def test_non_positive_step_is_discarded(make, h):
                                        ("delta_measured", math.inf)])
 def test_non_finite_input_is_discarded(make, name, bad):
     inst = make().init(MODIFIED)
-    _, t = inst.run(0.0, [0.01], 0.05)
+    _, t = run(inst, 0.0, [0.01], 0.05)
     state_before = inst.fmu.serializeFMUstate(inst.fmu.getFMUstate())
     inst.set(**{name: bad})
     with pytest.raises(FMICallException) as info:
         inst.fmu.doStep(t, 0.05)
     assert info.value.status == FMI2_DISCARD
-    assert f"input {name}" in inst.errors() and "not finite" in inst.errors()
+    assert f"input {name}" in errors(inst) and "not finite" in errors(inst)
     inst.set(theta_measured=0.01, delta_measured=0.0)
     assert inst.fmu.serializeFMUstate(inst.fmu.getFMUstate()) == state_before
 
@@ -430,12 +392,13 @@ def test_fixed_parameters_and_outputs_cannot_be_set(make):
             inst.set(**{name: value})
         assert info.value.status == FMI2_ERROR
     assert inst.get("c1", "intercept") == [MODIFIED["c1"], MODIFIED["c0"]]
-    assert "c1 is fixed" in inst.errors() and "intercept cannot be set" in inst.errors()
+    assert "c1 is fixed" in errors(inst) and "intercept cannot be set" in errors(inst)
 
 
 def test_messages_only_while_logging_is_on(make):
     """As the Python controller FMU (pythonfmu filters every message when logging is off)."""
-    inst = make(logging=False).init(MODIFIED)
+    inst = make().init(MODIFIED)
+    inst.fmu.setDebugLogging(False, [])
     with pytest.raises(FMICallException):
         inst.fmu.doStep(0.0, -1.0)
     assert inst.messages == []
@@ -443,7 +406,7 @@ def test_messages_only_while_logging_is_on(make):
     with pytest.raises(FMICallException):
         inst.fmu.doStep(0.0, -1.0)
     assert [status for status, _ in inst.messages] == [FMI2_DISCARD]
-    assert "step size h = -1" in inst.errors()
+    assert "step size h = -1" in errors(inst)
 
 
 def test_simulate_fmu_bad_parameter_fails(native_fmu):

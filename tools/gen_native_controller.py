@@ -2,9 +2,8 @@
 
 Run from the repository root::
 
-    python tools/gen_native_controller.py    # rewrites fmu_controller/native/controller_law.{h,c}
-
-(tests/test_native_controller.py checks that the committed files are fresh.)
+    python tools/gen_native_controller.py            # rewrites fmu_controller/native/controller_law.{h,c}
+    python tools/gen_native_controller.py --check    # exit 1 if a committed file is stale
 
 The scalar core of ``fmu_controller/laws.py`` (the functions in ``CORE``) is written in a
 restricted subset of Python; ``Translator`` turns its syntax tree (``ast``) into C statement by
@@ -25,6 +24,7 @@ from __future__ import annotations
 
 import ast
 import hashlib
+import importlib.util
 import inspect
 import json
 import math
@@ -253,12 +253,13 @@ def generate() -> dict[Path, str]:
     return {H_OUTPUT: "\n".join(h), C_OUTPUT: "\n".join(c)}
 
 
-def main() -> int:
-    for path, text in generate().items():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text)
-        print(f"wrote {path.relative_to(ROOT)} ({len(text.splitlines())} lines)")
-    return 0
+def main(argv=None) -> int:
+    """Write the files, or with --check compare them (the command line of tools/derive_whipple.py)."""
+    spec = importlib.util.spec_from_file_location("derive_whipple",
+                                                  Path(__file__).with_name("derive_whipple.py"))
+    derive_whipple = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(derive_whipple)
+    return derive_whipple.main(argv, doc=__doc__, outputs=generate)
 
 
 if __name__ == "__main__":
