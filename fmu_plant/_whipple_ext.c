@@ -3,7 +3,8 @@
  * Wraps the generated kernels of whipple_generated.h (the same straight-line code as
  * whipple_generated.py) with the pitch Newton iteration of fmu_plant.whipple, so that one
  * call from Python returns the pitch and the coefficients at r = (theta, delta); and
- * servo_field and servo_rk4, the generated servo-mode vector field and an RK4 step of it.
+ * servo_field, servo_torque and servo_rk4: the generated servo-mode vector field and steer
+ * torque, and an RK4 step of the field.
  * K is a contiguous float64 buffer holding whipple_generated.constants(*parameters).
  */
 #define PY_SSIZE_T_CLEAN
@@ -267,6 +268,42 @@ static PyObject *py_servo_field(PyObject *self, PyObject *const *args, Py_ssize_
     return servo_result(x[4], z_dot);
 }
 
+/* servo_torque(z, phi_r_ddot, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu,
+ * steer torque): the generated servo_torque kernel on the equations at (theta, delta). */
+static PyObject *py_servo_torque(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 8) {
+        PyErr_SetString(PyExc_TypeError, "expected (z, phi_r_ddot, dc, ref_gain, rate_gain, "
+                                         "rate_limit, mu_guess, K)");
+        return NULL;
+    }
+    double z[8], x[6], a[11], e[N_EQUATIONS], torque;  /* x = (phi_r_ddot, servo (4), mu) */
+    if (servo_arguments(args[0], args + 1, 6, z, x) < 0)
+        return NULL;
+    Py_buffer view;
+    if (get_constants(args[7], &view) < 0)
+        return NULL;
+    const double *K = view.buf;
+    int failed = configuration(z[0], z[1], &x[5], a, K);
+    if (!failed) {
+        equations(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], K, e);
+        /* row 1 (m11, m12, m13, P1, c1..), row 2 (m22, m23, P2, c2..): the flat layout of
+         * equations (M upper triangle, c_abg for b <= g, P) */
+        servo_torque(e[0], e[1], e[2], e[24], e[6], e[7], e[8], e[9], e[10], e[11],
+                     e[3], e[4], e[25], e[12], e[13], e[14], e[15], e[16], e[17],
+                     z[1], z[2], z[3], z[4], x[0], x[1], x[2], x[3], x[4], K, &torque);
+    }
+    PyBuffer_Release(&view);
+    if (failed)
+        return pitch_error(z[0], z[1]);
+    PyObject *result = PyTuple_New(2);
+    if (!result)
+        return NULL;
+    set_floats(result, 0, &x[5], 1);
+    set_floats(result, 1, &torque, 1);
+    return result;
+}
+
 /* servo_rk4(z, dt, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, z(dt) (8)):
  * one classical RK4 step (the tableau of _rk4_step in bikefmu_bicycle_plant.py) of the servo
  * mode with the ideal wheel. */
@@ -375,6 +412,9 @@ static PyMethodDef methods[] = {
     {"servo_field", (PyCFunction)(void (*)(void))py_servo_field, METH_FASTCALL,
      "servo_field(z, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, z_dot): the "
      "servo-mode vector field with the ideal rear wheel"},
+    {"servo_torque", (PyCFunction)(void (*)(void))py_servo_torque, METH_FASTCALL,
+     "servo_torque(z, phi_r_ddot, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, "
+     "steer torque) of the servo mode"},
     {"servo_rk4", (PyCFunction)(void (*)(void))py_servo_rk4, METH_FASTCALL,
      "servo_rk4(z, dt, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, z(dt)): one "
      "RK4 step of the servo mode with the ideal rear wheel"},

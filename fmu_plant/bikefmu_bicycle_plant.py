@@ -360,14 +360,18 @@ class Plant:
             self.bike.last_pitch = last_pitch
 
     def _servo_torque(self, z, inputs) -> float:
-        """The generated ``servo_torque`` from ``Bicycle.dynamics_state`` (rows 1 and 2)."""
+        """The generated ``servo_torque`` from ``Bicycle.dynamics_state`` (rows 1 and 2), or
+        the accelerator's (one call)."""
         theta, delta, thd, dd, w = z[0], z[1], z[2], z[3], z[4]
-        dc = min(max(inputs[0], -self.travel), self.travel)
+        servo = (min(max(inputs[0], -self.travel), self.travel), self._ref_gain,
+                 self._rate_gain, self.rate_limit)
         w_dot = (inputs[1] - w) / self.tau_w if self.tau_w > 0.0 else 0.0
-        s = self.bike.dynamics_state(theta, delta)
+        bike = self.bike
+        if bike.ext is not None:
+            return bike.ext.servo_torque(z, w_dot, *servo, bike.last_pitch, bike.K_array)[1]
+        s = bike.dynamics_state(theta, delta)
         return float(_servo_torque(s[3], s[4], s[5], s[27], *s[9:15], s[6], s[7], s[28],
-                                   *s[15:21], delta, thd, dd, w, w_dot, dc, self._ref_gain,
-                                   self._rate_gain, self.rate_limit, self.bike.K)[0])
+                                   *s[15:21], delta, thd, dd, w, w_dot, *servo, bike.K)[0])
 
     def advance(self, t, h, z, inputs):
         """The state at t + h as a list (``integrator``); raises RuntimeError on failure."""

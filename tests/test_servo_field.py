@@ -3,7 +3,7 @@
 The generated ``servo_field`` and ``servo_torque`` against the equations of motion
 M u_dot + c(u, u) = P + tau of ``Bicycle.equations`` and the servo law of the plant's
 docstring, with and without the rear-wheel lag and in the three regions of the rate limit;
-the compiled kernel against the generated Python one.
+the compiled kernels against the generated Python ones.
 """
 
 from __future__ import annotations
@@ -59,11 +59,15 @@ def test_servo_field_solves_the_lean_equation(dc, z, tau_w):
                                            rates["yaw_rate"]], rtol=1e-13, atol=1e-14)
 
 
+@pytest.mark.parametrize("compiled", [True, False])
 @pytest.mark.parametrize("tau_w", [0.0, 0.2])
 @pytest.mark.parametrize("dc, z", CASES)
-def test_servo_torque_is_the_steer_equation_residual(dc, z, tau_w):
+def test_servo_torque_is_the_steer_equation_residual(dc, z, tau_w, compiled):
     inputs = (dc, 8.0, 0.0, 0.0)
     plant = _plant(wheel_speed_time_constant=tau_w)
+    if not compiled:
+        plant.bike.ext = None  # the generated Python kernel
+    assert (plant.bike.ext is not None) == compiled
     M, C, P = Bicycle().equations(z[0], z[1])
     u = np.array(z[2:5])
     u_dot = np.array(plant.servo_accelerations(z, dc, inputs[1]))
@@ -80,3 +84,10 @@ def test_compiled_servo_field_matches_generated_python(dc, z):
     ref = python._servo(z, dc, z[4])
     np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-13)
     assert compiled.bike.last_pitch == pytest.approx(python.bike.last_pitch, abs=1e-14)
+    for tau_w in (0.0, 0.2):
+        compiled, python = _plant(wheel_speed_time_constant=tau_w), _plant(
+            wheel_speed_time_constant=tau_w)
+        python.bike.ext = None
+        inputs = (dc, 8.0, 0.0, 0.0)
+        assert compiled.steer_torque(z, inputs) == pytest.approx(
+            python.steer_torque(z, inputs), rel=1e-13, abs=1e-13)
