@@ -7,8 +7,9 @@ match the prefixes, not the namespaces) and has
 
 * one ``ssd:Component`` per component with a typed ``ssd:Connector`` (``ssc:Real`` etc., with
   the FMU's unit where it has a base-unit definition) for every connected variable;
-* one ``ssv:ParameterSet`` per component, named :data:`PARAMETER_SET`, holding the scenario's
-  start values typed from the modelDescription (``ssv:Real``/``Integer``/``Boolean``/``String``);
+* one ``ssv:ParameterSet`` per component with start values, named :data:`PARAMETER_SET`,
+  holding the scenario's start values typed from the modelDescription
+  (``ssv:Real``/``Integer``/``Boolean``/``String``, Reals with their unit);
 * the ``ssd:Connections``;
 * ``ssd:DefaultExperiment`` with start and stop time and the communication step as the Open
   Simulation Platform annotation (``com.opensimulationplatform``: ``osp:FixedStepAlgorithm
@@ -39,7 +40,7 @@ NS = {
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
-    "bikefmu": "https://github.com/bikefmu/bikefmu/ssp-annotations",
+    "bikefmu": "urn:bikefmu:ssp-annotations",
 }
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)

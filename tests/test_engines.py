@@ -1,0 +1,148 @@
+"""The exported modified-law straight run in third-party engines equals bikefmu's Jacobi run.
+
+libcosim (libcosimpy) runs the SSP package and the OspSystemStructure.xml, ecos runs the SSP
+through its Python API and its CLI; each in a subprocess (tests/engines.py).  The reference is
+``cosim.master.simulate`` with coupling "jacobi" and the same step, 2 s (200 steps).
+
+Two differences of observation, both explained and checked here rather than tolerated:
+
+* Initialization: both engines pass connected values during initialization mode, when the
+  plant's ``theta_measured`` is the drift alone (the plant sets its state from ``theta0`` in
+  exitInitializationMode), so the first steer command is c1 * drift + c0; bikefmu's master
+  starts the controller from its input start value (0), so its first command is c0.  The plant
+  trajectory is the same anyway: the servo's reference moves at the rate limit towards any
+  command more than one step's travel away.
+* libcosim's time-series observer samples after doStep, before the transfer, so the
+  controller's direct-feedthrough output ``steer_command`` at t_k is the value computed from
+  the lean measured at t_(k-1), i.e. the value transferred to the plant at t_k, which the
+  master records as ``plant.steer_command``.  ecos's ``get_real`` reads after the transfer,
+  like the master.
+"""
+
+import warnings
+import zipfile
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from engines import run_engine
+
+from cosim.fmu_tools import write_deterministic_zip
+from cosim.master import simulate
+from cosim.osp import write_osp
+from cosim.scenario import load_scenario, resolve_scenario
+from cosim.ssp import PARAMETER_SET, SSD_NAME, ExportWarning, write_ssp
+
+STOP, STEP = 2.0, 0.01
+N = round(STOP / STEP)
+SHORT = 0.2  # s: 20 steps (ecos crashes below 10)
+COMPARED = ["plant.theta", "plant.delta", "controller.steer_command", "controller.intercept"]
+READ = COMPARED + ["plant.steer_command"]
+#: the ecos CLI prints 6 decimals
+CSV_ATOL = 5e-7 + 1e-12
+
+
+def _scenario(stop: float, **overrides):
+    return load_scenario(resolve_scenario("modified_straight"),
+                         {"experiment.coupling": "jacobi", "experiment.stop": stop,
+                          "experiment.step": STEP, **overrides})
+
+
+@pytest.fixture(scope="module")
+def run(project_fmu_cache, tmp_path_factory):
+    work = tmp_path_factory.mktemp("engines")
+    scenario = _scenario(STOP)
+    with warnings.catch_warnings():  # Jacobi without delays: nothing is lost in the export
+        warnings.simplefilter("error", ExportWarning)
+        ssp = write_ssp(scenario, work / "modified_straight.ssp")
+        osp = write_osp(scenario, work / "osp")
+    reference = simulate(scenario)
+    assert reference.status == "ok" and len(reference) == N + 1
+    return SimpleNamespace(scenario=scenario, ssp=ssp, osp=osp, work=work,
+                           reference={v: reference[v] for v in ["time", *READ]})
+
+
+def _max_error(a, b) -> float:
+    assert a.shape == b.shape
+    return float(np.max(np.abs(a - b)))
+
+
+def _check_libcosim(run, data):
+    ref = run.reference
+    assert np.array_equal(data["step_number"], np.arange(N + 1))
+    assert np.array_equal(np.round(data["time"] * 1e9), np.arange(N + 1) * round(STEP * 1e9))
+    for v in ["plant.theta", "plant.delta", "controller.intercept"]:
+        assert _max_error(data[v], ref[v]) <= 1e-9, v
+    # sampled before the transfer: the value the plant steps with (module docstring)
+    assert _max_error(data["controller.steer_command"][1:], ref["plant.steer_command"][1:]) <= 1e-9
+    assert _max_error(data["controller.steer_command"][1:], ref["controller.steer_command"][1:]) > 1e-4
+
+
+def test_libcosim_runs_the_ssp_like_the_jacobi_master(run):
+    data = run_engine("libcosim", run.ssp, READ, run.work / "libcosim-ssp", stop=STOP, step=STEP)
+    _check_libcosim(run, data)
+
+
+def test_libcosim_runs_the_osp_structure_like_the_jacobi_master(run):
+    data = run_engine("libcosim", run.osp, READ, run.work / "libcosim-osp", stop=STOP, step=STEP)
+    _check_libcosim(run, data)
+
+
+def test_ecospy_runs_the_ssp_like_the_jacobi_master(run):
+    data = run_engine("ecospy", run.ssp, READ, run.work / "ecospy", stop=STOP, step=STEP,
+                      parameter_set=PARAMETER_SET)
+    assert _max_error(data["time"], run.reference["time"]) <= 1e-12
+    for v in COMPARED:
+        assert _max_error(data[v], run.reference[v]) <= 1e-9, v
+
+
+def test_ecos_cli_with_libpython_preloaded_matches_to_its_printed_digits(run):
+    data = run_engine("ecos-cli", run.ssp, READ, run.work / "ecos-cli", stop=STOP, step=STEP,
+                      parameter_set=PARAMETER_SET)
+    assert _max_error(data["time"], run.reference["time"][:N]) <= 1e-12  # no row at stop
+    for v in COMPARED:
+        assert _max_error(data[v], run.reference[v][:N]) <= CSV_ATOL, v
+    assert np.max(np.abs(run.reference["plant.theta"])) > 0.05  # a run worth comparing
+
+
+@pytest.mark.parametrize("engine, system", [("libcosim", "ssp"), ("libcosim", "osp"),
+                                            ("ecospy", "ssp")])
+def test_engines_pass_values_during_initialization(run, engine, system):
+    data = run_engine(engine, getattr(run, system), READ, run.work / f"init-{engine}-{system}",
+                      stop=SHORT, step=STEP, parameter_set=PARAMETER_SET)
+    plant, law = run.scenario.components["plant"].start, run.scenario.components["controller"].start
+    assert data["plant.steer_command"][0] == pytest.approx(
+        law["c1"] * plant["gyro_drift"] + law["c0"], abs=1e-15)
+    assert run.reference["plant.steer_command"][0] == law["c0"]
+    n = round(SHORT / STEP) + 1
+    assert _max_error(data["plant.theta"], run.reference["plant.theta"][:n]) <= 1e-9
+
+
+def _renamed_sets(ssp, dest, name: str):
+    with zipfile.ZipFile(ssp) as zf:
+        entries = {n: zf.read(n) for n in zf.namelist()}
+    old = f'name="{PARAMETER_SET}"'.encode()
+    assert entries[SSD_NAME].count(old) == 2
+    entries[SSD_NAME] = entries[SSD_NAME].replace(old, f'name="{name}"'.encode())
+    write_deterministic_zip(entries, dest)
+    return dest
+
+
+def test_libcosim_applies_the_first_parameter_set_whatever_its_name(run):
+    renamed = _renamed_sets(run.ssp, run.work / "renamed.ssp", "any name")
+    data = run_engine("libcosim", renamed, READ, run.work / "renamed", stop=SHORT, step=STEP)
+    n = round(SHORT / STEP) + 1
+    assert data["plant.theta"][0] == 0.02
+    for v in ["plant.theta", "controller.intercept"]:
+        assert _max_error(data[v], run.reference[v][:n]) <= 1e-9
+
+
+def test_ecos_cli_silently_ignores_an_unknown_parameter_set(run):
+    data = run_engine("ecos-cli", run.ssp, READ, run.work / "misnamed", stop=SHORT, step=STEP,
+                      parameter_set="strat")
+    defaults = simulate(_scenario(SHORT, **{"components.plant.start": {},
+                                            "components.controller.start": {}}))
+    n = round(SHORT / STEP)  # no row at stop
+    for v in COMPARED:
+        assert _max_error(data[v], defaults[v][:n]) <= CSV_ATOL, v
+    assert _max_error(data["plant.theta"], run.reference["plant.theta"][:n]) > 0.01
