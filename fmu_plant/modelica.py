@@ -10,13 +10,15 @@ The model is the continuous-time system of the plant FMU (``bikefmu_bicycle_plan
   v = R_r (phi_r_dot + mu_t theta_dot + mu_d delta_dot);
 * the pitch mu an algebraic unknown fixed by the front-contact constraint front_height = 0
   (the Modelica tool solves it; start value: the upright pitch of the parameter set);
-* M u_dot + c(u, u) = P + tau written row by row with u_dot = der(u), u = (theta_dot,
-  delta_dot, phi_r_dot).  Mode 'torque': tau = (0, steer_torque_input, drive_torque), the 5-D
-  Whipple system.  Mode 'servo': the steer servo delta_dot_ref = clip(wn / (2 zeta) (delta_c -
-  delta), +-steer_rate_limit), der(delta_dot) = 2 zeta wn (delta_dot_ref - delta_dot) with
-  delta_c = clip(steer_command, +-steer_travel); the wheel lag der(phi_r_dot) =
-  (wheel_speed_command - phi_r_dot) / wheel_speed_time_constant, or 0 with
-  wheel_speed_time_constant = 0; row 1 gives der(theta_dot), row 2 the output steer_torque;
+* M u_dot + c(u, u) = P + tau row by row for the speeds u = (theta_dot, delta_dot,
+  phi_r_dot) and u_dot = (theta_ddot, delta_ddot, phi_r_ddot) (variables: the tool meets
+  the linear system in M among the algebraic equations).  Mode 'torque':
+  tau = (0, steer_torque_input, drive_torque), the 5-D Whipple system.  Mode 'servo': the
+  steer servo delta_dot_ref = clip(wn / (2 zeta) (delta_c - delta), +-steer_rate_limit),
+  delta_ddot = 2 zeta wn (delta_dot_ref - delta_dot) with delta_c = clip(steer_command,
+  +-steer_travel); the wheel lag phi_r_ddot = (wheel_speed_command - phi_r_dot) /
+  wheel_speed_time_constant, or 0 with wheel_speed_time_constant = 0; row 1 gives theta_ddot,
+  row 2 the output steer_torque;
 * outputs theta_measured = theta + gyro_drift and delta_measured = delta.
 
 Differences from the FMU (documented in the file): no sensor noise or bias walk, no fall
@@ -52,6 +54,8 @@ INPUTS = {"servo": ("steer_command", "wheel_speed_command"),
           "torque": ("steer_torque_input", "drive_torque")}
 STATES = ("theta", "delta", "theta_dot", "delta_dot", "phi_r_dot", "x", "y", "psi")
 SPEEDS = ("theta_dot", "delta_dot", "phi_r_dot")
+ACCELERATIONS = {"theta_ddot": "Lean acceleration", "delta_ddot": "Steer acceleration",
+                 "phi_r_ddot": "Rear-wheel spin acceleration"}
 
 OUTPUT_TEXT = {
     "theta_measured": "Measured lean: theta + gyro_drift (no noise or bias walk here)",
@@ -98,6 +102,7 @@ def model_text(params: BicycleParameters, mode: str, standalone: bool) -> str:
     lines += [_declaration("Real", "mu", "rad", "Pitch of the rear frame (nose down), solving "
                            "front_height = 0", f"start = {mu0!r}"),
               _declaration("Real", "v", "m/s", "Speed of the rear contact along the heading")]
+    lines += [_declaration("Real", name, "rad/s2", text) for name, text in ACCELERATIONS.items()]
     if mode == "servo":
         lines.append(_declaration("Real", "delta_dot_ref", "rad/s",
                                   "Steer rate reference of the servo (rate-limited)"))
@@ -191,7 +196,8 @@ def _quadratic(k):
 
 def _row(k):
     """Row k of M u_dot (M symmetric, stored as the upper triangle m{a}{b}, a <= b)."""
-    return " + ".join(f"m{min(k, b)}{max(k, b)}*der({SPEEDS[b - 1]})" for b in (1, 2, 3))
+    return " + ".join(f"m{min(k, b)}{max(k, b)}*{a}"
+                      for b, a in zip((1, 2, 3), ACCELERATIONS))
 
 
 def _equations(mode):
@@ -199,6 +205,7 @@ def _equations(mode):
         "// kinematics: the rear contact (x, y) moves along the heading psi",
         "der(theta) = theta_dot;",
         "der(delta) = delta_dot;",
+        *[f"der({u}) = {a};" for u, a in zip(SPEEDS, ACCELERATIONS)],
         "v = R_r*(phi_r_dot + mu_t*theta_dot + mu_d*delta_dot);",
         "der(x) = v*cos(psi);",
         "der(y) = v*sin(psi);",
@@ -213,8 +220,8 @@ def _equations(mode):
             "delta_c = min(max(steer_command, -steer_travel), steer_travel);",
             ("delta_dot_ref = min(max(actuator_frequency/(2*actuator_damping)*(delta_c - delta), "
             "-steer_rate_limit), steer_rate_limit);"),
-            "der(delta_dot) = 2*actuator_damping*actuator_frequency*(delta_dot_ref - delta_dot);",
-            ("der(phi_r_dot) = if wheel_speed_time_constant > 0 then "
+            "delta_ddot = 2*actuator_damping*actuator_frequency*(delta_dot_ref - delta_dot);",
+            ("phi_r_ddot = if wheel_speed_time_constant > 0 then "
             "(wheel_speed_command - phi_r_dot)/wheel_speed_time_constant else 0;"),
             "// equations of motion M u_dot + c(u, u) = P + tau: lean row, steer torque",
             f"{_row(1)} + q1 = P1;",

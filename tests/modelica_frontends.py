@@ -17,6 +17,11 @@ are native code: a crash fails one test, not pytest) and returns its JSON answer
   mu starts at the model's start value); the answer has der(x), the algebraics named in
   ``algebraics`` and the residual norm.
 
+``simulate_model(model, wrapper, variables, work, stop=...)`` compiles the model with a
+wrapper model (for example one instance with its inputs bound to constants: rumoca 0.10
+simulates no time-varying inputs) and simulates it with rumoca's BDF solver (rtol 1e-10,
+atol 1e-12); the answer has ``time`` and the wrapper's ``variables``.
+
 pymoca 0.12 maps Modelica's ``/`` to ``MX.__div__``, which CasADi 3.8 no longer has: the child
 aliases it to ``__truediv__`` before importing pymoca.
 """
@@ -29,6 +34,7 @@ import sys
 from pathlib import Path
 
 TIMEOUT = 300  # s
+SIM_RTOL, SIM_ATOL = 1e-10, 1e-12
 NEWTON_TOL = 1e-13
 SWEEPS = 500  # explicit-equation sweeps at most (the longest chain of definitions is shorter)
 
@@ -45,11 +51,24 @@ def check_model(model: Path, points: list[dict], work: Path, *, library: Path | 
     model's parameter values); the answer's ``points`` has ``{"der": {...}, "algebraics": {...},
     "residual": float}`` for each (none if the model is not balanced).
     """
-    request = work / f"{model.stem}_request.json"
-    answer = work / f"{model.stem}_answer.json"
-    request.write_text(json.dumps({"model": str(model), "library": library and str(library),
-                                   "flat": str(work / "flat" / model.name), "points": points,
-                                   "algebraics": list(algebraics)}))
+    return _child({"task": "check", "model": str(model), "library": library and str(library),
+                   "flat": str(work / "flat" / model.name), "points": points,
+                   "algebraics": list(algebraics)}, work, model.stem)
+
+
+def simulate_model(model: Path, wrapper: str, variables: list[str], work: Path, *,
+                   stop: float, dt: float) -> dict:
+    """``{"time": [...], name: [...]}``: rumoca's simulation of the model ``Drive`` in
+    ``wrapper`` (Modelica source) next to ``model``, sampled every dt up to stop (s)."""
+    return _child({"task": "simulate", "model": str(model), "wrapper": wrapper,
+                   "variables": variables, "stop": stop, "dt": dt}, work, f"{model.stem}_sim")
+
+
+def _child(task: dict, work: Path, name: str) -> dict:
+    work.mkdir(parents=True, exist_ok=True)
+    request = work / f"{name}_request.json"
+    answer = work / f"{name}_answer.json"
+    request.write_text(json.dumps(task))
     try:
         done = subprocess.run([sys.executable, __file__, str(request), str(answer)],
                               check=False, capture_output=True, text=True, timeout=TIMEOUT)
@@ -154,8 +173,21 @@ def _pymoca(flat: Path, points: list[dict], algebraics: list[str]) -> list[dict]
     return results
 
 
+def _simulate(request: dict) -> dict:
+    import rumoca
+    source = Path(request["model"]).read_text(encoding="utf-8") + "\n" + request["wrapper"]
+    compiled = rumoca.Session().loads(source, model="Drive")
+    result = compiled.simulate(request["stop"], dt=request["dt"], config=rumoca.SimConfig(
+        solver="bdf", rtol=SIM_RTOL, atol=SIM_ATOL))
+    return {"time": [float(t) for t in result.time],
+            **{n: [float(v) for v in result[n]] for n in request["variables"]}}
+
+
 def main(request_path: str, answer_path: str) -> None:
     request = json.loads(Path(request_path).read_text())
+    if request["task"] == "simulate":
+        Path(answer_path).write_text(json.dumps(_simulate(request)))
+        return
     flat = Path(request["flat"])
     answer = _rumoca(Path(request["model"]), request["library"], flat)
     if answer["structure"]["is_balanced"] and request["points"]:

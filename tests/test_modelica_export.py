@@ -5,7 +5,8 @@ CasADi backend evaluates its DAE (``tests/modelica_frontends.py``, in a subproce
 random states per mode the derivatives and the algebraics mu (pitch) and steer_torque, with
 the pitch solved from the model's front-contact equation, must equal the plant FMU's
 right-hand side (``Plant.rhs``, ``Plant.steer_torque``) to 1e-9 relative.  Corrupted copies (an
-equation deleted, a sign changed) must fail the balance check or the comparison.
+equation deleted, a sign changed) must fail the balance check or the comparison.  rumoca also
+simulates each mode for 0.5 s; the trajectory must follow the Python plant's (DOP853).
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ import re
 
 import numpy as np
 import pytest
-from modelica_frontends import check_model
+from modelica_frontends import check_model, simulate_model
+from scipy.integrate import solve_ivp
 
 from cosim.cli import main
 from fmu_plant import bikefmu_bicycle_plant as plant_fmu
@@ -130,6 +132,41 @@ def test_derivatives_equal_the_python_plant(checked, mode):
     assert len(answer["points"]) == N_POINTS
     assert max(r["residual"] for r in answer["points"]) < 1e-10
     assert worst_error(mode, points, answer) < RTOL
+
+
+SIMULATIONS = {  # mode: (settings, inputs) of a 0.5 s run from a 0.02 rad lean
+    "servo": ({"theta0": 0.02, "phi_r_dot0": 15.0}, {"steer_command": 0.1,
+                                                     "wheel_speed_command": 12.0}),
+    "torque": ({"theta0": 0.02, "phi_r_dot0": 18.0}, {"steer_torque_input": 0.3,
+                                                      "drive_torque": 1.0}),
+}
+
+
+@pytest.mark.parametrize("mode", ["servo", "torque"])
+def test_simulation_in_rumoca_follows_the_python_plant(tmp_path, mode):
+    """The model runs in a Modelica simulator: rumoca's BDF run (rtol 1e-10) against DOP853.
+
+    Servo: the ideal wheel starts at wheel_speed_command (12 rad/s), not phi_r_dot0; the steer
+    follows 0.1 rad at the rate limit while the bicycle falls to a lean of about 0.9 rad.
+    """
+    settings, inputs = SIMULATIONS[mode]
+    bindings = ", ".join(f"{k} = {v!r}" for k, v in {**settings, **inputs}.items())
+    wrapper = f"model Drive\n  BicyclePlant plant({bindings});\nend Drive;\n"
+    run = simulate_model(export(tmp_path, mode), wrapper, [f"plant.{n}" for n in STATES],
+                         tmp_path, stop=0.5, dt=0.01)
+    values = {**{k: v[0] for k, v in plant_fmu._OTHER_PARAMETERS.items()},
+              **get_parameters(SET[mode]).to_dict(), **settings, "mode": mode}
+    held = {name: 0.0 for name in plant_fmu._INPUTS} | inputs
+    z0 = [settings.get(f"{n}0", 0.0) for n in STATES]
+    if mode == "servo":
+        z0[STATES.index("phi_r_dot")] = inputs["wheel_speed_command"]
+    reference = solve_ivp(plant_fmu.Plant(values).rhs, (0.0, 0.5), z0, method="DOP853",
+                          rtol=1e-12, atol=1e-13, t_eval=run["time"],
+                          args=(tuple(held[name] for name in plant_fmu._INPUTS),))
+    assert run["time"][-1] == pytest.approx(0.5) and len(run["time"]) == 51
+    for i, name in enumerate(STATES):
+        assert np.allclose(run[f"plant.{name}"], reference.y[i], rtol=0, atol=2e-8), name
+    assert np.max(np.abs(reference.y[0])) > (0.5 if mode == "servo" else 0.05)
 
 
 @pytest.mark.parametrize("mode", ["servo", "torque"])
