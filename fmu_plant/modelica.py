@@ -21,7 +21,7 @@ The model is the continuous-time system of the plant FMU (``bikefmu_bicycle_plan
   row 2 the output steer_torque;
 * outputs theta_measured = theta + gyro_drift and delta_measured = delta.
 
-Differences from the FMU (documented in the file): no sensor noise or bias walk, no fall
+Differences from the FMU: no sensor noise or bias walk, no fall
 detection, steer_rate_limit must be finite, and the ideal wheel (wheel_speed_time_constant = 0)
 keeps the initial wheel_speed_command (the FMU resets phi_r_dot to the command held at each
 communication step).
@@ -163,12 +163,10 @@ def _parameters(params, mode):
 def _outputs(interfaces, mode):
     lines = []
     for name, (unit, text) in plant_fmu._OUTPUTS.items():
-        if name in STATES:
-            initial = "wheel_speed_command" if name == "phi_r_dot" and mode == "servo" else None
-            attributes = (f"start = {name}0, fixed = true" if initial is None
-                          else f"start = {name}0")
-        else:
-            attributes = None
+        attributes = None
+        if name in STATES:  # servo: the initial equation fixes phi_r_dot
+            fixed = not (name == "phi_r_dot" and mode == "servo")
+            attributes = f"start = {name}0" + (", fixed = true" if fixed else "")
         lines.append(_declaration(f"{interfaces}RealOutput", name, unit,
                                   OUTPUT_TEXT.get(name, _fmu_text(text)), attributes))
     return lines
