@@ -10,7 +10,8 @@ it against its schema when loading) and the components' FMUs beside it:
   ``InitialValues`` (applied by libcosim, unlike SSP parameter sets, without a name);
 * one ``VariableConnection`` per connection.
 
-OSP has no transport delay and steps Jacobi-style: see :func:`cosim.ssp.limitations`.  The
+OSP has no transport delay, libcosim steps Jacobi-style and exchanges the values of a slower
+simulator at other times than bikefmu's master: see :func:`cosim.ssp.limitations`.  The
 stop time is not part of the format (``EndTime`` is only read by some libcosim versions), so
 pass it to the engine.
 """

@@ -18,8 +18,10 @@ match the prefixes, not the namespaces) and has
 What SSP 1.0 cannot express is recorded and warned about (:class:`ExportWarning`, see
 :func:`limitations`): a connection's transport delay becomes an ``ssc:Annotation`` of type
 :data:`DELAY_ANNOTATION` (``bikefmu:Delay seconds= steps=``) that engines ignore; a component's
-``step_multiple`` becomes the OSP annotation ``osp:StepSizeHint``; engines step Jacobi-style
-whatever the scenario's coupling.
+``step_multiple`` becomes the OSP annotation ``osp:StepSizeHint`` (libcosim and ecos step the
+component at that size, but exchange its values at other times than bikefmu's master: libcosim
+holds the outputs as computed at the component's own steps, ecos gives it fresh inputs at every
+base step); engines step Jacobi-style whatever the scenario's coupling.
 
 Identical scenarios give identical bytes (sorted zip entries with fixed dates, no timestamps).
 """
@@ -89,10 +91,13 @@ def limitations(scenario: Scenario, target: str) -> list[str]:
             out.append(f"connection {c.label}: delay {c.delay!r} s ({c.delay_steps} steps): "
                        f"{target} has no transport delay; {what}")
     for comp in scenario.components.values():
-        if comp.step_multiple > 1 and target == "SSP":
-            out.append(f"components.{comp.name}.step_multiple = {comp.step_multiple}: SSP 1.0 has "
-                       "no step multiples; recorded as osp:StepSizeHint, which libcosim reads "
-                       "and other engines ignore")
+        if comp.step_multiple > 1:
+            how = ("SSP 1.0 has no step multiples; recorded as osp:StepSizeHint (read by "
+                   "libcosim and ecos)" if target == "SSP" else "exported as the simulator's "
+                   "stepSize")
+            out.append(f"components.{comp.name}.step_multiple = {comp.step_multiple}: {how}; "
+                       "the engines step it at that size but exchange its values at other "
+                       "times than bikefmu's master, so multi-rate runs differ")
     if scenario.experiment.coupling != "jacobi":
         engines = "libcosim and ecos step" if target == "SSP" else "libcosim steps"
         out.append(f"experiment.coupling = {scenario.experiment.coupling!r}: {engines} "

@@ -79,7 +79,11 @@ def _run(args: list[str], work: Path, timeout: float,
 def run_engine(engine: str, system: Path, variables: list[str], work: Path, *, stop: float,
                step: float, parameter_set: str | None = None,
                timeout: float = TIMEOUT) -> dict[str, np.ndarray]:
-    """Run ``system`` to ``stop`` in ``engine``; {"time": ..., variable: ...} from the child."""
+    """Run ``system`` to ``stop`` in ``engine``; {"time": ..., variable: ...} from the child.
+
+    libcosim samples a component at its own steps: read components of one step size together
+    (``time`` is that of the last variable).
+    """
     work.mkdir(parents=True, exist_ok=True)
     if engine == "ecos-cli":
         return _ecos_cli(system, variables, work, stop, step, parameter_set, timeout)

@@ -137,6 +137,22 @@ def test_libcosim_applies_the_first_parameter_set_whatever_its_name(run):
         assert _max_error(data[v], run.reference[v][:n]) <= 1e-9
 
 
+def test_both_engines_step_at_the_step_size_hint(run):
+    scenario = _scenario(SHORT, **{"components.controller.step_multiple": 2})
+    with pytest.warns(ExportWarning, match="step_multiple = 2"):
+        ssp = write_ssp(scenario, run.work / "multirate.ssp")
+    controller = ["controller.intercept"]
+    data = run_engine("libcosim", ssp, controller, run.work / "multirate-libcosim", stop=SHORT,
+                      step=STEP)
+    n = round(SHORT / (2 * STEP)) + 1  # sampled at the controller's steps of 2 h
+    assert np.array_equal(np.round(data["time"] / STEP), 2 * np.arange(n))
+    data = run_engine("ecospy", ssp, controller, run.work / "multirate-ecospy", stop=SHORT,
+                      step=STEP, parameter_set=PARAMETER_SET)
+    change = np.diff(data["controller.intercept"])  # read at every base step
+    assert len(change) == round(SHORT / STEP)
+    assert np.all(change[1::2] == 0) and np.all(np.abs(change[0::2]) > 1e-5)
+
+
 def test_ecos_cli_silently_ignores_an_unknown_parameter_set(run):
     data = run_engine("ecos-cli", run.ssp, READ, run.work / "misnamed", stop=SHORT, step=STEP,
                       parameter_set="strat")

@@ -192,9 +192,10 @@ def test_two_components_of_one_fmu_share_one_resource(scenario_of, tmp_path):
 
 def test_osp_structure(scenario_of, tmp_path):
     scenario = scenario_of(**{"components.controller.step_multiple": 2})
-    with warnings.catch_warnings():  # OSP has step multiples (stepSize) and Jacobi coupling
-        warnings.simplefilter("error", ExportWarning)
+    with pytest.warns(ExportWarning) as record:
         xml = write_osp(scenario, tmp_path / "osp")
+    assert [str(w.message).split(":")[0] for w in record] == [
+        "components.controller.step_multiple = 2"]
     assert xml == tmp_path / "osp" / OSP_FILE
     assert sorted(p.name for p in xml.parent.iterdir()) == [
         "BicyclePlant.fmu", OSP_FILE, "SteeringController.fmu"]
