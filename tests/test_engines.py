@@ -137,6 +137,22 @@ def test_libcosim_applies_the_first_parameter_set_whatever_its_name(run):
         assert _max_error(data[v], run.reference[v][:n]) <= 1e-9
 
 
+@pytest.mark.parametrize("engine", ["libcosim", "ecospy"])
+def test_engines_accept_and_ignore_the_delay_annotation(run, engine):
+    scenario = _scenario(SHORT, **{"connections.0.delay": 0.05})
+    with pytest.warns(ExportWarning, match="delay 0.05 s"):
+        ssp = write_ssp(scenario, run.work / f"delayed-{engine}.ssp")
+    data = run_engine(engine, ssp, READ, run.work / f"delayed-{engine}", stop=SHORT, step=STEP,
+                      parameter_set=PARAMETER_SET)
+    n = round(SHORT / STEP) + 1  # as without the delay
+    assert _max_error(data["plant.theta"], run.reference["plant.theta"][:n]) <= 1e-9
+    assert _max_error(data["controller.intercept"], run.reference["controller.intercept"][:n]) \
+        <= 1e-9
+    delayed = simulate(scenario)  # what the delay would do
+    command = "controller.steer_command"
+    assert _max_error(delayed[command], run.reference[command][:n]) > 1e-4
+
+
 def test_both_engines_step_at_the_step_size_hint(run):
     scenario = _scenario(SHORT, **{"components.controller.step_multiple": 2})
     with pytest.warns(ExportWarning, match="step_multiple = 2"):
