@@ -84,6 +84,7 @@ def run_engine(engine: str, system: Path, variables: list[str], work: Path, *, s
     libcosim samples a component at its own steps: read components of one step size together
     (``time`` is that of the last variable).
     """
+    work, system = Path(work).resolve(), Path(system).resolve()  # the engines run in ``work``
     work.mkdir(parents=True, exist_ok=True)
     if engine == "ecos-cli":
         return _ecos_cli(system, variables, work, stop, step, parameter_set, timeout)
@@ -137,17 +138,20 @@ def read_ecos_csv(path: Path, variables: list[str]) -> dict[str, np.ndarray]:
 def _libcosim(system: Path, variables: list[str], stop: float, step: float) -> dict[str, np.ndarray]:
     from ctypes import POINTER, c_double, c_int, c_int64, c_size_t, c_uint32
 
-    from libcosimpy._internal import libcosimc, wrap_function
+    from libcosimpy._internal import get_last_error_message, libcosimc, wrap_function
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
 
     log_output_level(CosimLogLevel.WARNING)
-    if system.suffix == ".xml":
-        execution = CosimExecution.from_osp_config_file(str(system))
-    else:
-        execution = CosimExecution.from_ssp_file(str(system))
+    try:
+        if system.suffix == ".xml":
+            execution = CosimExecution.from_osp_config_file(str(system))
+        else:
+            execution = CosimExecution.from_ssp_file(str(system))
+    except AssertionError:  # libcosimpy asserts on a null execution
+        raise RuntimeError(f"{system}: {get_last_error_message()}") from None
     observer = CosimObserver.create_time_series()
     execution.add_observer(observer)
     refs = []
@@ -159,7 +163,6 @@ def _libcosim(system: Path, variables: list[str], stop: float, step: float) -> d
         refs.append((index, vr))
     stop_ns = round(stop * 1e9)
     if not execution.simulate_until(stop_ns):
-        from libcosimpy._internal import get_last_error_message
         raise RuntimeError(f"simulate_until failed: {get_last_error_message()}")
     n = round(stop / step) + 2  # room for one more sample than expected
     get = wrap_function(lib=libcosimc(), funcname="cosim_observer_slave_get_real_samples",
