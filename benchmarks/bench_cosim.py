@@ -1,4 +1,4 @@
-"""Cost of the co-simulation master (run: python benchmarks/bench_cosim.py).
+"""Cost of the co-simulation master (run: python benchmarks/bench_cosim.py [SECTION ...]).
 
 Measures in this run, on scenarios/modified_straight.toml (plant + controller, feedthrough
 coupling) with the project's FMUs from ``cosim.fmus.project_fmu``:
@@ -26,6 +26,7 @@ coupling) with the project's FMUs from ``cosim.fmus.project_fmu``:
    (controller gain c1 varied, stop = SWEEP_STOP s, h = 10 ms) with 1 worker (in this process)
    and 2 workers (spawned processes, their start-up included).
 
+SECTION: per-step, rtf, sweep (default: all three, in this order).
 Targets printed next to the figures: overhead <= 20 %, real-time factor >= 20 (1 ms) and
 >= 100 (10 ms).  Nothing is asserted.
 """
@@ -276,7 +277,16 @@ def sweep_section() -> None:
           "included)")
 
 
-def main() -> int:
+SECTIONS = {"per-step": lambda: per_step_section(), "rtf": lambda: rtf_section(),
+            "sweep": lambda: sweep_section()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    names = (sys.argv[1:] if argv is None else argv) or list(SECTIONS)
+    unknown = [n for n in names if n not in SECTIONS]
+    if unknown:
+        print(f"unknown section(s) {unknown}; choose from {list(SECTIONS)}", file=sys.stderr)
+        return 2
     load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
     print(f"bench_cosim: {Path(SCENARIO).name}, feedthrough coupling; {os.cpu_count()} CPUs, "
           f"load average {load[0]:.2f} at start")
@@ -285,9 +295,8 @@ def main() -> int:
         print(f"  {comp.name}: {comp.fmu}")
     print()
     t0 = time.perf_counter()
-    per_step_section()
-    rtf_section()
-    sweep_section()
+    for name in names:
+        SECTIONS[name]()
     print()
     print(f"total benchmark time {time.perf_counter() - t0:.1f} s")
     return 0

@@ -1,5 +1,5 @@
-"""Exception guard and fast variable access for pythonfmu 0.7.0 slaves (runtime code, standard
-library only).
+"""Runtime support of the pythonfmu 0.7.0 slaves (standard library only): the exception guard,
+the import of their bundled modules and fast variable access.
 
 Each FMU bundles a copy of this file under its own module name (``bikefmu_controller_guard``,
 ``bikefmu_plant_guard``) so that the FMU needs nothing from this package at run time.
@@ -9,7 +9,23 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import importlib
 from collections.abc import Callable
+from types import ModuleType
+
+
+def bundled_module(bundled: str, source: str) -> ModuleType:
+    """The FMU's bundled copy ``bundled`` of a module, else ``source`` (the module itself, when
+    the slave runs from the source tree and not from an FMU).
+
+    Only a missing ``bundled`` module (or package) falls back; any other import error is raised.
+    """
+    try:
+        return importlib.import_module(bundled)
+    except ModuleNotFoundError as exc:
+        if exc.name not in (bundled, bundled.partition(".")[0]):
+            raise
+        return importlib.import_module(source)
 
 
 def balance_exception_cleanup(slave) -> None:
@@ -72,15 +88,3 @@ def fast_set_real(base: type) -> Callable:
             setters[vr](value)
         return None
     return set_real
-
-
-#: names of the Fmi2Slave entry points a slave wraps with ``guarded`` via ``guard_entry_points``
-ENTRY_POINTS = ("enter_initialization_mode", "terminate", "get_real", "get_integer",
-                "get_boolean", "get_string", "set_real", "set_integer", "set_boolean",
-                "set_string")
-
-
-def guard_entry_points(base: type) -> dict[str, Callable]:
-    """{name: guarded base method} for the generic entry points (assign them in the class body)."""
-    fast = {"get_real": fast_get_real(base), "set_real": fast_set_real(base)}
-    return {name: guarded(fast.get(name) or getattr(base, name)) for name in ENTRY_POINTS}

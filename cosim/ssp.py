@@ -7,8 +7,9 @@ match the prefixes, not the namespaces) and has
 
 * one ``ssd:Component`` per component with a typed ``ssd:Connector`` (``ssc:Real`` etc., with
   the FMU's unit where it has a base-unit definition) for every connected variable;
-* one ``ssv:ParameterSet`` per component, named :data:`PARAMETER_SET`, holding the scenario's
-  start values typed from the modelDescription (``ssv:Real``/``Integer``/``Boolean``/``String``);
+* one ``ssv:ParameterSet`` per component with start values, named :data:`PARAMETER_SET`,
+  holding the scenario's start values typed from the modelDescription
+  (``ssv:Real``/``Integer``/``Boolean``/``String``, Reals with their unit);
 * the ``ssd:Connections``;
 * ``ssd:DefaultExperiment`` with start and stop time and the communication step as the Open
   Simulation Platform annotation (``com.opensimulationplatform``: ``osp:FixedStepAlgorithm
@@ -17,8 +18,10 @@ match the prefixes, not the namespaces) and has
 What SSP 1.0 cannot express is recorded and warned about (:class:`ExportWarning`, see
 :func:`limitations`): a connection's transport delay becomes an ``ssc:Annotation`` of type
 :data:`DELAY_ANNOTATION` (``bikefmu:Delay seconds= steps=``) that engines ignore; a component's
-``step_multiple`` becomes the OSP annotation ``osp:StepSizeHint``; engines step Jacobi-style
-whatever the scenario's coupling.
+``step_multiple`` becomes the OSP annotation ``osp:StepSizeHint`` (libcosim and ecos step the
+component at that size, but exchange its values at other times than bikefmu's master: libcosim
+holds the outputs as computed at the component's own steps, ecos gives it fresh inputs at every
+base step); engines step Jacobi-style whatever the scenario's coupling.
 
 Identical scenarios give identical bytes (sorted zip entries with fixed dates, no timestamps).
 """
@@ -39,7 +42,7 @@ NS = {
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
-    "bikefmu": "https://github.com/bikefmu/bikefmu/ssp-annotations",
+    "bikefmu": "urn:bikefmu:ssp-annotations",
 }
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)
@@ -88,10 +91,13 @@ def limitations(scenario: Scenario, target: str) -> list[str]:
             out.append(f"connection {c.label}: delay {c.delay!r} s ({c.delay_steps} steps): "
                        f"{target} has no transport delay; {what}")
     for comp in scenario.components.values():
-        if comp.step_multiple > 1 and target == "SSP":
-            out.append(f"components.{comp.name}.step_multiple = {comp.step_multiple}: SSP 1.0 has "
-                       "no step multiples; recorded as osp:StepSizeHint, which libcosim reads "
-                       "and other engines ignore")
+        if comp.step_multiple > 1:
+            how = ("SSP 1.0 has no step multiples; recorded as osp:StepSizeHint (read by "
+                   "libcosim and ecos)" if target == "SSP" else "exported as the simulator's "
+                   "stepSize")
+            out.append(f"components.{comp.name}.step_multiple = {comp.step_multiple}: {how}; "
+                       "the engines step it at that size but exchange its values at other "
+                       "times than bikefmu's master, so multi-rate runs differ")
     if scenario.experiment.coupling != "jacobi":
         engines = "libcosim and ecos step" if target == "SSP" else "libcosim steps"
         out.append(f"experiment.coupling = {scenario.experiment.coupling!r}: {engines} "

@@ -116,21 +116,14 @@ from pythonfmu import (
 from pythonfmu.enums import Fmi2Status
 from scipy.integrate import solve_ivp
 
-try:  # inside the FMU: the bundled package
-    from bikefmu_plant_model import params as _params
-    from bikefmu_plant_model import whipple as _whipple
-except ModuleNotFoundError as _exc:  # running from the source tree (not from an FMU)
-    if _exc.name != "bikefmu_plant_model":
-        raise
-    from fmu_plant import params as _params
-    from fmu_plant import whipple as _whipple
-
-try:  # inside the FMU: the bundled copy of cosim/fmu_guard.py
+try:  # inside the FMU: the bundled copy of cosim/fmu_guard.py (standard library only)
     import bikefmu_plant_guard as _guard
-except ModuleNotFoundError as _exc:
-    if _exc.name != "bikefmu_plant_guard":
-        raise
+except ModuleNotFoundError:  # running from the source tree (not from an FMU)
     from cosim import fmu_guard as _guard
+
+# inside the FMU: the bundled package bikefmu_plant_model
+_params = _guard.bundled_module("bikefmu_plant_model.params", "fmu_plant.params")
+_whipple = _guard.bundled_module("bikefmu_plant_model.whipple", "fmu_plant.whipple")
 
 _guarded = _guard.guarded
 
@@ -367,20 +360,18 @@ class Plant:
             self.bike.last_pitch = last_pitch
 
     def _servo_torque(self, z, inputs) -> float:
-        """The generated ``servo_torque`` on rows 1 and 2 of the equations (the accelerator's
-        ``servo_torque``, or ``Bicycle.dynamics_state`` and the Python kernel)."""
+        """The generated ``servo_torque`` from ``Bicycle.dynamics_state`` (rows 1 and 2), or
+        the accelerator's (one call)."""
         theta, delta, thd, dd, w = z[0], z[1], z[2], z[3], z[4]
-        dc = min(max(inputs[0], -self.travel), self.travel)
+        servo = (min(max(inputs[0], -self.travel), self.travel), self._ref_gain,
+                 self._rate_gain, self.rate_limit)
         w_dot = (inputs[1] - w) / self.tau_w if self.tau_w > 0.0 else 0.0
-        if self.bike.ext is not None:
-            _, torque = self.bike.ext.servo_torque(
-                z, w_dot, dc, self._ref_gain, self._rate_gain, self.rate_limit,
-                self.bike.last_pitch, self.bike.K_array)
-            return torque
-        s = self.bike.dynamics_state(theta, delta)
+        bike = self.bike
+        if bike.ext is not None:
+            return bike.ext.servo_torque(z, w_dot, *servo, bike.last_pitch, bike.K_array)[1]
+        s = bike.dynamics_state(theta, delta)
         return float(_servo_torque(s[3], s[4], s[5], s[27], *s[9:15], s[6], s[7], s[28],
-                                   *s[15:21], delta, thd, dd, w, w_dot, dc, self._ref_gain,
-                                   self._rate_gain, self.rate_limit, self.bike.K)[0])
+                                   *s[15:21], delta, thd, dd, w, w_dot, *servo, bike.K)[0])
 
     def advance(self, t, h, z, inputs):
         """The state at t + h as a list (``integrator``); raises RuntimeError on failure."""

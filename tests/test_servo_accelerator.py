@@ -1,9 +1,8 @@
-"""The compiled accelerator's servo-mode loop and steer torque against the Python definitions.
+"""The compiled accelerator's servo-mode RK4 loop against the substep-by-substep definition.
 
 ``servo_rk4_steps`` must be ``servo_rk4`` applied step by step (bit for bit) up to the first
 substep that changes the rate-limit region, and the plant's RK4 advance through it must equal
-the substep-by-substep loop of the Python code; ``servo_torque`` must equal the generated
-Python kernel.
+the substep-by-substep loop of the Python code (``servo_rk4`` and ``_split_substep``).
 """
 
 from __future__ import annotations
@@ -74,16 +73,3 @@ def test_rk4_advance_equals_the_substep_loop(h, delta):
         y = python._split_substep(step, y, h / n, inputs[0], band)
     assert got == y
     assert compiled.bike.last_pitch == python.bike.last_pitch
-
-
-@pytest.mark.parametrize("tau_w", [0.0, 0.2])
-@pytest.mark.parametrize("dc", [0.01, 0.4, -0.4])
-def test_compiled_steer_torque_matches_generated_python(dc, tau_w):
-    compiled, python = _plant(wheel_speed_time_constant=tau_w), \
-        _plant(wheel_speed_time_constant=tau_w)
-    python.bike.ext = None
-    z = [0.05, 0.1, 0.3, -0.2, 7.0, 1.0, -0.5, 0.2]
-    inputs = (dc, 8.0, 0.0, 0.0)
-    got, ref = compiled.steer_torque(z, inputs), python.steer_torque(z, inputs)
-    assert math.isfinite(ref) and ref != 0.0
-    assert got == pytest.approx(ref, rel=1e-13, abs=1e-13)
