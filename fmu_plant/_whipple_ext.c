@@ -235,14 +235,14 @@ static int servo_arguments(PyObject *state, PyObject *const *args, int n, double
     return PyErr_Occurred() ? -1 : 0;
 }
 
-/* (mu, z_dot (8)) from the pitch and the state derivative. */
-static PyObject *servo_result(double mu, const double *z_dot)
+/* (mu, x[0], ..., x[n - 1]): the pitch and n results. */
+static PyObject *servo_result(double mu, const double *x, int n)
 {
-    PyObject *result = PyTuple_New(9);
+    PyObject *result = PyTuple_New(n + 1);
     if (!result)
         return NULL;
     set_floats(result, 0, &mu, 1);
-    set_floats(result, 1, z_dot, 8);
+    set_floats(result, 1, x, n);
     return result;
 }
 
@@ -265,7 +265,7 @@ static PyObject *py_servo_field(PyObject *self, PyObject *const *args, Py_ssize_
     PyBuffer_Release(&view);
     if (failed)
         return pitch_error(z[0], z[1]);
-    return servo_result(x[4], z_dot);
+    return servo_result(x[4], z_dot, 8);
 }
 
 /* servo_torque(z, phi_r_ddot, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu,
@@ -296,12 +296,7 @@ static PyObject *py_servo_torque(PyObject *self, PyObject *const *args, Py_ssize
     PyBuffer_Release(&view);
     if (failed)
         return pitch_error(z[0], z[1]);
-    PyObject *result = PyTuple_New(2);
-    if (!result)
-        return NULL;
-    set_floats(result, 0, &x[5], 1);
-    set_floats(result, 1, &torque, 1);
-    return result;
+    return servo_result(x[5], &torque, 1);
 }
 
 /* servo_rk4(z, dt, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, z(dt) (8)):
@@ -346,7 +341,7 @@ static PyObject *py_servo_rk4(PyObject *self, PyObject *const *args, Py_ssize_t 
         return pitch_error(y[0], y[1]);
     for (int i = 0; i < 8; i++)
         y[i] = z[i] + sixth * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
-    return servo_result(mu, y);
+    return servo_result(mu, y, 8);
 }
 
 /* lean_row_batch(theta, delta, K, out): out[i] = (mu, lean_row...) for float64 arrays. */
