@@ -401,15 +401,15 @@ class Plant:
         n = substeps(h, self.max_substep)
         dt = h / n
         bike = self.bike
-        if self.mode == "servo" and self.tau_w == 0.0 and bike.ext is not None:
+        steps = getattr(bike.ext, "servo_rk4_steps", None)  # None: Python code (or older build)
+        if self.mode == "servo" and self.tau_w == 0.0 and steps is not None:
             # the compiled loop takes the substeps that stay in one rate-limit region
             servo = (min(max(float(inputs[0]), -self.travel), self.travel), self._ref_gain,
                      self._rate_gain, self.rate_limit)
             band = self.rate_limit / self._ref_gain
             done = 0
             while done < n:
-                mu, k, *z = bike.ext.servo_rk4_steps(z, dt, n - done, *servo, bike.last_pitch,
-                                                     bike.K_array)
+                mu, k, *z = steps(z, dt, n - done, *servo, bike.last_pitch, bike.K_array)
                 bike.last_pitch = mu
                 done += k
                 if done < n:  # this substep changes region: split it
@@ -442,7 +442,8 @@ class Plant:
         from the same definition as the Python one); otherwise `_rk4_step` on `_field`.
         """
         bike = self.bike
-        if self.mode == "servo" and self.tau_w == 0.0 and bike.ext is not None:
+        steps = getattr(bike.ext, "servo_rk4_steps", None)  # None: Python code (or older build)
+        if self.mode == "servo" and self.tau_w == 0.0 and steps is not None:
             servo_rk4 = bike.ext.servo_rk4
             dc = min(max(float(inputs[0]), -self.travel), self.travel)
             servo = (dc, self._ref_gain, self._rate_gain, self.rate_limit)
