@@ -122,8 +122,8 @@ def run_bare_fmpy(scenario) -> float:
                 calls.append((False, get, vrs, tables[id(item.table)], item.start, None))
             else:
                 calls.append((True, i.fmu.setReal, vrs, tables[id(item.source)], 0, item.pairs))
-        steppers = [(i.fmu.doStep, i.fmu.getBoolean if i._fallen is not None else None,
-                     [i.vars["fallen"].value_reference] if i._fallen is not None else None)
+        steppers = [(i.fmu.doStep, i.fmu.getBoolean if i.checks_fallen else None,
+                     [i.vars["fallen"].value_reference] if i.checks_fallen else None)
                     for i in inst.values()]
         start_time = time.perf_counter()
         for k in range(n + 1):
