@@ -1,7 +1,7 @@
 /* Whipple bicycle equations of motion: GENERATED CODE, do not edit.
  *
  * Regenerate from the repository root with: python tools/derive_whipple.py
- * Generator: tools/derive_whipple.py (sha256 22047173b55aaa87), sympy 1.14.0.
+ * Generator: tools/derive_whipple.py (sha256 116ec71fef6a7e2c), sympy 1.14.0.
  * The same straight-line code as whipple_generated.py; K = constants(*parameters).
  */
 #include <math.h>

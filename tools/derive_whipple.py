@@ -456,9 +456,9 @@ def names(symbols):
     return [s.name for s in symbols]
 
 
-def generate():
-    """{path: text} of fmu_plant/whipple_generated.py and fmu_plant/whipple_generated.h."""
-    d = derive()
+def generate(d=None):
+    """{path: text} of fmu_plant/whipple_generated.{py,h} (``d``: a ``derive()`` result)."""
+    d = derive() if d is None else d
     it = d["it"]
     printer = Printer({"fully_qualified_modules": False})
     c_printer = CPrinter()
