@@ -22,6 +22,11 @@ Engines:
 
 Every engine runs with ``TMPDIR`` in the work directory: the FMUs they unpack (and leave
 behind when they crash) stay there.
+
+libcosim occasionally aborts with glibc's "corrupted double-linked list" (about 3 of 300 runs
+of the Python FMUs here, only under load, never reproduced in isolation); a child killed by a
+signal is run once more with an :class:`EngineCrashWarning`, shown in pytest's summary.  Wrong
+numbers or a second crash still fail.
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ import stat
 import subprocess
 import sys
 import sysconfig
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -64,7 +70,11 @@ def ecos_binary(work: Path) -> Path:
     return copy
 
 
-def _run(args: list[str], work: Path, timeout: float,
+class EngineCrashWarning(UserWarning):
+    """An engine process was killed by a signal and the run was repeated."""
+
+
+def _run(label: str, args: list[str], work: Path, timeout: float,
          **env: str) -> subprocess.CompletedProcess:
     """Run ``args`` in ``work`` with ``TMPDIR=work/tmp`` (and ``env``); EngineError on timeout."""
     tmp = work / "tmp"
@@ -73,7 +83,7 @@ def _run(args: list[str], work: Path, timeout: float,
         return subprocess.run(args, capture_output=True, text=True, timeout=timeout, cwd=work,
                               env=dict(os.environ, TMPDIR=str(tmp), **env), check=False)
     except subprocess.TimeoutExpired:
-        raise EngineError(f"{args[0]} {args[1]}: no result after {timeout} s") from None
+        raise EngineError(f"{label}: no result after {timeout} s") from None
 
 
 def run_engine(engine: str, system: Path, variables: list[str], work: Path, *, stop: float,
@@ -89,12 +99,19 @@ def run_engine(engine: str, system: Path, variables: list[str], work: Path, *, s
     if engine == "ecos-cli":
         return _ecos_cli(system, variables, work, stop, step, parameter_set, timeout)
     out = work / f"{engine}.npz"
-    args = [sys.executable, __file__, engine, str(system), str(out), json.dumps(variables),
-            repr(stop), repr(step), parameter_set or ""]
-    proc = _run(args, work, timeout)
+    args = [sys.executable, "-X", "faulthandler", __file__, engine, str(system), str(out),
+            json.dumps(variables), repr(stop), repr(step), parameter_set or ""]
+    proc = _run(engine, args, work, timeout)
+    if proc.returncode < 0:  # killed by a signal: once more, and say so (module docstring)
+        warnings.warn(f"{engine} crashed (signal {-proc.returncode}): "
+                      f"{proc.stderr.strip()[-300:]}; repeating the run", EngineCrashWarning,
+                      stacklevel=2)
+        out.unlink(missing_ok=True)
+        proc = _run(engine, args, work, timeout)
     if proc.returncode != 0 or not out.exists():
-        raise EngineError(f"{engine} exited with status {proc.returncode}: "
-                          f"{proc.stderr.strip()[-2000:]}")
+        when = "after" if out.exists() else "before"
+        raise EngineError(f"{engine} exited with status {proc.returncode} {when} writing its "
+                          f"results: {proc.stderr.strip()[-3000:]}")
     with np.load(out) as data:
         return {k: data[k] for k in data.files}
 
@@ -109,7 +126,7 @@ def _ecos_cli(system: Path, variables: list[str], work: Path, stop: float, step:
         raise EngineError(f"no shared libpython at {libpython()} to preload into ecos")
     for old in work.glob("*.csv"):
         old.unlink()
-    proc = _run(args, work, timeout, LD_PRELOAD=str(libpython()))
+    proc = _run("ecos", args, work, timeout, LD_PRELOAD=str(libpython()))
     csvs = sorted(work.glob("*.csv"))
     written = "Wrote CSV data to file" in proc.stdout + proc.stderr
     if proc.returncode not in (0, -signal.SIGSEGV) or not (csvs and written):
