@@ -13,6 +13,7 @@ from conftest import FALLING_BICYCLE
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
+from cosim import master
 from cosim.cli import main
 from cosim.run_cli import parse_value, shipped_scenarios
 
@@ -93,17 +94,28 @@ def test_parse_value():
     assert parse_value("true") is True and parse_value('["a", "b"]') == ["a", "b"]
 
 
-def test_ctrl_c_writes_partial_results_and_exits_130(tmp_path, capsys):
-    timer = threading.Timer(2.0, os.kill, (os.getpid(), signal.SIGINT))
-    timer.start()
+def test_ctrl_c_writes_partial_results_and_exits_130(tmp_path, capsys, monkeypatch):
+    # Ctrl-C 0.5 s after the master installed its SIGINT handler (the stepping loop runs;
+    # the FMUs may have needed a build before), long before the 2e6-step run could end
+    timers = []
+
+    class Flag(master._SigintFlag):
+        def __enter__(self):
+            flag = super().__enter__()
+            timers.append(threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT)))
+            timers[-1].start()
+            return flag
+
+    monkeypatch.setattr(master, "_SigintFlag", Flag)
     try:
-        code = main(["run", "straight", "--set", "experiment.stop=200",
+        code = main(["run", "straight", "--set", "experiment.stop=20000",
                      "--output-dir", str(tmp_path)])
     finally:
-        timer.cancel()
+        for timer in timers:
+            timer.cancel()
     assert code == 130
     assert "interrupted" in capsys.readouterr().err
     header, data = _rows(tmp_path / "straight.csv")
     assert header["status"] == "interrupted"
-    assert 1 < len(data) < 20001
+    assert 1 < len(data) < 2000001
     assert data["time"][-1] == pytest.approx(float(header["fail time"]))
