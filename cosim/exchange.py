@@ -21,14 +21,19 @@ the exchange; the first read includes them, with the inputs of the previous step
 master's (``cosim.master``).
 
 Rows: ``time`` then every slot of every table (:attr:`Plan.tables`, in order);
-:attr:`Plan.columns` gives the row index of each recorded column.
+:attr:`Plan.columns` gives the row index of each recorded column.  :class:`Rows` appends them
+as raw bytes to typed arrays (no Python object per row, nothing for the garbage collector).
 """
 
 from __future__ import annotations
 
+import array
 import collections
 import ctypes
+import math
 from dataclasses import dataclass
+
+import numpy as np
 
 from cosim.instance import Batch, Instance, value_array, view
 from cosim.scenario import Connection, Scenario, ScenarioError
@@ -247,3 +252,41 @@ def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
     rereads = [read(g, cvs) for g, cvs in rgroups.items() if g[3]]
     return Plan(tables, [index[cv] for cv in wanted], sequence, rereads, {}, {},
                 source_of)
+
+
+class Rows:
+    """The rows of a run: ``time``, then the current contents of every table of a plan."""
+
+    def __init__(self, tables: list[ctypes.Array]):
+        self._tables = tables
+        self._bytes = [memoryview(t).cast("B") for t in tables]
+        self._buffers = [array.array("d" if t._type_ is ctypes.c_double else "i") for t in tables]
+        self._reals = [memoryview(t).cast("B").cast("d") for t in tables
+                       if t._type_ is ctypes.c_double]
+        self.times = array.array("d")
+
+    def append(self, t: float) -> None:
+        """Record the tables as they are now, at time ``t`` (s)."""
+        self.times.append(t)
+        for buffer, raw in zip(self._buffers, self._bytes):
+            buffer.frombytes(raw)
+
+    def nan_now(self) -> bool:
+        """A Real table holds a NaN now (or an inf - inf pair: check the entries)."""
+        return any(math.isnan(sum(values)) for values in self._reals)
+
+    def current(self) -> list[float]:
+        """The row as it would be appended now, without the time."""
+        return [float(v) for table in self._tables for v in table]
+
+    def __len__(self) -> int:
+        return len(self.times)
+
+    def table(self) -> np.ndarray:
+        """All rows as an (n, 1 + table entries) float array."""
+        n = len(self.times)
+        parts = [np.frombuffer(self.times, dtype=float).reshape(n, 1)]
+        for buffer, t in zip(self._buffers, self._tables):
+            dtype = float if t._type_ is ctypes.c_double else np.intc
+            parts.append(np.frombuffer(buffer, dtype=dtype).reshape(n, len(t)).astype(float))
+        return np.hstack(parts)

@@ -68,7 +68,7 @@ import threading
 
 from fmpy.fmi1 import FMICallException
 
-from cosim.exchange import Plan, Read, Write, plan
+from cosim.exchange import Plan, Read, Rows, Write, plan
 from cosim.instance import Instance
 from cosim.results import Result, make_data
 from cosim.scenario import Component, Connection, Scenario, ScenarioError
@@ -208,7 +208,7 @@ def simulate(scenario: Scenario) -> Result:
         delays={c.label: c.delay for c in scenario.connections},
         loops=loop_latencies(scenario))
     instances: dict[str, Instance] = {}
-    rows: list[list] = []
+    rows: Rows | None = None
     exchange: Plan | None = None
     try:
         for name, comp in scenario.components.items():
@@ -220,12 +220,12 @@ def simulate(scenario: Scenario) -> Result:
                 raise ScenarioError(f"{scenario.path}: components.{name}.start: {name} failed "
                                     f"to initialize: {inst.last_error(mark)}") from None
         exchange = plan(scenario, instances)
+        rows = Rows(exchange.tables)
         with _SigintFlag() as sigint:
             _run(scenario, instances, exchange, rows, result, sigint)
     finally:
-        if exchange is not None and rows:
-            result.data = make_data(columns, [[r[0], *(r[j] for j in exchange.columns)]
-                                              for r in rows])
+        if rows is not None and len(rows):
+            result.data = make_data(columns, rows.table()[:, [0, *exchange.columns]])
         for inst in instances.values():
             inst.close()
         _forget_imports([inst.unzipdir for inst in instances.values()])
@@ -263,14 +263,14 @@ def _operation(item: Read | Write, buffers: dict[int, collections.deque], jacobi
     return set_buffered_inputs
 
 
-def _run(scenario: Scenario, inst: dict[str, Instance], exchange: Plan, rows: list[list],
+def _run(scenario: Scenario, inst: dict[str, Instance], exchange: Plan, rows: Rows,
          result: Result, sigint: _SigintFlag) -> None:
     exp = scenario.experiment
     h, n, t0 = exp.step, exp.n_steps, exp.start
     conns: list[Connection] = list(scenario.connections)
     jacobi, gauss_seidel = exp.coupling == "jacobi", exp.coupling == "gauss-seidel"
     multi_rate = any(i.N != 1 for i in inst.values())
-    tables, columns = exchange.tables, scenario.outputs.variables
+    columns = scenario.outputs.variables
     source_of = exchange.source_of
 
     def read_all() -> None:  # every value, right after initialization
@@ -336,11 +336,9 @@ def _run(scenario: Scenario, inst: dict[str, Instance], exchange: Plan, rows: li
                            t_end)
 
     def record(t: float) -> None:
-        row = [t]
-        for table in tables:
-            row += table[:]
-        rows.append(row)
-        if math.isnan(sum(row)):  # NaN somewhere (or inf - inf): which recorded ones?
+        rows.append(t)
+        if rows.nan_now():  # which recorded values?
+            row = [t, *rows.current()]
             bad = [name for name, j in zip(columns, exchange.columns) if math.isnan(row[j])]
             if bad:
                 raise _Failure(f"NaN in {', '.join(bad)} at t = {t!r} s", t)

@@ -79,10 +79,11 @@ class Result:
 
 
 def make_data(columns, rows) -> np.ndarray:
-    """Structured array with fields ``time`` and ``columns`` from a list of row tuples."""
+    """Structured array with fields ``time`` and ``columns`` from rows (a sequence of row
+    tuples or a 2-D array)."""
     dtype = [("time", "f8")] + [(c, "f8") for c in columns]
     arr = np.zeros(len(rows), dtype=dtype)
-    if rows:
+    if len(rows):
         values = np.asarray(rows, dtype=float)
         for i, name in enumerate(arr.dtype.names):
             arr[name] = values[:, i]
