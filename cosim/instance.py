@@ -7,8 +7,9 @@ and sets the start values in initialization mode.  The FMU's files come from
 
 :class:`Batch` is the master's hot path: one ``fmi2GetReal``/``fmi2SetReal`` (or Integer,
 Boolean) of a fixed list of variables through value-reference and value arrays allocated
-once, calling the ctypes function that FMPy loaded directly (FMPy's ``getReal`` builds both
-arrays and a list on every call).  The value array may be a view into a larger array, so that
+once, calling the FMU's function directly (FMPy's ``getReal`` builds both arrays and a list on
+every call) through ctypes without argument conversion: every argument is already a ctypes
+object (``Instance.function``), which halves ctypes' share of a call.  The value array may be a view into a larger array, so that
 a batch reads straight into the master's table of current values.  A status worse than
 fmi2Warning raises FMPy's ``FMICallException``, as FMPy's own wrappers do.
 """
@@ -46,6 +47,7 @@ _INSTANCES: weakref.WeakValueDictionary[str, Instance] = weakref.WeakValueDictio
 
 FMI2_WARNING = 1
 FMI2_FATAL = 4
+_TRUE = ctypes.c_int(1)
 _LEVELS = {0: logging.DEBUG, 1: logging.WARNING, 2: logging.WARNING, 3: logging.ERROR,
            4: logging.CRITICAL}
 
@@ -78,14 +80,13 @@ class Batch:
             raise ValueError(f"{instance.name}: a batch needs variables of one type out of "
                              f"{sorted(_TYPES)}, got {sorted(kinds)} for {names}")
         _, getter, setter = _TYPES[kinds.pop()]
-        functions = instance.fmu._functions
         self.names = list(names)
         self.values = values
-        self._n = len(names)
-        self._vrs = (fmi2ValueReference * self._n)(
+        self._n = ctypes.c_size_t(len(names))
+        self._vrs = (fmi2ValueReference * len(names))(
             *(instance.vars[n].value_reference for n in names))
-        self._component = instance.fmu.component
-        self._get, self._set = functions[getter], functions[setter]
+        self._component = instance.component
+        self._get, self._set = instance.function(getter), instance.function(setter)
 
     def read(self) -> None:
         status = self._get(self._component, self._vrs, self._n, self.values)
@@ -125,11 +126,14 @@ class Instance:
         self.fmu = FMU2Slave(guid=comp.guid, unzipDirectory=self.unzipdir,
                              modelIdentifier=comp.model_identifier, instanceName=comp.name)
         self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        # the FMU's shared library once more, for functions without argtypes (Instance.function)
+        self._library = type(self.fmu.dll)(self.fmu.dll._name)
+        self.component = ctypes.c_void_p(self.fmu.component)
+        self._do_step = self.function("fmi2DoStep")
         fallen = self.vars.get("fallen")
         self._fallen = None
         if fallen is not None and fallen.type == "Boolean" and fallen.causality == "output":
             self._fallen = Batch(self, ["fallen"], value_array("Boolean", 1))
-        self._do_step = self.fmu._functions["fmi2DoStep"]
 
     # --- messages ---------------------------------------------------------------------------
 
@@ -196,10 +200,17 @@ class Instance:
             self.fatal = exc.status == FMI2_FATAL
             raise
 
+    def function(self, name: str):
+        """The FMU's FMI function ``name`` returning fmi2Status, with no argtypes: call it with
+        ctypes objects only (``component``, ctypes arrays, c_size_t, c_double)."""
+        f = getattr(self._library, name)
+        f.restype = ctypes.c_int
+        return f
+
     def do_step(self, t: float, h: float) -> None:
         """fmi2DoStep(t, h, noSetFMUStatePriorToCurrentPoint = true); FMICallException if worse
         than fmi2Warning (``fatal`` is then set for fmi2Fatal)."""
-        status = self._do_step(self.fmu.component, t, h, 1)
+        status = self._do_step(self.component, ctypes.c_double(t), ctypes.c_double(h), _TRUE)
         if status > FMI2_WARNING:
             self.fatal = status == FMI2_FATAL
             raise FMICallException(function="fmi2DoStep", status=status)
