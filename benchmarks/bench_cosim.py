@@ -19,9 +19,9 @@ coupling) with the project's FMUs from ``cosim.fmus.project_fmu``:
    Each figure is the minimum over REPEATS runs (the machine may be shared: other load only
    adds time), master and bare runs interleaved.
 2. real-time factor (simulated s / wall s of ``simulate``, loading the scenario excluded) of
-   the scenario as shipped (60 s, RK4 plant) at h = 1 ms and h = 10 ms; the same with every
-   variable recorded, with the plant's DOP853 integrator (10 s), and with the native (C)
-   controller (component type ``native_controller``).  Best of RTF_REPEATS runs.
+   the scenario as shipped (60 s, RK4 plant, every input and output recorded) at h = 1 ms and
+   h = 10 ms; the same with the native (C) controller (component type ``native_controller``)
+   and with the plant's DOP853 integrator (10 s).  Best of RTF_REPEATS runs.
 3. sweep throughput (runs / s) of ``cosim.sweep.run_grid`` on SWEEP_RUNS runs of the scenario
    (controller gain c1 varied, stop = SWEEP_STOP s, h = 10 ms) with 1 worker (in this process)
    and 2 workers (spawned processes, their start-up included).
@@ -51,10 +51,9 @@ STOP_STEP = 2.0          # simulated seconds for the per-step comparison (h = 1 
 RTF_TARGET = {0.001: 20.0, 0.01: 100.0}
 OVERHEAD_TARGET = 0.20
 REPEATS = 5
-RTF_REPEATS = 3
+RTF_REPEATS = 5
 SWEEP_RUNS = 8
 SWEEP_STOP = 20.0
-EVERYTHING = "every input and output"
 
 
 # -- master -----------------------------------------------------------------------------------
@@ -244,11 +243,8 @@ def rtf_section() -> None:
               f"{'RTF loop':>8}  {'target':>6}")
     print(header)
     print("-" * len(header))
-    shipped = load_scenario(SCENARIO)
-    stop = shipped.experiment.stop
     for h in RTF_TARGET:
         _rtf_row("as shipped (RK4 plant)", load_scenario(SCENARIO, {"experiment.step": h}))
-        _rtf_row(EVERYTHING + " recorded", _all_outputs(h, stop))
         _rtf_row("native controller", load_scenario(
             SCENARIO, {"experiment.step": h, "components.controller.type": "native_controller"}))
         _rtf_row("DOP853 plant", scenario_for(h, 10.0, "dop853"))
