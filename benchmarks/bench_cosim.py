@@ -52,8 +52,8 @@ RTF_TARGET = {0.001: 20.0, 0.01: 100.0}
 OVERHEAD_TARGET = 0.20
 REPEATS = 5
 RTF_REPEATS = 5
-SWEEP_RUNS = 8
-SWEEP_STOP = 20.0
+SWEEP_RUNS = 16
+SWEEP_STOP = 60.0
 
 
 # -- master -----------------------------------------------------------------------------------
@@ -255,7 +255,7 @@ def rtf_section() -> None:
 def sweep_section() -> None:
     from cosim.sweep import run_grid
 
-    c1_values = [-3.0 - 0.25 * i for i in range(SWEEP_RUNS)]
+    c1_values = [-3.0 - 0.125 * i for i in range(SWEEP_RUNS)]
     grid = {"components.controller.start.c1": c1_values}
     fixed = {"experiment.stop": SWEEP_STOP, "experiment.step": 0.01}
     print(f"3. sweep throughput: run_grid, {len(c1_values)} runs (c1 in {c1_values}), "
