@@ -33,6 +33,7 @@ Targets printed next to the figures: overhead <= 20 %, real-time factor >= 20 (1
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import time
@@ -89,27 +90,26 @@ def run_master(scenario) -> tuple[float, float]:
 
 # -- bare loops -------------------------------------------------------------------------------
 
-def _setup(scenario) -> dict[str, Instance]:
+@contextlib.contextmanager
+def _planned(scenario):
+    """(instances, plan) of ``scenario``, initialised as the master does; freed afterwards."""
     exp = scenario.experiment
     inst = {name: Instance(comp) for name, comp in scenario.components.items()}
-    for i in inst.values():
-        i.initialize(exp.start, exp.stop)
-    return inst
-
-
-def _teardown(inst: dict[str, Instance]) -> None:
-    for i in inst.values():
-        i.close()
-    master._forget_imports([i.unzipdir for i in inst.values()])
+    try:
+        for i in inst.values():
+            i.initialize(exp.start, exp.stop)
+        yield inst, plan(scenario, inst)
+    finally:
+        for i in inst.values():
+            i.close()
+        master._forget_imports([i.unzipdir for i in inst.values()])
 
 
 def run_bare_fmpy(scenario) -> float:
     """Wall s of the master's FMI call sequence made with FMU2Slave methods (docstring)."""
     exp = scenario.experiment
     h, n, t0 = exp.step, exp.n_steps, exp.start
-    inst = _setup(scenario)
-    try:
-        p = plan(scenario, inst)
+    with _planned(scenario) as (inst, p):
         tables = {id(t): [0.0] * len(t) for t in p.tables}
         calls = []
         for item in p.sequence:
@@ -141,17 +141,13 @@ def run_bare_fmpy(scenario) -> float:
                     if fallen is not None:
                         fallen(fallen_vr)
         return time.perf_counter() - start_time
-    finally:
-        _teardown(inst)
 
 
 def run_bare_ctypes(scenario) -> float:
     """Wall s of the same calls through the master's own Batch objects, nothing else."""
     exp = scenario.experiment
     h, n, t0 = exp.step, exp.n_steps, exp.start
-    inst = _setup(scenario)
-    try:
-        p = plan(scenario, inst)
+    with _planned(scenario) as (inst, p):
         calls = []
         for item in p.sequence:
             if isinstance(item, Read):
@@ -172,8 +168,6 @@ def run_bare_ctypes(scenario) -> float:
                     do_step(t, h)
                     fallen()
         return time.perf_counter() - start_time
-    finally:
-        _teardown(inst)
 
 
 # -- sections ---------------------------------------------------------------------------------
