@@ -136,8 +136,8 @@ def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
     order = {name: i for i, name in enumerate(comps)}
     connected = {(c.dst, c.dst_var) for c in conns}
     wanted = [tuple(col.split(".", 1)) for col in scenario.outputs.variables]
-    reads = [cv for cv in dict.fromkeys([cv for cv in wanted if cv not in connected]
-                                        + [(c.src, c.src_var) for c in conns])]
+    reads = list(dict.fromkeys([cv for cv in wanted if cv not in connected]
+                               + [(c.src, c.src_var) for c in conns]))
 
     # read group (kind, component, level, after-set) and write group of every connection
     if coupling == "feedthrough":
@@ -147,12 +147,10 @@ def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
         levels = _read_levels(scenario, by_comp)
         rgroup = {cv: (order[cv[0]], levels[cv], 0) for cv in reads}
     else:
-        fed = {(c.dst, c.dst_var) for c in conns}
-
         def after_set(comp: str, var: str) -> int:
             c = comps[comp]
             return int(c.variables[var].causality == "output"
-                       and any((comp, d) in fed for d in c.feedthrough(var)))
+                       and any((comp, d) in connected for d in c.feedthrough(var)))
         rgroup = {cv: (order[cv[0]], 0, after_set(*cv)) for cv in reads}
     rgroup = {cv: (_kind(scenario, *cv), *g) for cv, g in rgroup.items()}
 

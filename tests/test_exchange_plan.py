@@ -1,0 +1,84 @@
+"""The master's call plan (cosim.exchange.plan) for the closed loop, per coupling scheme: one
+batched get per component and feedthrough level, one set per receiver, in an order that
+respects the declared direct feedthrough."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("fmpy")
+pytest.importorskip("pythonfmu")
+
+from cosim.exchange import Read, Rows, Write, plan
+from cosim.instance import Instance
+from cosim.scenario import SCENARIO_DIR, load_scenario
+
+pytestmark = pytest.mark.usefixtures("project_fmu_cache")
+
+PLANT_READS = ["steer_torque_input", "drive_torque", "theta", "theta_dot", "delta",
+               "delta_dot", "phi_r_dot", "x", "y", "psi", "theta_measured",
+               "delta_measured", "steer_torque"]
+
+
+@pytest.fixture
+def planned():
+    made = []
+
+    def make(coupling):
+        sc = load_scenario(SCENARIO_DIR / "modified_straight.toml",
+                           {"experiment.coupling": coupling, "experiment.stop": 1.0})
+        inst = {name: Instance(comp) for name, comp in sc.components.items()}
+        made.extend(inst.values())
+        for i in inst.values():
+            i.initialize(0.0, 1.0)
+        return sc, inst, plan(sc, inst)
+    yield make
+    for i in made:
+        i.close()
+
+
+def _calls(items):
+    return [(type(x).__name__, x.component, x.batch.names) for x in items]
+
+
+def test_feedthrough_reads_the_controller_once_after_its_input(planned):
+    _, _, p = planned("feedthrough")
+    assert _calls(p.sequence) == [
+        ("Read", "plant", PLANT_READS),  # fallen: read by the post-step check
+        ("Write", "controller", ["theta_measured", "delta_measured"]),
+        ("Read", "controller", ["steer_command", "wheel_speed_command", "intercept"]),
+        ("Write", "plant", ["steer_command", "wheel_speed_command"]),
+    ]
+    assert p.rereads == []
+
+
+def test_jacobi_reads_everything_first_then_rereads_the_feedthrough_output(planned):
+    _, _, p = planned("jacobi")
+    kinds = [type(x) for x in p.sequence]
+    assert kinds == [Read, Read, Write, Write]
+    assert _calls(p.rereads) == [("Read", "controller", ["steer_command"])]
+
+
+def test_gauss_seidel_has_one_read_and_one_write_per_component(planned):
+    _, _, p = planned("gauss-seidel")
+    assert [len(v) for v in p.reads_of.values()] == [1, 1]
+    assert [len(v) for v in p.writes_of.values()] == [1, 1]
+
+
+def test_rows_hold_the_tables_and_the_columns_map_to_them(planned):
+    sc, inst, p = planned("feedthrough")
+    for item in p.sequence:
+        if isinstance(item, Read):
+            item.batch.read()
+    for i in inst.values():
+        i.fallen()
+    rows = Rows(p.tables)
+    rows.append(0.5)
+    table = rows.table()
+    assert table.shape == (1, 1 + sum(len(t) for t in p.tables))
+    row = dict(zip(sc.outputs.variables, table[0, p.columns]))
+    assert table[0, 0] == 0.5
+    assert row["plant.theta"] == 0.02 and row["plant.fallen"] == 0.0
+    assert row["controller.intercept"] == -0.1 and row["controller.wheel_speed_command"] == 7.0
+    assert row["plant.theta_measured"] == pytest.approx(0.02 + 0.03, abs=1e-15)
+    assert not rows.nan_now()
