@@ -1,17 +1,18 @@
 """One running FMU of a co-simulation: FMPy's ``FMU2Slave`` with batched FMI calls.
 
-:class:`Instance` unzips an FMU into its own temporary directory, instantiates it with
-``loggingOn`` (its messages go to the ``bikefmu.cosim`` logger and are kept for error reports)
-and sets the start values in initialization mode.  The FMU's files come from
-:func:`cosim.fmus.unpacked` (extracted once per archive content and reused).
+:class:`Instance` instantiates an FMU from the files of :func:`cosim.fmus.unpacked` (extracted
+once per archive content and reused) with ``loggingOn`` (its messages go to the
+``bikefmu.cosim`` logger and are kept for error reports) and sets the start values in
+initialization mode.
 
 :class:`Batch` is the master's hot path: one ``fmi2GetReal``/``fmi2SetReal`` (or Integer,
 Boolean) of a fixed list of variables through value-reference and value arrays allocated
-once, calling the FMU's function directly (FMPy's ``getReal`` builds both arrays and a list on
-every call) through ctypes without argument conversion: every argument is already a ctypes
-object (``Instance.function``), which halves ctypes' share of a call.  The value array may be a view into a larger array, so that
-a batch reads straight into the master's table of current values.  A status worse than
-fmi2Warning raises FMPy's ``FMICallException``, as FMPy's own wrappers do.
+once.  It calls the FMU's function directly, with arguments that are already ctypes objects
+and no ``argtypes`` (:meth:`Instance.function`): FMPy's ``getReal`` builds both arrays and a
+list and converts every argument on each call, which made a call about twice as expensive.
+The value array may be a view into a larger array (:func:`view`), so that a batch reads
+straight into the master's table of current values.  A status worse than fmi2Warning raises
+FMPy's ``FMICallException``, as FMPy's own wrappers do.
 """
 
 from __future__ import annotations
