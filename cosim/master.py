@@ -1,8 +1,10 @@
 """Fixed-step co-simulation master: ``simulate(scenario) -> Result``.
 
-Every component is an FMI 2.0 co-simulation FMU run with ``fmpy.fmi2.FMU2Slave`` (each instance
-unzipped into its own temporary directory, created with ``loggingOn`` so that its messages go
-to the ``bikefmu.cosim`` logger).  Start values are set in initialization mode.  The
+Every component is an FMI 2.0 co-simulation FMU run with ``fmpy.fmi2.FMU2Slave``
+(:class:`cosim.instance.Instance`: the FMU's files extracted once per archive, the instance
+created with ``loggingOn`` so that its messages go to the ``bikefmu.cosim`` logger); the
+values are exchanged in the batches planned by :func:`cosim.exchange.plan`.  Start values are
+set in initialization mode.  The
 communication points are ``t_k = start + k h``; a component with ``step_multiple = N`` steps
 from ``t_k`` to ``t_k + N h`` at every ``k`` that is a multiple of ``N`` and is *idle*
 otherwise: its inputs are only sampled at its own steps (zero-order hold) and its outputs, as
