@@ -91,10 +91,11 @@ class _Failure(Exception):
 
 
 def _forget_imports(dirs: list[str]) -> None:
-    """Drop the sys.path entries and modules that pythonfmu added from the (deleted) unzip dirs.
+    """Drop the sys.path entries and modules that pythonfmu added from the FMUs' directories.
 
     pythonfmu puts an FMU's ``resources`` folder on sys.path and imports its slave module by
-    name; left behind, a later instance of a rebuilt FMU would get the stale module.
+    name; left behind, a later instance of a rebuilt FMU (another directory, the same module
+    names) would get the stale module.
     """
     roots = tuple({os.path.join(p, "") for d in dirs for p in (d, os.path.realpath(d))})
     if not roots:
