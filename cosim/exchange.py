@@ -129,88 +129,102 @@ def _read_levels(scenario: Scenario, reads: dict[str, list[str]]) -> dict[tuple[
     return levels
 
 
-def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
-    """The tables, batches and call order of ``scenario`` for the running ``instances``."""
-    comps, coupling = scenario.components, scenario.experiment.coupling
-    conns = list(scenario.connections)
-    order = {name: i for i, name in enumerate(comps)}
-    connected = {(c.dst, c.dst_var) for c in conns}
-    wanted = [tuple(col.split(".", 1)) for col in scenario.outputs.variables]
-    reads = list(dict.fromkeys([cv for cv in wanted if cv not in connected]
-                               + [(c.src, c.src_var) for c in conns]))
+def _read_groups(scenario: Scenario, reads: list[tuple[str, str]]) -> dict[tuple, tuple]:
+    """(kind, component position, level, after-set flag) of every read (component, variable).
 
-    # read group (kind, component, level, after-set) and write group of every connection
-    if coupling == "feedthrough":
+    The level is the feedthrough level (module docstring) under feedthrough coupling, 0
+    otherwise; the after-set flag (jacobi and gauss-seidel) marks an output that depends
+    directly on a connected input of its component.
+    """
+    comps = scenario.components
+    order = {name: i for i, name in enumerate(comps)}
+    if scenario.experiment.coupling == "feedthrough":
         by_comp: dict[str, list[str]] = collections.defaultdict(list)
         for comp, var in reads:
             by_comp[comp].append(var)
         levels = _read_levels(scenario, by_comp)
-        rgroup = {cv: (order[cv[0]], levels[cv], 0) for cv in reads}
+        after = dict.fromkeys(reads, 0)
     else:
-        def after_set(comp: str, var: str) -> int:
-            c = comps[comp]
-            return int(c.variables[var].causality == "output"
-                       and any((comp, d) in connected for d in c.feedthrough(var)))
-        rgroup = {cv: (order[cv[0]], 0, after_set(*cv)) for cv in reads}
-    rgroup = {cv: (_kind(scenario, *cv), *g) for cv, g in rgroup.items()}
+        connected = {(c.dst, c.dst_var) for c in scenario.connections}
+        levels = dict.fromkeys(reads, 0)
+        after = {(comp, var): int(comps[comp].variables[var].causality == "output" and any(
+            (comp, d) in connected for d in comps[comp].feedthrough(var)))
+            for comp, var in reads}
+    return {cv: (_kind(scenario, *cv), order[cv[0]], levels[cv], after[cv]) for cv in reads}
 
-    def write_level(c: Connection) -> int:
-        if coupling != "feedthrough":
+
+def _write_groups(scenario: Scenario, rgroup: dict[tuple, tuple]) -> dict[int, tuple]:
+    """(kind, receiver position, level) of every connection (by index): under feedthrough a
+    delayed input is set first (level -1), an undelayed one at its source's level."""
+    order = {name: i for i, name in enumerate(scenario.components)}
+    feedthrough = scenario.experiment.coupling == "feedthrough"
+
+    def level(c: Connection) -> int:
+        if not feedthrough:
             return 0
         return -1 if c.delay_steps else rgroup[(c.src, c.src_var)][2]
-    wgroup = {j: (_kind(scenario, c.dst, c.dst_var), order[c.dst], write_level(c))
-              for j, c in enumerate(conns)}
+    return {j: (_kind(scenario, c.dst, c.dst_var), order[c.dst], level(c))
+            for j, c in enumerate(scenario.connections)}
 
+
+def _slots(groups: dict, last: set = frozenset()) -> tuple[dict, dict[str, ctypes.Array]]:
+    """({key: slot}, {kind: table}): slots contiguous per group (group[0] is the kind), the
+    keys in ``last`` at the end of theirs, in the order of ``groups`` otherwise."""
+    slot, tables = {}, {}
+    for kind in KINDS:
+        members = sorted((g, key in last, i, key) for i, (key, g) in enumerate(groups.items())
+                         if g[0] == kind)
+        slot.update({key: n for n, (*_, key) in enumerate(members)})
+        if members:
+            tables[kind] = value_array(kind, len(members))
+    return slot, tables
+
+
+def _grouped(groups: dict, members, key) -> dict[tuple, list]:
+    """{group: members in ``key`` order}, the groups by (level, component, kind)."""
+    out: dict[tuple, list] = {}
+    for m in sorted(members, key=key):
+        out.setdefault(groups[m], []).append(m)
+    return dict(sorted(out.items(), key=lambda kv: (kv[0][2], kv[0][1], kv[0][0])))
+
+
+def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
+    """The tables, batches and call order of ``scenario`` for the running ``instances``."""
+    conns = list(scenario.connections)
+    connected = {(c.dst, c.dst_var) for c in conns}
+    wanted = [tuple(col.split(".", 1)) for col in scenario.outputs.variables]
+    reads = list(dict.fromkeys([cv for cv in wanted if cv not in connected]
+                               + [(c.src, c.src_var) for c in conns]))
+    rgroup = _read_groups(scenario, reads)
+    wgroup = _write_groups(scenario, rgroup)
     # a component's "fallen" output is read by its check after every step (Instance.fallen),
     # into its slot: no batch reads it
-    checked = {(name, "fallen") for name, i in instances.items() if i.checks_fallen}
+    checked = {(name, "fallen") for name, i in instances.items() if i.checks_fallen} & set(reads)
     batched = [cv for cv in reads if cv not in checked]
-
-    # slots, contiguous per group (the checked ones last in theirs)
-    slot: dict[tuple[str, str], int] = {}
-    values: dict[str, ctypes.Array] = {}
-    for kind in KINDS:
-        members = sorted((g, cv in checked, i, cv) for i, (cv, g) in enumerate(rgroup.items())
-                         if g[0] == kind)
-        slot.update({cv: n for n, (*_, cv) in enumerate(members)})
-        if members:
-            values[kind] = value_array(kind, len(members))
-    in_slot: dict[int, int] = {}
-    inputs: dict[str, ctypes.Array] = {}
-    for kind in KINDS:
-        members = sorted((g, j) for j, g in wgroup.items() if g[0] == kind)
-        in_slot.update({j: n for n, (_, j) in enumerate(members)})
-        if members:
-            inputs[kind] = value_array(kind, len(members))
-
-    for comp, var in checked & set(reads):
+    slot, values = _slots(rgroup, checked)
+    in_slot, inputs = _slots(wgroup)
+    for comp, var in checked:
         instances[comp].fallen_into(view(values["Boolean"], slot[(comp, var)], 1))
 
     # rows: time, the tables of current values, then the input tables
-    tables, index = [], {}
-    row = 1
-    for kind, arr in values.items():
-        tables.append(arr)
-        entries = sorted((n, cv) for cv, n in slot.items() if rgroup[cv][0] == kind)
-        for n, cv in entries:
-            index[cv] = row + n
-        row += len(arr)
-    for kind, arr in inputs.items():
-        tables.append(arr)
-        entries = sorted((n, j) for j, n in in_slot.items() if wgroup[j][0] == kind)
-        for n, j in entries:
-            index[(conns[j].dst, conns[j].dst_var)] = row + n
-        row += len(arr)
+    tables, index, row = [], {}, 1
+    for table, keys, groups, name in (
+            (values, slot, rgroup, lambda cv: cv),
+            (inputs, in_slot, wgroup, lambda j: (conns[j].dst, conns[j].dst_var))):
+        for kind, arr in table.items():
+            tables.append(arr)
+            index.update({name(key): row + n for key, n in keys.items()
+                          if groups[key][0] == kind})
+            row += len(arr)
+    columns = [index[cv] for cv in wanted]
 
     def read(g: tuple, cvs: list[tuple[str, str]]) -> Read:
-        comp = cvs[0][0]
-        start = slot[cvs[0]]
+        comp, start = cvs[0][0], slot[cvs[0]]
         return Read(comp, Batch(instances[comp], [v for _, v in cvs],
                                 view(values[g[0]], start, len(cvs))), values[g[0]], start)
 
     def write(g: tuple, js: list[int]) -> Write:
-        comp, kind = conns[js[0]].dst, g[0]
-        start = in_slot[js[0]]
+        comp, kind, start = conns[js[0]].dst, g[0], in_slot[js[0]]
         batch = Batch(instances[comp], [conns[j].dst_var for j in js],
                       view(inputs[kind], start, len(js)))
         pairs = [(in_slot[j] - start, slot[(conns[j].src, conns[j].src_var)])
@@ -219,37 +233,28 @@ def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
         return Write(comp, batch, values[kind], pairs, buffered,
                      [(in_slot[j] - start, j) for j in js])
 
-    def grouped(groups: dict, members, key) -> dict[tuple, list]:
-        out: dict[tuple, list] = {}
-        for m in sorted(members, key=key):
-            out.setdefault(groups[m], []).append(m)
-        return dict(sorted(out.items(), key=lambda kv: (kv[0][2], kv[0][1], kv[0][0])))
-
     source_of = {j: (values[rgroup[(c.src, c.src_var)][0]], slot[(c.src, c.src_var)])
                  for j, c in enumerate(conns)}
-    reads_of: dict[str, list[Read]] = collections.defaultdict(list)
-    writes_of: dict[str, list[Write]] = collections.defaultdict(list)
-    if coupling == "gauss-seidel":  # one read and one write per component and kind
-        for g, cvs in grouped({cv: (k, o, 0) for cv, (k, o, _, _) in rgroup.items()},
-                              batched, slot.get).items():
+    wgroups = _grouped(wgroup, wgroup, in_slot.get)
+    if scenario.experiment.coupling == "gauss-seidel":  # one read, one write per component, kind
+        reads_of: dict[str, list[Read]] = collections.defaultdict(list)
+        writes_of: dict[str, list[Write]] = collections.defaultdict(list)
+        for g, cvs in _grouped({cv: (k, o, 0) for cv, (k, o, _, _) in rgroup.items()},
+                               batched, slot.get).items():
             reads_of[cvs[0][0]].append(read(g, cvs))
-        for g, js in grouped(wgroup, wgroup, in_slot.get).items():
+        for g, js in wgroups.items():
             writes_of[conns[js[0]].dst].append(write(g, js))
-        return Plan(tables, [index[cv] for cv in wanted], [], [], dict(reads_of),
-                    dict(writes_of), source_of)
+        return Plan(tables, columns, [], [], dict(reads_of), dict(writes_of), source_of)
 
-    rgroups = grouped(rgroup, batched, slot.get)
-    # the first reads of a component under jacobi span both its after-set flags (adjacent slots)
-    first = grouped({cv: (*g[:3], 0) for cv, g in rgroup.items()}, batched, slot.get)
-    wgroups = grouped(wgroup, wgroup, in_slot.get)
+    # the first reads of a component span both its after-set flags (adjacent slots)
+    first = _grouped({cv: (*g[:3], 0) for cv, g in rgroup.items()}, batched, slot.get)
     sequence: list[Read | Write] = []
     top = max([g[2] for g in first] + [g[2] for g in wgroups], default=0)
     for level in range(-1, top + 1):
         sequence += [read(g, cvs) for g, cvs in first.items() if g[2] == level]
         sequence += [write(g, js) for g, js in wgroups.items() if g[2] == level]
-    rereads = [read(g, cvs) for g, cvs in rgroups.items() if g[3]]
-    return Plan(tables, [index[cv] for cv in wanted], sequence, rereads, {}, {},
-                source_of)
+    rereads = [read(g, cvs) for g, cvs in _grouped(rgroup, batched, slot.get).items() if g[3]]
+    return Plan(tables, columns, sequence, rereads, {}, {}, source_of)
 
 
 class Rows:
