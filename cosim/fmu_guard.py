@@ -88,3 +88,25 @@ def fast_set_real(base: type) -> Callable:
             setters[vr](value)
         return None
     return set_real
+
+
+#: the generic Fmi2Slave entry points, which take no part in a slave's own logic
+ENTRY_POINTS = ("enter_initialization_mode", "terminate", "get_real", "get_integer",
+                "get_boolean", "get_string", "set_real", "set_integer", "set_boolean",
+                "set_string")
+
+
+def guard_entry_points(cls: type) -> type:
+    """Class decorator: the generic entry points of a slave class (``ENTRY_POINTS`` that it
+    does not define itself) wrapped with ``guarded``; get_real and set_real are the base's
+    with the accessors looked up once (``fast_get_real``, ``fast_set_real``).
+
+    pythonfmu finds the slave class by its ``class Name(Fmi2Slave):`` line, which a decorator
+    leaves as it is.
+    """
+    base = cls.__bases__[0]
+    fast = {"get_real": fast_get_real(base), "set_real": fast_set_real(base)}
+    for name in ENTRY_POINTS:
+        if name not in vars(cls):
+            setattr(cls, name, guarded(fast.get(name) or getattr(base, name)))
+    return cls

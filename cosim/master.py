@@ -71,7 +71,7 @@ import threading
 from fmpy.fmi1 import FMICallException
 
 from cosim.exchange import Plan, Read, Rows, Write, plan
-from cosim.instance import Instance
+from cosim.instance import FMI2_FATAL, Instance
 from cosim.results import Result, make_data
 from cosim.scenario import Component, Connection, Scenario, ScenarioError
 
@@ -288,7 +288,7 @@ def _run(scenario: Scenario, inst: dict[str, Instance], exchange: Plan, rows: Ro
 
     def failed_call(name: str, exc: FMICallException, t: float) -> _Failure:
         i = inst[name]
-        i.fatal = i.fatal or exc.status == 4
+        i.fatal = i.fatal or exc.status == FMI2_FATAL
         return _Failure(f"{name}: an FMI call at t = {t!r} s failed with status {exc.status}: "
                         f"{i.last_error()}", t)
 

@@ -110,6 +110,7 @@ OUTPUT_DEPENDENCIES: dict[str, tuple] = {
 _INPUT_NAMES = ("theta_measured", "delta_measured")
 
 
+@_guard.guard_entry_points
 class SteeringController(Fmi2Slave):
     """Steer-into-the-fall controller: linear law or law with an adapted intercept.
 
@@ -179,18 +180,6 @@ class SteeringController(Fmi2Slave):
                 name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
                 getter=self._make_getter(name), setter=self._make_setter(name),
                 description=f"{text} [{unit}]"))
-
-    # every other entry point of the FMU library, guarded the same way
-    enter_initialization_mode = _guarded(Fmi2Slave.enter_initialization_mode)
-    terminate = _guarded(Fmi2Slave.terminate)
-    get_real = _guarded(_guard.fast_get_real(Fmi2Slave))
-    get_integer = _guarded(Fmi2Slave.get_integer)
-    get_boolean = _guarded(Fmi2Slave.get_boolean)
-    get_string = _guarded(Fmi2Slave.get_string)
-    set_real = _guarded(_guard.fast_set_real(Fmi2Slave))
-    set_integer = _guarded(Fmi2Slave.set_integer)
-    set_boolean = _guarded(Fmi2Slave.set_boolean)
-    set_string = _guarded(Fmi2Slave.set_string)
 
     # --- parameter access --------------------------------------------------------------------
 

@@ -526,6 +526,7 @@ def _crossing(step, z, dt, g0, z1, g1, boundary):
     return b, zb
 
 
+@_guard.guard_entry_points
 class BicyclePlant(Fmi2Slave):
     """Nonlinear Whipple bicycle with a steer servo (mode 'servo') or torque inputs."""
 
@@ -596,17 +597,6 @@ class BicyclePlant(Fmi2Slave):
             "seed", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
             getter=lambda: int(self._p["seed"]), setter=self._param_setter("seed"),
             description="Seed of the sensor noise generator (numpy PCG64); integer >= 0."))
-
-    enter_initialization_mode = _guarded(Fmi2Slave.enter_initialization_mode)
-    terminate = _guarded(Fmi2Slave.terminate)
-    get_real = _guarded(_guard.fast_get_real(Fmi2Slave))
-    get_integer = _guarded(Fmi2Slave.get_integer)
-    get_boolean = _guarded(Fmi2Slave.get_boolean)
-    get_string = _guarded(Fmi2Slave.get_string)
-    set_real = _guarded(_guard.fast_set_real(Fmi2Slave))
-    set_integer = _guarded(Fmi2Slave.set_integer)
-    set_boolean = _guarded(Fmi2Slave.set_boolean)
-    set_string = _guarded(Fmi2Slave.set_string)
 
     # --- variable access -------------------------------------------------------------------
 
