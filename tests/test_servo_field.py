@@ -91,3 +91,58 @@ def test_compiled_servo_field_matches_generated_python(dc, z):
         inputs = (dc, 8.0, 0.0, 0.0)
         assert compiled.steer_torque(z, inputs) == pytest.approx(
             python.steer_torque(z, inputs), rel=1e-13, abs=1e-13)
+
+
+def _compiled_rk4_plant():
+    plant = _plant(integrator="rk4")
+    if plant.bike.ext is None:
+        pytest.skip("the compiled accelerator is not built")
+    return plant
+
+
+def _region(plant, dc, delta):
+    band = plant.rate_limit / plant._ref_gain
+    e = dc - delta
+    return 1 if e > band else (-1 if e < -band else 0)
+
+
+@pytest.mark.parametrize("dc", [0.0, 0.3, -0.3])
+def test_steps_are_single_steps_until_the_region_changes(dc):
+    plant = _compiled_rk4_plant()
+    ext, K = plant.bike.ext, plant.bike.K_array
+    servo = (dc, plant._ref_gain, plant._rate_gain, plant.rate_limit)
+    # steer 0.05 rad short of the command: the rate reference starts clipped (band 0.035 rad)
+    z0 = [0.05, dc - math.copysign(0.05, dc), 0.1, 0.0, 7.0, 0.0, 0.0, 0.0]
+    dt, n = 1e-3, 200
+    mu, k, *z = ext.servo_rk4_steps(z0, dt, n, *servo, 0.0, K)
+    # the same with single steps: identical until the first step that changes region
+    y, m, j = z0, 0.0, 0
+    while j < n:
+        m1, *y1 = ext.servo_rk4(y, dt, *servo, m, K)
+        if _region(plant, dc, y1[1]) != _region(plant, dc, y[1]):
+            break
+        y, m, j = y1, m1, j + 1
+    assert k == j
+    assert z == y and mu == m
+    if dc != 0.0:  # the rate limit releases within the 0.2 s: the loop stops early
+        assert 0 < k < n
+
+
+@pytest.mark.parametrize("delta", [0.02, 0.25])  # rate clipped throughout; released in the step
+@pytest.mark.parametrize("h", [0.001, 0.01, 0.05])
+def test_rk4_advance_equals_the_substep_loop(h, delta):
+    compiled = _compiled_rk4_plant()
+    python = _compiled_rk4_plant()
+    z = [0.05, delta, 0.1, 0.0, 7.0, 0.0, 0.0, 0.0]
+    inputs = (0.3, 7.0, 0.0, 0.0)
+    got = compiled.advance(0.0, h, z, inputs)
+    # the substep-by-substep loop (servo_rk4 and _split_substep per substep)
+    step = python._rk4_stepper(inputs)
+    n = slave.substeps(h, python.max_substep)
+    band = python.rate_limit / python._ref_gain
+    y = [float(v) for v in z]
+    y[4] = inputs[1]
+    for _ in range(n):
+        y = python._split_substep(step, y, h / n, inputs[0], band)
+    assert got == y
+    assert compiled.bike.last_pitch == python.bike.last_pitch
