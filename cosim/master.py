@@ -302,7 +302,7 @@ def _run(scenario: Scenario, inst: dict[str, Instance], exchange: Plan, rows: Ro
     # (buffer, source table, source slot, receiver) of the feedthrough delay lines
     advancing = [] if jacobi or gauss_seidel else [
         (buffers[j], *source_of[j], c.dst) for j, c in enumerate(conns) if c.delay_steps]
-    steppers = [(name, i) for name, i in inst.items()]
+    steppers = list(inst.items())
 
     operations = [(item.component, _operation(item, buffers, jacobi, source_of))
                   for item in exchange.sequence]
