@@ -31,7 +31,8 @@ CONTROLLER = "SteeringController"
 NATIVE_CONTROLLER = "SteeringControllerNative"
 NAMES = (PLANT, CONTROLLER, NATIVE_CONTROLLER)
 
-_COMMON = ("cosim/fmu_tools.py", "cosim/fmu_guard.py")
+_COMMON = ("fmu_controller/fmi/pythonfmu_build.py", "fmu_controller/fmi/archive.py",
+           "fmu_controller/fmi/guard.py")
 _PLANT_SOURCES = ("fmu_plant/bikefmu_bicycle_plant.py", "fmu_plant/whipple.py",
                   "fmu_plant/whipple_generated.py", "fmu_plant/params.py", "fmu_plant/build.py")
 _CONTROLLER_SOURCES = ("fmu_controller/bikefmu_steering_controller.py",

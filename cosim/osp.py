@@ -21,7 +21,7 @@ from __future__ import annotations
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from cosim.fmu_tools import serialize_xml
+from fmu_controller.fmi.archive import serialize_xml
 from cosim.scenario import Scenario
 from cosim.ssp import resource_names, value_text, warn_limitations
 

@@ -34,7 +34,7 @@ from xml.etree import ElementTree as ET
 
 from fmpy import read_model_description
 
-from cosim.fmu_tools import serialize_xml, write_deterministic_zip
+from fmu_controller.fmi.archive import serialize_xml, write_deterministic_zip
 from cosim.scenario import Component, Scenario
 
 NS = {

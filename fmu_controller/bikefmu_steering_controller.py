@@ -38,7 +38,7 @@ Semantics:
   ``fmi2Fatal`` and destroy the instance.)
 * Every method the pythonfmu library calls is wrapped so that a Python exception (which the
   library reports as ``fmi2Fatal``) does not leave the interpreter with released references
-  (see ``balance_exception_cleanup`` in ``cosim/fmu_guard.py``, bundled as
+  (see ``balance_exception_cleanup`` in ``fmu_controller/fmi/guard.py``, bundled as
   ``bikefmu_controller_guard``).
 * Log messages reach the host only if the instance was created with ``loggingOn = fmi2True``
   (pythonfmu filters all of them otherwise, errors included).
@@ -62,10 +62,10 @@ from pythonfmu import (
 )
 from pythonfmu.enums import Fmi2Status
 
-try:  # inside the FMU: the bundled copy of cosim/fmu_guard.py (standard library only)
+try:  # inside the FMU: the bundled copy of fmu_controller/fmi/guard.py
     import bikefmu_controller_guard as _guard
 except ModuleNotFoundError:  # running from the source tree (not from an FMU)
-    from cosim import fmu_guard as _guard
+    from fmu_controller.fmi import guard as _guard
 
 # inside the FMU: the bundled copy of fmu_controller/laws.py
 _laws = _guard.bundled_module("bikefmu_controller_laws", "fmu_controller.laws")

@@ -1,9 +1,9 @@
 """Build the steering-controller FMU (``SteeringController.fmu``) reproducibly.
 
 ``build_controller_fmu(out_dir)`` bundles the slave module, a copy of ``laws.py`` (under the
-unique module name ``bikefmu_controller_laws``), a copy of ``cosim/fmu_guard.py`` (as
+unique module name ``bikefmu_controller_laws``), a copy of ``fmu_controller/fmi/guard.py`` (as
 ``bikefmu_controller_guard``) and a ``requirements.txt``, and builds with
-``cosim.fmu_tools.build_fmu``: units and output dependencies in ``modelDescription.xml``, no
+``fmu_controller.fmi.pythonfmu_build.build_fmu``: units and output dependencies in ``modelDescription.xml``, no
 ``generationDateAndTime``, a GUID derived from the content, and a deterministic archive.
 
 The same sources and the same installed pythonfmu therefore give a byte-identical
@@ -16,16 +16,15 @@ import argparse
 import uuid
 from pathlib import Path
 
-from cosim import fmu_tools
+from fmu_controller.fmi import guard, pythonfmu_build
 
 HERE = Path(__file__).resolve().parent
-COSIM = HERE.parent / "cosim"
 
 #: module name of the slave inside the FMU (unique on purpose)
 SLAVE_MODULE = "bikefmu_steering_controller"
 #: module name of the bundled copy of laws.py inside the FMU
 LAWS_MODULE = "bikefmu_controller_laws"
-#: module name of the bundled copy of cosim/fmu_guard.py inside the FMU
+#: module name of the bundled copy of fmi/guard.py inside the FMU
 GUARD_MODULE = "bikefmu_controller_guard"
 MODEL_NAME = "SteeringController"
 FMU_NAME = f"{MODEL_NAME}.fmu"
@@ -37,12 +36,12 @@ _GUID_NAMESPACE = uuid.uuid5(uuid.NAMESPACE_URL, "bikefmu:fmu_controller:Steerin
 
 def build_controller_fmu(out_dir: Path) -> Path:
     """Build ``SteeringController.fmu`` into ``out_dir`` (created if needed); return its path."""
-    return fmu_tools.build_fmu(
+    return pythonfmu_build.build_fmu(
         slave_module=SLAVE_MODULE,
         slave_source=(HERE / f"{SLAVE_MODULE}.py").read_bytes(),
         sources={
             f"{LAWS_MODULE}.py": (HERE / "laws.py").read_bytes(),
-            f"{GUARD_MODULE}.py": (COSIM / "fmu_guard.py").read_bytes(),
+            f"{GUARD_MODULE}.py": Path(guard.__file__).read_bytes(),
             "requirements.txt": REQUIREMENTS.encode("utf-8"),
         },
         fmu_name=FMU_NAME,

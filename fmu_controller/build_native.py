@@ -17,7 +17,7 @@ An FMI 2.0 co-simulation source FMU:
 
 ``-ffp-contract=off`` keeps the compiler from fusing multiply-adds, so the C law computes
 bit for bit what the Python law computes.  The archive is deterministic
-(``cosim.fmu_tools.write_deterministic_zip``).  Command line: ``bikefmu build --native``.
+(``fmu_controller.fmi.archive.write_deterministic_zip``).  Command line: ``bikefmu build --native``.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from cosim import fmu_tools
+from fmu_controller.fmi import archive
 from fmu_controller.build import build_controller_fmu
 
 NATIVE = Path(__file__).resolve().parent / "native"
@@ -92,8 +92,8 @@ def native_model_description(python_xml: bytes, sources: dict[str, bytes]) -> by
     files = ET.SubElement(cosim, "SourceFiles")
     for name in SOURCE_FILES:
         ET.SubElement(files, "File", {"name": name})
-    fmu_tools.set_content_guid(root, sources, _GUID_NAMESPACE)
-    return fmu_tools.serialize_xml(root)
+    archive.set_content_guid(root, sources, _GUID_NAMESPACE)
+    return archive.serialize_xml(root)
 
 
 def build_native_controller_fmu(out_dir: Path) -> Path:
@@ -122,5 +122,5 @@ def build_native_controller_fmu(out_dir: Path) -> Path:
         entries[f"binaries/{platform}/{library.name}"] = library.read_bytes()
     entries["modelDescription.xml"] = native_model_description(python_xml, sources)
     dest = out_dir / FMU_NAME
-    fmu_tools.write_deterministic_zip(entries, dest)
+    archive.write_deterministic_zip(entries, dest)
     return dest

@@ -116,10 +116,10 @@ from pythonfmu import (
 from pythonfmu.enums import Fmi2Status
 from scipy.integrate import solve_ivp
 
-try:  # inside the FMU: the bundled copy of cosim/fmu_guard.py (standard library only)
+try:  # inside the FMU: the bundled copy of fmu_controller/fmi/guard.py
     import bikefmu_plant_guard as _guard
 except ModuleNotFoundError:  # running from the source tree (not from an FMU)
-    from cosim import fmu_guard as _guard
+    from fmu_controller.fmi import guard as _guard
 
 # inside the FMU: the bundled package bikefmu_plant_model
 _params = _guard.bundled_module("bikefmu_plant_model.params", "fmu_plant.params")

@@ -4,9 +4,9 @@
 ``bikefmu_bicycle_plant.py``, the model as the package ``bikefmu_plant_model`` inside
 ``resources/`` (``whipple.py``, ``whipple_generated.py``, ``params.py``, the compiled
 accelerator ``_whipple_ext*.so`` if it was built, and ``defaults.json``: the physical parameter
-set, ``paper`` unless ``params`` is given), a copy of ``cosim/fmu_guard.py`` (as
+set, ``paper`` unless ``params`` is given), a copy of ``fmu_controller/fmi/guard.py`` (as
 ``bikefmu_plant_guard``) and a ``requirements.txt`` (numpy, scipy), and builds with
-``cosim.fmu_tools.build_fmu`` (units, output dependencies, content GUID, deterministic zip).
+``fmu_controller.fmi.pythonfmu_build.build_fmu`` (units, output dependencies, content GUID, deterministic zip).
 
 The bundled ``params.py`` differs from the source in one line: its ``import tomli_w`` (needed
 only to write parameter files) is made optional, so the FMU needs nothing but numpy and scipy.
@@ -22,11 +22,10 @@ import json
 import uuid
 from pathlib import Path
 
-from cosim import fmu_tools
+from fmu_controller.fmi import guard, pythonfmu_build
 from fmu_plant.params import BicycleParameters, paper
 
 HERE = Path(__file__).resolve().parent
-COSIM = HERE.parent / "cosim"
 
 SLAVE_MODULE = "bikefmu_bicycle_plant"
 MODEL_PACKAGE = "bikefmu_plant_model"
@@ -61,7 +60,7 @@ def model_sources(params: BicycleParameters | None = None) -> dict[str, bytes]:
         f"{pkg}/whipple_generated.py": (HERE / "whipple_generated.py").read_bytes(),
         f"{pkg}/params.py": _bundled_params_source(),
         f"{pkg}/defaults.json": (json.dumps(params.to_dict(), indent=1) + "\n").encode("utf-8"),
-        f"{GUARD_MODULE}.py": (COSIM / "fmu_guard.py").read_bytes(),
+        f"{GUARD_MODULE}.py": Path(guard.__file__).read_bytes(),
         "requirements.txt": REQUIREMENTS.encode("utf-8"),
     }
     for ext in sorted(HERE.glob("_whipple_ext*.so")):
@@ -74,7 +73,7 @@ def build_plant_fmu(out_dir: Path, params: BicycleParameters | None = None) -> P
 
     ``params``: the default physical parameters of the FMU (default: the ``paper`` set).
     """
-    return fmu_tools.build_fmu(
+    return pythonfmu_build.build_fmu(
         slave_module=SLAVE_MODULE,
         slave_source=(HERE / f"{SLAVE_MODULE}.py").read_bytes(),
         sources=model_sources(params),

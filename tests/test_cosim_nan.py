@@ -19,10 +19,11 @@ from conftest import toml_connections
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
-from cosim import fmu_tools, sweep
+from cosim import sweep
 from cosim.cli import main
 from cosim.master import simulate
 from cosim.scenario import load_scenario
+from fmu_controller.fmi import pythonfmu_build
 
 SENSOR_SOURCE = Path(__file__).with_name("fmus") / "bikefmu_faulty_sensor.py"
 NAN_TIME = 0.245  # s: the sensor's output is NaN from the step ending at t = 0.25 s on
@@ -64,7 +65,7 @@ pytestmark = pytest.mark.usefixtures("project_fmu_cache")
 
 @pytest.fixture(scope="module")
 def sensor_fmu(tmp_path_factory):
-    return fmu_tools.build_fmu(
+    return pythonfmu_build.build_fmu(
         slave_module=SENSOR_SOURCE.stem, slave_source=SENSOR_SOURCE.read_bytes(), sources={},
         fmu_name="FaultySensor.fmu", out_dir=tmp_path_factory.mktemp("sensor"),
         guid_namespace=uuid.uuid5(uuid.NAMESPACE_URL, "bikefmu:tests:FaultySensor"))

@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 from engines import run_engine
 
-from cosim.fmu_tools import write_deterministic_zip
+from fmu_controller.fmi.archive import write_deterministic_zip
 from cosim.master import simulate
 from cosim.osp import write_osp
 from cosim.scenario import load_scenario, resolve_scenario

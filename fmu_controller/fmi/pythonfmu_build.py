@@ -14,14 +14,13 @@ post-processes the result:
 
 The slave module must define ``UNITS`` ({Real variable name: unit}) and
 ``OUTPUT_DEPENDENCIES`` ({output name: tuple of input names}).  The runtime exception guard
-shared by the slaves is ``cosim/fmu_guard.py`` (bundled into each FMU under its own name).
+shared by the slaves is ``fmu_controller/fmi/guard.py`` (bundled into each FMU under its own
+name).
 """
 
 from __future__ import annotations
 
-import hashlib
 import importlib.util
-import io
 import sys
 import tempfile
 import uuid
@@ -30,6 +29,8 @@ from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from xml.etree import ElementTree as ET
+
+from .archive import serialize_xml, set_content_guid, write_deterministic_zip
 
 #: unit name -> exponents of the SI base units (FMI 2 BaseUnit attributes)
 UNIT_DEFINITIONS: dict[str, dict[str, str] | None] = {
@@ -46,9 +47,6 @@ UNIT_DEFINITIONS: dict[str, dict[str, str] | None] = {
     "m/s2": {"m": "1", "s": "-2"},
     "N.m": {"kg": "1", "m": "2", "s": "-2"},
 }
-
-_ZIP_DATE = (1980, 1, 1, 0, 0, 0)
-
 
 @contextmanager
 def isolated_import(module_names: Iterable[str]) -> Iterator[None]:
@@ -75,12 +73,6 @@ def isolated_import(module_names: Iterable[str]) -> Iterator[None]:
         for m in [m for m in sys.modules if ours(m)]:
             del sys.modules[m]
         sys.modules.update(saved_modules)
-
-
-def serialize_xml(root: ET.Element) -> bytes:
-    ET.indent(root, space="  ")
-    body = ET.tostring(root, encoding="unicode")
-    return ('<?xml version="1.0" encoding="UTF-8"?>\n' + body + "\n").encode("utf-8")
 
 
 def postprocess_model_description(xml: bytes, units: Mapping[str, str],
@@ -128,32 +120,6 @@ def postprocess_model_description(xml: bytes, units: Mapping[str, str],
 
     set_content_guid(root, sources, guid_namespace)
     return serialize_xml(root)
-
-
-def set_content_guid(root: ET.Element, sources: Mapping[str, bytes],
-                     guid_namespace: uuid.UUID) -> None:
-    """Set the GUID to a UUID-5 of a SHA-256 of ``sources`` and of the XML with an empty GUID."""
-    root.set("guid", "")
-    digest = hashlib.sha256()
-    for name in sorted(sources):
-        digest.update(name.encode("utf-8") + b"\0" + sources[name] + b"\0")
-    digest.update(serialize_xml(root))
-    root.set("guid", f"{{{uuid.uuid5(guid_namespace, digest.hexdigest())}}}")
-
-
-def write_deterministic_zip(entries: Mapping[str, bytes], dest: Path) -> None:
-    """Sorted entries, fixed dates, 0644 (0755 under binaries/, and for shared objects)."""
-    buffer = io.BytesIO()
-    with zipfile.ZipFile(buffer, "w") as zf:
-        for name in sorted(entries):
-            info = zipfile.ZipInfo(name, date_time=_ZIP_DATE)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.create_system = 3
-            executable = name.startswith("binaries/") or name.endswith(".so")
-            mode = 0o755 if executable else 0o644
-            info.external_attr = (0o100000 | mode) << 16
-            zf.writestr(info, entries[name])
-    dest.write_bytes(buffer.getvalue())
 
 
 def _load_slave_tables(stage: Path, slave_module: str, module_names: Iterable[str]):
