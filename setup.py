@@ -7,7 +7,7 @@ setup(
         Extension(
             "fmu_plant._whipple_ext",
             sources=["fmu_plant/_whipple_ext.c"],
-            depends=["fmu_plant/whipple_generated.h"],
+            depends=["fmu_plant/generated/whipple.h"],
             extra_compile_args=["-O2"],
             optional=True,  # without a C compiler the pure-Python code is used
         )

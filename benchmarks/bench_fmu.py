@@ -33,8 +33,10 @@ from fmpy import extract, read_model_description  # noqa: E402
 from fmpy.fmi2 import FMU2Slave  # noqa: E402
 
 from fmu_controller.build import build_controller_fmu  # noqa: E402
-from fmu_plant import bikefmu_bicycle_plant as slave_module  # noqa: E402
 from fmu_plant.build import build_plant_fmu  # noqa: E402
+from fmu_plant.plant import Inputs, Plant  # noqa: E402
+from fmu_plant.variables import defaults  # noqa: E402
+from fmu_plant.whipple import Bicycle  # noqa: E402
 
 STOP = 2.0
 THETA0 = 0.05
@@ -93,15 +95,12 @@ def plant_fmu_per_step(path: Path, unzipdir: str, integrator: str, h: float,
 
 
 def in_process_per_step(integrator: str, h: float, with_torque: bool) -> float:
-    p = {**slave_module.PHYSICAL_DEFAULTS, "mode": "servo", "seed": 0,
-         **{k: v[0] for k, v in slave_module._OTHER_PARAMETERS.items()}, "theta0": THETA0,
-         "integrator": integrator}
-    plant = slave_module.Plant(p)
+    plant = Plant(defaults() | {"theta0": THETA0, "integrator": integrator})
     z = [THETA0, 0.0, 0.0, 0.0, OMEGA, 0.0, 0.0, 0.0]
     n = round(STOP / h)
     t0 = time.perf_counter()
     for k in range(n):
-        inputs = (GAIN * z[0] + 0.0, OMEGA, 0.0, 0.0)
+        inputs = Inputs(GAIN * z[0] + 0.0, OMEGA)
         z = plant.advance(k * h, h, z, inputs)
         if with_torque:
             plant.steer_torque(z, inputs)
@@ -140,7 +139,7 @@ def main() -> int:
         ctl_path = build_controller_fmu(out)
         plant_dir = extract(str(plant_path), unzipdir=str(out / "plant"))
         ctl_dir = extract(str(ctl_path), unzipdir=str(out / "ctl"))
-        accel = slave_module._whipple.Bicycle().ext is not None
+        accel = Bicycle().ext is not None
         print(f"plant FMU, mode 'servo', closed loop steer_command = {GAIN:g} theta, "
               f"wheel speed {OMEGA:g} rad/s, theta0 = {THETA0:g}, {STOP:g} s simulated; "
               f"median of {REPEATS} runs; compiled accelerator: {'yes' if accel else 'no'}")

@@ -31,12 +31,16 @@ CONTROLLER = "SteeringController"
 NATIVE_CONTROLLER = "SteeringControllerNative"
 NAMES = (PLANT, CONTROLLER, NATIVE_CONTROLLER)
 
-_COMMON = ("fmu_controller/fmi/pythonfmu_build.py", "fmu_controller/fmi/archive.py",
-           "fmu_controller/fmi/guard.py")
-_PLANT_SOURCES = ("fmu_plant/bikefmu_bicycle_plant.py", "fmu_plant/whipple.py",
-                  "fmu_plant/whipple_generated.py", "fmu_plant/params.py", "fmu_plant/build.py")
+_COMMON = ("fmu_controller/fmi/__init__.py", "fmu_controller/fmi/pythonfmu_build.py",
+           "fmu_controller/fmi/archive.py", "fmu_controller/fmi/slave.py",
+           "fmu_controller/fmi/table.py")
+_PLANT_SOURCES = ("fmu_plant/bikefmu_bicycle_plant.py", "fmu_plant/plant.py",
+                  "fmu_plant/variables.py", "fmu_plant/whipple.py", "fmu_plant/params.py",
+                  "fmu_plant/generated/__init__.py", "fmu_plant/generated/whipple.py",
+                  "fmu_plant/build.py", "fmu_controller/build.py")
 _CONTROLLER_SOURCES = ("fmu_controller/bikefmu_steering_controller.py",
-                       "fmu_controller/laws.py", "fmu_controller/build.py")
+                       "fmu_controller/laws.py", "fmu_controller/variables.py",
+                       "fmu_controller/build.py")
 _NATIVE_SOURCES = ("fmu_controller/build_native.py",
                    "fmu_controller/native/fmi2_steering_controller.c",
                    "fmu_controller/native/controller_law.c",

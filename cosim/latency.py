@@ -1,11 +1,14 @@
 """Sampled-data linear theory of the co-simulated loop: plant FMU (servo mode) + controller FMU.
 
-Continuous plant.  The servo-mode plant (``fmu_plant/bikefmu_bicycle_plant.py``) without an
-active rate or travel limit, the wheel speed prescribed (phi_r_dot = omega0), linearised about
-a relative equilibrium (theta0, delta0) (theta_dot = delta_dot = 0, delta_c = delta0):
+Continuous plant.  The servo-mode plant (``fmu_plant.plant``) without an active rate or
+travel limit, the wheel speed prescribed (phi_r_dot = omega0), linearised about a relative
+equilibrium (theta0, delta0) (theta_dot = delta_dot = 0, delta_c = delta0):
 
     x = (theta, theta_dot, delta, delta_dot),   u = delta_c,   y = theta_measured
-    delta_ddot = wn^2 (delta_c - delta) - 2 zeta wn delta_dot
+    delta_ddot = rate_gain (ref_gain (delta_c - delta) - delta_dot)
+
+with the servo's gains of the generated ``servo_gains`` (ref_gain rate_gain = wn^2,
+rate_gain = 2 zeta wn)
     theta_ddot = (P1 - c_1bg s^b s^g - m12 delta_ddot) / m11,   s = (theta_dot, delta_dot, omega0)
 
 The lean row is linearised with the analytic partials ``Bicycle.lean_row_partials``:
@@ -51,8 +54,9 @@ import numpy as np
 from scipy.linalg import expm
 from scipy.optimize import brentq
 
+from fmu_plant.generated import whipple as gen
 from fmu_plant.stability import equilibria, equilibria_modified
-from fmu_plant.whipple import Bicycle
+from fmu_plant.whipple import Bicycle, LeanRow, LeanRowPartials
 
 #: extra samples of loop delay added by a Jacobi master (the controller's output is read at t_k
 #: before its input y_k is set, so the plant receives c1 y_{k-1} + c0)
@@ -63,8 +67,6 @@ LAWS = ("linear", "modified")
 #: |theta_ddot| (rad/s^2) at the linearisation point above which it is not an equilibrium
 EQUILIBRIUM_TOL = 1e-8
 
-# indices into Bicycle.lean_row
-_M11, _M12, _P1, _C111, _C112, _C113, _C122, _C123, _C133 = range(9)
 
 
 # -- continuous plant ---------------------------------------------------------------------------
@@ -80,28 +82,29 @@ def servo_plant_linearisation(bike: Bicycle, theta0: float, delta0: float, omega
     if not (math.isfinite(wn) and wn > 0.0 and math.isfinite(zeta) and zeta > 0.0):
         raise ValueError(f"wn = {wn}, zeta = {zeta}: both must be finite and > 0")
     theta0, delta0, w = float(theta0), float(delta0), float(omega0)
-    row = bike.lean_row(theta0, delta0)
-    partials = bike.lean_row_partials(theta0, delta0)
-    m11, m12 = row[_M11], row[_M12]
-    residual = (row[_P1] - row[_C133] * w * w) / m11
+    row = LeanRow._make(bike.lean_row(theta0, delta0))
+    partials = LeanRowPartials._make(bike.lean_row_partials(theta0, delta0))
+    m11, m12 = row.m11, row.m12
+    residual = (row.P1 - row.c133 * w * w) / m11
     if not abs(residual) <= tol:
         raise ValueError(f"(theta0, delta0) = ({theta0}, {delta0}) rad is not a relative "
                          f"equilibrium at omega0 = {w} rad/s: theta_ddot = {residual} rad/s^2")
     # r-partials of P1 - c_1bg s s at s = (0, 0, omega0): only c133 contributes
-    n_theta = partials[_P1] - partials[_C133] * w * w
-    n_delta = partials[9 + _P1] - partials[9 + _C133] * w * w
+    n_theta = partials.P1_t - partials.c133_t * w * w
+    n_delta = partials.P1_d - partials.c133_d * w * w
     r = m12 / m11
+    ref_gain, rate_gain = gen.servo_gains(float(wn), float(zeta), bike.K)
     A = np.zeros((4, 4))
     A[0, 1] = 1.0
     A[2, 3] = 1.0
-    A[3, 2] = -wn * wn
-    A[3, 3] = -2.0 * zeta * wn
+    A[3, 2] = -rate_gain * ref_gain
+    A[3, 3] = -rate_gain
     A[1, 0] = n_theta / m11
-    A[1, 1] = -2.0 * row[_C113] * w / m11
+    A[1, 1] = -2.0 * row.c113 * w / m11
     A[1, 2] = n_delta / m11 - r * A[3, 2]
-    A[1, 3] = -2.0 * row[_C123] * w / m11 - r * A[3, 3]
+    A[1, 3] = -2.0 * row.c123 * w / m11 - r * A[3, 3]
     B = np.zeros((4, 1))
-    B[3, 0] = wn * wn
+    B[3, 0] = rate_gain * ref_gain
     B[1, 0] = -r * B[3, 0]
     C = np.array([[1.0, 0.0, 0.0, 0.0]])
     return A, B, C

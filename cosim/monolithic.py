@@ -1,16 +1,12 @@
 """Monolithic reference of the closed loop: plant and control law integrated together in-process.
 
-The plant is the servo mode of ``fmu_plant/bikefmu_bicycle_plant.py`` with the ideal wheel
-(phi_r_dot = omega0, no wheel lag); the control law (``fmu_controller/laws.py``) is applied
+The plant is the servo mode of ``fmu_plant.plant`` with the ideal wheel (phi_r_dot = omega0):
+its vector field ``Plant.servo_field``; the control law (``fmu_controller.laws``) is applied
 continuously instead of at communication points:
 
-    theta_m        = theta + drift
-    delta_c        = clip(c1 theta_m + c0~, +-steer_travel)
-    c0~_dot        = eps sat((c1 theta_m + c0~ - delta_star) / delta1)     (eps = 0: linear law)
-    delta_dot_ref  = clip(wn / (2 zeta) (delta_c - delta), +-rate_limit)
-    delta_ddot     = 2 zeta wn (delta_dot_ref - delta_dot)
-    theta_ddot     = (P1 - c_1bg s^b s^g - m12 delta_ddot) / m11,   s = (theta_dot, delta_dot, omega0)
-    x_dot = v cos psi,  y_dot = v sin psi,  psi_dot = yaw_rate,  v = R_r (omega0 + pitch_rate)
+    theta_m  = theta + drift
+    delta_c  = clip(c1 theta_m + c0~, +-steer_travel)     (the plant's clip to its travel)
+    c0~_dot  = laws.intercept_rate(c1 theta_m + c0~)     (eps = 0: linear law)
 
 (the controller's steer_limit and the plant's steer_travel are one clip here).  Integration:
 scipy ``solve_ivp`` DOP853, rtol 1e-11 (atol 1e-12).  Units: rad, rad/s, m, s.
@@ -23,6 +19,9 @@ import math
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from fmu_controller.laws import ControlLaw, intercept_rate, steer_command
+from fmu_plant.plant import Plant
+from fmu_plant.variables import defaults
 from fmu_plant.whipple import Bicycle
 
 RTOL = 1e-11
@@ -33,32 +32,16 @@ METHOD = "DOP853"
 STATE = ("theta", "delta", "theta_dot", "delta_dot", "x", "y", "psi", "c0")
 
 
-def _clip(v, lim):
-    return min(max(v, -lim), lim)
-
-
-def monolithic_rhs(bike: Bicycle, c1, omega0, eps, delta1, delta_star, drift, wn, zeta,
-                   rate_limit, steer_travel):
+def monolithic_rhs(plant: Plant, law: ControlLaw, drift: float):
     """The vector field f(t, z) of the closed loop, z ordered as ``STATE``."""
-    R_r = bike.params.R_r
-    gain = wn / (2.0 * zeta)
-    w = omega0
+    omega0 = law.omega0
 
     def rhs(t, z):
-        theta, delta, thd, dd, _, _, psi, c0 = z.tolist()
-        raw = c1 * (theta + drift) + c0
-        c0_dot = eps * _clip((raw - delta_star) / delta1, 1.0) if eps != 0.0 else 0.0
-        dc = _clip(raw, steer_travel)
-        ref = _clip(gain * (dc - delta), rate_limit)
-        dd_dot = 2.0 * zeta * wn * (ref - dd)
-        m11, m12, P1, c11, c12, c13, c22, c23, c33 = bike.lean_row(theta, delta)
-        q = (c11 * thd * thd + c22 * dd * dd + c33 * w * w
-             + 2.0 * (c12 * thd * dd + c13 * thd * w + c23 * dd * w))
-        thdd = (P1 - q - m12 * dd_dot) / m11
-        r = bike.rates(theta, delta, (thd, dd, w))
-        v = R_r * (w + r["pitch_rate"])
-        return [thd, dd, thdd, dd_dot, v * math.cos(psi), v * math.sin(psi), r["yaw_rate"],
-                c0_dot]
+        theta, delta, thd, dd, x, y, psi, c0 = z.tolist()
+        raw = law.c1 * (theta + drift) + c0
+        d = plant.servo_field([theta, delta, thd, dd, omega0, x, y, psi], plant.servo(raw),
+                              omega0)
+        return [d[0], d[1], d[2], d[3], d[5], d[6], d[7], intercept_rate(law, raw)]
 
     return rhs
 
@@ -83,17 +66,19 @@ def simulate_monolithic(bike: Bicycle, c1: float, c0: float, omega0: float, eps:
         raise ValueError(f"eps = {eps} must be finite and >= 0, delta1 = {delta1} > 0")
     if not (rate_limit > 0.0 and steer_travel > 0.0):
         raise ValueError(f"rate_limit = {rate_limit}, steer_travel = {steer_travel}: must be > 0")
-    rhs = monolithic_rhs(bike, float(c1), float(omega0), float(eps), float(delta1),
-                         float(delta_star), float(drift), float(wn), float(zeta),
-                         float(rate_limit), float(steer_travel))
+    plant = Plant(defaults(bike.params) | {
+        "mode": "servo", "actuator_frequency": float(wn), "actuator_damping": float(zeta),
+        "steer_rate_limit": float(rate_limit), "steer_travel": float(steer_travel)})
+    law = ControlLaw(law="modified" if eps > 0.0 else "linear", c1=float(c1), c0=float(c0),
+                     omega0=float(omega0), eps=float(eps), delta1=float(delta1),
+                     delta_star=float(delta_star), steer_limit=float(steer_travel))
     z0 = [theta0, delta0, theta_dot0, delta_dot0, 0.0, 0.0, 0.0, c0]
-    sol = solve_ivp(rhs, (0.0, t_end), [float(v) for v in z0], method=METHOD, rtol=rtol,
-                    atol=atol, t_eval=t_eval)
+    sol = solve_ivp(monolithic_rhs(plant, law, float(drift)), (0.0, t_end),
+                    [float(v) for v in z0], method=METHOD, rtol=rtol, atol=atol, t_eval=t_eval)
     if not sol.success:
         raise RuntimeError(f"monolithic integration failed: {sol.message}")
     out = {"t": sol.t}
     out.update({name: sol.y[i] for i, name in enumerate(STATE)})
     out["theta_measured"] = out["theta"] + drift
-    out["steer_command"] = np.clip(c1 * out["theta_measured"] + out["c0"],
-                                   -steer_travel, steer_travel)
+    out["steer_command"] = steer_command(law, out["theta_measured"], out["c0"])
     return out

@@ -53,6 +53,13 @@ from typing import Any
 
 import numpy as np
 
+from fmu_controller.fmi.table import (
+    is_finite,
+    is_finite_nonnegative,
+    is_finite_positive,
+    is_positive,
+)
+
 __all__ = [
     "LAWS",
     "ControlLaw",
@@ -211,26 +218,6 @@ def advance_intercept(law: ControlLaw, c0_tilde: float, theta_measured: float, h
 # tools/gen_native_controller.py can translate them to C for the native controller FMU
 # (fmu_controller/native/controller_law.c); the Python FMU and the native FMU thus compute from
 # this one definition.  parameter_checks is not translated: the generator evaluates it.
-
-def is_finite(v: float) -> bool:
-    """``v`` is a finite real number."""
-    return math.isfinite(v)
-
-
-def is_finite_positive(v: float) -> bool:
-    """``v`` is finite and > 0."""
-    return math.isfinite(v) and v > 0.0
-
-
-def is_finite_nonnegative(v: float) -> bool:
-    """``v`` is finite and >= 0."""
-    return math.isfinite(v) and v >= 0.0
-
-
-def is_positive(v: float) -> bool:
-    """``v > 0`` (``inf`` allowed, NaN fails)."""
-    return v > 0.0
-
 
 def parameter_checks(law: str) -> dict[str, tuple[str, Any]]:
     """Real parameter name -> (allowed range as text, predicate) for the law named ``law``.

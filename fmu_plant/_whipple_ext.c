@@ -1,17 +1,17 @@
 /* Compiled evaluation of the Whipple bicycle equations (optional accelerator).
  *
- * Wraps the generated kernels of whipple_generated.h (the same straight-line code as
- * whipple_generated.py) with the pitch Newton iteration of fmu_plant.whipple, so that one
+ * Wraps the generated kernels of generated/whipple.h (the same straight-line code as
+ * generated/whipple.py) with the pitch Newton iteration of fmu_plant.whipple, so that one
  * call from Python returns the pitch and the coefficients at r = (theta, delta); and
  * servo_field, servo_torque and servo_rk4: the generated servo-mode vector field and steer
  * torque, and an RK4 step of the field.
- * K is a contiguous float64 buffer holding whipple_generated.constants(*parameters).
+ * K is a contiguous float64 buffer holding generated.whipple.constants(*parameters).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
 
-#include "whipple_generated.h"
+#include "generated/whipple.h"
 
 #define PITCH_TOL 1e-14
 #define PITCH_MAX_ITER 50

@@ -1,18 +1,15 @@
 """Build the bicycle-plant FMU (``BicyclePlant.fmu``) reproducibly.
 
-``build_plant_fmu(out_dir, params=None)`` bundles the slave module
-``bikefmu_bicycle_plant.py``, the model as the package ``bikefmu_plant_model`` inside
-``resources/`` (``whipple.py``, ``whipple_generated.py``, ``params.py``, the compiled
+``build_plant_fmu(out_dir, params=None)`` bundles the slave module ``bikefmu_bicycle_plant.py``,
+the model as the package ``bikefmu_plant_model`` inside ``resources/`` (copies of ``plant.py``,
+``variables.py``, ``whipple.py``, ``params.py``, ``generated/whipple.py``, the compiled
 accelerator ``_whipple_ext*.so`` if it was built, and ``defaults.json``: the physical parameter
-set, ``paper`` unless ``params`` is given), a copy of ``fmu_controller/fmi/guard.py`` (as
-``bikefmu_plant_guard``) and a ``requirements.txt`` (numpy, scipy), and builds with
-``fmu_controller.fmi.pythonfmu_build.build_fmu`` (units, output dependencies, content GUID, deterministic zip).
+set, ``paper`` unless ``params`` is given), the FMU support ``fmu_controller.fmi`` (as
+``bikefmu_plant_fmi``) and a ``requirements.txt`` (numpy, scipy), and builds with
+:func:`fmu_controller.fmi.pythonfmu_build.build_fmu`.
 
-The bundled ``params.py`` differs from the source in one line: its ``import tomli_w`` (needed
-only to write parameter files) is made optional, so the FMU needs nothing but numpy and scipy.
 The accelerator is a binary for the build platform; on another platform ``whipple.py`` falls
-back to the generated Python code.  ``systems.py`` is not bundled (the slave has its own
-vector field).  Command line: ``python -m fmu_plant.build OUT_DIR``.
+back to the generated Python code.  Command line: ``python -m fmu_plant.build OUT_DIR``.
 """
 
 from __future__ import annotations
@@ -22,50 +19,42 @@ import json
 import uuid
 from pathlib import Path
 
-from fmu_controller.fmi import guard, pythonfmu_build
-from fmu_plant.params import BicycleParameters, paper
+from fmu_controller.build import fmi_sources
+from fmu_controller.fmi import pythonfmu_build, table
+from fmu_plant.params import BicycleParameters, get_parameters, paper
+from fmu_plant.variables import TABLE
 
 HERE = Path(__file__).resolve().parent
 
 SLAVE_MODULE = "bikefmu_bicycle_plant"
 MODEL_PACKAGE = "bikefmu_plant_model"
-GUARD_MODULE = "bikefmu_plant_guard"
+FMI_PACKAGE = "bikefmu_plant_fmi"
+RENAMES = {"fmu_controller.fmi": FMI_PACKAGE, "fmu_plant": MODEL_PACKAGE}
 MODEL_NAME = "BicyclePlant"
 FMU_NAME = f"{MODEL_NAME}.fmu"
 REQUIREMENTS = "numpy\nscipy\n"
 
+#: the bundled modules of fmu_plant (paths relative to fmu_plant/)
+MODEL_FILES = ("plant.py", "variables.py", "whipple.py", "params.py", "generated/__init__.py",
+               "generated/whipple.py")
+
 _GUID_NAMESPACE = uuid.uuid5(uuid.NAMESPACE_URL, "bikefmu:fmu_plant:BicyclePlant")
-
-_TOMLI_W_IMPORT = "import tomli_w\n"
-_TOMLI_W_OPTIONAL = ("try:  # bundled copy inside BicyclePlant.fmu: writing TOML is not needed\n"
-                     "    import tomli_w\n"
-                     "except ImportError:\n"
-                     "    tomli_w = None\n")
-
-
-def _bundled_params_source() -> bytes:
-    text = (HERE / "params.py").read_text(encoding="utf-8")
-    if text.count(_TOMLI_W_IMPORT) != 1:
-        raise RuntimeError("fmu_plant/params.py: expected exactly one 'import tomli_w' line")
-    return text.replace(_TOMLI_W_IMPORT, _TOMLI_W_OPTIONAL).encode("utf-8")
 
 
 def model_sources(params: BicycleParameters | None = None) -> dict[str, bytes]:
     """{path inside resources/: content} of everything bundled besides the slave module."""
     params = paper() if params is None else params
     pkg = MODEL_PACKAGE
-    sources = {
-        f"{pkg}/__init__.py": b'"""Bundled copy of the bikefmu Whipple model (BicyclePlant.fmu)."""\n',
-        f"{pkg}/whipple.py": (HERE / "whipple.py").read_bytes(),
-        f"{pkg}/whipple_generated.py": (HERE / "whipple_generated.py").read_bytes(),
-        f"{pkg}/params.py": _bundled_params_source(),
+    files = {name: HERE / name for name in MODEL_FILES}
+    files.update({ext.name: ext for ext in sorted(HERE.glob("_whipple_ext*.so"))})
+    init = b'"""Bundled copy of the bikefmu Whipple model (BicyclePlant.fmu)."""\n'
+    return {
+        f"{pkg}/__init__.py": init,
+        **pythonfmu_build.bundle(pkg, files, RENAMES),
         f"{pkg}/defaults.json": (json.dumps(params.to_dict(), indent=1) + "\n").encode("utf-8"),
-        f"{GUARD_MODULE}.py": Path(guard.__file__).read_bytes(),
+        **fmi_sources(FMI_PACKAGE, RENAMES),
         "requirements.txt": REQUIREMENTS.encode("utf-8"),
     }
-    for ext in sorted(HERE.glob("_whipple_ext*.so")):
-        sources[f"{pkg}/{ext.name}"] = ext.read_bytes()
-    return sources
 
 
 def build_plant_fmu(out_dir: Path, params: BicycleParameters | None = None) -> Path:
@@ -75,11 +64,14 @@ def build_plant_fmu(out_dir: Path, params: BicycleParameters | None = None) -> P
     """
     return pythonfmu_build.build_fmu(
         slave_module=SLAVE_MODULE,
-        slave_source=(HERE / f"{SLAVE_MODULE}.py").read_bytes(),
+        slave_source=pythonfmu_build.vendored((HERE / f"{SLAVE_MODULE}.py").read_bytes(),
+                                              RENAMES),
         sources=model_sources(params),
         fmu_name=FMU_NAME,
         out_dir=Path(out_dir),
         guid_namespace=_GUID_NAMESPACE,
+        units=table.units(TABLE),
+        dependencies=table.dependencies(TABLE),
         canGetAndSetFMUstate=True,
         canSerializeFMUstate=True,
         canHandleVariableCommunicationStepSize=True,
@@ -91,7 +83,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("out_dir", type=Path, nargs="?", default=Path("."))
     parser.add_argument("--params", default=None, help="parameter set name or file")
     args = parser.parse_args(argv)
-    from fmu_plant.params import get_parameters
     params = get_parameters(args.params) if args.params else None
     print(build_plant_fmu(args.out_dir, params))
     return 0

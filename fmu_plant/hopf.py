@@ -166,13 +166,17 @@ def smooth_field(bike: Bicycle, c1: float, omega0: float, eps: float, delta1: fl
     """The modified-law field with the saturation's linear branch eps delta / delta1.
 
     It equals the true field where |delta| < delta1 (delta_star = 0), and is smooth
-    everywhere, so the derivative stencils never meet the kink of ``sat``.
+    everywhere, so the derivative stencils never meet the kink of ``sat``.  Every evaluation
+    starts the pitch solver from the upright pitch, so that the value at a point does not depend
+    on the points evaluated before (the stencils would amplify that difference).
     """
     slope = eps / delta1
+    upright_pitch = bike.pitch(0.0, 0.0, guess=0.0)
 
     def field(v):
         theta, theta_dot, c0 = v
         delta = c1 * theta + c0
+        bike.last_pitch = upright_pitch
         return np.array([theta_dot,
                          lean_acceleration(bike, theta, theta_dot, delta, c1, omega0),
                          slope * delta])

@@ -21,7 +21,6 @@ from pathlib import Path
 from types import MappingProxyType
 
 import numpy as np
-import tomli_w
 
 # Relative tolerance of the triangle inequality on principal moments of inertia.
 _TRIANGLE_RTOL = 1e-12
@@ -286,6 +285,8 @@ def save(params: BicycleParameters, path: str | os.PathLike[str]) -> None:
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".toml":
+        import tomli_w  # writing TOML only: the copy bundled into the plant FMU never does
+
         text = tomli_w.dumps(params.to_dict())
     elif suffix == ".json":
         text = json.dumps(params.to_dict(), indent=2) + "\n"

@@ -6,7 +6,7 @@ sigma = (theta lean, delta steer, phi_r rear-wheel angle)):
     M(r) u_dot + c(r)(u, u) = P(r) + tau,   r = (theta, delta),   tau = (0, tau_delta, tau_phi_r)
 
 with c(r)(u, u)_a = c_abg(r) u^b u^g.  The coefficients come from the symbolic
-derivation in ``tools/derive_whipple.py`` (module ``whipple_generated``).  Signs:
+derivation ``fmu_plant.codegen`` (module ``fmu_plant.generated.whipple``).  Signs:
 lean positive to the right, steer positive to the left, z up (see the README).
 Angles in rad, rates in rad/s, lengths in m, torques in N m.
 
@@ -19,21 +19,57 @@ from __future__ import annotations
 import cmath
 import math
 from dataclasses import dataclass, field, fields
+from typing import NamedTuple
 
 import numpy as np
 
-from . import whipple_generated as gen
+from .generated import whipple as gen
 from .params import BicycleParameters, paper
 
-try:  # compiled from the same generated code (whipple_generated.h) at install
+try:  # compiled from the same generated code (generated/whipple.h) at install
     from . import _whipple_ext
 except ImportError:  # no C compiler at install time: the generated Python code is used
     _whipple_ext = None
-if not hasattr(_whipple_ext, "servo_torque"):  # a build of an older source: not used
+#: the kernels the model calls: an extension built from other sources lacks some, and is not used
+EXT_FUNCTIONS = ("lean_row", "lean_row_batch", "equations", "lean_state", "dynamics_state",
+                 "servo_field", "servo_torque", "servo_rk4", "servo_rk4_steps", "set_pitch_error")
+if not all(hasattr(_whipple_ext, name) for name in EXT_FUNCTIONS):
     _whipple_ext = None
 
 PITCH_TOL = 1e-14  # rad, Newton step size at which the pitch is converged
 PITCH_MAX_ITER = 50
+
+
+def _record(name: str, fields_: tuple[str, ...], doc: str) -> type:
+    record = NamedTuple(name, [(f, float) for f in fields_])
+    record.__doc__ = doc
+    return record
+
+
+_KINEMATIC_RATES = gen.OUTPUTS["kinematics"][:6]  # Psi1..3, Phi_f1..3
+
+#: the lean equation's coefficients (``Bicycle.lean_row``) and their partials along theta (_t)
+#: and delta (_d) (``Bicycle.lean_row_partials``), by name
+LeanRow = _record("LeanRow", gen.OUTPUTS["lean_row"], "m11, m12, P1 and c_1bg (b <= g).")
+LeanRowPartials = _record("LeanRowPartials", gen.OUTPUTS["lean_row_partials"],
+                          "Partials of the LeanRow entries along theta (_t) and delta (_d).")
+
+#: everything the servo-mode right-hand side needs at r = (theta, delta), from one pitch solve
+LeanState = _record("LeanState", ("mu", "mu_t", "mu_d", *gen.OUTPUTS["lean_row"],
+                                  *_KINEMATIC_RATES),
+                    "The pitch mu, its partials mu_t, mu_d, the lean row (m11, m12, P1, c1bg) "
+                    "and the rate coefficients Psi (yaw), Phi_f (front spin) at (theta, delta).")
+#: as LeanState with all of M, c and P
+DynamicsState = _record("DynamicsState", ("mu", "mu_t", "mu_d", *gen.OUTPUTS["equations"],
+                                          *_KINEMATIC_RATES),
+                        "The pitch, its partials, M (upper triangle), c_abg (b <= g), P and the "
+                        "rate coefficients at (theta, delta).")
+
+
+def quadratic_form(c11, c12, c13, c22, c23, c33, u1, u2, u3):
+    """c_bg u^b u^g for the symmetric c stored as its upper triangle (one row of c(u, u))."""
+    return (c11 * u1 * u1 + c22 * u2 * u2 + c33 * u3 * u3
+            + 2.0 * (c12 * u1 * u2 + c13 * u1 * u3 + c23 * u2 * u3))
 
 
 class PitchError(ArithmeticError):
@@ -142,30 +178,24 @@ class Bicycle:
         return np.linalg.solve(M, P + np.asarray(tau) - np.einsum("abg,b,g->a", C, u, u))
 
     # -- one-call evaluations for right-hand sides ----------------------------------
-    def lean_state(self, theta, delta):
-        """(mu, mu_t, mu_d, *lean_row, Psi1, Psi2, Psi3, Phi_f1, Phi_f2, Phi_f3): 18 values.
-
-        The pitch, its first partials, the lean row (see `lean_row`) and the rate coefficients
-        of the kinematics (yaw_rate = Psi . u, phi_f_dot = Phi_f . u), from one pitch solve:
-        everything the servo-mode right-hand side needs at r = (theta, delta).
-        """
+    def lean_state(self, theta, delta) -> LeanState:
+        """The :class:`LeanState` at r = (theta, delta) (one pitch solve; yaw_rate = Psi . u,
+        phi_f_dot = Phi_f . u)."""
         if self._compiled(theta, delta):
-            out = self.ext.lean_state(theta, delta, self.last_pitch, self.K_array)
-            self.last_pitch = out[0]
+            out = LeanState._make(self.ext.lean_state(theta, delta, self.last_pitch,
+                                                      self.K_array))
+            self.last_pitch = out.mu
             return out
-        return self._state(theta, delta, gen.lean_row)
+        return LeanState._make(self._state(theta, delta, gen.lean_row))
 
-    def dynamics_state(self, theta, delta):
-        """(mu, mu_t, mu_d, *equations (27 values), Psi1..3, Phi_f1..3): 36 values.
-
-        As `lean_state` with the flat output of the generated ``equations`` (M upper triangle,
-        c_abg for b <= g, P; see `unpack_equations`) instead of the lean row.
-        """
+    def dynamics_state(self, theta, delta) -> DynamicsState:
+        """The :class:`DynamicsState` at r = (theta, delta) (one pitch solve)."""
         if self._compiled(theta, delta):
-            out = self.ext.dynamics_state(theta, delta, self.last_pitch, self.K_array)
-            self.last_pitch = out[0]
+            out = DynamicsState._make(self.ext.dynamics_state(theta, delta, self.last_pitch,
+                                                              self.K_array))
+            self.last_pitch = out.mu
             return out
-        return self._state(theta, delta, gen.equations)
+        return DynamicsState._make(self._state(theta, delta, gen.equations))
 
     def _state(self, theta, delta, kernel):
         mu = self.pitch(theta, delta)
@@ -209,15 +239,13 @@ def _solve_equations(values, u1, u2, u3, tau1, tau2, tau3):
 def solve_flat(values, u1, u2, u3, tau1, tau2, tau3):
     """u_dot = M^-1 (P + tau - c(u, u)) as a tuple of floats from the flat equations output.
 
-    ``values``: the 27 values of the generated ``equations`` (e.g. ``dynamics_state(...)[3:30]``);
-    Cramer's rule with the symmetric M.
+    ``values``: the 27 values of the generated ``equations`` (M upper triangle, c_abg for
+    b <= g, P); Cramer's rule with the symmetric M.
     """
     m11, m12, m13, m22, m23, m33 = values[:6]
     rhs = []
     for a, tau in enumerate((tau1, tau2, tau3)):
-        c11, c12, c13, c22, c23, c33 = values[6 + 6 * a: 12 + 6 * a]
-        q = (c11 * u1 * u1 + c22 * u2 * u2 + c33 * u3 * u3
-             + 2.0 * (c12 * u1 * u2 + c13 * u1 * u3 + c23 * u2 * u3))
+        q = quadratic_form(*values[6 + 6 * a: 12 + 6 * a], u1, u2, u3)
         rhs.append(values[24 + a] + tau - q)
     b1, b2, b3 = rhs
     A11 = m22 * m33 - m23 * m23
@@ -233,7 +261,7 @@ def solve_flat(values, u1, u2, u3, tau1, tau2, tau3):
 
 
 def unpack_equations(values):
-    """Arrays M, C, P from the flat output of whipple_generated.equations."""
+    """Arrays M, C, P from the flat output of generated.whipple.equations."""
     m = values[:6]
     M = np.array([[m[0], m[1], m[2]], [m[1], m[3], m[4]], [m[2], m[4], m[5]]])
     C = np.empty((3, 3, 3), dtype=M.dtype)

@@ -109,11 +109,14 @@ def test_fmu_contents(fmu_path):
     with zipfile.ZipFile(fmu_path) as zf:
         names = set(zf.namelist())
         assert "resources/bikefmu_steering_controller.py" in names
-        assert "resources/bikefmu_controller_laws.py" in names
+        assert "resources/bikefmu_controller_model/laws.py" in names
         assert zf.read("resources/requirements.txt").decode().split() == ["numpy"]
         assert zf.read("resources/slavemodule.txt").decode() == "bikefmu_steering_controller"
-        laws_src = (Path(__file__).parents[1] / "fmu_controller" / "laws.py").read_bytes()
-        assert zf.read("resources/bikefmu_controller_laws.py") == laws_src
+        laws_src = (Path(__file__).parents[1] / "fmu_controller" / "laws.py").read_text()
+        bundled = zf.read("resources/bikefmu_controller_model/laws.py").decode()
+        # the source, but for its import of the FMU support, which names the bundled copy
+        assert bundled == laws_src.replace("from fmu_controller.fmi.table import",
+                                           "from bikefmu_controller_fmi.table import")
 
 
 def test_reproducible_build(fmu_path, tmp_path):
@@ -397,9 +400,8 @@ def test_fixed_parameter_not_changed_after_initialization(make):
 
 def test_law_imported_from_the_packaged_copy(make):
     inst = make().init(MODIFIED)
-    module = sys.modules["bikefmu_controller_laws"]
-    assert Path(module.__file__).name == "bikefmu_controller_laws.py"
-    assert "fmu_controller" not in Path(module.__file__).parts[-2:]
+    module = sys.modules["bikefmu_controller_model.laws"]
+    assert Path(module.__file__).parts[-2:] == ("bikefmu_controller_model", "laws.py")
     slave = sys.modules["bikefmu_steering_controller"]
     assert slave._laws is module
     assert inst.get("wheel_speed_command") == [MODIFIED["omega0"]]

@@ -29,8 +29,10 @@ def test_built_once_and_cached(tmp_path, monkeypatch):
 
 def test_hash_changes_with_the_sources(monkeypatch, tmp_path):
     names = {f.name for f in fmus.source_files("SteeringController")}
-    assert {"laws.py", "bikefmu_steering_controller.py", "build.py", "guard.py"} <= names
-    assert "whipple_generated.py" in {f.name for f in fmus.source_files("BicyclePlant")}
+    assert {"laws.py", "variables.py", "bikefmu_steering_controller.py", "build.py", "slave.py",
+            "table.py"} <= names
+    assert fmus.ROOT / "fmu_plant" / "generated" / "whipple.py" in fmus.source_files(
+        "BicyclePlant")
     for f in fmus.source_files("SteeringController"):
         rel = f.relative_to(fmus.ROOT)
         (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)

@@ -68,7 +68,8 @@ def sensor_fmu(tmp_path_factory):
     return pythonfmu_build.build_fmu(
         slave_module=SENSOR_SOURCE.stem, slave_source=SENSOR_SOURCE.read_bytes(), sources={},
         fmu_name="FaultySensor.fmu", out_dir=tmp_path_factory.mktemp("sensor"),
-        guid_namespace=uuid.uuid5(uuid.NAMESPACE_URL, "bikefmu:tests:FaultySensor"))
+        guid_namespace=uuid.uuid5(uuid.NAMESPACE_URL, "bikefmu:tests:FaultySensor"),
+        units={"u": "rad", "y": "rad", "nan_time": "s"}, dependencies={"y": ("u",)})
 
 
 @pytest.fixture

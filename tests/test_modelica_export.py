@@ -19,7 +19,9 @@ from modelica_frontends import check_model, simulate_model
 from scipy.integrate import solve_ivp
 
 from cosim.cli import main
-from fmu_plant import bikefmu_bicycle_plant as plant_fmu
+from fmu_controller.fmi.table import named
+from fmu_plant import variables
+from fmu_plant.plant import Inputs, Plant
 from fmu_plant.modelica import STATES, export_modelica, model_text
 from fmu_plant.params import FIELD_INFO, get_parameters
 from fmu_plant.whipple import Bicycle
@@ -29,6 +31,7 @@ pytest.importorskip("pymoca", reason="pymoca evaluates the exported Modelica mod
 
 RTOL = 1e-9
 N_POINTS = 20
+TABLE = named(variables.TABLE)
 SET = {"servo": "paper", "torque": "benchmark"}  # parameter set of each mode's export
 MSL_STUB = """package Modelica "The two connectors of the Modelica Standard Library the plant uses"
   package Blocks
@@ -70,12 +73,10 @@ def random_points(mode: str, n: int, seed: int = 5) -> list[dict]:
 
 def python_plant(mode: str, point: dict, defaults: dict[str, float]):
     """(z_dot, steer_torque, pitch) of the plant FMU's right-hand side at the point."""
-    settings = {name: v[0] for name, v in plant_fmu._OTHER_PARAMETERS.items()}
-    p = {**settings, **defaults, **point["parameters"], "mode": mode}
-    plant = plant_fmu.Plant(p)
+    p = {**variables.defaults(), **defaults, **point["parameters"], "mode": mode}
+    plant = Plant(p)
     z = [point["states"][n] for n in STATES]
-    held = {name: 0.0 for name in plant_fmu._INPUTS} | point["inputs"]
-    inputs = tuple(held[name] for name in plant_fmu._INPUTS)
+    inputs = Inputs(**({name: 0.0 for name in Inputs._fields} | point["inputs"]))
     pitch = Bicycle(plant.bike.params, compiled=False).pitch(z[0], z[1])
     return np.array(plant.rhs(0.0, z, inputs)), plant.steer_torque(z, inputs), pitch
 
@@ -154,15 +155,13 @@ def test_simulation_in_rumoca_follows_the_python_plant(tmp_path, mode):
     wrapper = f"model Drive\n  BicyclePlant plant({bindings});\nend Drive;\n"
     run = simulate_model(export(tmp_path, mode), wrapper, [f"plant.{n}" for n in STATES],
                          tmp_path, stop=0.5, dt=0.01)
-    values = {**{k: v[0] for k, v in plant_fmu._OTHER_PARAMETERS.items()},
-              **get_parameters(SET[mode]).to_dict(), **settings, "mode": mode}
-    held = {name: 0.0 for name in plant_fmu._INPUTS} | inputs
+    values = {**variables.defaults(get_parameters(SET[mode])), **settings, "mode": mode}
+    held = Inputs(**({name: 0.0 for name in Inputs._fields} | inputs))
     z0 = [settings.get(f"{n}0", 0.0) for n in STATES]
     if mode == "servo":
         z0[STATES.index("phi_r_dot")] = inputs["wheel_speed_command"]
-    reference = solve_ivp(plant_fmu.Plant(values).rhs, (0.0, 0.5), z0, method="DOP853",
-                          rtol=1e-12, atol=1e-13, t_eval=run["time"],
-                          args=(tuple(held[name] for name in plant_fmu._INPUTS),))
+    reference = solve_ivp(Plant(values).rhs, (0.0, 0.5), z0, method="DOP853",
+                          rtol=1e-12, atol=1e-13, t_eval=run["time"], args=(held,))
     assert run["time"][-1] == pytest.approx(0.5) and len(run["time"]) == 51
     for i, name in enumerate(STATES):
         assert np.allclose(run[f"plant.{name}"], reference.y[i], rtol=0, atol=2e-8), name
@@ -175,15 +174,14 @@ def test_parameters_have_units_descriptions_and_the_sets_defaults(checked, mode)
     values = get_parameters(SET[mode]).to_dict()
     for info in FIELD_INFO:
         p = parameters[info.key]
-        assert p["unit"] == plant_fmu.UNITS[info.key]
+        assert p["unit"] == TABLE[info.key].unit
         assert p["description"] == info.doc
         assert p["value"] == pytest.approx(values[info.key], rel=1e-15)
     settings = [n for n in parameters if n not in values and not re.fullmatch(r"kt?\d+", n)]
     assert "gyro_drift" in settings and ("actuator_frequency" in settings) == (mode == "servo")
     for name in settings:
-        default, unit, *_ = plant_fmu._OTHER_PARAMETERS[name]
-        assert parameters[name]["value"] == default
-        assert parameters[name]["unit"] == unit
+        assert parameters[name]["value"] == TABLE[name].start
+        assert parameters[name]["unit"] == TABLE[name].unit
         assert parameters[name]["description"]
 
 

@@ -8,7 +8,6 @@ forbids fused multiply-adds, so every output is the same double.
 from __future__ import annotations
 
 import ast
-import importlib.util
 import math
 import re
 import shutil
@@ -36,7 +35,6 @@ from fmu_controller.build_native import (
 from fmu_controller.laws import ControlLaw, advance_intercept, steer_command
 
 ROOT = Path(__file__).resolve().parents[1]
-GENERATOR = ROOT / "tools" / "gen_native_controller.py"
 
 FMI2_DISCARD = 2
 FMI2_ERROR = 3
@@ -47,10 +45,8 @@ LINEAR = dict(MODIFIED, law="linear")
 
 
 def load_generator():
-    spec = importlib.util.spec_from_file_location("gen_native_controller", GENERATOR)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    from fmu_controller.codegen import native_law
+    return native_law
 
 
 @pytest.fixture(scope="module")
@@ -195,7 +191,7 @@ def test_generated_code_is_fresh():
     for path, text in load_generator().generate().items():
         assert path.read_text(encoding="utf-8") == text, (
             f"{path.relative_to(ROOT)} is stale: regenerate with "
-            "python tools/gen_native_controller.py")
+            "python -m fmu_controller.codegen.native_law")
 
 
 @pytest.mark.parametrize("source, what", [

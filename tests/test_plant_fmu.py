@@ -25,7 +25,9 @@ from scipy.integrate import solve_ivp
 
 from fmu_controller.build import build_controller_fmu
 from fmu_plant.build import build_plant_fmu
+from fmu_plant.plant import Inputs, Plant, substeps
 from fmu_plant.systems import FullSystem, LinearLawSystem
+from fmu_plant.variables import defaults
 from fmu_plant.whipple import Bicycle
 
 
@@ -278,16 +280,13 @@ def test_one_call_state_matches_python_fallback_and_parts(method):
 
 
 def _plant(**settings):
-    from fmu_plant import bikefmu_bicycle_plant as slave
-    p = {**slave.PHYSICAL_DEFAULTS, "mode": "servo", "seed": 0,
-         **{k: v[0] for k, v in slave._OTHER_PARAMETERS.items()}, **settings}
-    return slave.Plant(p)
+    return Plant(defaults() | settings)
 
 
 def _closed_loop_in_process(plant, h, stop, z0, gain=-4.0, omega=7.0):
     z, out = list(z0), []
     for k in range(round(stop / h)):
-        z = plant.advance(k * h, h, z, (gain * z[0], omega, 0.0, 0.0))
+        z = plant.advance(k * h, h, z, Inputs(gain * z[0], omega))
         out.append(z)
     return np.array(out)
 
@@ -310,7 +309,8 @@ def test_rk4_torque_mode_matches_dop853():
     for integrator in ("dop853", "rk4"):
         plant, z = _plant(mode="torque", integrator=integrator), z0
         for k in range(200):
-            z = plant.advance(k * 0.01, 0.01, z, (0.0, 0.0, 0.1 * math.sin(k * 0.01), 0.0))
+            z = plant.advance(k * 0.01, 0.01, z,
+                              Inputs(steer_torque_input=0.1 * math.sin(k * 0.01)))
         out[integrator] = np.array(z)
     err = np.max(np.abs(out["rk4"] - out["dop853"]))
     print(f"torque mode rk4 - dop853 after 2 s: {err:.2e}")
@@ -318,7 +318,6 @@ def test_rk4_torque_mode_matches_dop853():
 
 
 def test_rk4_substep_count():
-    from fmu_plant.bikefmu_bicycle_plant import substeps
     assert substeps(1e-3, 1e-3) == 1
     assert substeps(1e-4, 1e-3) == 1
     assert substeps(7e-3, 1e-3) == 7
@@ -347,7 +346,7 @@ def test_rk4_keeps_fourth_order_through_rate_limit_switches():
                        actuator_damping=0.7, steer_rate_limit=0.5)
         z, got = [0.01, 0.0, 0.0, 0.0, 15.0, 0.0, 0.0, 0.0], []
         for k in range(len(t) - 1):
-            z = plant.advance(t[k], dt, z, (cmd[k], 15.0, 0.0, 0.0))
+            z = plant.advance(t[k], dt, z, Inputs(cmd[k], 15.0))
             got.append([z[0], z[2], z[1], z[3]])
         errors.append(np.max(np.abs(np.array(got) - ref)))
     print(f"saturating servo, rk4 errors (1 ms, 0.5 ms substeps): {errors}")
@@ -367,7 +366,7 @@ def test_rk4_fmu_matches_in_process_and_restores_exactly(fmu_path, fmu_instance)
         u = -4.0 * a.get("theta")[0]
         a.set(steer_command=u)
         a.step(k * h, h)
-        z = plant.advance(k * h, h, z, (u, 7.0, 0.0, 0.0))
+        z = plant.advance(k * h, h, z, Inputs(u, 7.0))
     assert list(a.get(*names)) == z
     saved = a.fmu.getFMUstate()
 
@@ -396,16 +395,17 @@ def test_steer_torque_read_lazily_matches_eager_value(fmu_path, fmu_instance):
         inst.step(k * 0.01, 0.01)
     z = list(inst.get("theta", "delta", "theta_dot", "delta_dot", "phi_r_dot", "x", "y", "psi"))
     torque, = inst.get("steer_torque")
-    assert abs(torque - plant.steer_torque(z, (0.1, 7.0, 0.0, 0.0))) < 1e-12
+    held = Inputs(steer_command=0.1, wheel_speed_command=7.0)
+    assert abs(torque - plant.steer_torque(z, held)) < 1e-12
     M, C, P = Bicycle().equations(z[0], z[1])
     u = np.array(z[2:5])
-    accel = plant.servo_accelerations(z, 0.1, 7.0)
+    accel = plant.field(held)(z)[2:5]
     assert abs(torque - (M[1] @ accel + u @ C[1] @ u - P[1])) < 1e-10
 
 
 def test_compiled_servo_rk4_matches_python_rk4():
-    compiled, python = _plant(integrator="rk4"), _plant(integrator="rk4")
-    python.bike.ext = None  # the generated Python code and Plant._servo
+    compiled = _plant(integrator="rk4")
+    python = Plant(defaults() | {"integrator": "rk4"}, compiled=False)  # generated Python code
     assert compiled.bike.ext is not None
     z0 = [0.05, 0.0, 0.0, 0.0, 7.0, 0.0, 0.0, 0.0]
     for h in (0.001, 0.01):  # rate limit engaged and released within the run

@@ -1,4 +1,4 @@
-"""The plant's servo mode from its one definition (tools/derive_whipple.py servo_kernels).
+"""The plant's servo mode from its one definition (fmu_plant.codegen.derivation servo_kernels).
 
 The generated ``servo_field`` and ``servo_torque`` against the equations of motion
 M u_dot + c(u, u) = P + tau of ``Bicycle.equations`` and the servo law of the plant's
@@ -13,7 +13,8 @@ import math
 import numpy as np
 import pytest
 
-from fmu_plant import bikefmu_bicycle_plant as slave
+from fmu_plant.plant import Inputs, Plant, split_substep, substeps
+from fmu_plant.variables import defaults
 from fmu_plant.whipple import Bicycle
 
 WN, ZETA, LIMIT = 20.0, 0.7, 0.5  # rad/s, 1, rad/s
@@ -25,12 +26,9 @@ CASES = [
 ]
 
 
-def _plant(**settings):
-    p = {**slave.PHYSICAL_DEFAULTS, "mode": "servo", "seed": 0,
-         **{k: v[0] for k, v in slave._OTHER_PARAMETERS.items()},
-         "actuator_frequency": WN, "actuator_damping": ZETA, "steer_rate_limit": LIMIT,
-         **settings}
-    return slave.Plant(p)
+def _plant(compiled=True, **settings):
+    return Plant(defaults() | {"actuator_frequency": WN, "actuator_damping": ZETA,
+                               "steer_rate_limit": LIMIT, **settings}, compiled=compiled)
 
 
 def _servo_law(dc, delta, delta_dot):
@@ -43,9 +41,8 @@ def _servo_law(dc, delta, delta_dot):
 @pytest.mark.parametrize("dc, z", CASES)
 def test_servo_field_solves_the_lean_equation(dc, z, tau_w):
     wc = 8.0
-    plant = _plant(wheel_speed_time_constant=tau_w)
-    plant.bike.ext = None  # the generated Python kernel
-    z_dot = plant._servo(z, dc, wc)
+    plant = _plant(compiled=False, wheel_speed_time_constant=tau_w)  # the generated Python kernel
+    z_dot = plant.servo_field(z, plant.servo(dc), wc)
     w_dot = (wc - z[4]) / tau_w if tau_w else 0.0
     assert z_dot[3] == pytest.approx(_servo_law(dc, z[1], z[3]), rel=1e-14, abs=1e-14)
     assert z_dot[4] == w_dot
@@ -63,32 +60,28 @@ def test_servo_field_solves_the_lean_equation(dc, z, tau_w):
 @pytest.mark.parametrize("tau_w", [0.0, 0.2])
 @pytest.mark.parametrize("dc, z", CASES)
 def test_servo_torque_is_the_steer_equation_residual(dc, z, tau_w, compiled):
-    inputs = (dc, 8.0, 0.0, 0.0)
-    plant = _plant(wheel_speed_time_constant=tau_w)
-    if not compiled:
-        plant.bike.ext = None  # the generated Python kernel
+    inputs = Inputs(dc, 8.0)
+    plant = _plant(compiled=compiled, wheel_speed_time_constant=tau_w)
     assert (plant.bike.ext is not None) == compiled
     M, C, P = Bicycle().equations(z[0], z[1])
     u = np.array(z[2:5])
-    u_dot = np.array(plant.servo_accelerations(z, dc, inputs[1]))
+    u_dot = np.array(plant.field(inputs)(z)[2:5])
     expected = M[1] @ u_dot + u @ C[1] @ u - P[1]
     assert abs(plant.steer_torque(z, inputs) - expected) < 1e-10 * max(1.0, abs(expected))
 
 
 @pytest.mark.parametrize("dc, z", CASES)
 def test_compiled_servo_field_matches_generated_python(dc, z):
-    compiled, python = _plant(), _plant()
-    python.bike.ext = None
+    compiled, python = _plant(), _plant(compiled=False)
     assert compiled.bike.ext is not None
-    got = compiled._servo(z, dc, z[4])
-    ref = python._servo(z, dc, z[4])
+    got = compiled.servo_field(z, compiled.servo(dc), z[4])
+    ref = python.servo_field(z, python.servo(dc), z[4])
     np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-13)
     assert compiled.bike.last_pitch == pytest.approx(python.bike.last_pitch, abs=1e-14)
     for tau_w in (0.0, 0.2):
         compiled, python = _plant(wheel_speed_time_constant=tau_w), _plant(
-            wheel_speed_time_constant=tau_w)
-        python.bike.ext = None
-        inputs = (dc, 8.0, 0.0, 0.0)
+            compiled=False, wheel_speed_time_constant=tau_w)
+        inputs = Inputs(dc, 8.0)
         assert compiled.steer_torque(z, inputs) == pytest.approx(
             python.steer_torque(z, inputs), rel=1e-13, abs=1e-13)
 
@@ -101,7 +94,7 @@ def _compiled_rk4_plant():
 
 
 def _region(plant, dc, delta):
-    band = plant.rate_limit / plant._ref_gain
+    band = plant.rate_limit / plant.ref_gain
     e = dc - delta
     return 1 if e > band else (-1 if e < -band else 0)
 
@@ -110,7 +103,7 @@ def _region(plant, dc, delta):
 def test_steps_are_single_steps_until_the_region_changes(dc):
     plant = _compiled_rk4_plant()
     ext, K = plant.bike.ext, plant.bike.K_array
-    servo = (dc, plant._ref_gain, plant._rate_gain, plant.rate_limit)
+    servo = plant.servo(dc)
     # steer 0.05 rad short of the command: the rate reference starts clipped (band 0.035 rad)
     z0 = [0.05, dc - math.copysign(0.05, dc), 0.1, 0.0, 7.0, 0.0, 0.0, 0.0]
     dt, n = 1e-3, 200
@@ -134,15 +127,15 @@ def test_rk4_advance_equals_the_substep_loop(h, delta):
     compiled = _compiled_rk4_plant()
     python = _compiled_rk4_plant()
     z = [0.05, delta, 0.1, 0.0, 7.0, 0.0, 0.0, 0.0]
-    inputs = (0.3, 7.0, 0.0, 0.0)
+    inputs = Inputs(0.3, 7.0)
     got = compiled.advance(0.0, h, z, inputs)
-    # the substep-by-substep loop (servo_rk4 and _split_substep per substep)
-    step = python._rk4_stepper(inputs)
-    n = slave.substeps(h, python.max_substep)
-    band = python.rate_limit / python._ref_gain
+    # the substep-by-substep loop (servo_rk4 and split_substep per substep)
+    step = python.rk4_stepper(inputs)
+    n = substeps(h, python.max_substep)
+    servo = python.servo(inputs.steer_command)
     y = [float(v) for v in z]
-    y[4] = inputs[1]
+    y[4] = inputs.wheel_speed_command
     for _ in range(n):
-        y = python._split_substep(step, y, h / n, inputs[0], band)
+        y = split_substep(step, y, h / n, servo.delta_c, servo.band)
     assert got == y
     assert compiled.bike.last_pitch == python.bike.last_pitch

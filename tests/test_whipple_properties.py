@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from fmu_plant import whipple_generated as gen
+from fmu_plant.generated import whipple as gen
 from fmu_plant.params import benchmark, paper
 from fmu_plant.whipple import Bicycle
 

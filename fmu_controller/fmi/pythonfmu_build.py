@@ -1,26 +1,25 @@
-"""Shared machinery for building this project's pythonfmu FMUs reproducibly.
+"""Building the project's pythonfmu FMUs reproducibly.
 
-``build_fmu`` stages the slave module and its bundled sources (``{relative path: bytes}``; a
-path with a folder makes a package inside ``resources/``), runs pythonfmu's
-``FmuBuilder.build_FMU`` with ``sys.path``/``sys.modules`` restored afterwards, and
-post-processes the result:
+``build_fmu`` stages the slave module and its bundled sources (``{path in resources/: bytes}``),
+runs pythonfmu's ``FmuBuilder.build_FMU`` with ``sys.path``/``sys.modules`` restored
+afterwards, and post-processes the result:
 
 * ``modelDescription.xml``: ``unit`` on every Real and the ``UnitDefinitions`` they need, output
   dependencies in ``ModelStructure/Outputs`` (pythonfmu cannot express them), no
-  ``generationDateAndTime``, and a GUID derived from a SHA-256 of the bundled sources and of the
-  XML written with an empty GUID (instead of pythonfmu's random one);
+  ``generationDateAndTime``, and a GUID derived from the bundled sources and the XML;
 * the archive is rewritten with sorted entries, fixed timestamps and permissions, and without
   ``__pycache__``/``.pyc`` files.
 
-The slave module must define ``UNITS`` ({Real variable name: unit}) and
-``OUTPUT_DEPENDENCIES`` ({output name: tuple of input names}).  The runtime exception guard
-shared by the slaves is ``fmu_controller/fmi/guard.py`` (bundled into each FMU under its own
-name).
+The project's modules travel into an FMU as copies under names of the FMU's own
+(:func:`bundle`): their imports of the project's packages are rewritten to those names
+(:func:`vendored`), so the FMU needs nothing of this project at run time and two FMUs in one
+process do not share modules.
 """
 
 from __future__ import annotations
 
-import importlib.util
+import ast
+import re
 import sys
 import tempfile
 import uuid
@@ -122,15 +121,34 @@ def postprocess_model_description(xml: bytes, units: Mapping[str, str],
     return serialize_xml(root)
 
 
-def _load_slave_tables(stage: Path, slave_module: str, module_names: Iterable[str]):
-    """UNITS and OUTPUT_DEPENDENCIES of the staged slave module (loaded under a private name)."""
-    with isolated_import(module_names):
-        sys.path.insert(0, str(stage))
-        spec = importlib.util.spec_from_file_location(f"_{slave_module}_tables",
-                                                      stage / f"{slave_module}.py")
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-    return dict(module.UNITS), dict(module.OUTPUT_DEPENDENCIES)
+#: the project's top-level packages: a bundled module may not import them
+PROJECT_PACKAGES = ("fmu_plant", "fmu_controller", "cosim")
+
+
+def vendored(source: bytes, renames: Mapping[str, str]) -> bytes:
+    """``source`` with every ``import``/``from`` of a package in ``renames`` ({dotted package:
+    bundled name}, the longest match wins) rewritten to the bundled name.
+
+    Raises ValueError if an import of a project package is left (e.g. one not in ``renames``).
+    """
+    keys = "|".join(re.escape(k) for k in sorted(renames, key=len, reverse=True))
+    pattern = re.compile(rf"^(\s*)(from|import)(\s+)({keys})\b", re.MULTILINE)
+    text = pattern.sub(lambda m: m[1] + m[2] + m[3] + renames[m[4]], source.decode("utf-8"))
+    for node in ast.walk(ast.parse(text)):
+        names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+            [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else []
+        left = [n for n in names if n.split(".")[0] in PROJECT_PACKAGES]
+        if left:
+            raise ValueError(f"line {node.lineno}: import of {left[0]} is not bundled")
+    return text.encode("utf-8")
+
+
+def bundle(package: str, files: Mapping[str, Path], renames: Mapping[str, str]
+           ) -> dict[str, bytes]:
+    """{``package/relative path``: content} of ``files`` ({relative path: source file}) for an
+    FMU's ``resources/``: Python modules :func:`vendored`, other files as they are."""
+    return {f"{package}/{rel}": vendored(path.read_bytes(), renames) if rel.endswith(".py")
+            else path.read_bytes() for rel, path in files.items()}
 
 
 def _keep(name: str) -> bool:
@@ -138,12 +156,14 @@ def _keep(name: str) -> bool:
 
 
 def build_fmu(*, slave_module: str, slave_source: bytes, sources: Mapping[str, bytes],
-              fmu_name: str, out_dir: Path, guid_namespace: uuid.UUID,
-              **options) -> Path:
+              fmu_name: str, out_dir: Path, guid_namespace: uuid.UUID, units: Mapping[str, str],
+              dependencies: Mapping[str, tuple[str, ...]], **options) -> Path:
     """Build ``out_dir/fmu_name`` from the slave source and the bundled ``sources``.
 
     ``sources`` maps paths relative to ``resources/`` (e.g. ``"x.py"``, ``"pkg/y.py"``) to
-    their content; ``options`` go to ``FmuBuilder.build_FMU`` (e.g. ``canGetAndSetFMUstate``).
+    their content; ``units`` gives the unit of every Real variable and ``dependencies`` the
+    inputs each output depends on directly (see ``fmu_controller.fmi.table``); ``options`` go
+    to ``FmuBuilder.build_FMU`` (e.g. ``canGetAndSetFMUstate``).
     """
     from pythonfmu import FmuBuilder
 
@@ -160,7 +180,6 @@ def build_fmu(*, slave_module: str, slave_source: bytes, sources: Mapping[str, b
             path = stage / rel
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_bytes(content)
-        units, dependencies = _load_slave_tables(stage, slave_module, module_names)
         with isolated_import(module_names):
             raw_fmu = FmuBuilder.build_FMU(
                 stage / f"{slave_module}.py", dest=tmp_path / "raw",

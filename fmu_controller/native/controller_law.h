@@ -1,8 +1,8 @@
 /* controller_law.h: GENERATED CODE, do not edit.
  *
- * Regenerate from the repository root with: python tools/gen_native_controller.py
- * Generated from fmu_controller/laws.py (sha256 405df395a1a4cdd5) and the variables of
- * fmu_controller/bikefmu_steering_controller.py.
+ * Regenerate from the repository root with: python -m fmu_controller.codegen.native_law
+ * Generated from fmu_controller/laws.py, fmi/table.py and variables.py
+ * (sha256 a5f92480143676dd).
  */
 
 #ifndef BIKEFMU_CONTROLLER_LAW_H

@@ -8,10 +8,6 @@ import math
 
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
 
-UNITS = {"u": "rad", "y": "rad", "nan_time": "s"}
-OUTPUT_DEPENDENCIES = {"y": ("u",)}
-
-
 class FaultySensor(Fmi2Slave):
     """y = u before nan_time, NaN from nan_time on."""
 

@@ -1,31 +1,36 @@
-"""Runtime support of the pythonfmu 0.7.0 slaves (standard library only): the exception guard,
-the import of their bundled modules and fast variable access.
+"""Runtime support of the project's pythonfmu 0.7.0 slaves: registration from a variable table,
+the exception guard and fast variable access.
 
-Each FMU bundles a copy of this file under its own module name (``bikefmu_controller_guard``,
-``bikefmu_plant_guard``) so that the FMU needs nothing from this package at run time.
+Bundled into every Python FMU (as part of its copy of ``fmu_controller.fmi``), so that the FMU
+needs nothing from this project at run time.
 """
 
 from __future__ import annotations
 
 import ctypes
 import functools
-import importlib
-from collections.abc import Callable
-from types import ModuleType
+from collections.abc import Callable, Iterable
+
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Variability, Integer, Real, String
+
+from .table import Variable
+
+_CLASSES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 
 
-def bundled_module(bundled: str, source: str) -> ModuleType:
-    """The FMU's bundled copy ``bundled`` of a module, else ``source`` (the module itself, when
-    the slave runs from the source tree and not from an FMU).
-
-    Only a missing ``bundled`` module (or package) falls back; any other import error is raised.
+def register_table(slave, table: Iterable[Variable], getter: Callable[[Variable], Callable],
+                   setter: Callable[[Variable], Callable]) -> None:
+    """Register every variable of ``table`` with the pythonfmu ``slave``, in table order (so
+    that the value references are the table positions); ``getter(v)`` and ``setter(v)`` give
+    the accessors of variable ``v``.  Outputs are declared ``initial = exact``: pythonfmu reads
+    their start values from the getters when the model description is written.
     """
-    try:
-        return importlib.import_module(bundled)
-    except ModuleNotFoundError as exc:
-        if exc.name not in (bundled, bundled.partition(".")[0]):
-            raise
-        return importlib.import_module(source)
+    for v in table:
+        extra = {"initial": Fmi2Initial.exact} if v.causality == "output" else {}
+        slave.register_variable(_CLASSES[v.type](
+            v.name, causality=Fmi2Causality[v.causality],
+            variability=Fmi2Variability[v.variability], description=v.fmi_description,
+            getter=getter(v), setter=setter(v), **extra))
 
 
 def balance_exception_cleanup(slave) -> None:

@@ -1,16 +1,12 @@
-"""The Whipple bicycle equations as Modelica text, from the symbolic derivation (offline generator).
+"""Generate fmu_plant/generated/modelica.py: the Whipple equations as Modelica text.
 
-Run from the repository root::
-
-    python tools/derive_modelica.py            # rewrites fmu_plant/whipple_modelica_generated.py
-    python tools/derive_modelica.py --check    # exit 1 if the committed file is stale
-
-The expressions are those of ``tools/derive_whipple.py`` (``derive``), printed as Modelica with
-the parameters kept symbolic: the parameter-only subexpressions become protected final
-parameters k0, k1, ... (``ConstantPool``), the configuration-dependent intermediates and common
-subexpressions e0, e1, ... become protected Real variables defined by one equation each.  Given
-the trigonometric functions of lean, steer and pitch (s_theta = sin(theta), ...), the
-straight-line equations define
+``python -m fmu_plant.codegen.modelica [--check]`` (or ``python -m fmu_plant.codegen``).  The
+expressions are those of ``derivation.derive``, printed as Modelica with the parameters kept
+symbolic: the parameter-only subexpressions become protected final parameters k0, k1, ...
+(``ConstantPool``), the configuration-dependent intermediates and common subexpressions e0,
+e1, ... become protected Real variables defined by one equation each.  Given the trigonometric
+functions of lean, steer and pitch (s_theta = sin(theta), ...), the straight-line equations
+define
 
 * ``front_height``: the front-contact height f(theta, mu, delta) (m), zero on the ground;
 * ``mu_t``, ``mu_d``, ``mu_tt``, ``mu_td``, ``mu_dd``: the pitch partials (implicit functions);
@@ -23,32 +19,23 @@ straight-line equations define
 
 from __future__ import annotations
 
-import hashlib
-import importlib.util
 import re
-import sys
-from pathlib import Path
 
 import sympy as sp
 from sympy.printing.c import C99CodePrinter
 from sympy.printing.precedence import PRECEDENCE
 
+from fmu_controller.codegen import command
 
-def _derivation():
-    """tools/derive_whipple.py as a module (the one derivation; tools/ is not a package)."""
-    spec = importlib.util.spec_from_file_location(
-        "derive_whipple", Path(__file__).with_name("derive_whipple.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from . import derivation as dw
+from .printing import ConstantPool, straight_line
+from .whipple import COMMAND, GENERATED, generator_stamp
 
+OUTPUT = GENERATED / "modelica.py"
 
-dw = _derivation()
-ROOT = dw.ROOT
-OUTPUT = ROOT / "fmu_plant" / "whipple_modelica_generated.py"
-
-#: Modelica names of the derivation's parameter symbols that differ ("lambda_" is a file key "lambda")
-RENAMED = {"lambda_": "lambda"}
+#: Modelica names of the derivation's symbols that differ ("lambda_" is a file key "lambda", the
+#: servo's rate limit the FMU parameter "steer_rate_limit")
+RENAMED = {"lambda_": "lambda", "rate_limit": "steer_rate_limit"}
 
 
 class ModelicaPrinter(C99CodePrinter):
@@ -56,6 +43,12 @@ class ModelicaPrinter(C99CodePrinter):
 
     def _print_Symbol(self, expr):
         return RENAMED.get(expr.name, expr.name)
+
+    def _print_Min(self, expr):
+        return f"min({', '.join(self._print(a) for a in expr.args)})"
+
+    def _print_Max(self, expr):
+        return f"max({', '.join(self._print(a) for a in expr.args)})"
 
     def _print_Pow(self, expr):
         base, exp = expr.args
@@ -105,8 +98,8 @@ def modelica_equations(d):
         + [(f"P{k + 1}", d["P"][k]) for k in range(3)]
         + [(f"Psi{k + 1}", e) for k, e in enumerate(d["yaw_coeffs"])]
     )
-    pool = dw.ConstantPool()
-    assignments, _ = dw.straight_line(pool, d["it"], outputs)
+    pool = ConstantPool()
+    assignments, _ = straight_line(pool, d["it"], outputs)
     equations = renamed_temporaries(assignments, "e")
     exprs = list(pool.symbols)
     replacements, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("x"), optimizations="basic")
@@ -123,21 +116,20 @@ def modelica_equations(d):
 
 
 def generate(d=None):
-    """{path: text} of fmu_plant/whipple_modelica_generated.py (``d``: a ``derive()`` result)."""
+    """{path: text} of fmu_plant/generated/modelica.py (``d``: a ``derive()`` result)."""
     constants, equations = modelica_equations(dw.derive() if d is None else d)
-    generator_hash = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:16]
     lines = [
         '"""Whipple bicycle equations as Modelica text: GENERATED CODE, do not edit.',
         "",
         "Regenerate from the repository root with::",
         "",
-        "    python tools/derive_modelica.py",
+        f"    {COMMAND}",
         "",
-        (f"Generator: tools/derive_modelica.py (sha256 {generator_hash}) on tools/derive_whipple.py, "
-        f"sympy {sp.__version__}."),
+        f"Generator: {generator_stamp()}, sympy {sp.__version__}.",
         "CONSTANTS: (name, expression in the parameters) of the protected final parameters;",
         "EQUATIONS: (name, expression) of the protected variables, in dependency order, in the",
-        "parameters, the constants and s_theta, c_theta, s_delta, c_delta, s_mu, c_mu.",
+        "parameters, the constants and s_theta, c_theta, s_delta, c_delta, s_mu, c_mu;",
+        "SERVO: (name, expression) of the steer servo of mode 'servo', in dependency order.",
         '"""',
         "",
         "CONSTANTS = (",
@@ -147,9 +139,17 @@ def generate(d=None):
         "EQUATIONS = (",
         *[f"    ({n!r}, {e!r})," for n, e in equations],
         ")",
+        "",
+        "SERVO = (",
+        *[f"    ({n!r}, {ModelicaPrinter().doprint(e)!r})," for n, e in dw.servo_equations()],
+        ")",
     ]
     return {OUTPUT: "\n".join(lines) + "\n"}
 
 
+def main(argv=None) -> int:
+    return command.run(generate, __doc__.splitlines()[0], argv)
+
+
 if __name__ == "__main__":
-    sys.exit(dw.main(doc=__doc__, outputs=generate))
+    raise SystemExit(main())

@@ -1,13 +1,9 @@
-"""Symbolic derivation of the Whipple bicycle equations of motion (offline generator).
+"""Symbolic derivation of the Whipple bicycle equations of motion (sympy, offline).
 
-Run from the repository root::
-
-    python tools/derive_whipple.py            # rewrites fmu_plant/whipple_generated.{py,h}
-    python tools/derive_whipple.py --check    # exit 1 if a committed file is stale
-
-Besides the equations below it emits ``servo_field`` and ``servo_torque``, the plant's
-servo-mode vector field and steer torque (``servo_kernels``): the one definition that both the
-Python plant and the compiled accelerator evaluate.
+``derive()`` returns the expressions the generators print (``fmu_plant.codegen.whipple``,
+``fmu_plant.codegen.modelica``); ``servo_kernels()`` defines the plant's servo mode (vector field
+and steer torque): the one definition that the Python plant, the compiled kernels and the
+Modelica export evaluate.
 
 Kane's method with the independent speeds u = (theta_dot, delta_dot, phi_r_dot)
 (equivalently the Voronets equations) gives, for a = 1..3,
@@ -32,19 +28,7 @@ the front-wheel spin.
 
 from __future__ import annotations
 
-import argparse
-import hashlib
-import sys
-from pathlib import Path
-
 import sympy as sp
-from sympy.printing.precedence import PRECEDENCE
-from sympy.printing.c import C99CodePrinter
-from sympy.printing.pycode import PythonCodePrinter
-
-ROOT = Path(__file__).resolve().parents[1]
-PY_OUTPUT = ROOT / "fmu_plant" / "whipple_generated.py"
-C_OUTPUT = ROOT / "fmu_plant" / "whipple_generated.h"
 
 # -- parameters (order of fmu_plant.params.BicycleParameters) -----------------
 PARAM_NAMES = (
@@ -270,11 +254,43 @@ def derive():
 SYM_PAIRS = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
 
 
+def names(symbols):
+    """The names of sympy symbols."""
+    return [s.name for s in symbols]
+
+
+# -- the steer servo of the plant's mode 'servo': the one definition -----------------------
+steer_command, delta_c, ref_gain, rate_gain = sp.symbols(
+    "steer_command delta_c ref_gain rate_gain", real=True)
+steer_travel, rate_limit = sp.symbols("steer_travel rate_limit", positive=True)
+actuator_frequency, actuator_damping = sp.symbols("actuator_frequency actuator_damping",
+                                                  positive=True)
+servo_delta, servo_delta_dot = sp.symbols("delta delta_dot", real=True)
+
+#: the command clipped to the steer travel, and the gains of the servo from wn and zeta
+STEER_CLIP = [("delta_c", sp.Min(sp.Max(steer_command, -steer_travel), steer_travel))]
+SERVO_GAINS = [("ref_gain", actuator_frequency / (2 * actuator_damping)),
+               ("rate_gain", 2 * actuator_damping * actuator_frequency)]
+#: the rate-limited second-order servo: steer rate reference and steer acceleration
+SERVO_RATE_REFERENCE = sp.Min(sp.Max(ref_gain * (delta_c - servo_delta), -rate_limit), rate_limit)
+SERVO_ACCELERATION = rate_gain * (sp.Symbol("delta_dot_ref", real=True) - servo_delta_dot)
+
+
+def servo_equations():
+    """[(name, expression)] of the servo in dependency order: the clip, the gains, the rate
+    reference ``delta_dot_ref`` and the steer acceleration ``delta_ddot`` (for the Modelica
+    export, which names the variables alike)."""
+    return [*STEER_CLIP, *SERVO_GAINS, ("delta_dot_ref", SERVO_RATE_REFERENCE),
+            ("delta_ddot", SERVO_ACCELERATION)]
+
+
 def servo_kernels():
-    """(name, arguments, outputs, doc) of the plant FMU's servo mode: servo_field and servo_torque.
+    """(name, arguments, outputs, doc) of the plant's servo mode: steer_clip, servo_gains,
+    servo_field and servo_torque.
 
     State z = (theta, delta, theta_dot, delta_dot, phi_r_dot, x, y, psi).  The rate-limited
-    second-order steer servo with the clipped command delta_c,
+    second-order steer servo with the command clipped to the travel,
+    delta_c = clip(steer_command, +-steer_travel),
 
         delta_dot_ref = clip(ref_gain (delta_c - delta), +-rate_limit),  ref_gain = wn / (2 zeta)
         delta_ddot    = rate_gain (delta_dot_ref - delta_dot),          rate_gain = 2 zeta wn,
@@ -293,19 +309,18 @@ def servo_kernels():
     row = coefficients("m11 m12 m13 P1 c111 c112 c113 c122 c123 c133")
     row2 = coefficients("m22 m23 P2 c211 c212 c213 c222 c223 c233")
     yaw = sp.symbols("yaw1 yaw2 yaw3", real=True)  # Psi1..3 (not the intermediates' names)
-    delta, thd, dd, w, w_dot, s_psi, c_psi = sp.symbols(
-        "delta theta_dot delta_dot phi_r_dot phi_r_ddot s_psi c_psi", real=True)
-    servo = [*sp.symbols("delta_c ref_gain rate_gain", real=True),
-             sp.Symbol("rate_limit", positive=True)]
-    delta_c, ref_gain, rate_gain, limit = servo
+    thd, w, w_dot, s_psi, c_psi = sp.symbols("theta_dot phi_r_dot phi_r_ddot s_psi c_psi",
+                                             real=True)
+    delta, dd = servo_delta, servo_delta_dot
+    servo = [delta_c, ref_gain, rate_gain, rate_limit]
     speeds = (thd, dd, w)
 
     def quadratic(c, a):
         return sum((1 if b == g else 2) * c[f"c{a}{b + 1}{g + 1}"] * speeds[b] * speeds[g]
                    for b, g in SYM_PAIRS)
 
-    rate_ref = sp.Min(sp.Max(ref_gain * (delta_c - delta), -limit), limit)
-    dd_dot = rate_gain * (rate_ref - dd)
+    dd_dot = SERVO_ACCELERATION.xreplace({sp.Symbol("delta_dot_ref", real=True):
+                                          SERVO_RATE_REFERENCE})
     thdd = (row["P1"] - quadratic(row, 1) - row["m12"] * dd_dot - row["m13"] * w_dot) / row["m11"]
     torque = (row["m12"] * thdd + row2["m22"] * dd_dot + row2["m23"] * w_dot + quadratic(row2, 2)
               - row2["P2"])
@@ -314,241 +329,18 @@ def servo_kernels():
     field = [("d_theta", thd), ("d_delta", dd), ("d_theta_dot", thdd), ("d_delta_dot", dd_dot),
              ("d_phi_r_dot", w_dot), ("d_x", v * c_psi), ("d_y", v * s_psi),
              ("d_psi", sum(k * s for k, s in zip(yaw, speeds)))]
+    where = "(fmu_plant/codegen/derivation.py servo_kernels)"
     return [
+        ("steer_clip", names([steer_command, steer_travel]), STEER_CLIP,
+         f"Steer command clipped to the travel (rad) {where}; floats only (min, max)."),
+        ("servo_gains", names([actuator_frequency, actuator_damping]), SERVO_GAINS,
+         f"Gains ref_gain (1/s) and rate_gain (1/s) of the servo {where}."),
         ("servo_field", names([*row.values(), *yaw, mt, md, *state, s_psi, c_psi, *servo]), field,
-         "Servo-mode z_dot (tools/derive_whipple.py servo_kernels); floats only (min, max)."),
+         f"Servo-mode z_dot {where}; floats only (min, max)."),
         ("servo_torque", names([*row.values(), *row2.values(), *state, *servo]),
-         [("steer_torque", torque)],
-         "Steer torque (N m) of the servo mode (tools/derive_whipple.py servo_kernels)."),
+         [("steer_torque", torque)], f"Steer torque (N m) of the servo mode {where}."),
     ]
 
 
-# -- code generation -----------------------------------------------------------
+#: the parameter symbols (constant over a simulation)
 PARAM_SET = frozenset(P.values())
-
-
-class Printer(PythonCodePrinter):
-    """Plain arithmetic only, so the functions accept floats and numpy arrays alike."""
-
-    def _print_Pow(self, expr, rational=False):
-        base, exp = expr.args
-        if exp == sp.Rational(1, 2):
-            return f"({self._print(base)})**0.5"
-        if exp == -sp.Rational(1, 2):
-            return f"({self._print(base)})**-0.5"
-        if exp == -1:
-            return f"1/({self._print(base)})"
-        if exp == 2:
-            b = self.parenthesize(base, PRECEDENCE["Pow"])
-            return f"({b}*{b})"  # parenthesised: it may stand in a denominator
-        return super()._print_Pow(expr, rational=rational)
-
-
-class CPrinter(C99CodePrinter):
-    """C99 with small integer powers written as products."""
-
-    def _print_Pow(self, expr):
-        base, exp = expr.args
-        b = self.parenthesize(base, PRECEDENCE["Pow"])
-        if exp == 2:
-            return f"({b}*{b})"  # parenthesised: it may stand in a denominator
-        if exp == -1:
-            return f"(1.0/{b})"
-        if exp == -2:
-            return f"1.0/({b}*{b})"
-        return super()._print_Pow(expr)
-
-
-class ConstantPool:
-    """Parameter-only subexpressions, evaluated once per parameter set."""
-
-    def __init__(self):
-        self.symbols = {}
-
-    def get(self, expr):
-        if expr not in self.symbols:
-            self.symbols[expr] = sp.Symbol(f"k{len(self.symbols)}", real=True)
-        return self.symbols[expr]
-
-    def hoist(self, expr):
-        """Replace maximal parameter-only subtrees of expr by constants."""
-        if expr in PARAM_SET:
-            return self.get(expr)
-        if expr.is_Atom:
-            return expr
-        if expr.free_symbols <= PARAM_SET:
-            return self.get(expr)
-        if expr.is_Add or expr.is_Mul:
-            const = [a for a in expr.args if a.free_symbols <= PARAM_SET]
-            rest = [self.hoist(a) for a in expr.args if not a.free_symbols <= PARAM_SET]
-            if len(const) > 1 or (const and not const[0].is_Number):
-                const = [self.get(expr.func(*const))]
-            return expr.func(*const, *rest)
-        return expr.func(*[self.hoist(a) for a in expr.args])
-
-
-def topological(assignments):
-    """Order (symbol, expr) pairs so that every symbol is assigned before it is used."""
-    targets = {t for t, _ in assignments}
-    done, ordered, pending = set(), [], list(assignments)
-    while pending:
-        ready = [(t, e) for t, e in pending if not (e.free_symbols & targets) - done]
-        if not ready:
-            raise RuntimeError(f"cyclic definitions: {[t for t, _ in pending][:5]}")
-        ordered += ready
-        done |= {t for t, _ in ready}
-        pending = [a for a in pending if a[0] not in done]
-    return ordered
-
-
-def straight_line(pool, it, outputs):
-    """Assignments computing outputs [(name, expr)], needed intermediates first, and the constants used."""
-    needed, stack = set(), [e for _, e in outputs]
-    while stack:
-        for s in stack.pop().free_symbols:
-            if s in it.expr and s not in needed:
-                needed.add(s)
-                stack.append(it.expr[s])
-    targets = [(s, e) for s, e in it.expr.items() if s in needed]
-    targets += [(sp.Symbol(n, real=True), e) for n, e in outputs]
-    exprs = [pool.hoist(e) for _, e in targets]
-    replacements, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("x"), optimizations="basic")
-    assignments = topological(
-        replacements + [(t, e) for (t, _), e in zip(targets, reduced) if t != e])
-    used = set().union(*[e.free_symbols for _, e in assignments])
-    ks = sorted((k for k in pool.symbols.values() if k in used), key=lambda k: int(k.name[1:]))
-    return assignments, ks
-
-
-def python_function(printer, name, args, outputs, doc, assignments, ks):
-    lines = [f"def {name}({', '.join(args)}, K):", f'    """{doc}"""']
-    if ks:
-        lines.append(f"    {', '.join(k.name for k in ks)}, = "
-                     f"{', '.join(f'K[{k.name[1:]}]' for k in ks)},")
-    lines += [f"    {printer.doprint(t)} = {printer.doprint(e)}" for t, e in assignments]
-    lines.append(f"    return ({', '.join(n for n, _ in outputs)},)")
-    return lines
-
-
-def c_function(printer, name, args, outputs, doc, assignments, ks):
-    params = ", ".join(f"double {a}" for a in args)
-    lines = [f"/* {doc} */", f"static void {name}({params}, const double *K, double *out)", "{"]
-    lines += [f"    const double {k.name} = K[{k.name[1:]}];" for k in ks]
-    lines += [f"    const double {printer.doprint(t)} = {printer.doprint(e)};" for t, e in assignments]
-    lines += [f"    out[{i}] = {n};" for i, (n, _) in enumerate(outputs)]
-    lines.append("}")
-    return lines
-
-
-def emit_constants(printer, pool):
-    exprs = list(pool.symbols)
-    lines = [f"def constants({', '.join(PARAM_NAMES)}):",
-             '    """Parameter-only subexpressions; pass the tuple as K to the functions below."""',
-             "    sin, cos = math.sin, math.cos"]
-    replacements, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("x"), optimizations="basic")
-    lines += [f"    {printer.doprint(t)} = {printer.doprint(e)}" for t, e in replacements]
-    lines += [f"    {pool.symbols[e].name} = {printer.doprint(r)}" for e, r in zip(exprs, reduced)]
-    lines.append(f"    return ({', '.join(pool.symbols[e].name for e in exprs)},)")
-    return lines
-
-
-def names(symbols):
-    return [s.name for s in symbols]
-
-
-def generate(d=None):
-    """{path: text} of fmu_plant/whipple_generated.{py,h} (``d``: a ``derive()`` result)."""
-    d = derive() if d is None else d
-    it = d["it"]
-    printer = Printer({"fully_qualified_modules": False})
-    c_printer = CPrinter()
-    pool = ConstantPool()
-    trig = names(TRIG_ARGS)
-    pitch = d["pitch"]
-    row_names = ["m11", "m12", "P1"] + [f"c1{a + 1}{b + 1}" for a, b in SYM_PAIRS]
-    functions = [
-        ("pitch_residual", trig, [("f", d["constraint"]), ("f_mu", d["f_mu"])],
-         "Front-contact height f (m) and df/dmu (m/rad)."),
-        ("pitch_partials", trig, [(s.name, pitch[s]) for s in PITCH_PARTIALS],
-         "First and second partials of the pitch mu(theta, delta) (implicit function theorem)."),
-        ("pitch_partials_3", trig + names(PITCH_PARTIALS),
-         [(s.name, pitch[s]) for s in PITCH_PARTIALS_3],
-         "Third partials of the pitch mu(theta, delta)."),
-        ("lean_row", trig + names(PITCH_PARTIALS), list(zip(row_names, d["lean_row"])),
-         "Lean equation: m11, m12, P1 and c_1bg (b <= g) at r = (theta, delta)."),
-        ("lean_row_partials", trig + names(PITCH_PARTIALS + PITCH_PARTIALS_3),
-         list(zip([f"{n}_{v}" for v in "td" for n in row_names], d["lean_row_partials"])),
-         "Partials along theta (_t) then delta (_d) of the lean_row outputs."),
-        ("equations", trig + names(PITCH_PARTIALS),
-         [(f"m{a + 1}{b + 1}", d["M"][a, b]) for a, b in SYM_PAIRS]
-         + [(f"c{k + 1}{a + 1}{b + 1}", d["C"][k][a][b]) for k in range(3) for a, b in SYM_PAIRS]
-         + [(f"P{k + 1}", d["P"][k]) for k in range(3)],
-         "M (upper triangle), c_abg (b <= g) and P of M u_dot + c(u, u) = P + tau."),
-        ("kinematics", trig + ["mu_t", "mu_d"],
-         [(f"Psi{k + 1}", e) for k, e in enumerate(d["yaw_coeffs"])]
-         + [(f"Phi_f{k + 1}", e) for k, e in enumerate(d["spin_coeffs"])]
-         + [("x_front", d["contact"][0]), ("y_front", d["contact"][1])],
-         "psi_dot = Psi.u, phi_f_dot = Phi_f.u (rad/s per unit speed); front contact (m) in heading axes."),
-        ("potential", trig, [("V", d["potential"])],
-         "Gravitational potential energy (J) relative to the ground."),
-        *servo_kernels(),
-    ]
-    body, c_body = [], []
-    for name, args, outputs, doc in functions:
-        code = straight_line(pool, it, outputs)
-        body += [""] + python_function(printer, name, args, outputs, doc, *code) + [""]
-        c_body += [""] + c_function(c_printer, name, args, outputs, doc, *code)
-    constants = emit_constants(printer, pool)
-    generator_hash = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:16]
-    header = [
-        '"""Whipple bicycle equations of motion: GENERATED CODE, do not edit.',
-        "",
-        "Regenerate from the repository root with::",
-        "",
-        "    python tools/derive_whipple.py",
-        "",
-        f"Generator: tools/derive_whipple.py (sha256 {generator_hash}), sympy {sp.__version__}.",
-        "Arguments: sines and cosines of lean, steer and pitch (s_theta, c_theta, ...), the",
-        "pitch partials mu_t = dmu/dtheta, ..., and K = constants(*parameters).  The",
-        "functions use plain arithmetic and accept floats or numpy arrays, except servo_field",
-        "and servo_torque (the servo mode from those coefficients; floats only).",
-        '"""',
-        "",
-        "import math",
-        "",
-    ]
-    c_header = [
-        "/* Whipple bicycle equations of motion: GENERATED CODE, do not edit.",
-        " *",
-        " * Regenerate from the repository root with: python tools/derive_whipple.py",
-        f" * Generator: tools/derive_whipple.py (sha256 {generator_hash}), sympy {sp.__version__}.",
-        " * The same straight-line code as whipple_generated.py; K = constants(*parameters).",
-        " */",
-        "#include <math.h>",
-    ]
-    return {
-        PY_OUTPUT: "\n".join(header + constants + [""] + body).rstrip() + "\n",
-        C_OUTPUT: "\n".join(c_header + c_body) + "\n",
-    }
-
-
-def main(argv=None, doc=__doc__, outputs=generate):
-    """Command line of a generator: write the files of outputs() or, with --check, compare."""
-    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
-    parser.add_argument("--check", action="store_true", help="exit 1 if a committed file is stale")
-    args = parser.parse_args(argv)
-    stale = 0
-    for path, text in outputs().items():
-        name = path.relative_to(ROOT)
-        if args.check:
-            fresh = path.exists() and path.read_text() == text
-            stale += not fresh
-            print(f"{name}: {'fresh' if fresh else 'STALE'}")
-        else:
-            path.write_text(text)
-            print(f"wrote {name} ({len(text.splitlines())} lines)")
-    return 1 if stale else 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,8 +1,8 @@
 /* Whipple bicycle equations of motion: GENERATED CODE, do not edit.
  *
- * Regenerate from the repository root with: python tools/derive_whipple.py
- * Generator: tools/derive_whipple.py (sha256 116ec71fef6a7e2c), sympy 1.14.0.
- * The same straight-line code as whipple_generated.py; K = constants(*parameters).
+ * Regenerate from the repository root with: python -m fmu_plant.codegen
+ * Generator: fmu_plant/codegen (sha256 f6176fb3ea8eaf76), sympy 1.14.0.
+ * The same straight-line code as whipple.py; K = constants(*parameters).
  */
 #include <math.h>
 
@@ -5668,7 +5668,23 @@ static void potential(double s_theta, double c_theta, double s_delta, double c_d
     out[0] = V;
 }
 
-/* Servo-mode z_dot (tools/derive_whipple.py servo_kernels); floats only (min, max). */
+/* Steer command clipped to the travel (rad) (fmu_plant/codegen/derivation.py servo_kernels); floats only (min, max). */
+static void steer_clip(double steer_command, double steer_travel, const double *K, double *out)
+{
+    const double delta_c = fmin(steer_travel, fmax(steer_command, -steer_travel));
+    out[0] = delta_c;
+}
+
+/* Gains ref_gain (1/s) and rate_gain (1/s) of the servo (fmu_plant/codegen/derivation.py servo_kernels). */
+static void servo_gains(double actuator_frequency, double actuator_damping, const double *K, double *out)
+{
+    const double ref_gain = (1.0/2.0)*actuator_frequency/actuator_damping;
+    const double rate_gain = 2*actuator_damping*actuator_frequency;
+    out[0] = ref_gain;
+    out[1] = rate_gain;
+}
+
+/* Servo-mode z_dot (fmu_plant/codegen/derivation.py servo_kernels); floats only (min, max). */
 static void servo_field(double m11, double m12, double m13, double P1, double c111, double c112, double c113, double c122, double c123, double c133, double yaw1, double yaw2, double yaw3, double mu_t, double mu_d, double delta, double theta_dot, double delta_dot, double phi_r_dot, double phi_r_ddot, double s_psi, double c_psi, double delta_c, double ref_gain, double rate_gain, double rate_limit, const double *K, double *out)
 {
     const double k0 = K[0];
@@ -5694,7 +5710,7 @@ static void servo_field(double m11, double m12, double m13, double P1, double c1
     out[7] = d_psi;
 }
 
-/* Steer torque (N m) of the servo mode (tools/derive_whipple.py servo_kernels). */
+/* Steer torque (N m) of the servo mode (fmu_plant/codegen/derivation.py servo_kernels). */
 static void servo_torque(double m11, double m12, double m13, double P1, double c111, double c112, double c113, double c122, double c123, double c133, double m22, double m23, double P2, double c211, double c212, double c213, double c222, double c223, double c233, double delta, double theta_dot, double delta_dot, double phi_r_dot, double phi_r_ddot, double delta_c, double ref_gain, double rate_gain, double rate_limit, const double *K, double *out)
 {
     const double x0 = (theta_dot*theta_dot);

@@ -1,11 +1,10 @@
 """Generate the C code of the native controller FMU from the one Python definition of the law.
 
-Run from the repository root::
+``python -m fmu_controller.codegen.native_law [--check]`` rewrites (or compares)
+``fmu_controller/native/controller_law.{h,c}``.
 
-    python tools/gen_native_controller.py            # rewrites fmu_controller/native/controller_law.{h,c}
-    python tools/gen_native_controller.py --check    # exit 1 if a committed file is stale
-
-The scalar core of ``fmu_controller/laws.py`` (the functions in ``CORE``) is written in a
+The scalar core of ``fmu_controller/laws.py`` (the functions in ``CORE``, with the parameter
+predicates of ``fmu_controller.fmi.table``) is written in a
 restricted subset of Python; ``Translator`` turns its syntax tree (``ast``) into C statement by
 statement: float arguments and locals become ``double``, bool ones ``int``, every assignment a
 ``const double`` (one assignment per name), ``if``/``else`` and ``return`` stay what they are,
@@ -14,8 +13,8 @@ statement: float arguments and locals become ``double``, bool ones ``int``, ever
 ``TranslationError`` naming the function and line.  Floating-point constants are written with
 ``repr``, which C reads back to the same double.
 
-The tables are evaluated, not translated: the value references of the Python controller FMU's
-variables (its slave class registers them), the law names (``laws.LAWS``), and for every Real
+The tables are evaluated, not translated: the value references of the controller's variables
+(their positions in ``fmu_controller.variables.TABLE``), the law names (``laws.LAWS``), and for every Real
 parameter its start value (``ControlLaw()``) and, per law, the allowed range text and predicate
 of ``laws.parameter_checks``.
 """
@@ -24,18 +23,17 @@ from __future__ import annotations
 
 import ast
 import hashlib
-import importlib.util
 import inspect
 import json
 import math
-import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from fmu_controller import laws, variables
+from fmu_controller.fmi import table
 
-from fmu_controller import laws
+from .command import ROOT, run
 
+COMMAND = "python -m fmu_controller.codegen.native_law"
 OUT_DIR = ROOT / "fmu_controller" / "native"
 H_OUTPUT = OUT_DIR / "controller_law.h"
 C_OUTPUT = OUT_DIR / "controller_law.c"
@@ -188,21 +186,18 @@ def c_prototype(function) -> str:
 
 
 def value_references() -> dict[str, int]:
-    """Variable name -> value reference of the Python controller FMU (its registration order)."""
-    from fmu_controller.bikefmu_steering_controller import SteeringController
-
-    slave = SteeringController(instance_name="generator")
-    return {v.name: vr for vr, v in slave.vars.items()}
+    """Variable name -> value reference (its position in the controller's variable table)."""
+    return {v.name: vr for vr, v in enumerate(variables.TABLE)}
 
 
 def header(path: Path) -> str:
-    source = (ROOT / "fmu_controller" / "laws.py").read_bytes()
-    digest = hashlib.sha256(source).hexdigest()[:16]
+    sources = [Path(m.__file__) for m in (laws, table, variables)]
+    digest = hashlib.sha256(b"".join(f.read_bytes() for f in sources)).hexdigest()[:16]
     return (f"/* {path.name}: GENERATED CODE, do not edit.\n"
             " *\n"
-            " * Regenerate from the repository root with: python tools/gen_native_controller.py\n"
-            f" * Generated from fmu_controller/laws.py (sha256 {digest}) and the variables of\n"
-            " * fmu_controller/bikefmu_steering_controller.py.\n"
+            f" * Regenerate from the repository root with: {COMMAND}\n"
+            " * Generated from fmu_controller/laws.py, fmi/table.py and variables.py\n"
+            f" * (sha256 {digest}).\n"
             " */\n")
 
 
@@ -254,12 +249,7 @@ def generate() -> dict[Path, str]:
 
 
 def main(argv=None) -> int:
-    """Write the files, or with --check compare them (the command line of tools/derive_whipple.py)."""
-    spec = importlib.util.spec_from_file_location("derive_whipple",
-                                                  Path(__file__).with_name("derive_whipple.py"))
-    derive_whipple = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(derive_whipple)
-    return derive_whipple.main(argv, doc=__doc__, outputs=generate)
+    return run(generate, __doc__.splitlines()[0], argv)
 
 
 if __name__ == "__main__":

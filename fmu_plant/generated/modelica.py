@@ -2,12 +2,13 @@
 
 Regenerate from the repository root with::
 
-    python tools/derive_modelica.py
+    python -m fmu_plant.codegen
 
-Generator: tools/derive_modelica.py (sha256 9813ad71c09c9b42) on tools/derive_whipple.py, sympy 1.14.0.
+Generator: fmu_plant/codegen (sha256 f6176fb3ea8eaf76), sympy 1.14.0.
 CONSTANTS: (name, expression in the parameters) of the protected final parameters;
 EQUATIONS: (name, expression) of the protected variables, in dependency order, in the
-parameters, the constants and s_theta, c_theta, s_delta, c_delta, s_mu, c_mu.
+parameters, the constants and s_theta, c_theta, s_delta, c_delta, s_mu, c_mu;
+SERVO: (name, expression) of the steer servo of mode 'servo', in dependency order.
 """
 
 CONSTANTS = (
@@ -1143,4 +1144,12 @@ EQUATIONS = (
     ('c313', 'TF_0_02*e512 + TF_1_02*e513 + TF_2_02*e514 + TH_2_02*e515 + TR_1_02*e516 + TR_2_02*e517 + TS_2_02*e518 + aF_0_02*e519 + aF_1_02*e520 + aH_0_02*e521 + aH_1_02*e522 + aR_0_02*e523 + aS_0_02*e524 + aS_1_02*e525'),
     ('c322', 'TF_0_11*WF_2 + TF_1_11*WF_5 + TF_2_11*WF_8 + TH_2_11*WH_8 + TR_1_11*WR_5 + TR_2_11*WR_8 + TS_2_11*WS_8 + aF_0_11*e505 + aF_1_11*e506 + aH_0_11*e507 + aH_1_11*e508 + aR_0_11*e509 + aS_0_11*e510 + aS_1_11*e511'),
     ('c323', 'TF_0_12*e512 + TF_1_12*e513 + TF_2_12*e514 + TH_2_12*e515 + TR_1_12*e516 + TR_2_12*e517 + TS_2_12*e518 + aF_0_12*e519 + aF_1_12*e520 + aH_0_12*e521 + aH_1_12*e522 + aR_0_12*e523 + aS_0_12*e524 + aS_1_12*e525'),
+)
+
+SERVO = (
+    ('delta_c', 'min(steer_travel, max(steer_command, -steer_travel))'),
+    ('ref_gain', '(1.0/2.0)*actuator_frequency/actuator_damping'),
+    ('rate_gain', '2*actuator_damping*actuator_frequency'),
+    ('delta_dot_ref', 'min(steer_rate_limit, max(-steer_rate_limit, ref_gain*(-delta + delta_c)))'),
+    ('delta_ddot', 'rate_gain*(-delta_dot + delta_dot_ref)'),
 )

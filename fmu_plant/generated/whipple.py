@@ -2,9 +2,9 @@
 
 Regenerate from the repository root with::
 
-    python tools/derive_whipple.py
+    python -m fmu_plant.codegen
 
-Generator: tools/derive_whipple.py (sha256 116ec71fef6a7e2c), sympy 1.14.0.
+Generator: fmu_plant/codegen (sha256 f6176fb3ea8eaf76), sympy 1.14.0.
 Arguments: sines and cosines of lean, steer and pitch (s_theta, c_theta, ...), the
 pitch partials mu_t = dmu/dtheta, ..., and K = constants(*parameters).  The
 functions use plain arithmetic and accept floats or numpy arrays, except servo_field
@@ -5487,8 +5487,21 @@ def potential(s_theta, c_theta, s_delta, c_delta, s_mu, c_mu, K):
     return (V,)
 
 
+def steer_clip(steer_command, steer_travel, K):
+    """Steer command clipped to the travel (rad) (fmu_plant/codegen/derivation.py servo_kernels); floats only (min, max)."""
+    delta_c = min(steer_travel, max(steer_command, -steer_travel))
+    return (delta_c,)
+
+
+def servo_gains(actuator_frequency, actuator_damping, K):
+    """Gains ref_gain (1/s) and rate_gain (1/s) of the servo (fmu_plant/codegen/derivation.py servo_kernels)."""
+    ref_gain = (1/2)*actuator_frequency/actuator_damping
+    rate_gain = 2*actuator_damping*actuator_frequency
+    return (ref_gain, rate_gain,)
+
+
 def servo_field(m11, m12, m13, P1, c111, c112, c113, c122, c123, c133, yaw1, yaw2, yaw3, mu_t, mu_d, delta, theta_dot, delta_dot, phi_r_dot, phi_r_ddot, s_psi, c_psi, delta_c, ref_gain, rate_gain, rate_limit, K):
-    """Servo-mode z_dot (tools/derive_whipple.py servo_kernels); floats only (min, max)."""
+    """Servo-mode z_dot (fmu_plant/codegen/derivation.py servo_kernels); floats only (min, max)."""
     k0, = K[0],
     x0 = 2*theta_dot
     x1 = -rate_limit
@@ -5506,7 +5519,7 @@ def servo_field(m11, m12, m13, P1, c111, c112, c113, c122, c123, c133, yaw1, yaw
 
 
 def servo_torque(m11, m12, m13, P1, c111, c112, c113, c122, c123, c133, m22, m23, P2, c211, c212, c213, c222, c223, c233, delta, theta_dot, delta_dot, phi_r_dot, phi_r_ddot, delta_c, ref_gain, rate_gain, rate_limit, K):
-    """Steer torque (N m) of the servo mode (tools/derive_whipple.py servo_kernels)."""
+    """Steer torque (N m) of the servo mode (fmu_plant/codegen/derivation.py servo_kernels)."""
     x0 = (theta_dot*theta_dot)
     x1 = (delta_dot*delta_dot)
     x2 = (phi_r_dot*phi_r_dot)
@@ -5518,3 +5531,20 @@ def servo_torque(m11, m12, m13, P1, c111, c112, c113, c122, c123, c133, m22, m23
     x5 = phi_r_dot*x3
     steer_torque = -P2 + c211*x0 + c212*x4 + c213*x5 + c222*x1 + c223*x6 + c233*x2 - m22*rate_gain*(delta_dot - min(rate_limit, max(x7, -ref_gain*x8))) + m23*phi_r_ddot - m12*(-P1 + c111*x0 + c112*x4 + c113*x5 + c122*x1 + c123*x6 + c133*x2 - m12*rate_gain*(delta_dot - min(rate_limit, max(x7, -ref_gain*x8))) + m13*phi_r_ddot)/m11
     return (steer_torque,)
+
+
+#: the names of each function's outputs, in order
+OUTPUTS = {
+    'pitch_residual': ('f', 'f_mu',),
+    'pitch_partials': ('mu_t', 'mu_d', 'mu_tt', 'mu_td', 'mu_dd',),
+    'pitch_partials_3': ('mu_ttt', 'mu_ttd', 'mu_tdd', 'mu_ddd',),
+    'lean_row': ('m11', 'm12', 'P1', 'c111', 'c112', 'c113', 'c122', 'c123', 'c133',),
+    'lean_row_partials': ('m11_t', 'm12_t', 'P1_t', 'c111_t', 'c112_t', 'c113_t', 'c122_t', 'c123_t', 'c133_t', 'm11_d', 'm12_d', 'P1_d', 'c111_d', 'c112_d', 'c113_d', 'c122_d', 'c123_d', 'c133_d',),
+    'equations': ('m11', 'm12', 'm13', 'm22', 'm23', 'm33', 'c111', 'c112', 'c113', 'c122', 'c123', 'c133', 'c211', 'c212', 'c213', 'c222', 'c223', 'c233', 'c311', 'c312', 'c313', 'c322', 'c323', 'c333', 'P1', 'P2', 'P3',),
+    'kinematics': ('Psi1', 'Psi2', 'Psi3', 'Phi_f1', 'Phi_f2', 'Phi_f3', 'x_front', 'y_front',),
+    'potential': ('V',),
+    'steer_clip': ('delta_c',),
+    'servo_gains': ('ref_gain', 'rate_gain',),
+    'servo_field': ('d_theta', 'd_delta', 'd_theta_dot', 'd_delta_dot', 'd_phi_r_dot', 'd_x', 'd_y', 'd_psi',),
+    'servo_torque': ('steer_torque',),
+}

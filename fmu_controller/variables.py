@@ -1,0 +1,46 @@
+"""The variables of ``SteeringController.fmu`` (and of its native twin), in value-reference order.
+
+The allowed ranges of the Real parameters depend on the law and are checked by
+:class:`fmu_controller.laws.ControlLaw` (``laws.parameter_checks``); the texts here describe them.
+"""
+
+from __future__ import annotations
+
+from fmu_controller.fmi.table import Variable
+
+from .laws import LAWS, ControlLaw
+
+_DEFAULTS = ControlLaw()
+
+TABLE: tuple[Variable, ...] = (
+    Variable("theta_measured", "input", "Measured lean angle theta, positive leaning right",
+             unit="rad", start=0.0),
+    Variable("delta_measured", "input", "Measured steer angle delta, positive steering left; "
+             "must be finite, not used by the law (ideal steer servo)", unit="rad", start=0.0),
+    Variable("steer_command", "output", "Steer angle command, positive left: "
+             "clip(c1*theta_measured + c0~, +-steer_limit); direct feedthrough of "
+             "theta_measured", unit="rad", depends_on=("theta_measured",)),
+    Variable("wheel_speed_command", "output", "Rear-wheel spin rate command (= omega0)",
+             unit="rad/s"),
+    Variable("intercept", "output", "Steer intercept c0~ (= c0 for law 'linear')", unit="rad"),
+    Variable("law", "parameter", "Control law: 'linear' (constant intercept c0) or 'modified' "
+             "(adapted intercept c0~)", type="String", start=_DEFAULTS.law,
+             allowed=" or ".join(repr(law) for law in LAWS)),
+    Variable("c1", "parameter", "Lean-to-steer gain; c1 < 0 steers toward the fall",
+             unit="rad/rad", start=_DEFAULTS.c1, allowed="any finite value"),
+    Variable("c0", "parameter", "Steer intercept: constant for law 'linear', initial value of "
+             "the adapted intercept c0~ for law 'modified'", unit="rad", start=_DEFAULTS.c0,
+             allowed="any finite value"),
+    Variable("omega0", "parameter", "Commanded rear-wheel spin rate", unit="rad/s",
+             start=_DEFAULTS.omega0, allowed="finite and > 0"),
+    Variable("eps", "parameter", "Intercept adaptation rate of law 'modified': d c0~/dt = "
+             "eps*sat((delta - delta_star)/delta1)", unit="rad/s", start=_DEFAULTS.eps,
+             allowed="finite and > 0 for 'modified', >= 0 for 'linear'"),
+    Variable("delta1", "parameter", "Steer-error scale of the saturation in law 'modified'",
+             unit="rad", start=_DEFAULTS.delta1, allowed="finite and > 0"),
+    Variable("delta_star", "parameter", "Target steer angle of law 'modified'", unit="rad",
+             start=_DEFAULTS.delta_star, allowed="finite"),
+    Variable("steer_limit", "parameter", "The steer command is clipped to [-steer_limit, "
+             "steer_limit]", unit="rad", start=_DEFAULTS.steer_limit,
+             allowed="> 0, inf allowed"),
+)
