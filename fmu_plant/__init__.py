@@ -1,1 +1,46 @@
-"""Whipple bicycle plant: parameters and nonlinear dynamics as an FMI 2.0 co-simulation unit."""
+"""The Whipple bicycle: parameters, nonlinear equations of motion, reduced systems, stability
+analysis, the plant FMUs and the Modelica export.
+
+    from fmu_plant import Bicycle, get_parameters, critical_speed
+    bike = Bicycle(get_parameters("benchmark"))
+    critical_speed(bike, c1=-4.0)["omega_c"]          # rad/s
+
+Signs: lean positive right, steer positive left, z up; SI units (rad, rad/s, m, kg, N m).
+"""
+
+from .build import build_plant_fmu
+from .hopf import hopf, limit_cycle
+from .linear import LinearModel, linearise
+from .modelica import export_modelica
+from .params import (
+    BicycleParameters,
+    ParameterError,
+    benchmark,
+    from_meijaard,
+    get_parameters,
+    load,
+    paper,
+    save,
+)
+from .plant import Inputs, Plant, Sensor
+from .sensitivity import sensitivity
+from .stability import (
+    critical_speed,
+    drift,
+    equilibria,
+    equilibria_modified,
+    region_map,
+    self_stable,
+)
+from .systems import FullSystem, LinearLawSystem, ModifiedLawSystem
+from .variables import TABLE as VARIABLES
+from .whipple import Bicycle, PitchError
+
+__all__ = [
+    "VARIABLES", "Bicycle", "BicycleParameters", "FullSystem", "Inputs", "LinearLawSystem",
+    "LinearModel", "ModifiedLawSystem", "ParameterError", "PitchError", "Plant", "Sensor",
+    "benchmark", "build_plant_fmu", "critical_speed", "drift", "equilibria",
+    "equilibria_modified", "export_modelica", "from_meijaard", "get_parameters", "hopf",
+    "limit_cycle", "linearise", "load", "paper", "region_map", "save", "self_stable",
+    "sensitivity",
+]
