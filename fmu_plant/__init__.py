@@ -5,11 +5,14 @@ analysis, the plant FMUs and the Modelica export.
     bike = Bicycle(get_parameters("benchmark"))
     critical_speed(bike, c1=-4.0)["omega_c"]          # rad/s
 
+The modules ``hopf`` (Hopf bifurcation of the modified law) and ``sensitivity`` (of the
+critical speed to parameter errors) hold the functions of the same names.
 Signs: lean positive right, steer positive left, z up; SI units (rad, rad/s, m, kg, N m).
 """
 
+from . import hopf, sensitivity
 from .build import build_plant_fmu
-from .hopf import hopf, limit_cycle
+from .hopf import limit_cycle
 from .linear import LinearModel, linearise
 from .modelica import export_modelica
 from .params import (
@@ -23,7 +26,6 @@ from .params import (
     save,
 )
 from .plant import Inputs, Plant, Sensor
-from .sensitivity import sensitivity
 from .stability import (
     critical_speed,
     drift,

@@ -240,6 +240,46 @@ def normal_form_amplitude(bike: Bicycle, c1: float, omega0: float, eps: float, d
 
 
 # -- limit cycle ---------------------------------------------------------------------------
+def _cycle_events(system: ModifiedLawSystem, theta_fall: float) -> list:
+    """solve_ivp events: upward lean zero crossings, extrema of theta, delta and c0~, and the
+    fall |theta| = theta_fall (terminal)."""
+    c1 = system.c1
+
+    def ev_theta_up(t, v):
+        return v[0]
+    ev_theta_up.direction = 1.0
+
+    def ev_theta_ext(t, v):
+        return v[1]
+
+    def ev_delta_ext(t, v):
+        return c1 * v[1] + system.rhs(0.0, v)[2]
+
+    def ev_c0_ext(t, v):
+        return c1 * v[0] + v[2] - system.delta_star
+
+    def ev_fall(t, v):
+        return abs(v[0]) - theta_fall
+    ev_fall.terminal = True
+
+    return [ev_theta_up, ev_theta_ext, ev_delta_ext, ev_c0_ext, ev_fall]
+
+
+def _amplitudes(sol, system: ModifiedLawSystem, t_measure: float):
+    """(half peak-to-peak amplitudes of theta, delta, c0~ (rad), mean period (s)) of one
+    measurement window of events of :func:`_cycle_events`."""
+    ups = sol.t_events[0]
+    theta_ext = sol.y_events[1][:, 0] if len(sol.t_events[1]) else np.zeros(0)
+    d_ext = sol.y_events[2]
+    delta_ext = system.c1 * d_ext[:, 0] + d_ext[:, 2] if len(d_ext) else np.zeros(0)
+    c0_ext = sol.y_events[3][:, 2] if len(sol.t_events[3]) else np.zeros(0)
+    if len(ups) < 3 or min(len(theta_ext), len(delta_ext), len(c0_ext)) < 4:
+        raise NoLimitCycleError(f"omega0 = {system.omega0}: no sustained oscillation (only "
+                                f"{len(ups)} upward lean crossings in {t_measure} s)")
+    amp = np.array([np.ptp(theta_ext), np.ptp(delta_ext), np.ptp(c0_ext)]) / 2.0
+    return amp, (ups[-1] - ups[0]) / (len(ups) - 1)
+
+
 def limit_cycle(bike: Bicycle, c1: float, omega0: float, eps: float, delta1: float,
                 t_transient: float = 300.0, t_measure: float = 100.0, *,
                 initial=(1e-3, 0.0, 0.0), rtol_amplitude: float = 1e-3,
@@ -259,28 +299,7 @@ def limit_cycle(bike: Bicycle, c1: float, omega0: float, eps: float, delta1: flo
     or does not converge by ``t_max``.
     """
     system = ModifiedLawSystem(bike, c1, omega0, eps, delta1)
-
-    def c0_dot(v):
-        return system.rhs(0.0, v)[2]
-
-    def ev_theta_up(t, v):
-        return v[0]
-    ev_theta_up.direction = 1.0
-
-    def ev_theta_ext(t, v):
-        return v[1]
-
-    def ev_delta_ext(t, v):
-        return c1 * v[1] + c0_dot(v)
-
-    def ev_c0_ext(t, v):
-        return c1 * v[0] + v[2] - system.delta_star
-
-    def ev_fall(t, v):
-        return abs(v[0]) - theta_fall
-    ev_fall.terminal = True
-
-    events = [ev_theta_up, ev_theta_ext, ev_delta_ext, ev_c0_ext, ev_fall]
+    events = _cycle_events(system, theta_fall)
 
     def run(t0, t1, y0):
         sol = solve_ivp(system.rhs, (t0, t1), y0, method="DOP853", rtol=1e-8, atol=1e-10,
@@ -292,28 +311,15 @@ def limit_cycle(bike: Bicycle, c1: float, omega0: float, eps: float, delta1: flo
             raise NoLimitCycleError(f"integration failed: {sol.message}")
         return sol
 
-    def measure(sol):
-        ups = sol.t_events[0]
-        theta_ext = sol.y_events[1][:, 0] if len(sol.t_events[1]) else np.zeros(0)
-        d_ext = sol.y_events[2]
-        delta_ext = c1 * d_ext[:, 0] + d_ext[:, 2] if len(d_ext) else np.zeros(0)
-        c0_ext = sol.y_events[3][:, 2] if len(sol.t_events[3]) else np.zeros(0)
-        if len(ups) < 3 or min(len(theta_ext), len(delta_ext), len(c0_ext)) < 4:
-            raise NoLimitCycleError(f"omega0 = {omega0}: no sustained oscillation (only "
-                                    f"{len(ups)} upward lean crossings in {t_measure} s)")
-        amp = np.array([np.ptp(theta_ext), np.ptp(delta_ext), np.ptp(c0_ext)]) / 2.0
-        period = (ups[-1] - ups[0]) / (len(ups) - 1)
-        return amp, period
-
     sol = run(0.0, t_transient, np.asarray(initial, dtype=float))
     t, y = t_transient, sol.y[:, -1]
     sol = run(t, t + t_measure, y)
     t, y = t + t_measure, sol.y[:, -1]
-    prev_amp, _ = measure(sol)
+    prev_amp, _ = _amplitudes(sol, system, t_measure)
     while True:
         sol = run(t, t + t_measure, y)
         t, y = t + t_measure, sol.y[:, -1]
-        amp, period = measure(sol)
+        amp, period = _amplitudes(sol, system, t_measure)
         if amp[0] < 1e-7:
             raise NoLimitCycleError(f"omega0 = {omega0}: the oscillation decays to upright")
         if np.all(np.abs(amp - prev_amp) <= rtol_amplitude * np.abs(amp)):

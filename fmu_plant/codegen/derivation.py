@@ -77,7 +77,8 @@ class Intermediates:
         if isinstance(expr, sp.MatrixBase):
             return expr.applyfunc(lambda e: self.partial(e, var))
         terms = []
-        for s in sorted(expr.free_symbols, key=str):  # sorted: the output must not depend on hashing
+        # sorted: the output must not depend on hashing
+        for s in sorted(expr.free_symbols, key=str):
             if s in CHAIN[var]:
                 terms.append(sp.diff(expr, s) * CHAIN[var][s])
             elif s in self.expr:
@@ -142,34 +143,39 @@ def wheel_inertia(i_xx, i_yy, axle):
     return i_xx * (sp.eye(3) - axle * axle.T) + i_yy * axle * axle.T
 
 
-def derive():
-    """Return the intermediates and every output expression of the model."""
-    it = Intermediates()
+def _geometry(it):
+    """Frames, the bodies' points relative to the rear contact (components in A) and the
+    front-contact condition f(theta, mu, delta) = 0."""
     R_B = rot_x(st, ct)
     R_C = it.matrix("RC", R_B * rot_y(sm, cm))
     R_E = it.matrix("RE", R_C * rot_y(-sl, cl) * rot_z(sd, cd))
-    By, Ey, Ez = R_B[:, 1], R_E[:, 1], R_E[:, 2]
-
-    # points relative to the rear contact, components in A
     r_rear = Rr * R_B[:, 2]
-    r_saddle = it.matrix("rS", r_rear + R_C * sp.Matrix([xs, 0, zs - Rr]))
-    r_axis = r_rear + R_C * sp.Matrix([w + c, 0, -Rr])  # where the steer axis meets the ground upright
+    r_axis = r_rear + R_C * sp.Matrix([w + c, 0, -Rr])  # the steer axis meets the ground upright
     hx = (xh - w - c) * cl + zh * sl
     hz = -(xh - w - c) * sl + zh * cl
+    r_saddle = it.matrix("rS", r_rear + R_C * sp.Matrix([xs, 0, zs - Rr]))
     r_head = it.matrix("rH", r_axis + R_E * sp.Matrix([hx, 0, hz]))
     r_front = it.matrix("rF", r_axis + R_E * sp.Matrix([Rf * sl - c * cl, 0, c * sl + Rf * cl]))
     # front wheel: unit vector from contact to centre g = (z - s E_y)/sqrt(1 - s^2), s = E_y . z
-    s_ey = Ey[2]
-    root = sp.sqrt(1 - s_ey**2)
-    inv_root = it.define("inv_root", 1 / root)
-    g_hat = it.matrix("gF", (EZ - s_ey * Ey) * inv_root)
-    r_contact = r_front - Rf * g_hat
+    s_ey = R_E[2, 1]
+    inv_root = it.define("inv_root", 1 / sp.sqrt(1 - s_ey**2))
+    g_hat = it.matrix("gF", (EZ - s_ey * R_E[:, 1]) * inv_root)
     # front contact height (= 0), written without intermediates, whose partials hide mu_t
     R_E_raw = R_B * rot_y(sm, cm) * rot_y(-sl, cl) * rot_z(sd, cd)
     front_raw = (r_rear + R_B * rot_y(sm, cm) * sp.Matrix([w + c, 0, -Rr])
                  + R_E_raw * sp.Matrix([Rf * sl - c * cl, 0, c * sl + Rf * cl]))
-    constraint = front_raw[2] - Rf * sp.sqrt(1 - R_E_raw[2, 1]**2)
+    return {
+        "R_B": R_B, "R_C": R_C, "R_E": R_E, "inv_root": inv_root, "g_hat": g_hat,
+        "r_rear": r_rear, "r_front": r_front, "r_contact": r_front - Rf * g_hat,
+        "r_saddle": r_saddle, "r_head": r_head,
+        "constraint": front_raw[2] - Rf * sp.sqrt(1 - R_E_raw[2, 1]**2),
+    }
 
+
+def _rates(it, geo):
+    """The dependent speeds as coefficients of u: yaw rate, front-wheel spin; the velocity
+    and angular-velocity functions of the bodies."""
+    By, Ey, Ez = geo["R_B"][:, 1], geo["R_E"][:, 1], geo["R_E"][:, 2]
     mu_dot = mt * u[0] + md * u[1]
     v_rear_contact = Rr * (u[2] + mu_dot) * EX
     psi_dot = sp.Symbol("psi_dot")
@@ -181,36 +187,44 @@ def derive():
         w_C = yaw_rate * EZ + u[0] * EX + mu_dot * By
         return w_C, w_C + u[1] * Ez
 
+    def front_slip(yaw_rate):
+        return velocity(geo["r_front"], yaw_rate) + omegas(yaw_rate)[1].cross(
+            -Rf * geo["g_hat"])
+
     # yaw rate: the front contact has no velocity along n = E_y - s z (horizontal, normal to
     # the rolling direction); the front-wheel spin gives none along n.
-    w_C, w_E = omegas(psi_dot)
-    v_slip = velocity(r_front, psi_dot) + w_E.cross(-Rf * g_hat)
-    lateral = dot(Ey - s_ey * EZ, v_slip)
+    s_ey = Ey[2]
+    lateral = dot(Ey - s_ey * EZ, front_slip(psi_dot))
     yaw_denominator = it.define("yaw_den", sp.diff(lateral, psi_dot))
     yaw_numerator = lateral.xreplace({psi_dot: 0})
     yaw_coeffs = [it.define(f"Psi{k + 1}", -sp.diff(yaw_numerator, u[k]) / yaw_denominator)
                   for k in range(3)]
     yaw_rate = sum(yc * uk for yc, uk in zip(yaw_coeffs, u))
     # front-wheel spin: contact velocity along t = (E_y x z)/root is R_f phi_f_dot
-    w_C, w_E = omegas(yaw_rate)
-    v_slip = velocity(r_front, yaw_rate) + w_E.cross(-Rf * g_hat)
-    spin = dot(Ey.cross(EZ), v_slip) * inv_root / Rf
+    spin = dot(Ey.cross(EZ), front_slip(yaw_rate)) * geo["inv_root"] / Rf
     spin_coeffs = [it.define(f"Phi_f{k + 1}", sp.diff(spin, u[k])) for k in range(3)]
-    phi_f_dot = sum(sc * uk for sc, uk in zip(spin_coeffs, u))
+    w_C, w_E = omegas(yaw_rate)
+    return {"yaw_coeffs": yaw_coeffs, "spin_coeffs": spin_coeffs, "yaw_rate": yaw_rate,
+            "phi_f_dot": sum(sc * uk for sc, uk in zip(spin_coeffs, u)),
+            "velocity": velocity, "w_C": w_C, "w_E": w_E}
 
+
+def _dynamics(it, geo, rates):
+    """M, c_abg, P (Kane's method with the speeds u) and the potential energy."""
+    By, Ey, R_C, R_E = geo["R_B"][:, 1], geo["R_E"][:, 1], geo["R_C"], geo["R_E"]
+    w_C, w_E, yaw_rate = rates["w_C"], rates["w_E"], rates["yaw_rate"]
     bodies = [
-        ("R", mr, r_rear, w_C + u[2] * By, wheel_inertia(Irxx, Iryy, By)),
-        ("S", ms, r_saddle, w_C, R_C * sp.Matrix([[Isxx, 0, Isxz], [0, Isyy, 0], [Isxz, 0, Iszz]]) * R_C.T),
-        ("H", mh, r_head, w_E, R_E * sp.Matrix([[Ihxx, 0, Ihxz], [0, Ihyy, 0], [Ihxz, 0, Ihzz]]) * R_E.T),
-        ("F", mf, r_front, w_E + phi_f_dot * Ey, wheel_inertia(Ifxx, Ifyy, Ey)),
+        ("R", mr, geo["r_rear"], w_C + u[2] * By, wheel_inertia(Irxx, Iryy, By)),
+        ("S", ms, geo["r_saddle"], w_C,
+         R_C * sp.Matrix([[Isxx, 0, Isxz], [0, Isyy, 0], [Isxz, 0, Iszz]]) * R_C.T),
+        ("H", mh, geo["r_head"], w_E,
+         R_E * sp.Matrix([[Ihxx, 0, Ihxz], [0, Ihyy, 0], [Ihxz, 0, Ihzz]]) * R_E.T),
+        ("F", mf, geo["r_front"], w_E + rates["phi_f_dot"] * Ey, wheel_inertia(Ifxx, Ifyy, Ey)),
     ]
-    M = sp.zeros(3, 3)
-    quad = sp.zeros(3, 1)
-    gravity = sp.zeros(3, 1)
-    potential = 0
+    M, quad, gravity, potential = sp.zeros(3, 3), sp.zeros(3, 1), sp.zeros(3, 1), 0
     yaw = yaw_rate * EZ
     for name, mass, r, omega, inertia in bodies:
-        V = it.matrix(f"V{name}", velocity(r, yaw_rate).jacobian(u))
+        V = it.matrix(f"V{name}", rates["velocity"](r, yaw_rate).jacobian(u))
         W = it.matrix(f"W{name}", omega.jacobian(u))
         inertia = it.matrix(f"I{name}", inertia)
         v, omega = V * u, W * u
@@ -222,8 +236,12 @@ def derive():
         gravity += -g * mass * V[2, :].T
         potential += g * mass * r[2]
     C = [[[sp.diff(quad[k], u[a], u[b]) / 2 for b in range(3)] for a in range(3)] for k in range(3)]
+    return {"M": M, "C": C, "P": gravity, "potential": potential}
 
-    # implicit-function partials of the pitch: d^n f(theta, mu(theta, delta), delta) = 0
+
+def _pitch_partials(it, constraint):
+    """{mu_t: expr, ...}: the implicit-function partials of the pitch up to third order, from
+    d^n f(theta, mu(theta, delta), delta) = 0."""
     pitch = {}
     g_t = it.partial(constraint, "t")
     g_d = it.partial(constraint, "d")
@@ -237,17 +255,28 @@ def derive():
     pitch[mttd] = solve_linear(it.partial(g_tt, "d"), mttd)
     pitch[mtdd] = solve_linear(it.partial(g_dd, "t"), mtdd)
     pitch[mddd] = solve_linear(it.partial(g_dd, "d"), mddd)
-    f_mu = sp.diff(constraint, sm) * cm - sp.diff(constraint, cm) * sm
+    return pitch
 
+
+def derive():
+    """Return the intermediates and every output expression of the model."""
+    it = Intermediates()
+    geo = _geometry(it)
+    rates = _rates(it, geo)
+    dyn = _dynamics(it, geo, rates)
+    constraint = geo["constraint"]
+    M, C, gravity = dyn["M"], dyn["C"], dyn["P"]
     lean_row = [M[0, 0], M[0, 1], gravity[0]] + [C[0][a][b] for a, b in SYM_PAIRS]
-    lean_row_partials = [it.partial(e, var) for var in "td" for e in lean_row]
     return {
         "it": it,
-        "constraint": constraint, "f_mu": f_mu, "pitch": pitch,
-        "M": M, "C": C, "P": gravity, "potential": potential,
-        "lean_row": lean_row, "lean_row_partials": lean_row_partials,
-        "yaw_coeffs": yaw_coeffs, "spin_coeffs": spin_coeffs,
-        "contact": r_contact, "rear_centre": r_rear,
+        "constraint": constraint,
+        "f_mu": sp.diff(constraint, sm) * cm - sp.diff(constraint, cm) * sm,
+        "pitch": _pitch_partials(it, constraint),
+        "M": M, "C": C, "P": gravity, "potential": dyn["potential"],
+        "lean_row": lean_row,
+        "lean_row_partials": [it.partial(e, var) for var in "td" for e in lean_row],
+        "yaw_coeffs": rates["yaw_coeffs"], "spin_coeffs": rates["spin_coeffs"],
+        "contact": geo["r_contact"], "rear_centre": geo["r_rear"],
     }
 
 

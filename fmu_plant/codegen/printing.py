@@ -88,7 +88,8 @@ def topological(assignments):
 
 
 def straight_line(pool, it, outputs):
-    """Assignments computing outputs [(name, expr)], needed intermediates first, and the constants used."""
+    """(assignments, constants used): the assignments computing ``outputs`` [(name, expr)],
+    the intermediates they need first."""
     needed, stack = set(), [e for _, e in outputs]
     while stack:
         for s in stack.pop().free_symbols:
@@ -120,7 +121,8 @@ def c_function(printer, name, args, outputs, doc, assignments, ks):
     params = ", ".join(f"double {a}" for a in args)
     lines = [f"/* {doc} */", f"static void {name}({params}, const double *K, double *out)", "{"]
     lines += [f"    const double {k.name} = K[{k.name[1:]}];" for k in ks]
-    lines += [f"    const double {printer.doprint(t)} = {printer.doprint(e)};" for t, e in assignments]
+    lines += [f"    const double {printer.doprint(t)} = {printer.doprint(e)};"
+              for t, e in assignments]
     lines += [f"    out[{i}] = {n};" for i, (n, _) in enumerate(outputs)]
     lines.append("}")
     return lines

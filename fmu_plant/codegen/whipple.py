@@ -46,17 +46,12 @@ def generator_stamp() -> str:
     return f"fmu_plant/codegen (sha256 {digest})"
 
 
-def generate(d=None):
-    """{path: text} of fmu_plant/generated/whipple.{py,h} (``d``: a ``derive()`` result)."""
-    d = derive() if d is None else d
-    it = d["it"]
-    printer = Printer({"fully_qualified_modules": False})
-    c_printer = CPrinter()
-    pool = ConstantPool()
+def _functions(d) -> list[tuple]:
+    """(name, arguments, [(output, expression)], doc) of every generated function."""
     trig = names(TRIG_ARGS)
     pitch = d["pitch"]
     row_names = ["m11", "m12", "P1"] + [f"c1{a + 1}{b + 1}" for a, b in SYM_PAIRS]
-    functions = [
+    return [
         ("pitch_residual", trig, [("f", d["constraint"]), ("f_mu", d["f_mu"])],
          "Front-contact height f (m) and df/dmu (m/rad)."),
         ("pitch_partials", trig, [(s.name, pitch[s]) for s in PITCH_PARTIALS],
@@ -78,11 +73,22 @@ def generate(d=None):
          [(f"Psi{k + 1}", e) for k, e in enumerate(d["yaw_coeffs"])]
          + [(f"Phi_f{k + 1}", e) for k, e in enumerate(d["spin_coeffs"])]
          + [("x_front", d["contact"][0]), ("y_front", d["contact"][1])],
-         "psi_dot = Psi.u, phi_f_dot = Phi_f.u (rad/s per unit speed); front contact (m) in heading axes."),
+         "psi_dot = Psi.u, phi_f_dot = Phi_f.u (rad/s per unit speed); "
+         "front contact (m) in heading axes."),
         ("potential", trig, [("V", d["potential"])],
          "Gravitational potential energy (J) relative to the ground."),
         *servo_kernels(),
     ]
+
+
+def generate(d=None):
+    """{path: text} of fmu_plant/generated/whipple.{py,h} (``d``: a ``derive()`` result)."""
+    d = derive() if d is None else d
+    it = d["it"]
+    printer = Printer({"fully_qualified_modules": False})
+    c_printer = CPrinter()
+    pool = ConstantPool()
+    functions = _functions(d)
     body, c_body = [], []
     for name, args, outputs, doc in functions:
         code = straight_line(pool, it, outputs)
