@@ -25,20 +25,15 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from pythonfmu import DefaultExperiment, Fmi2Slave
-from pythonfmu.enums import Fmi2Status
+from pythonfmu import Fmi2Slave
 
 from fmu_controller import laws as _laws
 from fmu_controller.fmi import slave as _slave
-from fmu_controller.fmi.table import of_causality
 from fmu_controller.variables import TABLE
 
 _guarded = _slave.guarded
 
 ControlLaw = _laws.ControlLaw
-
-_INPUT_NAMES = tuple(v.name for v in of_causality(TABLE, "input"))
-
 
 @_slave.guard_entry_points
 class SteeringController(Fmi2Slave):
@@ -48,7 +43,6 @@ class SteeringController(Fmi2Slave):
     intercept c0~ exactly with theta_measured held over the step.
     """
 
-    author = "bikefmu contributors"
     description = (
         "Bicycle steering controller (lean positive right, steer positive left). "
         "steer_command = clip(c1*theta_measured + c0~, +-steer_limit), computed from the current "
@@ -59,74 +53,37 @@ class SteeringController(Fmi2Slave):
         "(ideal steer servo). Bad parameters fail initialization; non-finite inputs or h <= 0 make "
         "doStep return fmi2Discard without changing the state."
     )
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        self._inputs = {v.name: float(v.start) for v in of_causality(TABLE, "input")}
-        self._params: dict[str, Any] = {v.name: v.start for v in of_causality(TABLE, "parameter")}
-        self._initialized = False
         self._time = 0.0
-        self._c0_tilde = float(self._params["c0"])
         self._law: ControlLaw | None = None
-        outputs = {"steer_command": self._get_steer_command, "intercept": self._get_intercept,
-                   "wheel_speed_command": lambda: float(self._params["omega0"])}
-        _slave.register_table(self, TABLE, lambda v: self._getter(v, outputs),
-                              self._setter)
-
-    # --- variable access ----------------------------------------------------------------------
-
-    def _getter(self, v, outputs: dict):
-        if v.causality == "output":
-            return outputs[v.name]
-        if v.causality == "input":
-            return lambda: self._inputs[v.name]
-        convert = str if v.type == "String" else float
-        return lambda: convert(self._params[v.name])
-
-    def _setter(self, v):
-        name = v.name
-        if v.causality == "input":
-            def set_input(value: Any) -> None:
-                self._inputs[name] = float(value)
-            return set_input
-        if v.causality == "output":
-            def refuse(value: Any) -> None:
-                self.log(f"Output {name} cannot be set (value {value!r} ignored).",
-                         Fmi2Status.error)
-            return refuse
-
-        def set_parameter(value: Any) -> None:
-            if self._initialized:
-                self.log(f"Parameter {name} is fixed: setting it to {value!r} after "
-                         f"initialization is refused (value kept: {self._params[name]!r}).",
-                         Fmi2Status.error)
-                return
-            self._params[name] = value
-        return set_parameter
+        self._values = _slave.TableValues(self, TABLE, {
+            "steer_command": self._get_steer_command, "intercept": self._intercept_value,
+            "wheel_speed_command": lambda: float(self._values.parameters["omega0"])})
+        self._c0_tilde = float(self._values.parameters["c0"])
 
     def _current_law(self) -> ControlLaw | None:
         """The validated law (cached after initialization); None if parameters are invalid."""
         if self._law is not None:
             return self._law
         try:
-            return ControlLaw(**self._params)
+            return ControlLaw(**self._values.parameters)
         except ValueError:
             return None
 
     # --- output getters (direct feedthrough) ---------------------------------------------------
 
     def _intercept_value(self) -> float:
-        return self._c0_tilde if self._initialized else float(self._params["c0"])
-
-    def _get_intercept(self) -> float:
-        return self._intercept_value()
+        if self._values.initialized:
+            return self._c0_tilde
+        return float(self._values.parameters["c0"])
 
     def _get_steer_command(self) -> float:
         law = self._current_law()
         if law is None:  # parameters not (yet) valid: no command
             return math.nan
-        return float(_laws.steer_command(law, self._inputs["theta_measured"],
+        return float(_laws.steer_command(law, self._values.input("theta_measured"),
                                          self._intercept_value()))
 
     # --- FMI life cycle --------------------------------------------------------------------------
@@ -138,59 +95,38 @@ class SteeringController(Fmi2Slave):
     @_guarded
     def exit_initialization_mode(self) -> None:
         try:
-            law = ControlLaw(**self._params)
+            law = ControlLaw(**self._values.parameters)
         except ValueError as exc:
-            message = f"SteeringController: invalid parameter: {exc}"
-            self.log(message, Fmi2Status.error)
+            message = f"invalid parameter: {exc}"
+            self._values.log_error(message)
             # pythonfmu turns the exception into fmi2Fatal and passes its text to the logger
-            raise ValueError(message) from None
+            raise ValueError(f"SteeringController: {message}") from None
         self._law = law
         self._c0_tilde = law.c0
-        self._initialized = True
+        self._values.initialized = True
 
     @_guarded
     def do_step(self, current_time: float, step_size: float) -> bool:
         t, h = float(current_time), float(step_size)
-        if not self._initialized:
-            return self._refuse("doStep called before initialization was completed")
-        if not (math.isfinite(t) and math.isfinite(h)) or h <= 0.0:
-            return self._refuse(f"doStep refused: communication step size h = {h!r} at "
-                                f"t = {t!r}; allowed: finite t and finite h > 0")
-        for name in _INPUT_NAMES:
-            value = self._inputs[name]
-            if not math.isfinite(value):
-                return self._refuse(f"doStep refused at t = {t!r}: input {name} = {value!r} is "
-                                    f"not finite; state unchanged")
-        assert self._law is not None
+        refusal = self._values.step_refusal(t, h)
+        if refusal:
+            self._values.log_error(refusal)
+            return False
         self._c0_tilde = _laws.advance_intercept(self._law, self._c0_tilde,
-                                                 self._inputs["theta_measured"], h)
+                                                 self._values.input("theta_measured"), h)
         self._time = t + h
         return True
-
-    def _refuse(self, message: str) -> bool:
-        self.log(f"SteeringController: {message}", Fmi2Status.error)
-        return False
 
     # --- FMU state ----------------------------------------------------------------------------
 
     @_guarded
     def _get_fmu_state(self) -> dict[str, Any]:
-        return {
-            "time": self._time,
-            "c0_tilde": self._c0_tilde,
-            "initialized": self._initialized,
-            "inputs": dict(self._inputs),
-            "parameters": dict(self._params),
-        }
+        return {"time": self._time, "c0_tilde": self._c0_tilde, **self._values.state()}
 
     @_guarded
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
-        params = dict(state["parameters"])
-        initialized = bool(state["initialized"])
-        law = ControlLaw(**params) if initialized else None
-        self._params = params
+        law = ControlLaw(**state["parameters"]) if state["initialized"] else None
+        self._values.restore(state)
         self._law = law
-        self._initialized = initialized
         self._time = float(state["time"])
         self._c0_tilde = float(state["c0_tilde"])
-        self._inputs = {name: float(state["inputs"][name]) for name in _INPUT_NAMES}

@@ -25,8 +25,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from pythonfmu import DefaultExperiment, Fmi2Slave
-from pythonfmu.enums import Fmi2Status
+from pythonfmu import Fmi2Slave
 
 from fmu_controller.fmi import slave as _slave
 from fmu_plant import params as _params
@@ -46,14 +45,12 @@ def _default_physical() -> _params.BicycleParameters:
 
 
 TABLE = _variables.table(_default_physical())
-_STATE_INDEX = {name: i for i, name in enumerate(_variables.STATE)}
 
 
 @_slave.guard_entry_points
 class BicyclePlant(Fmi2Slave):
     """Nonlinear Whipple bicycle with a steer servo (mode 'servo') or torque inputs."""
 
-    author = "bikefmu contributors"
     description = (
         "Nonlinear Whipple bicycle (lean positive right, steer positive left). Mode 'servo': "
         "rate-limited second-order steer servo following steer_command and prescribed rear-wheel "
@@ -63,66 +60,28 @@ class BicyclePlant(Fmi2Slave):
         "Lean sensor with drift, white noise and random-walk bias. A fall (|theta| > fall_angle) "
         "sets 'fallen' and makes doStep return fmi2Discard."
     )
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        self._p: dict[str, Any] = {v.name: v.start for v in TABLE if v.causality == "parameter"}
-        self._inputs = list(Inputs())  # the inputs as set, in the order of Inputs
         self._held = Inputs()  # the inputs held during the last step
-        self._initialized = False
         self._fallen = False
         self._time = 0.0
         self._plant: Plant | None = None
+        self._values = _slave.TableValues(self, TABLE, self._output_getters())
+        self._p = self._values.parameters
         self._sensor = Sensor(self._p)
         self._z = self._initial_state()
         self._steer_torque: float | None = 0.0
-        _slave.register_table(self, TABLE, self._getter, self._setter)
 
-    # --- variable access -------------------------------------------------------------------
-
-    def _getter(self, v):
-        name = v.name
-        if v.causality == "input":
-            i = Inputs._fields.index(name)
-            return lambda: self._inputs[i]
-        if v.causality == "parameter":
-            convert = {"Real": float, "Integer": int, "String": str}[v.type]
-            return lambda: convert(self._p[name])
-        if name in _STATE_INDEX:
-            i = _STATE_INDEX[name]
-            return lambda: float(self._z[i])
-        return {"theta_measured": self._get_theta_measured,
+    def _output_getters(self) -> dict:
+        state = {name: (lambda i=i: float(self._z[i])) for i, name in enumerate(_variables.STATE)}
+        return {**state, "theta_measured": self._get_theta_measured,
                 "delta_measured": lambda: float(self._sensor.delta_measured(self._z[1])),
-                "steer_torque": self._get_steer_torque,
-                "fallen": lambda: bool(self._fallen)}[name]
-
-    def _setter(self, v):
-        name = v.name
-        if v.causality == "input":
-            i = Inputs._fields.index(name)
-
-            def set_input(value):
-                self._inputs[i] = float(value)
-            return set_input
-        if v.causality == "output":
-            def refuse(value):
-                self.log(f"Output {name} cannot be set (value {value!r} ignored).",
-                         Fmi2Status.error)
-            return refuse
-
-        def set_parameter(value):
-            if self._initialized:
-                self.log(f"Parameter {name} is fixed: setting it to {value!r} after "
-                         f"initialization is refused (value kept: {self._p[name]!r}).",
-                         Fmi2Status.error)
-                return
-            self._p[name] = value
-        return set_parameter
+                "steer_torque": self._get_steer_torque, "fallen": lambda: bool(self._fallen)}
 
     def _get_theta_measured(self) -> float:
         """The sensor's lean; before initialization the lean with the drift as set."""
-        if not self._initialized:
+        if not self._values.initialized:
             return float(self._z[0] + float(self._p["gyro_drift"]))
         return float(self._sensor.theta_measured(self._z[0]))
 
@@ -132,8 +91,8 @@ class BicyclePlant(Fmi2Slave):
             try:
                 self._steer_torque = self._plant.steer_torque(self._z, self._held)
             except (ArithmeticError, ValueError) as exc:
-                self.log(f"BicyclePlant: steer_torque at t = {self._time!r} could not be "
-                         f"evaluated ({exc}); nan returned", Fmi2Status.error)
+                self._values.log_error(f"steer_torque at t = {self._time!r} could not be "
+                                       f"evaluated ({exc}); nan returned")
                 return math.nan
         return self._steer_torque
 
@@ -152,43 +111,38 @@ class BicyclePlant(Fmi2Slave):
             _variables.validate(self._p)
             plant = Plant(self._p)
         except (ValueError, TypeError) as exc:
-            message = f"BicyclePlant: invalid parameter: {exc}"
-            self.log(message, Fmi2Status.error)
-            raise ValueError(message) from None
+            message = f"invalid parameter: {exc}"
+            self._values.log_error(message)
+            raise ValueError(f"BicyclePlant: {message}") from None
         self._plant = plant
         self._z = self._initial_state()
-        self._held = Inputs._make(self._inputs)
+        self._held = Inputs._make(self._values.inputs)
         if plant.mode == "servo" and plant.tau_w == 0.0:
             self._z[4] = self._held.wheel_speed_command
         self._sensor = Sensor(self._p)
         self._sensor.draw(0.0)
         self._fallen = False
         self._steer_torque = None  # computed when read
-        self._initialized = True
+        self._values.initialized = True
 
     @_guarded
     def do_step(self, current_time: float, step_size: float) -> bool:
         t, h = float(current_time), float(step_size)
-        if not self._initialized:
-            return self._refuse("doStep called before initialization was completed")
-        if self._fallen:
-            return self._refuse(f"doStep refused at t = {t!r}: the bicycle has fallen")
-        if not (math.isfinite(t) and math.isfinite(h)) or h <= 0.0:
-            return self._refuse(f"doStep refused: communication step size h = {h!r} at "
-                                f"t = {t!r}; allowed: finite t and finite h > 0")
-        inputs = Inputs._make(self._inputs)
-        if not all(map(math.isfinite, inputs)):
-            name = next(n for n, value in zip(inputs._fields, inputs) if not math.isfinite(value))
-            return self._refuse(f"doStep refused at t = {t!r}: input {name} = "
-                                f"{getattr(inputs, name)!r} is not finite; state unchanged")
-        plant = self._plant
+        refusal = self._values.step_refusal(t, h)
+        if refusal is None and self._fallen:
+            refusal = f"doStep refused at t = {t!r}: the bicycle has fallen"
+        if refusal:
+            self._values.log_error(refusal)
+            return False
+        plant, inputs = self._plant, Inputs._make(self._values.inputs)
         last_pitch = plant.bike.last_pitch
         try:
             z = plant.advance(t, h, self._z, inputs)
         except (RuntimeError, ArithmeticError, ValueError) as exc:
             plant.bike.last_pitch = last_pitch
-            return self._refuse(f"doStep refused at t = {t!r}, h = {h!r}: integration "
-                                f"failed ({exc}); state unchanged")
+            self._values.log_error(f"doStep refused at t = {t!r}, h = {h!r}: integration "
+                                   f"failed ({exc}); state unchanged")
+            return False
         self._z = z
         self._steer_torque = None  # computed when read
         self._held = inputs
@@ -196,13 +150,11 @@ class BicyclePlant(Fmi2Slave):
         self._sensor.draw(h)
         if plant.fell(z):
             self._fallen = True
-            return self._refuse(f"the bicycle fell: |theta| = {abs(z[0]):.6g} rad > fall_angle "
-                                f"= {plant.fall_angle:.6g} rad at t = {t + h:.6g} s")
+            self._values.log_error(f"the bicycle fell: |theta| = {abs(z[0]):.6g} rad > "
+                                   f"fall_angle = {plant.fall_angle:.6g} rad at t = "
+                                   f"{t + h:.6g} s")
+            return False
         return True
-
-    def _refuse(self, message: str) -> bool:
-        self.log(f"BicyclePlant: {message}", Fmi2Status.error)
-        return False
 
     # --- FMU state --------------------------------------------------------------------------
 
@@ -211,32 +163,28 @@ class BicyclePlant(Fmi2Slave):
         return {
             "time": self._time,
             "z": list(self._z),
-            "inputs": Inputs._make(self._inputs)._asdict(),
             "held": self._held._asdict(),
-            "parameters": dict(self._p),
             "sensor": self._sensor.state(),
             "steer_torque": self._steer_torque,  # None: not computed yet
             "last_pitch": self._plant.bike.last_pitch if self._plant else 0.0,
             "fallen": self._fallen,
-            "initialized": self._initialized,
+            **self._values.state(),
         }
 
     @_guarded
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
         params = dict(state["parameters"])
-        initialized = bool(state["initialized"])
-        plant = Plant(params) if initialized else None
+        plant = Plant(params) if state["initialized"] else None
         sensor = Sensor(params)
         sensor.restore(state["sensor"])
         if plant is not None:
             plant.bike.last_pitch = float(state["last_pitch"])
-        self._p = params
+        self._values.restore(state)
+        self._p = self._values.parameters
         self._plant = plant
-        self._initialized = initialized
         self._sensor = sensor
         self._time = float(state["time"])
         self._z = [float(v) for v in state["z"]]
-        self._inputs = [float(state["inputs"][k]) for k in Inputs._fields]
         self._held = Inputs(**{k: float(v) for k, v in state["held"].items()})
         torque = state["steer_torque"]
         self._steer_torque = None if torque is None else float(torque)

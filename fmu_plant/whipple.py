@@ -181,29 +181,25 @@ class Bicycle:
     def lean_state(self, theta, delta) -> LeanState:
         """The :class:`LeanState` at r = (theta, delta) (one pitch solve; yaw_rate = Psi . u,
         phi_f_dot = Phi_f . u)."""
-        if self._compiled(theta, delta):
-            out = LeanState._make(self.ext.lean_state(theta, delta, self.last_pitch,
-                                                      self.K_array))
-            self.last_pitch = out.mu
-            return out
-        return LeanState._make(self._state(theta, delta, gen.lean_row))
+        return self._state(theta, delta, LeanState, "lean_state", gen.lean_row)
 
     def dynamics_state(self, theta, delta) -> DynamicsState:
         """The :class:`DynamicsState` at r = (theta, delta) (one pitch solve)."""
+        return self._state(theta, delta, DynamicsState, "dynamics_state", gen.equations)
+
+    def _state(self, theta, delta, record, compiled, kernel):
+        """``record`` from the accelerator's function ``compiled`` or the generated code."""
         if self._compiled(theta, delta):
-            out = DynamicsState._make(self.ext.dynamics_state(theta, delta, self.last_pitch,
-                                                              self.K_array))
+            out = record._make(getattr(self.ext, compiled)(theta, delta, self.last_pitch,
+                                                           self.K_array))
             self.last_pitch = out.mu
             return out
-        return DynamicsState._make(self._state(theta, delta, gen.equations))
-
-    def _state(self, theta, delta, kernel):
         mu = self.pitch(theta, delta)
         trig = (*_sincos(theta), *_sincos(delta), *_sincos(mu))
         partials = gen.pitch_partials(*trig, self.K)
         mu_t, mu_d = partials[0], partials[1]
         kin = gen.kinematics(*trig, mu_t, mu_d, self.K)
-        return (mu, mu_t, mu_d, *kernel(*trig, *partials, self.K), *kin[:6])
+        return record(mu, mu_t, mu_d, *kernel(*trig, *partials, self.K), *kin[:6])
 
     # -- kinematics and energy ---------------------------------------------------
     def rates(self, theta, delta, u):

@@ -26,9 +26,11 @@ import uuid
 import zipfile
 from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from . import table as _table
 from .archive import serialize_xml, set_content_guid, write_deterministic_zip
 
 #: unit name -> exponents of the SI base units (FMI 2 BaseUnit attributes)
@@ -192,3 +194,59 @@ def build_fmu(*, slave_module: str, slave_source: bytes, sources: Mapping[str, b
         dest = out_dir / fmu_name
         write_deterministic_zip(entries, dest)
     return dest
+
+
+#: the FMU support every Python FMU bundles (paths relative to fmu_controller/fmi/)
+FMI_FILES = ("__init__.py", "slave.py", "table.py")
+
+
+@dataclass(frozen=True)
+class PythonFmu:
+    """One of the project's Python FMUs: its names and the modules it bundles.
+
+    The slave module ``source_dir/slave_module.py`` and the ``model_files`` (relative to
+    ``source_dir``, the directory of the package ``source_package``) are bundled as the
+    package ``model_package``, ``fmu_controller.fmi`` as ``fmi_package`` (:func:`bundle`).
+    """
+
+    model_name: str
+    slave_module: str
+    source_package: str
+    source_dir: Path
+    model_package: str
+    fmi_package: str
+    model_files: tuple[str, ...]
+    requirements: tuple[str, ...]
+
+    @property
+    def renames(self) -> dict[str, str]:
+        return {"fmu_controller.fmi": self.fmi_package, self.source_package: self.model_package}
+
+    def sources(self, extra: Mapping[str, bytes] | None = None) -> dict[str, bytes]:
+        """{path inside resources/: content} of everything bundled besides the slave module;
+        ``extra``: more files of the model package ({path in the package: content})."""
+        init = f'"""Bundled copy of the bikefmu model ({self.model_name}.fmu)."""\n'
+        fmi_dir = Path(__file__).resolve().parent
+        return {
+            f"{self.model_package}/__init__.py": init.encode("utf-8"),
+            **bundle(self.model_package, {f: self.source_dir / f for f in self.model_files},
+                     self.renames),
+            **{f"{self.model_package}/{name}": data for name, data in (extra or {}).items()},
+            **bundle(self.fmi_package, {f: fmi_dir / f for f in FMI_FILES}, self.renames),
+            "requirements.txt": "".join(f"{r}\n" for r in self.requirements).encode("utf-8"),
+        }
+
+    def build(self, out_dir: Path, variables: Iterable[_table.Variable],
+              extra: Mapping[str, bytes] | None = None, **options) -> Path:
+        """Build ``out_dir/<model_name>.fmu`` (:func:`build_fmu`) with the units and output
+        dependencies of ``variables``; ``options`` go to pythonfmu (capability flags)."""
+        variables = tuple(variables)
+        return build_fmu(
+            slave_module=self.slave_module,
+            slave_source=vendored((self.source_dir / f"{self.slave_module}.py").read_bytes(),
+                                  self.renames),
+            sources=self.sources(extra), fmu_name=f"{self.model_name}.fmu", out_dir=Path(out_dir),
+            guid_namespace=uuid.uuid5(uuid.NAMESPACE_URL,
+                                      f"bikefmu:{self.source_package}:{self.model_name}"),
+            units=_table.units(variables), dependencies=_table.dependencies(variables),
+            **options)

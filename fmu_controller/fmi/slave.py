@@ -1,5 +1,5 @@
-"""Runtime support of the project's pythonfmu 0.7.0 slaves: registration from a variable table,
-the exception guard and fast variable access.
+"""Runtime support of the project's pythonfmu 0.7.0 slaves: the values of a variable table, the
+exception guard and fast variable access.
 
 Bundled into every Python FMU (as part of its copy of ``fmu_controller.fmi``), so that the FMU
 needs nothing from this project at run time.
@@ -9,11 +9,27 @@ from __future__ import annotations
 
 import ctypes
 import functools
-from collections.abc import Callable, Iterable
+import math
+from collections.abc import Callable, Iterable, Mapping
+from typing import Any
 
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Variability, Integer, Real, String
+from pythonfmu import (
+    Boolean,
+    DefaultExperiment,
+    Fmi2Causality,
+    Fmi2Initial,
+    Fmi2Variability,
+    Integer,
+    Real,
+    String,
+)
+from pythonfmu.enums import Fmi2Status
 
 from .table import Variable
+
+#: the author and default experiment of every FMU of the project
+AUTHOR = "bikefmu contributors"
+DEFAULT_EXPERIMENT = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
 
 _CLASSES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 
@@ -31,6 +47,94 @@ def register_table(slave, table: Iterable[Variable], getter: Callable[[Variable]
             v.name, causality=Fmi2Causality[v.causality],
             variability=Fmi2Variability[v.variability], description=v.fmi_description,
             getter=getter(v), setter=setter(v), **extra))
+
+
+_CONVERT = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+
+
+class TableValues:
+    """The parameter and input values of a slave, with the variables of its table registered.
+
+    Inputs (``inputs``, in table order) may be set at any time; parameters (``parameters``)
+    only until :attr:`initialized` (a later set is refused and logged); setting an output is
+    refused and logged.  Outputs are read through ``outputs`` ({name: getter}).
+    """
+
+    def __init__(self, slave, table: Iterable[Variable], outputs: Mapping[str, Callable]):
+        self.slave = slave
+        table = tuple(table)
+        self.input_names = tuple(v.name for v in table if v.causality == "input")
+        self.inputs = [float(v.start) for v in table if v.causality == "input"]
+        self.parameters: dict[str, Any] = {v.name: v.start for v in table
+                                           if v.causality == "parameter"}
+        self.initialized = False
+        self._outputs = outputs
+        register_table(slave, table, self._getter, self._setter)
+
+    def input(self, name: str) -> float:
+        """The value of input ``name``."""
+        return self.inputs[self.input_names.index(name)]
+
+    def log_error(self, message: str) -> None:
+        """Log ``message`` as an error, prefixed with the model name."""
+        self.slave.log(f"{self.slave.modelName}: {message}", Fmi2Status.error)
+
+    def step_refusal(self, t: float, h: float) -> str | None:
+        """Why fmi2DoStep(t, h) must be refused now, or None: a call before initialization,
+        non-finite t or h, h <= 0, or a non-finite input."""
+        if not self.initialized:
+            return "doStep called before initialization was completed"
+        if not (math.isfinite(t) and math.isfinite(h)) or h <= 0.0:
+            return (f"doStep refused: communication step size h = {h!r} at t = {t!r}; "
+                    "allowed: finite t and finite h > 0")
+        for name, value in zip(self.input_names, self.inputs):
+            if not math.isfinite(value):
+                return (f"doStep refused at t = {t!r}: input {name} = {value!r} is not "
+                        "finite; state unchanged")
+        return None
+
+    def state(self) -> dict[str, Any]:
+        """The values as JSON-able data (for the FMU state)."""
+        return {"inputs": dict(zip(self.input_names, self.inputs)),
+                "parameters": dict(self.parameters), "initialized": self.initialized}
+
+    def restore(self, state: Mapping[str, Any]) -> None:
+        """Restore a :meth:`state`."""
+        self.inputs = [float(state["inputs"][name]) for name in self.input_names]
+        self.parameters = dict(state["parameters"])
+        self.initialized = bool(state["initialized"])
+
+    def _getter(self, v: Variable) -> Callable:
+        name = v.name
+        if v.causality == "output":
+            return self._outputs[name]
+        if v.causality == "input":
+            i = self.input_names.index(name)
+            return lambda: self.inputs[i]
+        convert = _CONVERT[v.type]
+        return lambda: convert(self.parameters[name])
+
+    def _setter(self, v: Variable) -> Callable:
+        name = v.name
+        if v.causality == "input":
+            i = self.input_names.index(name)
+
+            def set_input(value):
+                self.inputs[i] = float(value)
+            return set_input
+        if v.causality == "output":
+            def refuse(value):
+                self.log_error(f"Output {name} cannot be set (value {value!r} ignored).")
+            return refuse
+
+        def set_parameter(value):
+            if self.initialized:
+                self.log_error(f"Parameter {name} is fixed: setting it to {value!r} after "
+                               f"initialization is refused (value kept: "
+                               f"{self.parameters[name]!r}).")
+                return
+            self.parameters[name] = value
+        return set_parameter
 
 
 def balance_exception_cleanup(slave) -> None:
@@ -104,12 +208,14 @@ ENTRY_POINTS = ("enter_initialization_mode", "terminate", "get_real", "get_integ
 def guard_entry_points(cls: type) -> type:
     """Class decorator: the generic entry points of a slave class (``ENTRY_POINTS`` that it
     does not define itself) wrapped with ``guarded``; get_real and set_real are the base's
-    with the accessors looked up once (``fast_get_real``, ``fast_set_real``).
+    with the accessors looked up once (``fast_get_real``, ``fast_set_real``); the project's
+    ``AUTHOR`` and ``DEFAULT_EXPERIMENT``.
 
     pythonfmu finds the slave class by its ``class Name(Fmi2Slave):`` line, which a decorator
     leaves as it is.
     """
     base = cls.__bases__[0]
+    cls.author, cls.default_experiment = AUTHOR, DEFAULT_EXPERIMENT
     fast = {"get_real": fast_get_real(base), "set_real": fast_set_real(base)}
     for name in ENTRY_POINTS:
         if name not in vars(cls):

@@ -29,7 +29,7 @@ from fmu_controller.codegen import command
 
 from . import derivation as dw
 from .printing import ConstantPool, straight_line
-from .whipple import COMMAND, GENERATED, generator_stamp
+from .whipple import GENERATED, docstring_header
 
 OUTPUT = GENERATED / "modelica.py"
 
@@ -119,13 +119,7 @@ def generate(d=None):
     """{path: text} of fmu_plant/generated/modelica.py (``d``: a ``derive()`` result)."""
     constants, equations = modelica_equations(dw.derive() if d is None else d)
     lines = [
-        '"""Whipple bicycle equations as Modelica text: GENERATED CODE, do not edit.',
-        "",
-        "Regenerate from the repository root with::",
-        "",
-        f"    {COMMAND}",
-        "",
-        f"Generator: {generator_stamp()}, sympy {sp.__version__}.",
+        *docstring_header("Whipple bicycle equations as Modelica text"),
         "CONSTANTS: (name, expression in the parameters) of the protected final parameters;",
         "EQUATIONS: (name, expression) of the protected variables, in dependency order, in the",
         "parameters, the constants and s_theta, c_theta, s_delta, c_delta, s_mu, c_mu;",

@@ -46,6 +46,14 @@ def generator_stamp() -> str:
     return f"fmu_plant/codegen (sha256 {digest})"
 
 
+def docstring_header(title: str) -> list[str]:
+    """The first lines of a generated module's docstring: what, how to regenerate, the
+    generator's stamp (continued by the caller, which closes the docstring)."""
+    return [f'"""{title}: GENERATED CODE, do not edit.', "",
+            "Regenerate from the repository root with::", "", f"    {COMMAND}", "",
+            f"Generator: {generator_stamp()}, sympy {sp.__version__}."]
+
+
 def _functions(d) -> list[tuple]:
     """(name, arguments, [(output, expression)], doc) of every generated function."""
     trig = names(TRIG_ARGS)
@@ -96,13 +104,7 @@ def generate(d=None):
         c_body += [""] + c_function(c_printer, name, args, outputs, doc, *code)
     constants = emit_constants(printer, pool)
     header = [
-        '"""Whipple bicycle equations of motion: GENERATED CODE, do not edit.',
-        "",
-        "Regenerate from the repository root with::",
-        "",
-        f"    {COMMAND}",
-        "",
-        f"Generator: {generator_stamp()}, sympy {sp.__version__}.",
+        *docstring_header("Whipple bicycle equations of motion"),
         "Arguments: sines and cosines of lean, steer and pitch (s_theta, c_theta, ...), the",
         "pitch partials mu_t = dmu/dtheta, ..., and K = constants(*parameters).  The",
         "functions use plain arithmetic and accept floats or numpy arrays, except servo_field",

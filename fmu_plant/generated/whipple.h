@@ -1,7 +1,7 @@
 /* Whipple bicycle equations of motion: GENERATED CODE, do not edit.
  *
  * Regenerate from the repository root with: python -m fmu_plant.codegen
- * Generator: fmu_plant/codegen (sha256 66acc97342f06e25), sympy 1.14.0.
+ * Generator: fmu_plant/codegen (sha256 c23029d7bd22452e), sympy 1.14.0.
  * The same straight-line code as whipple.py; K = constants(*parameters).
  */
 #include <math.h>

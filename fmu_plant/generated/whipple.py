@@ -4,7 +4,7 @@ Regenerate from the repository root with::
 
     python -m fmu_plant.codegen
 
-Generator: fmu_plant/codegen (sha256 66acc97342f06e25), sympy 1.14.0.
+Generator: fmu_plant/codegen (sha256 c23029d7bd22452e), sympy 1.14.0.
 Arguments: sines and cosines of lean, steer and pitch (s_theta, c_theta, ...), the
 pitch partials mu_t = dmu/dtheta, ..., and K = constants(*parameters).  The
 functions use plain arithmetic and accept floats or numpy arrays, except servo_field
