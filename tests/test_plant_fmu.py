@@ -75,6 +75,36 @@ def _stepwise(rhs, z0, dt, n):
     return np.array(out)
 
 
+def test_torque_mode_with_torques_matches_the_full_system(fmu_path, fmu_instance):
+    """Non-zero, different steer and drive torques (a swap of the two inputs, or a sign
+    error, moves the state by far more than the tolerance): the FMU against FullSystem with
+    the same held torques, integrated by solve_ivp per step."""
+    dt, n = 0.01, 100
+    z0 = [0.02, 0.01, 0.0, 0.0, 15.0]
+    inst = fmu_instance(fmu_path).init({"mode": "torque", "theta0": 0.02, "delta0": 0.01,
+                                        "phi_r_dot0": 15.0})
+    system = FullSystem(Bicycle())
+    names = ("theta", "delta", "theta_dot", "delta_dot", "phi_r_dot")
+    z, worst, swapped = list(z0), 0.0, list(z0)
+    for k in range(n):
+        steer, drive = 0.3 * math.sin(2.0 * k * dt), 1.5
+        inst.set(steer_torque_input=steer, drive_torque=drive)
+        inst.step(k * dt, dt)
+        span = (k * dt, (k + 1) * dt)
+        z = solve_ivp(system.rhs, span, z, method="DOP853", rtol=1e-12, atol=1e-13,
+                      args=(steer, drive)).y[:, -1].tolist()
+        worst = max(worst, float(np.max(np.abs(np.array(inst.get(*names)) - z))))
+        assert inst.get("steer_torque") == [steer]
+        if k < 10:  # the steer torque of 1.5 N m of swapped inputs throws the bicycle over
+            swapped = solve_ivp(system.rhs, span, swapped, method="DOP853", rtol=1e-12,
+                                atol=1e-13, args=(drive, steer)).y[:, -1].tolist()
+        if k == 9:  # after 0.1 s swapped inputs are far away
+            assert np.max(np.abs(np.array(swapped) - z)) > 1e-2
+    print(f"torque mode with torques, max error vs FullSystem: {worst:.2e}")
+    assert worst < 1e-10  # the FMU's DOP853 tolerance
+    assert abs(z[4] - z0[4]) > 0.1  # the drive torque spun the wheel up
+
+
 def test_torque_mode_matches_full_system(fmu_path):
     dt, stop = 0.01, 2.0
     start = {"mode": "torque", "theta0": 0.02, "delta0": 0.01, "phi_r_dot0": 15.0}
@@ -299,7 +329,7 @@ def test_rk4_closed_loop_matches_dop853(h):
     got = _closed_loop_in_process(_plant(integrator="rk4"), h, 5.0, z0)
     err = np.max(np.abs(got - ref), axis=0)
     print(f"h = {h}: rk4 - dop853 max errors {np.array2string(err, precision=1)}")
-    assert err[0] < 1e-7  # lean
+    assert err[0] < 1e-10  # lean (the README's claim)
     assert np.all(err < 1e-6)
 
 
