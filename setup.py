@@ -6,9 +6,13 @@ setup(
     ext_modules=[
         Extension(
             "fmu_plant._whipple_ext",
-            sources=["fmu_plant/_whipple_ext.c"],
-            depends=["fmu_plant/whipple_generated.h"],
-            extra_compile_args=["-O2"],
+            # the plant's one C implementation (fmu_plant/native), also in BicyclePlantNative.fmu
+            sources=["fmu_plant/_whipple_ext.c", "fmu_plant/native/plant_model.c",
+                     "fmu_plant/native/noise.c"],
+            include_dirs=["fmu_plant", "fmu_plant/native"],
+            depends=["fmu_plant/whipple_generated.h", "fmu_plant/native/plant_model.h",
+                     "fmu_plant/native/noise.h"],
+            extra_compile_args=["-O2", "-ffp-contract=off"],
             optional=True,  # without a C compiler the pure-Python code is used
         )
     ]

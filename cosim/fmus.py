@@ -33,7 +33,8 @@ NAMES = (PLANT, CONTROLLER, NATIVE_CONTROLLER)
 
 _COMMON = ("cosim/fmu_tools.py", "cosim/fmu_guard.py")
 _PLANT_SOURCES = ("fmu_plant/bikefmu_bicycle_plant.py", "fmu_plant/whipple.py",
-                  "fmu_plant/whipple_generated.py", "fmu_plant/params.py", "fmu_plant/build.py")
+                  "fmu_plant/whipple_generated.py", "fmu_plant/noise.py", "fmu_plant/params.py",
+                  "fmu_plant/build.py")
 _CONTROLLER_SOURCES = ("fmu_controller/bikefmu_steering_controller.py",
                        "fmu_controller/laws.py", "fmu_controller/build.py")
 _NATIVE_SOURCES = ("fmu_controller/build_native.py",

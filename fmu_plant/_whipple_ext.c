@@ -1,53 +1,24 @@
 /* Compiled evaluation of the Whipple bicycle equations (optional accelerator).
  *
- * Wraps the generated kernels of whipple_generated.h (the same straight-line code as
- * whipple_generated.py) with the pitch Newton iteration of fmu_plant.whipple, so that one
- * call from Python returns the pitch and the coefficients at r = (theta, delta); and
- * servo_field, servo_torque and servo_rk4: the generated servo-mode vector field and steer
- * torque, and an RK4 step of the field.
+ * The Python face of fmu_plant/native/plant_model.c, the plant's one C implementation (also
+ * compiled into BicyclePlantNative.fmu): the pitch Newton iteration with the generated
+ * kernels of whipple_generated.h, so that one call from Python returns the pitch and the
+ * coefficients at r = (theta, delta); servo_field, servo_torque, servo_rk4 and
+ * servo_rk4_steps: the servo-mode vector field, steer torque and RK4 steps; plant_model and
+ * plant_advance: a whole communication step of Plant.advance with integrator 'rk4'.
  * K is a contiguous float64 buffer holding whipple_generated.constants(*parameters).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
+#include <string.h>
 
-#include "whipple_generated.h"
+#include "plant_model.h"
 
-#define PITCH_TOL 1e-14
-#define PITCH_MAX_ITER 50
 #define N_LEAN_ROW 9
 #define N_EQUATIONS 27
 #define N_KINEMATICS 8  /* Psi1..3, Phi_f1..3, front contact (2) */
 #define N_RATES 6       /* the rate coefficients Psi1..3, Phi_f1..3 of the kinematics */
-
-/* Newton's method on the front-contact height f(theta, mu, delta) = 0; 0 on success. */
-static int solve_pitch(double st, double ct, double sd, double cd, double *mu, const double *K)
-{
-    double r[2], m = *mu;
-    for (int i = 0; i < PITCH_MAX_ITER; i++) {
-        pitch_residual(st, ct, sd, cd, sin(m), cos(m), K, r);
-        double step = r[0] / r[1];
-        m -= step;
-        if (!isfinite(m))
-            return -1;
-        if (fabs(step) < PITCH_TOL) {
-            *mu = m;
-            return 0;
-        }
-    }
-    return -1;
-}
-
-/* Pitch, trig arguments and pitch partials at (theta, delta): args = (6 trig, 5 partials). */
-static int configuration(double theta, double delta, double *mu, double *args, const double *K)
-{
-    double st = sin(theta), ct = cos(theta), sd = sin(delta), cd = cos(delta);
-    if (solve_pitch(st, ct, sd, cd, mu, K))
-        return -1;
-    args[0] = st; args[1] = ct; args[2] = sd; args[3] = cd; args[4] = sin(*mu); args[5] = cos(*mu);
-    pitch_partials(st, ct, sd, cd, args[4], args[5], K, args + 6);
-    return 0;
-}
 
 static int get_constants(PyObject *obj, Py_buffer *view)
 {
@@ -101,11 +72,10 @@ static PyObject *pitch_error(double theta, double delta)
     return NULL;
 }
 
-typedef void (*kernel)(double, double, double, double, double, double, double, double, double,
-                       double, double, const double *, double *);
+typedef void (*kernel)(const double *K, const double *a, double *out);
 
 /* Parse (theta, delta, mu_guess, K), solve the pitch and evaluate kernel f (and, if kin is
- * not NULL, the kinematics kernel): 0 on success, -1 with a Python error set. */
+ * not NULL, the kinematics): 0 on success, -1 with a Python error set. */
 static int evaluate_kernels(PyObject *const *args, Py_ssize_t nargs, kernel f, double *mu,
                             double *a, double *out, double *kin)
 {
@@ -121,11 +91,11 @@ static int evaluate_kernels(PyObject *const *args, Py_ssize_t nargs, kernel f, d
     if (get_constants(args[3], &view) < 0)
         return -1;
     const double *K = view.buf;
-    int failed = configuration(theta, delta, mu, a, K);
+    int failed = plant_configuration(K, theta, delta, mu, a);
     if (!failed) {
-        f(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], K, out);
+        f(K, a, out);
         if (kin)
-            kinematics(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], K, kin);
+            plant_kinematics(K, a, kin);
     }
     PyBuffer_Release(&view);
     if (failed) {
@@ -145,7 +115,7 @@ static void set_floats(PyObject *tuple, Py_ssize_t start, const double *x, int n
 /* (mu, outputs...) of a kernel at (theta, delta, mu_guess, K). */
 static PyObject *evaluate(PyObject *const *args, Py_ssize_t nargs, kernel f, int n_out)
 {
-    double mu, a[11], out[N_EQUATIONS];
+    double mu, a[PLANT_N_ARGS], out[N_EQUATIONS];
     if (evaluate_kernels(args, nargs, f, &mu, a, out, NULL) < 0)
         return NULL;
     PyObject *result = PyTuple_New(n_out + 1);
@@ -158,19 +128,19 @@ static PyObject *evaluate(PyObject *const *args, Py_ssize_t nargs, kernel f, int
 
 static PyObject *py_lean_row(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    return evaluate(args, nargs, lean_row, N_LEAN_ROW);
+    return evaluate(args, nargs, plant_lean_row, N_LEAN_ROW);
 }
 
 static PyObject *py_equations(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    return evaluate(args, nargs, equations, N_EQUATIONS);
+    return evaluate(args, nargs, plant_equations, N_EQUATIONS);
 }
 
 /* (mu, mu_t, mu_d, outputs of f..., Psi1..3, Phi_f1..3) at (theta, delta, mu_guess, K): what
  * a right-hand side needs besides the state, from one pitch solve. */
 static PyObject *evaluate_state(PyObject *const *args, Py_ssize_t nargs, kernel f, int n_out)
 {
-    double mu, a[11], out[N_EQUATIONS], kin[N_KINEMATICS];
+    double mu, a[PLANT_N_ARGS], out[N_EQUATIONS], kin[N_KINEMATICS];
     if (evaluate_kernels(args, nargs, f, &mu, a, out, kin) < 0)
         return NULL;
     PyObject *result = PyTuple_New(3 + n_out + N_RATES);
@@ -185,32 +155,29 @@ static PyObject *evaluate_state(PyObject *const *args, Py_ssize_t nargs, kernel 
 
 static PyObject *py_lean_state(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    return evaluate_state(args, nargs, lean_row, N_LEAN_ROW);
+    return evaluate_state(args, nargs, plant_lean_row, N_LEAN_ROW);
 }
 
 static PyObject *py_dynamics_state(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    return evaluate_state(args, nargs, equations, N_EQUATIONS);
+    return evaluate_state(args, nargs, plant_equations, N_EQUATIONS);
 }
 
-/* Servo-mode z_dot with the ideal rear wheel (phi_r_ddot = 0) at z (8 states): the generated
- * servo_field kernel on the lean row, yaw coefficients and pitch partials at (theta, delta);
- * servo = (dc, ref_gain, rate_gain, rate_limit).  0 on success, -1 if the pitch is not found
- * (then *mu is unchanged). */
-static int servo_derivative(const double *z, const double *servo, double *mu, const double *K,
-                            double *dz)
+/* Parse a sequence of n floats into x: 0, or -1 with a Python error set. */
+static int parse_floats(PyObject *obj, int n, double *x, const char *what)
 {
-    double a[11], row[N_LEAN_ROW], kin[N_KINEMATICS], m = *mu;
-    if (configuration(z[0], z[1], &m, a, K))
+    PyObject *seq = PySequence_Fast(obj, what);
+    if (!seq)
         return -1;
-    *mu = m;
-    lean_row(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], K, row);
-    kinematics(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], K, kin);
-    /* m11, m12, m13 (unused: phi_r_ddot = 0), P1, c111..c133, Psi1..3, mu_t, mu_d */
-    servo_field(row[0], row[1], 0.0, row[2], row[3], row[4], row[5], row[6], row[7], row[8],
-                kin[0], kin[1], kin[2], a[6], a[7], z[1], z[2], z[3], z[4], 0.0, sin(z[7]),
-                cos(z[7]), servo[0], servo[1], servo[2], servo[3], K, dz);
-    return 0;
+    if (PySequence_Fast_GET_SIZE(seq) != n) {
+        Py_DECREF(seq);
+        PyErr_SetString(PyExc_ValueError, what);
+        return -1;
+    }
+    for (int i = 0; i < n; i++)
+        x[i] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(seq, i));
+    Py_DECREF(seq);
+    return PyErr_Occurred() ? -1 : 0;
 }
 
 /* Parse the state z (a sequence of 8 floats) and the n floats args[0..n-1]: 0, or -1 with a
@@ -221,18 +188,18 @@ static int servo_arguments(PyObject *state, PyObject *const *args, int n, double
         x[i] = PyFloat_AsDouble(args[i]);
     if (PyErr_Occurred())
         return -1;
-    PyObject *seq = PySequence_Fast(state, "z must be a sequence of 8 floats");
-    if (!seq)
-        return -1;
-    if (PySequence_Fast_GET_SIZE(seq) != 8) {
-        Py_DECREF(seq);
-        PyErr_SetString(PyExc_ValueError, "z must have 8 elements");
-        return -1;
-    }
-    for (int i = 0; i < 8; i++)
-        z[i] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(seq, i));
-    Py_DECREF(seq);
-    return PyErr_Occurred() ? -1 : 0;
+    return parse_floats(state, PLANT_N_STATES, z, "z must be a sequence of 8 floats");
+}
+
+/* The servo values (dc, ref_gain, rate_gain, rate_limit) from x[0..3]. */
+static PlantServo servo_values(const double *x)
+{
+    PlantServo servo;
+    servo.dc = x[0];
+    servo.ref_gain = x[1];
+    servo.rate_gain = x[2];
+    servo.rate_limit = x[3];
+    return servo;
 }
 
 /* (mu, x[0], ..., x[n - 1]): the pitch and n results. */
@@ -255,17 +222,18 @@ static PyObject *py_servo_field(PyObject *self, PyObject *const *args, Py_ssize_
                         "expected (z, dc, ref_gain, rate_gain, rate_limit, mu_guess, K)");
         return NULL;
     }
-    double z[8], x[5], z_dot[8];  /* x = (servo (4), mu) */
+    double z[PLANT_N_STATES], x[5], z_dot[PLANT_N_STATES];  /* x = (servo (4), mu) */
     if (servo_arguments(args[0], args + 1, 5, z, x) < 0)
         return NULL;
     Py_buffer view;
     if (get_constants(args[6], &view) < 0)
         return NULL;
-    int failed = servo_derivative(z, x, &x[4], view.buf, z_dot);
+    const PlantServo servo = servo_values(x);
+    int failed = plant_servo_derivative(view.buf, &servo, z, &x[4], z_dot);
     PyBuffer_Release(&view);
     if (failed)
         return pitch_error(z[0], z[1]);
-    return servo_result(x[4], z_dot, 8);
+    return servo_result(x[4], z_dot, PLANT_N_STATES);
 }
 
 /* servo_torque(z, phi_r_ddot, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu,
@@ -277,55 +245,18 @@ static PyObject *py_servo_torque(PyObject *self, PyObject *const *args, Py_ssize
                                          "rate_limit, mu_guess, K)");
         return NULL;
     }
-    double z[8], x[6], a[11], e[N_EQUATIONS], torque;  /* x = (phi_r_ddot, servo (4), mu) */
+    double z[PLANT_N_STATES], x[6], torque;  /* x = (phi_r_ddot, servo (4), mu) */
     if (servo_arguments(args[0], args + 1, 6, z, x) < 0)
         return NULL;
     Py_buffer view;
     if (get_constants(args[7], &view) < 0)
         return NULL;
-    const double *K = view.buf;
-    int failed = configuration(z[0], z[1], &x[5], a, K);
-    if (!failed) {
-        equations(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], K, e);
-        /* row 1 (m11, m12, m13, P1, c1..), row 2 (m22, m23, P2, c2..): the flat layout of
-         * equations (M upper triangle, c_abg for b <= g, P) */
-        servo_torque(e[0], e[1], e[2], e[24], e[6], e[7], e[8], e[9], e[10], e[11],
-                     e[3], e[4], e[25], e[12], e[13], e[14], e[15], e[16], e[17],
-                     z[1], z[2], z[3], z[4], x[0], x[1], x[2], x[3], x[4], K, &torque);
-    }
+    const PlantServo servo = servo_values(x + 1);
+    int failed = plant_servo_torque(view.buf, &servo, z, x[0], &x[5], &torque);
     PyBuffer_Release(&view);
     if (failed)
         return pitch_error(z[0], z[1]);
     return servo_result(x[5], &torque, 1);
-}
-
-/* One classical RK4 step (the tableau of _rk4_step in bikefmu_bicycle_plant.py) of the servo
- * mode with the ideal wheel from z to y: 0, or -1 if the pitch is not found (y then holds the
- * stage where it failed, *mu the last pitch found). */
-static int servo_rk4_step(const double *z, double dt, const double *servo, double *mu,
-                          const double *K, double *y)
-{
-    double half = 0.5 * dt, sixth = dt / 6.0;
-    double k1[8], k2[8], k3[8], k4[8];
-    for (int i = 0; i < 8; i++)
-        y[i] = z[i];
-    if (servo_derivative(z, servo, mu, K, k1))
-        return -1;
-    for (int i = 0; i < 8; i++)
-        y[i] = z[i] + half * k1[i];
-    if (servo_derivative(y, servo, mu, K, k2))
-        return -1;
-    for (int i = 0; i < 8; i++)
-        y[i] = z[i] + half * k2[i];
-    if (servo_derivative(y, servo, mu, K, k3))
-        return -1;
-    for (int i = 0; i < 8; i++)
-        y[i] = z[i] + dt * k3[i];
-    if (servo_derivative(y, servo, mu, K, k4))
-        return -1;
-    for (int i = 0; i < 8; i++)
-        y[i] = z[i] + sixth * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
-    return 0;
 }
 
 /* servo_rk4(z, dt, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, z(dt) (8)):
@@ -337,32 +268,25 @@ static PyObject *py_servo_rk4(PyObject *self, PyObject *const *args, Py_ssize_t 
                         "expected (z, dt, dc, ref_gain, rate_gain, rate_limit, mu_guess, K)");
         return NULL;
     }
-    double z[8], x[6], y[8];  /* x = (dt, servo (4), mu) */
+    double z[PLANT_N_STATES], x[6], y[PLANT_N_STATES];  /* x = (dt, servo (4), mu) */
     if (servo_arguments(args[0], args + 1, 6, z, x) < 0)
         return NULL;
     Py_buffer view;
     if (get_constants(args[7], &view) < 0)
         return NULL;
+    const PlantServo servo = servo_values(x + 1);
     double mu = x[5];
-    int failed = servo_rk4_step(z, x[0], x + 1, &mu, view.buf, y);
+    int failed = plant_servo_rk4(view.buf, &servo, z, x[0], &mu, y);
     PyBuffer_Release(&view);
     if (failed)
         return pitch_error(y[0], y[1]);
-    return servo_result(mu, y, 8);
-}
-
-/* Rate-limit region of the servo at steer delta: +1 (reference clipped at +L), -1 (at -L), 0
- * (unsaturated); the test of region() in Plant._split_substep. */
-static int rate_region(double delta, const double *servo)
-{
-    double e = servo[0] - delta, band = servo[3] / servo[1];
-    return e > band ? 1 : (e < -band ? -1 : 0);
+    return servo_result(mu, y, PLANT_N_STATES);
 }
 
 /* servo_rk4_steps(z, dt, n, dc, ref_gain, rate_gain, rate_limit, mu_guess, K)
  * -> (mu, k, z (8)): up to n RK4 steps of length dt (servo_rk4 n times), stopping before a
  * step whose end lies in another rate-limit region than its start; k is the number of steps
- * taken (k < n: z is the start of the step that changes region, which the caller splits). */
+ * taken (k < n: z is the start of the step that changes region). */
 static PyObject *py_servo_rk4_steps(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     if (nargs != 9) {
@@ -370,25 +294,16 @@ static PyObject *py_servo_rk4_steps(PyObject *self, PyObject *const *args, Py_ss
                                          "rate_limit, mu_guess, K)");
         return NULL;
     }
-    double z[8], x[7], y[8];  /* x = (dt, n, servo (4), mu) */
+    double z[PLANT_N_STATES], x[7], y[PLANT_N_STATES];  /* x = (dt, n, servo (4), mu) */
     if (servo_arguments(args[0], args + 1, 7, z, x) < 0)
         return NULL;
     Py_buffer view;
     if (get_constants(args[8], &view) < 0)
         return NULL;
-    const double *servo = x + 2;
+    const PlantServo servo = servo_values(x + 2);
     double mu = x[6];
-    long n = (long)x[1], k = 0;
-    int failed = 0;
-    for (; k < n; k++) {
-        double m = mu;
-        failed = servo_rk4_step(z, x[0], servo, &m, view.buf, y);
-        if (failed || rate_region(y[1], servo) != rate_region(z[1], servo))
-            break;
-        mu = m;
-        for (int i = 0; i < 8; i++)
-            z[i] = y[i];
-    }
+    int failed;
+    long k = plant_servo_rk4_steps(view.buf, &servo, z, x[0], (long)x[1], &mu, &failed, y);
     PyBuffer_Release(&view);
     if (failed)
         return pitch_error(y[0], y[1]);
@@ -397,8 +312,108 @@ static PyObject *py_servo_rk4_steps(PyObject *self, PyObject *const *args, Py_ss
         return NULL;
     set_floats(result, 0, &mu, 1);
     PyTuple_SET_ITEM(result, 1, PyLong_FromLong(k));
-    set_floats(result, 2, z, 8);
+    set_floats(result, 2, z, PLANT_N_STATES);
     return result;
+}
+
+/* constants(physical) -> K: the generated constant pool of the 26 physical parameters (in the
+ * order of BicycleParameters), computed in C. */
+static PyObject *py_constants(PyObject *self, PyObject *physical)
+{
+    double p[PLANT_N_PHYSICAL], K[PLANT_N_CONSTANTS];
+    if (parse_floats(physical, PLANT_N_PHYSICAL, p, "expected the 26 physical parameters") < 0)
+        return NULL;
+    plant_constants(p, K);
+    PyObject *result = PyTuple_New(PLANT_N_CONSTANTS);
+    if (!result)
+        return NULL;
+    set_floats(result, 0, K, PLANT_N_CONSTANTS);
+    return result;
+}
+
+static const char MODEL_CAPSULE[] = "fmu_plant.PlantModel";
+
+static void free_model(PyObject *capsule)
+{
+    PyMem_Free(PyCapsule_GetPointer(capsule, MODEL_CAPSULE));
+}
+
+/* plant_model(physical, mode, wn, zeta, rate_limit, travel, wheel_time_constant,
+ * max_substep) -> a capsule holding the PlantModel (plant_model_init; mode 0 servo, 1
+ * torque; the parameters validated by the caller). */
+static PyObject *py_plant_model(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 8) {
+        PyErr_SetString(PyExc_TypeError, "expected (physical, mode, wn, zeta, rate_limit, "
+                                         "travel, wheel_time_constant, max_substep)");
+        return NULL;
+    }
+    double p[PLANT_N_PHYSICAL], x[6];
+    if (parse_floats(args[0], PLANT_N_PHYSICAL, p, "expected the 26 physical parameters") < 0)
+        return NULL;
+    long mode = PyLong_AsLong(args[1]);
+    for (int i = 0; i < 6; i++)
+        x[i] = PyFloat_AsDouble(args[2 + i]);
+    if (PyErr_Occurred())
+        return NULL;
+    if (mode != PLANT_SERVO && mode != PLANT_TORQUE) {
+        PyErr_SetString(PyExc_ValueError, "mode must be 0 (servo) or 1 (torque)");
+        return NULL;
+    }
+    PlantSettings settings;
+    memset(&settings, 0, sizeof settings);
+    settings.mode = (int)mode;
+    settings.actuator_frequency = x[0];
+    settings.actuator_damping = x[1];
+    settings.steer_rate_limit = x[2];
+    settings.steer_travel = x[3];
+    settings.wheel_speed_time_constant = x[4];
+    settings.max_substep = x[5];
+    PlantModel *model = PyMem_Malloc(sizeof *model);
+    if (!model)
+        return PyErr_NoMemory();
+    plant_model_init(model, p, &settings);
+    PyObject *capsule = PyCapsule_New(model, MODEL_CAPSULE, free_model);
+    if (!capsule)
+        PyMem_Free(model);
+    return capsule;
+}
+
+/* plant_advance(model, z, h, inputs, mu_guess) -> (mu, z(t + h) (8)): plant_advance of the
+ * capsule's model; PitchError or RuntimeError (messages of Plant) on failure. */
+static PyObject *py_plant_advance(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "expected (model, z, h, inputs, mu_guess)");
+        return NULL;
+    }
+    const PlantModel *model = PyCapsule_GetPointer(args[0], MODEL_CAPSULE);
+    if (!model)
+        return NULL;
+    double z[PLANT_N_STATES], u[PLANT_N_INPUTS];
+    double h = PyFloat_AsDouble(args[2]), mu = PyFloat_AsDouble(args[4]);
+    if (PyErr_Occurred() ||
+        parse_floats(args[1], PLANT_N_STATES, z, "z must be a sequence of 8 floats") < 0 ||
+        parse_floats(args[3], PLANT_N_INPUTS, u, "inputs must be a sequence of 4 floats") < 0)
+        return NULL;
+    PlantFailure failure;
+    switch (plant_advance(model, u, h, z, &mu, &failure)) {
+    case PLANT_OK:
+        return servo_result(mu, z, PLANT_N_STATES);
+    case PLANT_NO_PITCH:
+        return pitch_error(failure.theta, failure.delta);
+    case PLANT_NOT_FINITE: {
+        PyObject *state = PyList_New(PLANT_N_STATES);
+        if (state) {
+            for (int i = 0; i < PLANT_N_STATES; i++)
+                PyList_SET_ITEM(state, i, PyFloat_FromDouble(failure.z[i]));
+            PyErr_Format(PyExc_RuntimeError, "RK4 produced a non-finite state %R", state);
+            Py_DECREF(state);
+        }
+        return NULL;
+    }
+    }
+    return NULL;
 }
 
 /* lean_row_batch(theta, delta, K, out): out[i] = (mu, lean_row...) for float64 arrays. */
@@ -429,15 +444,15 @@ static PyObject *py_lean_row_batch(PyObject *self, PyObject *const *args, Py_ssi
         PyErr_SetString(PyExc_ValueError, "theta, delta and out (n, 10) sizes differ");
     } else {
         const double *theta = bt.buf, *delta = bd.buf, *K = bk.buf;
-        double *out = bo.buf, a[11], mu = 0.0;
+        double *out = bo.buf, a[PLANT_N_ARGS], mu = 0.0;
         failed = 0;
         Py_BEGIN_ALLOW_THREADS
         for (Py_ssize_t i = 0; i < n && !failed; i++) {
             double *row = out + i * (N_LEAN_ROW + 1);
-            failed = configuration(theta[i], delta[i], &mu, a, K) ? (int)(i + 1) : 0;
+            failed = plant_configuration(K, theta[i], delta[i], &mu, a) ? (int)(i + 1) : 0;
             if (!failed) {
                 row[0] = mu;
-                lean_row(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], K, row + 1);
+                plant_lean_row(K, a, row + 1);
             }
         }
         Py_END_ALLOW_THREADS
@@ -473,6 +488,14 @@ static PyMethodDef methods[] = {
     {"servo_rk4_steps", (PyCFunction)(void (*)(void))py_servo_rk4_steps, METH_FASTCALL,
      "servo_rk4_steps(z, dt, n, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, k, "
      "z (8)): up to n servo_rk4 steps, stopping before one that changes rate-limit region."},
+    {"constants", py_constants, METH_O,
+     "constants(physical) -> K: the generated constant pool of the 26 physical parameters"},
+    {"plant_model", (PyCFunction)(void (*)(void))py_plant_model, METH_FASTCALL,
+     "plant_model(physical, mode, wn, zeta, rate_limit, travel, wheel_time_constant, "
+     "max_substep) -> the PlantModel of fmu_plant/native/plant_model.c (a capsule)"},
+    {"plant_advance", (PyCFunction)(void (*)(void))py_plant_advance, METH_FASTCALL,
+     "plant_advance(model, z, h, inputs, mu_guess) -> (mu, z (8)): one communication step "
+     "of Plant.advance with integrator 'rk4'"},
     {"set_pitch_error", py_set_pitch_error, METH_O,
      "set_pitch_error(cls): the exception class raised when no pitch is found"},
     {"lean_row_batch", (PyCFunction)(void (*)(void))py_lean_row_batch, METH_FASTCALL,

@@ -2,7 +2,7 @@
 
 ``build_plant_fmu(out_dir, params=None)`` bundles the slave module
 ``bikefmu_bicycle_plant.py``, the model as the package ``bikefmu_plant_model`` inside
-``resources/`` (``whipple.py``, ``whipple_generated.py``, ``params.py``, the compiled
+``resources/`` (``whipple.py``, ``whipple_generated.py``, ``noise.py``, ``params.py``, the compiled
 accelerator ``_whipple_ext*.so`` if it was built, and ``defaults.json``: the physical parameter
 set, ``paper`` unless ``params`` is given), a copy of ``cosim/fmu_guard.py`` (as
 ``bikefmu_plant_guard``) and a ``requirements.txt`` (numpy, scipy), and builds with
@@ -59,6 +59,7 @@ def model_sources(params: BicycleParameters | None = None) -> dict[str, bytes]:
         f"{pkg}/__init__.py": b'"""Bundled copy of the bikefmu Whipple model (BicyclePlant.fmu)."""\n',
         f"{pkg}/whipple.py": (HERE / "whipple.py").read_bytes(),
         f"{pkg}/whipple_generated.py": (HERE / "whipple_generated.py").read_bytes(),
+        f"{pkg}/noise.py": (HERE / "noise.py").read_bytes(),
         f"{pkg}/params.py": _bundled_params_source(),
         f"{pkg}/defaults.json": (json.dumps(params.to_dict(), indent=1) + "\n").encode("utf-8"),
         f"{GUARD_MODULE}.py": (COSIM / "fmu_guard.py").read_bytes(),

@@ -29,7 +29,7 @@ try:  # compiled from the same generated code (whipple_generated.h) at install
     from . import _whipple_ext
 except ImportError:  # no C compiler at install time: the generated Python code is used
     _whipple_ext = None
-if not hasattr(_whipple_ext, "servo_torque"):  # a build of an older source: not used
+if not hasattr(_whipple_ext, "plant_advance"):  # a build of an older source: not used
     _whipple_ext = None
 
 PITCH_TOL = 1e-14  # rad, Newton step size at which the pitch is converged

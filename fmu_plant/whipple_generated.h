@@ -1,10 +1,194 @@
 /* Whipple bicycle equations of motion: GENERATED CODE, do not edit.
  *
  * Regenerate from the repository root with: python tools/derive_whipple.py
- * Generator: tools/derive_whipple.py (sha256 116ec71fef6a7e2c), sympy 1.14.0.
- * The same straight-line code as whipple_generated.py; K = constants(*parameters).
+ * Generator: tools/derive_whipple.py (sha256 fd893606d5639695), sympy 1.14.0.
+ * The same straight-line code as whipple_generated.py; constants(parameters..., K).
  */
 #include <math.h>
+
+#define WHIPPLE_N_CONSTANTS 135
+
+/* Parameter-only subexpressions K[WHIPPLE_N_CONSTANTS] of the parameters (in the
+ * order of BicycleParameters), the K argument of the functions below. */
+static void constants(double w, double c, double lambda_, double R_r, double m_r, double I_r_xx, double I_r_yy, double x_s, double z_s, double m_s, double I_s_xx, double I_s_yy, double I_s_zz, double I_s_xz, double x_h, double z_h, double m_h, double I_h_xx, double I_h_yy, double I_h_zz, double I_h_xz, double R_f, double m_f, double I_f_xx, double I_f_yy, double g, double *K)
+{
+    const double x0 = cos(lambda_);
+    const double x1 = sin(lambda_);
+    const double x2 = R_f*x0;
+    const double x3 = c*x1 + x2;
+    const double x4 = R_f*x1;
+    const double x5 = -c*x0 + x4;
+    const double x6 = c + w;
+    const double x7 = x0*x5;
+    const double x8 = x0*x3;
+    const double x9 = x1*x5;
+    const double x10 = 2*x1;
+    const double x11 = 2*x0;
+    const double x12 = (1.0/2.0)*R_f;
+    const double x13 = -x1*x3 + x6;
+    const double x14 = -x8;
+    const double x15 = R_r + x14;
+    const double x16 = x1*x2;
+    const double x17 = (x1*x1);
+    const double x18 = R_f*x17;
+    const double x19 = (x0*x0);
+    const double x20 = R_f*x19;
+    const double x21 = 3*R_f;
+    const double x22 = 3*x2;
+    const double x23 = 3*x4;
+    const double x24 = 2*x2;
+    const double x25 = 2*x4;
+    const double x26 = 2*R_f;
+    const double x27 = 3*x20;
+    const double x28 = 3*x16;
+    const double x29 = 3*x18;
+    const double x30 = (3.0/2.0)*R_f;
+    const double x31 = (3.0/2.0)*x2;
+    const double x32 = (3.0/2.0)*x4;
+    const double x33 = (3.0/4.0)*R_f;
+    const double x34 = x6 - x_h;
+    const double x35 = (1.0/R_f);
+    const double x36 = g*m_f;
+    const double x37 = g*m_h;
+    const double x38 = g*m_r;
+    const double x39 = g*m_s;
+    const double x40 = 2*R_r;
+    K[0] = R_r;
+    K[1] = x0;
+    K[2] = x1;
+    K[3] = x3;
+    K[4] = -x0;
+    K[5] = x5;
+    K[6] = -R_f;
+    K[7] = -R_r;
+    K[8] = -x6;
+    K[9] = x1*x3;
+    K[10] = -x7;
+    K[11] = x2;
+    K[12] = x8;
+    K[13] = x9;
+    K[14] = -x4;
+    K[15] = R_f;
+    K[16] = -x10;
+    K[17] = x11;
+    K[18] = x12;
+    K[19] = -x2;
+    K[20] = -x13;
+    K[21] = x4;
+    K[22] = -x15;
+    K[23] = x6;
+    K[24] = -x3;
+    K[25] = -x5;
+    K[26] = -x16;
+    K[27] = x18;
+    K[28] = x20;
+    K[29] = -x1;
+    K[30] = -x12;
+    K[31] = (1.0/2.0)*x2;
+    K[32] = -1.0/2.0*x4;
+    K[33] = (1.0/4.0)*R_f;
+    K[34] = -x21;
+    K[35] = x21;
+    K[36] = -x22;
+    K[37] = x23;
+    K[38] = -x24;
+    K[39] = x22;
+    K[40] = x25;
+    K[41] = -x23;
+    K[42] = -x26;
+    K[43] = 2*x20;
+    K[44] = -x27;
+    K[45] = -x10*x2;
+    K[46] = x28;
+    K[47] = 2*x18;
+    K[48] = -x29;
+    K[49] = x26;
+    K[50] = x7;
+    K[51] = x27;
+    K[52] = -x28;
+    K[53] = x13;
+    K[54] = -x9;
+    K[55] = x29;
+    K[56] = x15;
+    K[57] = x14;
+    K[58] = -x19*x23;
+    K[59] = x17*x22;
+    K[60] = -pow(x1, 3)*x21;
+    K[61] = pow(x0, 3)*x21;
+    K[62] = x30;
+    K[63] = -x30;
+    K[64] = x31;
+    K[65] = -x32;
+    K[66] = -x31;
+    K[67] = x32;
+    K[68] = (3.0/2.0)*x20;
+    K[69] = -3.0/2.0*x16;
+    K[70] = (3.0/2.0)*x18;
+    K[71] = -4*x1;
+    K[72] = 4*x0;
+    K[73] = -x33;
+    K[74] = x33;
+    K[75] = -3.0/4.0*x4;
+    K[76] = (3.0/4.0)*x2;
+    K[77] = (3.0/8.0)*R_f;
+    K[78] = x24;
+    K[79] = -x25;
+    K[80] = x_s;
+    K[81] = -R_r + z_s;
+    K[82] = -x0*x34 + x1*z_h;
+    K[83] = x0*z_h + x1*x34;
+    K[84] = x35;
+    K[85] = I_r_xx;
+    K[86] = I_r_yy;
+    K[87] = -I_r_xx;
+    K[88] = I_s_xx;
+    K[89] = I_s_xz;
+    K[90] = I_s_zz;
+    K[91] = I_s_yy;
+    K[92] = I_h_yy;
+    K[93] = I_h_xx;
+    K[94] = I_h_xz;
+    K[95] = I_h_zz;
+    K[96] = I_f_xx;
+    K[97] = I_f_yy;
+    K[98] = -I_f_xx;
+    K[99] = -x35;
+    K[100] = m_f;
+    K[101] = m_h;
+    K[102] = m_r;
+    K[103] = m_s;
+    K[104] = -x36;
+    K[105] = -x37;
+    K[106] = -x38;
+    K[107] = -x39;
+    K[108] = (1.0/2.0)*m_f;
+    K[109] = (1.0/2.0)*m_h;
+    K[110] = (1.0/2.0)*m_r;
+    K[111] = (1.0/2.0)*m_s;
+    K[112] = -2*I_f_xx;
+    K[113] = 2*I_f_yy;
+    K[114] = 2*I_h_xx;
+    K[115] = 2*I_h_xz;
+    K[116] = 2*I_h_zz;
+    K[117] = 2*I_h_yy;
+    K[118] = -2*I_r_xx;
+    K[119] = 2*I_r_yy;
+    K[120] = 2*I_s_xx;
+    K[121] = 2*I_s_xz;
+    K[122] = 2*I_s_zz;
+    K[123] = 2*I_s_yy;
+    K[124] = x40;
+    K[125] = -x40;
+    K[126] = -x11;
+    K[127] = 2*m_f;
+    K[128] = 2*m_h;
+    K[129] = 2*m_r;
+    K[130] = 2*m_s;
+    K[131] = x36;
+    K[132] = x37;
+    K[133] = x39;
+    K[134] = R_r*x38;
+}
 
 /* Front-contact height f (m) and df/dmu (m/rad). */
 static void pitch_residual(double s_theta, double c_theta, double s_delta, double c_delta, double s_mu, double c_mu, const double *K, double *out)
@@ -5697,6 +5881,7 @@ static void servo_field(double m11, double m12, double m13, double P1, double c1
 /* Steer torque (N m) of the servo mode (tools/derive_whipple.py servo_kernels). */
 static void servo_torque(double m11, double m12, double m13, double P1, double c111, double c112, double c113, double c122, double c123, double c133, double m22, double m23, double P2, double c211, double c212, double c213, double c222, double c223, double c233, double delta, double theta_dot, double delta_dot, double phi_r_dot, double phi_r_ddot, double delta_c, double ref_gain, double rate_gain, double rate_limit, const double *K, double *out)
 {
+    (void)K;
     const double x0 = (theta_dot*theta_dot);
     const double x1 = (delta_dot*delta_dot);
     const double x2 = (phi_r_dot*phi_r_dot);

@@ -4,7 +4,7 @@ Regenerate from the repository root with::
 
     python tools/derive_whipple.py
 
-Generator: tools/derive_whipple.py (sha256 116ec71fef6a7e2c), sympy 1.14.0.
+Generator: tools/derive_whipple.py (sha256 fd893606d5639695), sympy 1.14.0.
 Arguments: sines and cosines of lean, steer and pitch (s_theta, c_theta, ...), the
 pitch partials mu_t = dmu/dtheta, ..., and K = constants(*parameters).  The
 functions use plain arithmetic and accept floats or numpy arrays, except servo_field

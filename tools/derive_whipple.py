@@ -433,7 +433,7 @@ def python_function(printer, name, args, outputs, doc, assignments, ks):
 def c_function(printer, name, args, outputs, doc, assignments, ks):
     params = ", ".join(f"double {a}" for a in args)
     lines = [f"/* {doc} */", f"static void {name}({params}, const double *K, double *out)", "{"]
-    lines += [f"    const double {k.name} = K[{k.name[1:]}];" for k in ks]
+    lines += [f"    const double {k.name} = K[{k.name[1:]}];" for k in ks] or ["    (void)K;"]
     lines += [f"    const double {printer.doprint(t)} = {printer.doprint(e)};" for t, e in assignments]
     lines += [f"    out[{i}] = {n};" for i, (n, _) in enumerate(outputs)]
     lines.append("}")
@@ -449,6 +449,23 @@ def emit_constants(printer, pool):
     lines += [f"    {printer.doprint(t)} = {printer.doprint(e)}" for t, e in replacements]
     lines += [f"    {pool.symbols[e].name} = {printer.doprint(r)}" for e, r in zip(exprs, reduced)]
     lines.append(f"    return ({', '.join(pool.symbols[e].name for e in exprs)},)")
+    return lines
+
+
+def emit_c_constants(printer, pool):
+    """C of ``constants``: the same assignments as the Python one (``emit_constants``), into K."""
+    exprs = list(pool.symbols)
+    params = ", ".join(f"double {n}" for n in PARAM_NAMES)
+    lines = ["", f"#define WHIPPLE_N_CONSTANTS {len(exprs)}", "",
+             "/* Parameter-only subexpressions K[WHIPPLE_N_CONSTANTS] of the parameters (in the",
+             " * order of BicycleParameters), the K argument of the functions below. */",
+             f"static void constants({params}, double *K)", "{"]
+    replacements, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("x"), optimizations="basic")
+    lines += [f"    const double {printer.doprint(t)} = {printer.doprint(e)};"
+              for t, e in replacements]
+    lines += [f"    K[{pool.symbols[e].name[1:]}] = {printer.doprint(r)};"
+              for e, r in zip(exprs, reduced)]
+    lines.append("}")
     return lines
 
 
@@ -522,13 +539,13 @@ def generate(d=None):
         " *",
         " * Regenerate from the repository root with: python tools/derive_whipple.py",
         f" * Generator: tools/derive_whipple.py (sha256 {generator_hash}), sympy {sp.__version__}.",
-        " * The same straight-line code as whipple_generated.py; K = constants(*parameters).",
+        " * The same straight-line code as whipple_generated.py; constants(parameters..., K).",
         " */",
         "#include <math.h>",
     ]
     return {
         PY_OUTPUT: "\n".join(header + constants + [""] + body).rstrip() + "\n",
-        C_OUTPUT: "\n".join(c_header + c_body) + "\n",
+        C_OUTPUT: "\n".join(c_header + emit_c_constants(c_printer, pool) + c_body) + "\n",
     }
 
 
