@@ -37,7 +37,8 @@ _PLANT_SOURCES = ("fmu_plant/bikefmu_bicycle_plant.py", "fmu_plant/whipple.py",
                   "fmu_plant/build.py")
 _CONTROLLER_SOURCES = ("fmu_controller/bikefmu_steering_controller.py",
                        "fmu_controller/laws.py", "fmu_controller/build.py")
-_NATIVE_SOURCES = ("fmu_controller/build_native.py",
+_NATIVE_SOURCES = ("fmu_controller/build_native.py", "fmu_controller/native/fmi2_common.c",
+                   "fmu_controller/native/fmi2_common.h",
                    "fmu_controller/native/fmi2_steering_controller.c",
                    "fmu_controller/native/controller_law.c",
                    "fmu_controller/native/controller_law.h")

@@ -2,8 +2,9 @@
 
 An FMI 2.0 co-simulation source FMU:
 
-* ``sources/``: the FMI wrapper ``native/fmi2_steering_controller.c`` and the law
-  ``native/controller_law.{c,h}`` generated from ``laws.py`` by ``tools/gen_native_controller.py``,
+* ``sources/``: the FMI layer of the native FMUs ``native/fmi2_common.{c,h}``, the controller's
+  model on it ``native/fmi2_steering_controller.c`` and the law ``native/controller_law.{c,h}``
+  generated from ``laws.py`` by ``tools/gen_native_controller.py``,
   listed in ``<SourceFiles>`` so that users compile them for their platform or HIL target
   (they need the FMI 2 headers and a C99 compiler);
 * ``binaries/<platform>/SteeringControllerNative.so``, compiled here with ``gcc`` (``CFLAGS``)
@@ -38,8 +39,8 @@ NATIVE = Path(__file__).resolve().parent / "native"
 MODEL_IDENTIFIER = "SteeringControllerNative"
 FMU_NAME = f"{MODEL_IDENTIFIER}.fmu"
 #: compiled C files (the <SourceFiles> list), then the headers they include
-SOURCE_FILES = ("fmi2_steering_controller.c", "controller_law.c")
-HEADERS = ("controller_law.h",)
+SOURCE_FILES = ("fmi2_common.c", "fmi2_steering_controller.c", "controller_law.c")
+HEADERS = ("fmi2_common.h", "controller_law.h")
 CFLAGS = ("-shared", "-fPIC", "-O2", "-std=c99", "-ffp-contract=off", "-fvisibility=hidden")
 COSIMULATION = {
     "modelIdentifier": MODEL_IDENTIFIER,

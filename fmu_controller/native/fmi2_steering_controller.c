@@ -1,4 +1,5 @@
-/* FMI 2.0 co-simulation interface of the native steering controller (SteeringControllerNative).
+/* The model of the native steering controller FMU (SteeringControllerNative) on the shared FMI
+ * layer fmi2_common.c.
  *
  * The same variables and semantics as the Python controller FMU
  * (fmu_controller/bikefmu_steering_controller.py); the law itself is controller_law.c,
@@ -13,25 +14,20 @@
  * - Parameters are validated in fmi2ExitInitializationMode (fmi2Error naming the variable, its
  *   value and the allowed range; the instance stays in initialization mode) and are fixed after
  *   it: setting one, or an output, is refused with fmi2Error and the value kept.
- * - FMU state: a copy of ControllerState; serialized as MAGIC followed by its bytes (valid on
- *   the platform that wrote it).
- * - Messages reach the logger only while logging is on (loggingOn of fmi2Instantiate, or
- *   fmi2SetDebugLogging), as with the Python controller FMU; the categories are not filtered.
+ * - FMU state: ControllerState (serialized by fmi2_common.c, valid on the platform that wrote
+ *   it).
  *
  * Compile: gcc -shared -fPIC -O2 -ffp-contract=off -I<FMI 2 headers> *.c -lm
  */
 #include <math.h>
-#include <stdarg.h>
 #include <stdio.h>
-#include <stdlib.h>
 #include <string.h>
 
-#include "fmi2Functions.h"
+#include "fmi2_common.h"
 #include "controller_law.h"
 
 #define LAW_CAPACITY 64
 #define MESSAGE_CAPACITY 512
-static const char MAGIC[8] = {'B', 'I', 'K', 'E', 'C', 'T', 'L', '1'};
 
 /* Everything an FMU state holds (no padding: doubles, then chars, then 32-bit ints). */
 typedef struct {
@@ -44,39 +40,6 @@ typedef struct {
     int initialized;
     int law_index; /* index in law_names, valid once initialized */
 } ControllerState;
-
-typedef struct {
-    ControllerState s;
-    char *name;
-    fmi2CallbackLogger logger;
-    fmi2ComponentEnvironment environment;
-    fmi2Boolean logging_on;
-} Instance;
-
-static fmi2Status report(Instance *inst, fmi2Status status, const char *format, ...)
-{
-    char message[MESSAGE_CAPACITY];
-    va_list args;
-    va_start(args, format);
-    vsnprintf(message, sizeof message, format, args);
-    va_end(args);
-    if (inst->logger && inst->logging_on) {
-        const char *category = status == fmi2Discard ? "logStatusDiscard" : "logStatusError";
-        inst->logger(inst->environment, inst->name, status, category, "%s", message);
-    }
-    return status;
-}
-
-/* The shortest text that reads back as v, like Python's repr (0.1, -0.5, 0.0, nan, inf). */
-static void format_real(char *text, size_t size, double v)
-{
-    for (int digits = 1; digits <= 17; digits++) {
-        snprintf(text, size, "%.*g", digits, v);
-        if (!isfinite(v) || strtod(text, NULL) == v) break;
-    }
-    if (isfinite(v) && strspn(text, "-0123456789") == strlen(text))
-        strncat(text, ".0", size - strlen(text) - 1);
-}
 
 static int law_index(const char *law)
 {
@@ -100,7 +63,7 @@ static int check_parameters(ControllerState *s, char *message, size_t size)
         const RealParameter *rp = &real_parameters[i];
         if (!rp->valid[law](s->p[i])) {
             char value[32];
-            format_real(value, sizeof value, s->p[i]);
+            fmu_format_real(value, sizeof value, s->p[i]);
             snprintf(message, size, "%s = %s is out of range; allowed: %s", rp->name, value,
                      rp->allowed[law]);
             return -1;
@@ -137,8 +100,11 @@ static double steer_command(ControllerState *s)
     return law_clipped_steer(s->p[P_C1], s->theta_measured, intercept(s), s->p[P_STEER_LIMIT]);
 }
 
-static void reset(ControllerState *s)
+/* --- the callbacks of fmi2_common.c -------------------------------------------------------- */
+
+static void reset(void *data)
 {
+    ControllerState *s = data;
     memset(s, 0, sizeof *s);
     for (int i = 0; i < N_REAL_PARAMETERS; i++) s->p[i] = real_parameters[i].start;
     strcpy(s->law, LAW_START);
@@ -146,227 +112,45 @@ static void reset(ControllerState *s)
     s->law_index = -1;
 }
 
-/* --- life cycle ------------------------------------------------------------------------- */
-
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char *fmi2GetVersion(void) { return fmi2Version; }
-
-fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
-                              fmi2String fmuResourceLocation,
-                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
-                              fmi2Boolean loggingOn)
+static void set_start_time(void *data, double start_time)
 {
-    (void)fmuGUID;
-    (void)fmuResourceLocation;
-    (void)visible;
-    Instance *inst = calloc(1, sizeof *inst);
-    const char *name = instanceName ? instanceName : "";
-    if (!inst || !(inst->name = malloc(strlen(name) + 1))) {
-        free(inst);
-        return NULL;
-    }
-    strcpy(inst->name, name);
-    inst->logger = functions ? functions->logger : NULL;
-    inst->environment = functions ? functions->componentEnvironment : NULL;
-    inst->logging_on = loggingOn;
-    reset(&inst->s);
-    if (fmuType != fmi2CoSimulation) {
-        report(inst, fmi2Error, "SteeringControllerNative supports co-simulation only");
-        free(inst->name);
-        free(inst);
-        return NULL;
-    }
-    return inst;
+    ((ControllerState *)data)->time = start_time;
 }
 
-void fmi2FreeInstance(fmi2Component c)
+static double last_time(const void *data)
 {
-    Instance *inst = c;
-    if (!inst) return;
-    free(inst->name);
-    free(inst);
+    return ((const ControllerState *)data)->time;
 }
 
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
-                               const fmi2String categories[])
+static int initialized(const void *data)
 {
-    (void)nCategories;
-    (void)categories;
-    ((Instance *)c)->logging_on = loggingOn;
-    return fmi2OK;
+    return ((const ControllerState *)data)->initialized;
 }
 
-fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
-                               fmi2Real tolerance, fmi2Real startTime,
-                               fmi2Boolean stopTimeDefined, fmi2Real stopTime)
+static fmi2Status exit_initialization(FmuInstance *fmu, void *data)
 {
-    (void)toleranceDefined;
-    (void)tolerance;
-    (void)stopTimeDefined;
-    (void)stopTime;
-    ((Instance *)c)->s.time = startTime;
-    return fmi2OK;
-}
-
-fmi2Status fmi2EnterInitializationMode(fmi2Component c) { (void)c; return fmi2OK; }
-
-fmi2Status fmi2ExitInitializationMode(fmi2Component c)
-{
-    Instance *inst = c;
+    ControllerState *s = data;
     char message[MESSAGE_CAPACITY];
-    if (check_parameters(&inst->s, message, sizeof message) != 0)
-        return report(inst, fmi2Error, "SteeringControllerNative: invalid parameter: %s",
-                      message);
-    inst->s.c0_tilde = inst->s.p[P_C0];
-    inst->s.initialized = 1;
+    if (check_parameters(s, message, sizeof message) != 0)
+        return fmu_report(fmu, fmi2Error, "SteeringControllerNative: invalid parameter: %s",
+                          message);
+    s->c0_tilde = s->p[P_C0];
+    s->initialized = 1;
     return fmi2OK;
 }
 
-fmi2Status fmi2Terminate(fmi2Component c) { (void)c; return fmi2OK; }
-
-fmi2Status fmi2Reset(fmi2Component c)
+static fmi2Status do_step(FmuInstance *fmu, void *data, double t, double h)
 {
-    reset(&((Instance *)c)->s);
-    return fmi2OK;
-}
-
-/* --- variables -------------------------------------------------------------------------- */
-
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                       fmi2Real value[])
-{
-    Instance *inst = c;
-    ControllerState *s = &inst->s;
-    for (size_t i = 0; i < nvr; i++) {
-        int p = parameter_at(vr[i]);
-        if (p >= 0) value[i] = s->p[p];
-        else if (vr[i] == VR_THETA_MEASURED) value[i] = s->theta_measured;
-        else if (vr[i] == VR_DELTA_MEASURED) value[i] = s->delta_measured;
-        else if (vr[i] == VR_STEER_COMMAND) value[i] = steer_command(s);
-        else if (vr[i] == VR_WHEEL_SPEED_COMMAND) value[i] = s->p[P_OMEGA0];
-        else if (vr[i] == VR_INTERCEPT) value[i] = intercept(s);
-        else return report(inst, fmi2Error, "fmi2GetReal: no Real variable has value "
-                           "reference %u", vr[i]);
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                       const fmi2Real value[])
-{
-    Instance *inst = c;
-    ControllerState *s = &inst->s;
-    fmi2Status status = fmi2OK;
-    for (size_t i = 0; i < nvr; i++) {
-        int p = parameter_at(vr[i]);
-        if (vr[i] == VR_THETA_MEASURED) s->theta_measured = value[i];
-        else if (vr[i] == VR_DELTA_MEASURED) s->delta_measured = value[i];
-        else if (p >= 0 && !s->initialized) s->p[p] = value[i];
-        else if (p >= 0)
-            status = report(inst, fmi2Error, "Parameter %s is fixed: setting it to %g after "
-                            "initialization is refused (value kept: %g).",
-                            real_parameters[p].name, value[i], s->p[p]);
-        else if (output_name(vr[i]))
-            status = report(inst, fmi2Error, "Output %s cannot be set (value %g ignored).",
-                            output_name(vr[i]), value[i]);
-        else status = report(inst, fmi2Error, "fmi2SetReal: no Real variable has value "
-                             "reference %u", vr[i]);
-    }
-    return status;
-}
-
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         fmi2String value[])
-{
-    Instance *inst = c;
-    for (size_t i = 0; i < nvr; i++) {
-        if (vr[i] != VR_LAW)
-            return report(inst, fmi2Error, "fmi2GetString: no String variable has value "
-                          "reference %u", vr[i]);
-        value[i] = inst->s.law;
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         const fmi2String value[])
-{
-    Instance *inst = c;
-    fmi2Status status = fmi2OK;
-    for (size_t i = 0; i < nvr; i++) {
-        if (vr[i] != VR_LAW)
-            status = report(inst, fmi2Error, "fmi2SetString: no String variable has value "
-                            "reference %u", vr[i]);
-        else if (inst->s.initialized)
-            status = report(inst, fmi2Error, "Parameter law is fixed: setting it to '%s' after "
-                            "initialization is refused (value kept: '%s').", value[i],
-                            inst->s.law);
-        else if (!value[i] || strlen(value[i]) >= LAW_CAPACITY)
-            status = report(inst, fmi2Error, "law: a value of at most %d characters is "
-                            "allowed", LAW_CAPACITY - 1);
-        else strcpy(inst->s.law, value[i]);
-    }
-    return status;
-}
-
-static fmi2Status no_variables(fmi2Component c, const char *function, size_t nvr)
-{
-    if (nvr == 0) return fmi2OK;
-    return report(c, fmi2Error, "%s: the FMU has no variable of this type", function);
-}
-
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Integer value[])
-{
-    (void)vr;
-    (void)value;
-    return no_variables(c, "fmi2GetInteger", nvr);
-}
-
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Boolean value[])
-{
-    (void)vr;
-    (void)value;
-    return no_variables(c, "fmi2GetBoolean", nvr);
-}
-
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Integer value[])
-{
-    (void)vr;
-    (void)value;
-    return no_variables(c, "fmi2SetInteger", nvr);
-}
-
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Boolean value[])
-{
-    (void)vr;
-    (void)value;
-    return no_variables(c, "fmi2SetBoolean", nvr);
-}
-
-/* --- stepping --------------------------------------------------------------------------- */
-
-fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h,
-                      fmi2Boolean noSetFMUStatePriorToCurrentPoint)
-{
-    (void)noSetFMUStatePriorToCurrentPoint;
-    Instance *inst = c;
-    ControllerState *s = &inst->s;
-    if (!s->initialized)
-        return report(inst, fmi2Discard, "SteeringControllerNative: doStep called before "
-                      "initialization was completed");
+    ControllerState *s = data;
     if (!isfinite(t) || !isfinite(h) || !(h > 0.0))
-        return report(inst, fmi2Discard, "SteeringControllerNative: doStep refused: "
-                      "communication step size h = %g at t = %g; allowed: finite t and finite "
-                      "h > 0", h, t);
+        return fmu_report(fmu, fmi2Discard, "SteeringControllerNative: doStep refused: "
+                          "communication step size h = %g at t = %g; allowed: finite t and "
+                          "finite h > 0", h, t);
     if (!isfinite(s->theta_measured) || !isfinite(s->delta_measured))
-        return report(inst, fmi2Discard, "SteeringControllerNative: doStep refused at t = %g: "
-                      "input %s = %g is not finite; state unchanged", t,
-                      isfinite(s->theta_measured) ? "delta_measured" : "theta_measured",
-                      isfinite(s->theta_measured) ? s->delta_measured : s->theta_measured);
+        return fmu_report(fmu, fmi2Discard, "SteeringControllerNative: doStep refused at t = "
+                          "%g: input %s = %g is not finite; state unchanged", t,
+                          isfinite(s->theta_measured) ? "delta_measured" : "theta_measured",
+                          isfinite(s->theta_measured) ? s->delta_measured : s->theta_measured);
     s->c0_tilde = law_advanced_intercept(s->law_index == LAW_MODIFIED, s->p[P_C1], s->p[P_EPS],
                                          s->p[P_DELTA1], s->p[P_DELTA_STAR], s->c0_tilde,
                                          s->theta_measured, h);
@@ -374,136 +158,80 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h,
     return fmi2OK;
 }
 
-fmi2Status fmi2CancelStep(fmi2Component c)
+static fmi2Status get_real(FmuInstance *fmu, void *data, fmi2ValueReference vr, fmi2Real *v)
 {
-    return report(c, fmi2Error, "fmi2CancelStep: doStep never runs asynchronously");
-}
-
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
-{
-    (void)s;
-    (void)value;
-    return report(c, fmi2Discard, "fmi2GetStatus: doStep never runs asynchronously");
-}
-
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
-{
-    if (s != fmi2LastSuccessfulTime)
-        return report(c, fmi2Discard, "fmi2GetRealStatus: only fmi2LastSuccessfulTime");
-    *value = ((Instance *)c)->s.time;
+    ControllerState *s = data;
+    int p = parameter_at(vr);
+    if (p >= 0) *v = s->p[p];
+    else if (vr == VR_THETA_MEASURED) *v = s->theta_measured;
+    else if (vr == VR_DELTA_MEASURED) *v = s->delta_measured;
+    else if (vr == VR_STEER_COMMAND) *v = steer_command(s);
+    else if (vr == VR_WHEEL_SPEED_COMMAND) *v = s->p[P_OMEGA0];
+    else if (vr == VR_INTERCEPT) *v = intercept(s);
+    else return fmu_no_variable(fmu, vr);
     return fmi2OK;
 }
 
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
+static fmi2Status set_real(FmuInstance *fmu, void *data, fmi2ValueReference vr, fmi2Real v)
 {
-    (void)s;
-    (void)value;
-    return report(c, fmi2Discard, "fmi2GetIntegerStatus: no status of this type");
-}
-
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
-{
-    (void)s;
-    (void)value;
-    return report(c, fmi2Discard, "fmi2GetBooleanStatus: no status of this type");
-}
-
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
-{
-    (void)s;
-    (void)value;
-    return report(c, fmi2Discard, "fmi2GetStringStatus: no status of this type");
-}
-
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
-                                       size_t nvr, const fmi2Integer order[],
-                                       const fmi2Real value[])
-{
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
-    return report(c, fmi2Error, "fmi2SetRealInputDerivatives: canInterpolateInputs is false");
-}
-
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
-                                        size_t nvr, const fmi2Integer order[],
-                                        fmi2Real value[])
-{
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
-    return report(c, fmi2Error, "fmi2GetRealOutputDerivatives: maxOutputDerivativeOrder is 0");
-}
-
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown[],
-                                        size_t nUnknown, const fmi2ValueReference vKnown[],
-                                        size_t nKnown, const fmi2Real dvKnown[],
-                                        fmi2Real dvUnknown[])
-{
-    (void)vUnknown;
-    (void)nUnknown;
-    (void)vKnown;
-    (void)nKnown;
-    (void)dvKnown;
-    (void)dvUnknown;
-    return report(c, fmi2Error, "fmi2GetDirectionalDerivative: providesDirectionalDerivative "
-                  "is false");
-}
-
-/* --- FMU state -------------------------------------------------------------------------- */
-
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
-{
-    if (!*state && !(*state = malloc(sizeof(ControllerState))))
-        return report(c, fmi2Error, "fmi2GetFMUstate: out of memory");
-    memcpy(*state, &((Instance *)c)->s, sizeof(ControllerState));
+    ControllerState *s = data;
+    int p = parameter_at(vr);
+    if (vr == VR_THETA_MEASURED) s->theta_measured = v;
+    else if (vr == VR_DELTA_MEASURED) s->delta_measured = v;
+    else if (p >= 0 && !s->initialized) s->p[p] = v;
+    else if (p >= 0)
+        return fmu_report(fmu, fmi2Error, "Parameter %s is fixed: setting it to %g after "
+                          "initialization is refused (value kept: %g).",
+                          real_parameters[p].name, v, s->p[p]);
+    else if (output_name(vr))
+        return fmu_report(fmu, fmi2Error, "Output %s cannot be set (value %g ignored).",
+                          output_name(vr), v);
+    else return fmu_no_variable(fmu, vr);
     return fmi2OK;
 }
 
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
+static fmi2Status get_string(FmuInstance *fmu, void *data, fmi2ValueReference vr,
+                             fmi2String *v)
 {
-    if (!state) return report(c, fmi2Error, "fmi2SetFMUstate: no state given");
-    memcpy(&((Instance *)c)->s, state, sizeof(ControllerState));
+    if (vr != VR_LAW) return fmu_no_variable(fmu, vr);
+    *v = ((ControllerState *)data)->law;
     return fmi2OK;
 }
 
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
+static fmi2Status set_string(FmuInstance *fmu, void *data, fmi2ValueReference vr,
+                             fmi2String v)
 {
-    (void)c;
-    free(*state);
-    *state = NULL;
+    ControllerState *s = data;
+    if (vr != VR_LAW) return fmu_no_variable(fmu, vr);
+    if (s->initialized)
+        return fmu_report(fmu, fmi2Error, "Parameter law is fixed: setting it to '%s' after "
+                          "initialization is refused (value kept: '%s').", v, s->law);
+    if (!v || strlen(v) >= LAW_CAPACITY)
+        return fmu_report(fmu, fmi2Error, "law: a value of at most %d characters is allowed",
+                          LAW_CAPACITY - 1);
+    strcpy(s->law, v);
     return fmi2OK;
 }
 
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
-{
-    (void)c;
-    (void)state;
-    *size = sizeof MAGIC + sizeof(ControllerState);
-    return fmi2OK;
-}
-
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[],
-                                 size_t size)
-{
-    if (size != sizeof MAGIC + sizeof(ControllerState))
-        return report(c, fmi2Error, "fmi2SerializeFMUstate: %zu bytes given, %zu needed", size,
-                      sizeof MAGIC + sizeof(ControllerState));
-    memcpy(bytes, MAGIC, sizeof MAGIC);
-    memcpy(bytes + sizeof MAGIC, state, sizeof(ControllerState));
-    return fmi2OK;
-}
-
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size,
-                                   fmi2FMUstate *state)
-{
-    if (size != sizeof MAGIC + sizeof(ControllerState) || memcmp(bytes, MAGIC, sizeof MAGIC))
-        return report(c, fmi2Error, "fmi2DeSerializeFMUstate: not a state of this FMU "
-                      "(%zu bytes)", size);
-    if (!(*state = malloc(sizeof(ControllerState))))
-        return report(c, fmi2Error, "fmi2DeSerializeFMUstate: out of memory");
-    memcpy(*state, bytes + sizeof MAGIC, sizeof(ControllerState));
-    return fmi2OK;
-}
+const FmuModel fmu_model = {
+    "SteeringControllerNative",
+    {'B', 'I', 'K', 'E', 'C', 'T', 'L', '1'},
+    1,
+    sizeof(ControllerState),
+    sizeof(ControllerState),
+    reset,
+    set_start_time,
+    last_time,
+    initialized,
+    exit_initialization,
+    do_step,
+    NULL,
+    get_real,
+    set_real,
+    NULL,
+    NULL,
+    NULL,
+    NULL,
+    get_string,
+    set_string,
+};

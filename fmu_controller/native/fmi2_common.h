@@ -1,0 +1,88 @@
+/* fmi2_common.h: the FMI 2.0 co-simulation layer shared by the project's native FMUs.
+ *
+ * fmi2_common.c defines every function of the FMI 2.0 co-simulation interface once: the
+ * instance (name, logger, logging flag, life-cycle phase), the calls allowed in each phase,
+ * the loops over value references, the status queries and the FMU state (copies of the
+ * model's state; serialized with a header: magic, layout version, size and a checksum, so
+ * that a state of another FMU, of another version or with corrupted bytes is refused).  An
+ * FMU's model file supplies what is its own through `fmu_model` (the split of the Reference
+ * FMUs' fmi2Functions.c and model.c).
+ *
+ * Life cycle: instantiated -> (fmi2EnterInitializationMode) initialization -> (a successful
+ * fmi2ExitInitializationMode) step mode -> (fmi2Terminate, allowed in every phase)
+ * terminated; fmi2Reset goes back to instantiated.  fmi2SetupExperiment is refused after
+ * initialization mode was entered, fmi2EnterInitializationMode outside the instantiated
+ * phase, fmi2ExitInitializationMode outside initialization mode and fmi2DoStep after
+ * fmi2Terminate (fmi2Error); fmi2DoStep of an instance whose model is not initialized is
+ * discarded.  Setting an FMU state makes the phase that of the state's model (step mode if
+ * it is initialized).
+ *
+ * Messages reach the host's logger only while logging is on (loggingOn of fmi2Instantiate,
+ * or fmi2SetDebugLogging); categories are not filtered.  Nothing is allocated after
+ * fmi2Instantiate except FMU states.
+ */
+#ifndef BIKEFMU_FMI2_COMMON_H
+#define BIKEFMU_FMI2_COMMON_H
+
+#include <stddef.h>
+
+#include "fmi2Functions.h"
+
+typedef struct FmuInstance FmuInstance;
+
+/* What a model supplies.  `data` is the model's instance data: its state (the first
+ * state_size bytes: plain data, copied for FMU states) followed by anything derived from it.
+ * A get/set callback handles one value reference and returns fmu_no_variable(...) for one
+ * that is not a variable of its type; a NULL callback means the FMU has no variable of that
+ * type. */
+typedef struct {
+    const char *name;           /* the model identifier, prefix of its messages */
+    char magic[8];              /* the first bytes of a serialized FMU state */
+    unsigned int version;       /* the layout version of the state */
+    size_t state_size;
+    size_t data_size;           /* >= state_size */
+    void (*reset)(void *data);  /* the defaults (fmi2Instantiate, fmi2Reset) */
+    void (*set_start_time)(void *data, double start_time);
+    double (*time)(const void *data);      /* the last successful communication point */
+    int (*initialized)(const void *data);  /* initialization completed */
+    /* validate the parameters, start the model; fmi2OK or the reported error status */
+    fmi2Status (*exit_initialization)(FmuInstance *fmu, void *data);
+    fmi2Status (*do_step)(FmuInstance *fmu, void *data, double t, double h);
+    /* after an FMU state was copied into data (NULL: nothing to do) */
+    fmi2Status (*restored)(FmuInstance *fmu, void *data);
+    fmi2Status (*get_real)(FmuInstance *fmu, void *data, fmi2ValueReference vr, fmi2Real *v);
+    fmi2Status (*set_real)(FmuInstance *fmu, void *data, fmi2ValueReference vr, fmi2Real v);
+    fmi2Status (*get_integer)(FmuInstance *fmu, void *data, fmi2ValueReference vr,
+                              fmi2Integer *v);
+    fmi2Status (*set_integer)(FmuInstance *fmu, void *data, fmi2ValueReference vr,
+                              fmi2Integer v);
+    fmi2Status (*get_boolean)(FmuInstance *fmu, void *data, fmi2ValueReference vr,
+                              fmi2Boolean *v);
+    fmi2Status (*set_boolean)(FmuInstance *fmu, void *data, fmi2ValueReference vr,
+                              fmi2Boolean v);
+    fmi2Status (*get_string)(FmuInstance *fmu, void *data, fmi2ValueReference vr,
+                             fmi2String *v);
+    fmi2Status (*set_string)(FmuInstance *fmu, void *data, fmi2ValueReference vr,
+                             fmi2String v);
+} FmuModel;
+
+/* The model of this FMU, defined by its model file. */
+extern const FmuModel fmu_model;
+
+#if defined(__GNUC__)
+#define FMU_PRINTF(f, a) __attribute__((format(printf, f, a)))
+#else
+#define FMU_PRINTF(f, a)
+#endif
+
+/* Log a message (printf format) with the status if logging is on; returns status. */
+fmi2Status fmu_report(FmuInstance *fmu, fmi2Status status, const char *format, ...)
+    FMU_PRINTF(3, 4);
+
+/* Report that vr is not a variable of the type of the FMI function being called (fmi2Error). */
+fmi2Status fmu_no_variable(FmuInstance *fmu, fmi2ValueReference vr);
+
+/* The shortest text that reads back as v, like Python's repr (0.1, -0.5, 0.0, nan, inf). */
+void fmu_format_real(char *text, size_t size, double v);
+
+#endif
