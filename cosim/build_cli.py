@@ -1,7 +1,8 @@
 """``bikefmu build [--out DIR] [--params SET] [--native]``: build the project's FMUs.
 
 BicyclePlant.fmu and SteeringController.fmu; with ``--native`` also
-SteeringControllerNative.fmu (the controller compiled from C with gcc, no Python needed).
+SteeringControllerNative.fmu and BicyclePlantNative.fmu (the controller and the plant compiled
+from C with gcc, no Python needed).
 """
 
 from __future__ import annotations
@@ -26,8 +27,10 @@ def _build(args: argparse.Namespace) -> int:
     print(build_controller_fmu(out))
     if args.native:
         from fmu_controller.build_native import NativeBuildError, build_native_controller_fmu
+        from fmu_plant.build_native import build_native_plant_fmu
         try:
             print(build_native_controller_fmu(out))
+            print(build_native_plant_fmu(out, params))
         except NativeBuildError as err:
             print(f"bikefmu: error: {err}", file=sys.stderr)
             return 1
@@ -43,6 +46,7 @@ def add_build_parser(subparsers: argparse._SubParsersAction) -> None:
                         help="plant parameter set: paper, benchmark or a .toml/.json file "
                              "(default: paper)")
     parser.add_argument("--native", action="store_true",
-                        help="also build SteeringControllerNative.fmu: the controller as a C "
-                             "source FMU with a binary compiled by gcc (no Python needed)")
+                        help="also build SteeringControllerNative.fmu and "
+                             "BicyclePlantNative.fmu: the controller and the plant as C source "
+                             "FMUs with binaries compiled by gcc (no Python needed)")
     parser.set_defaults(func=_build)

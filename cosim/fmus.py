@@ -1,7 +1,8 @@
 """The project's own FMUs, built on first use into a cache directory.
 
-``project_fmu(name)`` returns the path of ``BicyclePlant.fmu``, ``SteeringController.fmu`` or
-``SteeringControllerNative.fmu`` (the controller compiled from C; needs gcc).
+``project_fmu(name)`` returns the path of ``BicyclePlant.fmu``, ``SteeringController.fmu``,
+``SteeringControllerNative.fmu`` or ``BicyclePlantNative.fmu`` (the controller and the plant
+compiled from C; need gcc).
 The FMU lives in ``<cache>/<name>-<hash>/<name>.fmu`` where ``<cache>`` is ``$BIKEFMU_CACHE``
 (default ``~/.cache/bikefmu``) and ``<hash>`` is a SHA-256 (first 16 hex digits) of every source
 file that goes into that FMU (slave module, bundled model files, build scripts, the shared
@@ -29,7 +30,8 @@ ROOT = Path(__file__).resolve().parent.parent
 PLANT = "BicyclePlant"
 CONTROLLER = "SteeringController"
 NATIVE_CONTROLLER = "SteeringControllerNative"
-NAMES = (PLANT, CONTROLLER, NATIVE_CONTROLLER)
+NATIVE_PLANT = "BicyclePlantNative"
+NAMES = (PLANT, CONTROLLER, NATIVE_CONTROLLER, NATIVE_PLANT)
 
 _COMMON = ("cosim/fmu_tools.py", "cosim/fmu_guard.py")
 _PLANT_SOURCES = ("fmu_plant/bikefmu_bicycle_plant.py", "fmu_plant/whipple.py",
@@ -42,6 +44,12 @@ _NATIVE_SOURCES = ("fmu_controller/build_native.py", "fmu_controller/native/fmi2
                    "fmu_controller/native/fmi2_steering_controller.c",
                    "fmu_controller/native/controller_law.c",
                    "fmu_controller/native/controller_law.h")
+_NATIVE_PLANT_SOURCES = ("fmu_controller/build_native.py", "fmu_controller/native/fmi2_common.c",
+                         "fmu_controller/native/fmi2_common.h", "fmu_plant/build_native.py",
+                         "fmu_plant/native_table.py", "fmu_plant/whipple_generated.h",
+                         *(f"fmu_plant/native/{name}" for name in (
+                             "fmi2_bicycle_plant.c", "plant_checks.c", "plant_checks.h",
+                             "plant_model.c", "plant_model.h", "noise.c", "noise.h")))
 
 
 def cache_dir() -> Path:
@@ -59,6 +67,8 @@ def source_files(name: str) -> list[Path]:
         files = [ROOT / p for p in _CONTROLLER_SOURCES + _COMMON]
     elif name == NATIVE_CONTROLLER:  # its modelDescription.xml is derived from the controller's
         files = [ROOT / p for p in _CONTROLLER_SOURCES + _COMMON + _NATIVE_SOURCES]
+    elif name == NATIVE_PLANT:  # its modelDescription.xml and variable table: the plant's
+        files = [ROOT / p for p in _PLANT_SOURCES + _COMMON + _NATIVE_PLANT_SOURCES]
     else:
         raise ValueError(f"unknown project FMU {name!r}: expected one of {', '.join(NAMES)}")
     return files
@@ -86,6 +96,9 @@ def _builder(name: str) -> Callable[[Path], Path]:
     if name == NATIVE_CONTROLLER:
         from fmu_controller.build_native import build_native_controller_fmu
         return build_native_controller_fmu
+    if name == NATIVE_PLANT:
+        from fmu_plant.build_native import build_native_plant_fmu
+        return build_native_plant_fmu
     from fmu_controller.build import build_controller_fmu
     return build_controller_fmu
 

@@ -5,7 +5,7 @@ A scenario file::
     description = "one line shown by 'bikefmu run --list'"
 
     [components.plant]
-    type = "plant"                  # "plant" | "controller" | "native_controller": a project FMU
+    type = "plant"                  # "plant" | "controller" | "native_controller" | "native_plant"
     # fmu = "other/BicyclePlant.fmu" # or any FMI 2.0 co-simulation FMU (relative to this file)
     start = { theta0 = 0.02, gyro_drift = 0.03 }  # parameters / start values
     step_multiple = 1               # steps every N communication steps (multi-rate)
@@ -47,7 +47,7 @@ from fmpy import read_model_description
 
 COUPLINGS = ("feedthrough", "jacobi", "gauss-seidel")
 TYPES = {"plant": "BicyclePlant", "controller": "SteeringController",
-         "native_controller": "SteeringControllerNative"}
+         "native_controller": "SteeringControllerNative", "native_plant": "BicyclePlantNative"}
 
 _TOP_KEYS = ("description", "components", "connections", "experiment", "outputs")
 _COMPONENT_KEYS = ("type", "fmu", "start", "step_multiple")

@@ -28,6 +28,7 @@ import subprocess
 import tempfile
 import uuid
 import zipfile
+from dataclasses import dataclass, field
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
@@ -42,8 +43,8 @@ FMU_NAME = f"{MODEL_IDENTIFIER}.fmu"
 SOURCE_FILES = ("fmi2_common.c", "fmi2_steering_controller.c", "controller_law.c")
 HEADERS = ("fmi2_common.h", "controller_law.h")
 CFLAGS = ("-shared", "-fPIC", "-O2", "-std=c99", "-ffp-contract=off", "-fvisibility=hidden")
-COSIMULATION = {
-    "modelIdentifier": MODEL_IDENTIFIER,
+#: the CoSimulation capabilities of the native FMUs (besides the model identifier)
+CAPABILITIES = {
     "needsExecutionTool": "false",
     "canHandleVariableCommunicationStepSize": "true",
     "canInterpolateInputs": "false",
@@ -61,6 +62,17 @@ class NativeBuildError(RuntimeError):
     """The C compiler is missing or failed (the message says which and why)."""
 
 
+@dataclass(frozen=True)
+class SourceFmu:
+    """A native source FMU whose model description is derived from a Python FMU's."""
+
+    model_identifier: str
+    generation_tool: str                # the generationTool attribute
+    source_files: tuple[str, ...]       # the compiled files, the <SourceFiles> list
+    sources: dict[str, bytes] = field(repr=False)  # name in sources/: content (with headers)
+    guid_namespace: uuid.UUID
+
+
 def fmi2_headers() -> Path:
     """The folder of the FMI 2 headers (``fmi2Functions.h``) that FMPy ships."""
     import fmpy
@@ -72,8 +84,8 @@ def compile_shared_object(sources_dir: Path, dest: Path, files=SOURCE_FILES) -> 
     """``gcc CFLAGS -I<FMI 2 headers> -o dest files -lm`` run in ``sources_dir``; return ``dest``."""
     gcc = shutil.which("gcc")
     if gcc is None:
-        raise NativeBuildError("gcc not found on PATH: building SteeringControllerNative.fmu "
-                               "needs a C compiler (e.g. apt-get install gcc)")
+        raise NativeBuildError("gcc not found on PATH: building a native FMU needs a C "
+                               "compiler (e.g. apt-get install gcc)")
     command = [gcc, *CFLAGS, "-I", str(fmi2_headers()), "-o", str(dest), *files, "-lm"]
     proc = subprocess.run(command, cwd=sources_dir, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
@@ -82,23 +94,25 @@ def compile_shared_object(sources_dir: Path, dest: Path, files=SOURCE_FILES) -> 
     return Path(dest)
 
 
-def native_model_description(python_xml: bytes, sources: dict[str, bytes]) -> bytes:
-    """The Python controller FMU's modelDescription.xml turned into the native one (module doc)."""
+def native_model_description(python_xml: bytes, fmu: SourceFmu) -> bytes:
+    """The Python FMU's modelDescription.xml turned into that of ``fmu`` (module doc)."""
     root = ET.fromstring(python_xml)
-    root.set("modelName", MODEL_IDENTIFIER)
-    root.set("generationTool", "bikefmu fmu_controller/build_native.py (gcc)")
+    root.set("modelName", fmu.model_identifier)
+    root.set("generationTool", fmu.generation_tool)
     cosim = root.find("CoSimulation")
     cosim.clear()
-    cosim.attrib.update(COSIMULATION)
+    cosim.attrib.update({"modelIdentifier": fmu.model_identifier, **CAPABILITIES})
     files = ET.SubElement(cosim, "SourceFiles")
-    for name in SOURCE_FILES:
+    for name in fmu.source_files:
         ET.SubElement(files, "File", {"name": name})
-    fmu_tools.set_content_guid(root, sources, _GUID_NAMESPACE)
+    sources = {f"sources/{name}": content for name, content in fmu.sources.items()}
+    fmu_tools.set_content_guid(root, sources, fmu.guid_namespace)
     return fmu_tools.serialize_xml(root)
 
 
-def build_native_controller_fmu(out_dir: Path) -> Path:
-    """Build ``SteeringControllerNative.fmu`` into ``out_dir`` (created if needed); return its path.
+def write_source_fmu(fmu: SourceFmu, python_xml: bytes, out_dir: Path) -> Path:
+    """Compile ``fmu``'s sources for this platform and write ``<model_identifier>.fmu`` (its
+    sources, the binary, the model description) into ``out_dir``; return its path.
 
     Raises:
         NativeBuildError: if gcc is missing or fails.
@@ -107,21 +121,32 @@ def build_native_controller_fmu(out_dir: Path) -> Path:
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    sources = {f"sources/{name}": (NATIVE / name).read_bytes()
-               for name in SOURCE_FILES + HEADERS}
+    entries = {f"sources/{name}": content for name, content in fmu.sources.items()}
     with tempfile.TemporaryDirectory(prefix="bikefmu_native_") as tmp:
-        tmp_path = Path(tmp)
-        with zipfile.ZipFile(build_controller_fmu(tmp_path / "python")) as zf:
-            python_xml = zf.read("modelDescription.xml")
-        stage = tmp_path / "sources"
+        stage = Path(tmp) / "sources"
         stage.mkdir()
-        for rel, content in sources.items():
-            (tmp_path / rel).write_bytes(content)
-        library = compile_shared_object(stage, tmp_path / f"{MODEL_IDENTIFIER}"
-                                                           f"{sharedLibraryExtension}")
-        entries = dict(sources)
+        for name, content in fmu.sources.items():
+            (stage / name).write_bytes(content)
+        library = compile_shared_object(
+            stage, Path(tmp) / f"{fmu.model_identifier}{sharedLibraryExtension}",
+            files=fmu.source_files)
         entries[f"binaries/{platform}/{library.name}"] = library.read_bytes()
-    entries["modelDescription.xml"] = native_model_description(python_xml, sources)
-    dest = out_dir / FMU_NAME
+    entries["modelDescription.xml"] = native_model_description(python_xml, fmu)
+    dest = out_dir / f"{fmu.model_identifier}.fmu"
     fmu_tools.write_deterministic_zip(entries, dest)
     return dest
+
+
+def build_native_controller_fmu(out_dir: Path) -> Path:
+    """Build ``SteeringControllerNative.fmu`` into ``out_dir`` (created if needed); return its path.
+
+    Raises:
+        NativeBuildError: if gcc is missing or fails.
+    """
+    fmu = SourceFmu(MODEL_IDENTIFIER, "bikefmu fmu_controller/build_native.py (gcc)",
+                    SOURCE_FILES, {name: (NATIVE / name).read_bytes()
+                                   for name in SOURCE_FILES + HEADERS}, _GUID_NAMESPACE)
+    with tempfile.TemporaryDirectory(prefix="bikefmu_native_") as tmp:
+        with zipfile.ZipFile(build_controller_fmu(Path(tmp))) as zf:
+            python_xml = zf.read("modelDescription.xml")
+    return write_source_fmu(fmu, python_xml, out_dir)

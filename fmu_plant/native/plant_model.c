@@ -551,13 +551,3 @@ PlantStatus plant_step(const PlantModel *m, PlantState *s, double t, double h,
     *fell = fabs(s->z[0]) > m->settings.fall_angle;
     return PLANT_OK;
 }
-
-double plant_theta_measured(const PlantModel *m, const PlantState *s)
-{
-    return s->z[0] + m->settings.gyro_drift + s->bias + s->noise[0];
-}
-
-double plant_delta_measured(const PlantState *s)
-{
-    return s->z[1] + s->noise[1];
-}

@@ -57,7 +57,6 @@ typedef struct {
     double wheel_speed_time_constant; /* s, 0: ideal wheel */
     double max_substep;               /* s */
     double fall_angle;                /* rad */
-    double gyro_drift;                /* rad */
     double noise_std;                 /* rad */
     double bias_walk_std;             /* rad/sqrt(s) */
     double steer_noise_std;           /* rad */
@@ -150,9 +149,5 @@ void plant_state_init(const PlantModel *m, PlantState *s, double t0,
  * on failure s is unchanged.  *fell is set if |theta| > fall_angle afterwards. */
 PlantStatus plant_step(const PlantModel *m, PlantState *s, double t, double h,
                        const double u[PLANT_N_INPUTS], int *fell, PlantFailure *failure);
-
-/* Sensor outputs: theta + gyro_drift + bias + noise, delta + noise. */
-double plant_theta_measured(const PlantModel *m, const PlantState *s);
-double plant_delta_measured(const PlantState *s);
 
 #endif

@@ -1,0 +1,85 @@
+"""Build the native plant FMU (``BicyclePlantNative.fmu``): the plant with no Python at run time.
+
+An FMI 2.0 co-simulation source FMU (``fmu_controller.build_native.write_source_fmu``):
+
+* ``sources/``, listed in ``<SourceFiles>``: the FMI layer shared with the native controller
+  (``fmu_controller/native/fmi2_common.{c,h}``), the plant's model on it
+  (``native/fmi2_bicycle_plant.c``), its parameter checks (``native/plant_checks.{c,h}``), the
+  stepping (``native/plant_model.{c,h}``, which the Python plant's accelerator compiles too)
+  on the generated equations (``whipple_generated.h``), the sensor-noise generator
+  (``native/noise.{c,h}``) and the variable table ``plant_variables.{c,h}``, generated here
+  from the Python plant's variables (``fmu_plant.native_table``);
+* ``binaries/<platform>/BicyclePlantNative.so``, compiled with gcc
+  (``fmu_controller.build_native.CFLAGS``: C99, -O2, -ffp-contract=off, hidden symbols but
+  the FMI functions) against the FMI 2 headers that FMPy ships;
+* ``modelDescription.xml``: that of ``BicyclePlant.fmu`` built with the same ``params`` (the
+  same variables, value references, causalities, units, start values, descriptions and output
+  dependencies) with its own model name, generation tool, capabilities and a content GUID.
+
+Only the integrator 'rk4' is compiled: the FMU refuses 'dop853' at initialization (set
+``integrator = "rk4"``).  The archive is deterministic.  Command line: ``bikefmu build
+--native``.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import uuid
+import zipfile
+from pathlib import Path
+
+from fmu_controller.build_native import NATIVE as CONTROLLER_NATIVE
+from fmu_controller.build_native import SourceFmu, write_source_fmu
+from fmu_plant.build import build_plant_fmu
+from fmu_plant.native_table import plant_variables
+from fmu_plant.params import BicycleParameters, paper
+
+HERE = Path(__file__).resolve().parent
+NATIVE = HERE / "native"
+
+MODEL_IDENTIFIER = "BicyclePlantNative"
+FMU_NAME = f"{MODEL_IDENTIFIER}.fmu"
+#: compiled C files (the <SourceFiles> list); plant_variables.c is generated
+SOURCE_FILES = ("fmi2_common.c", "fmi2_bicycle_plant.c", "plant_checks.c", "plant_model.c",
+                "noise.c", "plant_variables.c")
+#: the source files kept in the repository: sources/ name -> path
+FIXED_SOURCES = {
+    "fmi2_common.c": CONTROLLER_NATIVE / "fmi2_common.c",
+    "fmi2_common.h": CONTROLLER_NATIVE / "fmi2_common.h",
+    "fmi2_bicycle_plant.c": NATIVE / "fmi2_bicycle_plant.c",
+    "plant_checks.c": NATIVE / "plant_checks.c",
+    "plant_checks.h": NATIVE / "plant_checks.h",
+    "plant_model.c": NATIVE / "plant_model.c",
+    "plant_model.h": NATIVE / "plant_model.h",
+    "noise.c": NATIVE / "noise.c",
+    "noise.h": NATIVE / "noise.h",
+    "whipple_generated.h": HERE / "whipple_generated.h",
+}
+
+_GUID_NAMESPACE = uuid.uuid5(uuid.NAMESPACE_URL, "bikefmu:fmu_plant:BicyclePlantNative")
+
+
+def native_plant_sources(python_xml: bytes, params: BicycleParameters) -> dict[str, bytes]:
+    """{name in sources/: content}: the fixed sources and the generated variable table."""
+    sources = {name: path.read_bytes() for name, path in FIXED_SOURCES.items()}
+    for name, text in plant_variables(python_xml, params).items():
+        sources[name] = text.encode("ascii")
+    return dict(sorted(sources.items()))
+
+
+def build_native_plant_fmu(out_dir: Path, params: BicycleParameters | None = None) -> Path:
+    """Build ``BicyclePlantNative.fmu`` into ``out_dir`` (created if needed); return its path.
+
+    ``params``: the default physical parameters (default: the ``paper`` set), as for
+    ``build_plant_fmu``.
+
+    Raises:
+        fmu_controller.build_native.NativeBuildError: if gcc is missing or fails.
+    """
+    params = paper() if params is None else params
+    with tempfile.TemporaryDirectory(prefix="bikefmu_native_plant_") as tmp:
+        with zipfile.ZipFile(build_plant_fmu(Path(tmp), params)) as zf:
+            python_xml = zf.read("modelDescription.xml")
+    fmu = SourceFmu(MODEL_IDENTIFIER, "bikefmu fmu_plant/build_native.py (gcc)", SOURCE_FILES,
+                    native_plant_sources(python_xml, params), _GUID_NAMESPACE)
+    return write_source_fmu(fmu, python_xml, out_dir)
