@@ -36,7 +36,7 @@ def test_list(capsys):
     names = [ln.split()[0] for ln in out]
     assert names == sorted(shipped_scenarios())
     assert {"straight", "circle_below_critical", "turn_right", "turn_left", "modified_straight",
-            "modified_circle", "modified_limit_cycle"} == set(names)
+            "modified_circle", "modified_limit_cycle", "modified_straight_native"} == set(names)
     assert all(len(ln.split(None, 1)) == 2 for ln in out)
 
 

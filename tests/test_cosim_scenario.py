@@ -152,7 +152,7 @@ def test_unreadable_scenarios(tmp_path):
 def test_shipped_scenarios_are_valid():
     from cosim.run_cli import shipped_scenarios
     shipped = shipped_scenarios()
-    assert len(shipped) == 7
+    assert len(shipped) == 8
     for name, (path, description) in shipped.items():
         s = load_scenario(path)
         assert description and s.experiment.step == 0.01, name

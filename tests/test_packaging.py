@@ -14,7 +14,7 @@ SHIPPED = sorted(p.name for p in (ROOT / "scenarios").glob("*.toml"))
 
 
 def test_wheel_contains_the_shipped_scenarios(tmp_path):
-    assert len(SHIPPED) == 7
+    assert len(SHIPPED) == 8
     src = tmp_path / "src"  # a copy, so that the build writes nothing into the source tree
     src.mkdir()
     for name in ("pyproject.toml", "setup.py", "README.md"):

@@ -54,12 +54,24 @@ fmi2Status fmu_no_variable(FmuInstance *fmu, fmi2ValueReference vr)
 
 void fmu_format_real(char *text, size_t size, double v)
 {
-    for (int digits = 1; digits <= 17; digits++) {
-        snprintf(text, size, "%.*g", digits, v);
-        if (!isfinite(v) || strtod(text, NULL) == v) break;
+    char e[32];
+    int digits = 1;
+    if (!isfinite(v)) {
+        snprintf(text, size, "%s", isnan(v) ? "nan" : v > 0 ? "inf" : "-inf");
+        return;
     }
-    if (isfinite(v) && strspn(text, "-0123456789") == strlen(text))
-        strncat(text, ".0", size - strlen(text) - 1);
+    for (; digits < 17; digits++) {  /* the fewest significant digits that read back as v */
+        snprintf(e, sizeof e, "%.*e", digits - 1, v);
+        if (strtod(e, NULL) == v) break;
+    }
+    snprintf(e, sizeof e, "%.*e", digits - 1, v);
+    const int exponent = atoi(strchr(e, 'e') + 1);
+    if (exponent < -4 || exponent >= 16) {  /* Python's exponent notation: 1e+16, 1.5e-05 */
+        snprintf(text, size, "%s", e);
+    } else {                                /* else fixed, with at least one decimal */
+        const int decimals = digits - 1 - exponent;
+        snprintf(text, size, "%.*f", decimals > 1 ? decimals : 1, v);
+    }
 }
 
 static uint64_t fnv1a(uint64_t hash, const void *bytes, size_t n)
@@ -313,9 +325,11 @@ fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Int
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
 {
-    (void)s;
-    (void)value;
-    return fmu_report(c, fmi2Discard, "fmi2GetBooleanStatus: no status of this type");
+    FmuInstance *fmu = c;
+    if (s != fmi2Terminated)
+        return fmu_report(fmu, fmi2Discard, "fmi2GetBooleanStatus: only fmi2Terminated");
+    *value = fmu_model.terminated && fmu_model.terminated(fmu->data) ? fmi2True : fmi2False;
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)

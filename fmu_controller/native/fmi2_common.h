@@ -45,6 +45,8 @@ typedef struct {
     void (*set_start_time)(void *data, double start_time);
     double (*time)(const void *data);      /* the last successful communication point */
     int (*initialized)(const void *data);  /* initialization completed */
+    /* the slave cannot step any more (fmi2GetBooleanStatus(fmi2Terminated); NULL: never) */
+    int (*terminated)(const void *data);
     /* validate the parameters, start the model; fmi2OK or the reported error status */
     fmi2Status (*exit_initialization)(FmuInstance *fmu, void *data);
     fmi2Status (*do_step)(FmuInstance *fmu, void *data, double t, double h);

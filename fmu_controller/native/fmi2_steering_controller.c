@@ -223,6 +223,7 @@ const FmuModel fmu_model = {
     set_start_time,
     last_time,
     initialized,
+    NULL,
     exit_initialization,
     do_step,
     NULL,

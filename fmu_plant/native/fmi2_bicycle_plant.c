@@ -14,7 +14,7 @@
  * - fmi2DoStep(t, h) refuses with fmi2Discard, a logged error and the state unchanged: a step
  *   after a fall, h <= 0, non-finite t or h, a non-finite input, an integration failure (no
  *   pitch, a non-finite state).  A step that ends with |theta| > fall_angle is kept, sets
- *   fallen and returns fmi2Discard.
+ *   fallen and returns fmi2Discard; fmi2GetBooleanStatus(fmi2Terminated) is then true.
  * - steer_torque is computed at its first read after a step (plant_steer_torque; it does not
  *   change the trajectory), nan with an error logged if the pitch cannot be solved.
  * - FMU state: PlantFmuState (serialized by fmi2_common.c); setting one recomputes the model
@@ -207,6 +207,11 @@ static double last_time(const void *data)
 static int initialized(const void *data)
 {
     return ((const PlantData *)data)->s.initialized;
+}
+
+static int fallen(const void *data)
+{
+    return ((const PlantData *)data)->s.fallen;
 }
 
 static fmi2Status exit_initialization(FmuInstance *fmu, void *data)
@@ -430,6 +435,7 @@ const FmuModel fmu_model = {
     set_start_time,
     last_time,
     initialized,
+    fallen,
     exit_initialization,
     do_step,
     restored,
