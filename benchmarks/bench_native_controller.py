@@ -42,7 +42,8 @@ N_C = 200_000
 REPEATS = 5
 PARAMS = {"c1": -2.0, "c0": 0.05, "eps": 0.3, "delta1": 0.05, "delta_star": 0.02}
 
-DRIVER = r"""
+#: includes, a logger and the LOAD macro of the C drivers (also benchmarks/bench_native_plant.py)
+DRIVER_PRELUDE = r"""
 #include <dlfcn.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -62,7 +63,9 @@ static void logger(fmi2ComponentEnvironment e, fmi2String name, fmi2Status statu
 }
 
 #define LOAD(name) name##TYPE *name = (name##TYPE *)dlsym(lib, #name); if (!name) return 2
+"""
 
+DRIVER = DRIVER_PRELUDE + r"""
 /* driver LIBRARY GUID RESOURCE_URI N VR_THETA VR_DELTA VR_STEER VR_WHEEL VR_LAW then
    pairs of (VR VALUE) for Real parameters; prints the best ns per step of REPEATS runs */
 int main(int argc, char **argv)
@@ -119,11 +122,11 @@ def libpython() -> str:
     return os.path.join(sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME"))
 
 
-def compile_driver(work: Path) -> Path:
-    """gcc the C driver (it includes FMPy's fmi2Functions.h for the function types)."""
-    (work / "driver.c").write_text(DRIVER)
+def compile_driver(work: Path, source: str = DRIVER, h: float = H) -> Path:
+    """gcc a C driver (it includes FMPy's fmi2Functions.h for the function types)."""
+    (work / "driver.c").write_text(source)
     exe = work / "driver"
-    subprocess.run(["gcc", "-O2", f"-DH={H!r}", f"-DREPEATS={REPEATS}", "-I",
+    subprocess.run(["gcc", "-O2", f"-DH={h!r}", f"-DREPEATS={REPEATS}", "-I",
                     str(fmi2_headers()), "-o", str(exe), "driver.c", "-ldl"],
                    cwd=work, check=True)
     return exe

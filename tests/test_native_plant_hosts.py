@@ -1,0 +1,65 @@
+"""Both native FMUs (scenarios/modified_straight_native.toml) in third-party engines.
+
+The SSP export of the scenario runs in the ecos CLI with no libpython in the process (no
+LD_PRELOAD: nothing of Python is needed) and in libcosim, each in a subprocess
+(tests/engines.py), against ``cosim.master.simulate`` with coupling "jacobi", 2 s at 10 ms
+(the comparisons of tests/test_engines.py: 1e-9 for libcosim, the CSV's 6 decimals for ecos).
+"""
+
+import os
+import subprocess
+import warnings
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from engines import ecos_binary, read_ecos_csv, run_engine
+
+from cosim.master import simulate
+from cosim.scenario import load_scenario, resolve_scenario
+from cosim.ssp import PARAMETER_SET, ExportWarning, write_ssp
+
+pytest.importorskip("fmpy")
+
+STOP, STEP = 2.0, 0.01
+N = round(STOP / STEP)
+COMPARED = ["plant.theta", "plant.delta", "plant.theta_measured", "controller.intercept"]
+CSV_ATOL = 5e-7 + 1e-12  # the ecos CLI prints 6 decimals
+
+
+@pytest.fixture(scope="module")
+def run(project_fmu_cache, tmp_path_factory):
+    work = tmp_path_factory.mktemp("native_engines")
+    scenario = load_scenario(resolve_scenario("modified_straight_native"),
+                             {"experiment.coupling": "jacobi", "experiment.stop": STOP})
+    with warnings.catch_warnings():  # Jacobi without delays: nothing is lost in the export
+        warnings.simplefilter("error", ExportWarning)
+        ssp = write_ssp(scenario, work / "modified_straight_native.ssp")
+    reference = simulate(scenario)
+    assert reference.status == "ok" and len(reference) == N + 1
+    assert np.max(np.abs(reference["plant.theta"])) > 0.01  # a run worth comparing
+    return SimpleNamespace(ssp=ssp, work=work,
+                           reference={v: reference[v] for v in ["time", *COMPARED]})
+
+
+def test_ecos_cli_runs_the_native_fmus_without_python(run):
+    work = run.work / "ecos-cli"
+    work.mkdir()
+    env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
+    proc = subprocess.run(
+        [str(ecos_binary(work)), "simulate", "--path", str(run.ssp), "--stopTime", repr(STOP),
+         "--stepSize", repr(STEP), "--noParallel", "--parameterSet", PARAMETER_SET],
+        capture_output=True, text=True, timeout=300, cwd=work, env=env, check=False)
+    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-2000:]
+    (csv_file,) = work.glob("*.csv")
+    data = read_ecos_csv(csv_file, COMPARED)
+    assert np.max(np.abs(data["time"] - run.reference["time"][:N])) <= 1e-12  # none at stop
+    for v in COMPARED:
+        assert np.max(np.abs(data[v] - run.reference[v][:N])) <= CSV_ATOL, v
+
+
+def test_libcosim_runs_the_native_fmus_like_the_jacobi_master(run):
+    data = run_engine("libcosim", run.ssp, COMPARED, run.work / "libcosim", stop=STOP,
+                      step=STEP)
+    for v in COMPARED:
+        assert np.max(np.abs(data[v] - run.reference[v])) <= 1e-9, v
