@@ -42,14 +42,17 @@ N_C = 200_000
 REPEATS = 5
 PARAMS = {"c1": -2.0, "c0": 0.05, "eps": 0.3, "delta1": 0.05, "delta_star": 0.02}
 
-#: includes, a logger and the LOAD macro of the C drivers (also benchmarks/bench_native_plant.py)
-DRIVER_PRELUDE = r"""
+#: the frame of the C drivers (also benchmarks/bench_native_plant.py): ``driver LIBRARY GUID
+#: RESOURCE_URI N ARGS...`` runs REPEATS times: instantiate, set up, enter initialization,
+#: ``start(c, argc, argv)`` (the model's parameters), exit initialization, N times
+#: ``step(c, k)`` (one communication step, timed), terminate, free; prints the best ns per step.
+#: A driver is the model's ``start`` and ``step`` followed by DRIVER_FRAME.
+DRIVER_FRAME = r"""
 #include <dlfcn.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <time.h>
-#include "fmi2Functions.h"
 
 static void logger(fmi2ComponentEnvironment e, fmi2String name, fmi2Status status,
                    fmi2String category, fmi2String message, ...)
@@ -62,59 +65,89 @@ static void logger(fmi2ComponentEnvironment e, fmi2String name, fmi2Status statu
     va_end(args);
 }
 
-#define LOAD(name) name##TYPE *name = (name##TYPE *)dlsym(lib, #name); if (!name) return 2
-"""
+#define LOAD(name) if (!(fmi.name = (fmi2##name##TYPE *)dlsym(lib, "fmi2" #name))) return 2
 
-DRIVER = DRIVER_PRELUDE + r"""
-/* driver LIBRARY GUID RESOURCE_URI N VR_THETA VR_DELTA VR_STEER VR_WHEEL VR_LAW then
-   pairs of (VR VALUE) for Real parameters; prints the best ns per step of REPEATS runs */
 int main(int argc, char **argv)
 {
     void *lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
     if (!lib) { fprintf(stderr, "%s\n", dlerror()); return 2; }
-    LOAD(fmi2Instantiate); LOAD(fmi2SetupExperiment); LOAD(fmi2EnterInitializationMode);
-    LOAD(fmi2ExitInitializationMode); LOAD(fmi2SetReal); LOAD(fmi2GetReal); LOAD(fmi2SetString);
-    LOAD(fmi2DoStep); LOAD(fmi2Terminate); LOAD(fmi2FreeInstance);
+    LOAD(Instantiate); LOAD(SetupExperiment); LOAD(EnterInitializationMode);
+    LOAD(ExitInitializationMode); LOAD(SetReal); LOAD(GetReal); LOAD(SetString); LOAD(DoStep);
+    LOAD(Terminate); LOAD(FreeInstance);
     long n = atol(argv[4]);
-    fmi2ValueReference in[2] = {atoi(argv[5]), atoi(argv[6])};
-    fmi2ValueReference out[2] = {atoi(argv[7]), atoi(argv[8])};
-    fmi2ValueReference law = atoi(argv[9]);
     fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
     double best = 1e300;
     for (int run = 0; run < REPEATS; run++) {
-        fmi2Component c = fmi2Instantiate("bench", fmi2CoSimulation, argv[2], argv[3], &cb,
+        fmi2Component c = fmi.Instantiate("bench", fmi2CoSimulation, argv[2], argv[3], &cb,
                                           fmi2False, fmi2False);
         if (!c) return 3;
-        fmi2String modified = "modified";
-        if (fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) > fmi2Warning ||
-            fmi2EnterInitializationMode(c) > fmi2Warning ||
-            fmi2SetString(c, &law, 1, &modified) > fmi2Warning) return 4;
-        for (int i = 10; i + 1 < argc; i += 2) {
-            fmi2ValueReference vr = atoi(argv[i]);
-            fmi2Real v = atof(argv[i + 1]);
-            if (fmi2SetReal(c, &vr, 1, &v) > fmi2Warning) return 4;
-        }
-        if (fmi2ExitInitializationMode(c) > fmi2Warning) return 5;
-        double theta = 0.05, y[2];
+        if (fmi.SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) > fmi2Warning ||
+            fmi.EnterInitializationMode(c) > fmi2Warning || start(c, argc, argv)) return 4;
+        if (fmi.ExitInitializationMode(c) > fmi2Warning) return 5;
         struct timespec t0, t1;
         clock_gettime(CLOCK_MONOTONIC, &t0);
-        for (long k = 0; k < n; k++) {
-            fmi2Real u[2] = {theta, 0.0};
-            if (fmi2SetReal(c, in, 2, u) > fmi2Warning ||
-                fmi2DoStep(c, k * H, H, fmi2True) > fmi2Warning ||
-                fmi2GetReal(c, out, 2, y) > fmi2Warning) return 6;
-            theta = 0.999 * theta - 0.001 * y[0];
-        }
+        for (long k = 0; k < n; k++)
+            if (step(c, k)) return 6;
         clock_gettime(CLOCK_MONOTONIC, &t1);
         double ns = ((t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec)) / n;
         if (ns < best) best = ns;
-        fmi2Terminate(c);
-        fmi2FreeInstance(c);
+        fmi.Terminate(c);
+        fmi.FreeInstance(c);
     }
     printf("%.3f\n", best);
     return 0;
 }
 """
+
+#: the FMI functions of the drivers (the model part uses them, DRIVER_FRAME loads them)
+DRIVER_FUNCTIONS = r"""
+#include "fmi2Functions.h"
+
+static struct {
+    fmi2InstantiateTYPE *Instantiate;
+    fmi2SetupExperimentTYPE *SetupExperiment;
+    fmi2EnterInitializationModeTYPE *EnterInitializationMode;
+    fmi2ExitInitializationModeTYPE *ExitInitializationMode;
+    fmi2SetRealTYPE *SetReal;
+    fmi2GetRealTYPE *GetReal;
+    fmi2SetStringTYPE *SetString;
+    fmi2DoStepTYPE *DoStep;
+    fmi2TerminateTYPE *Terminate;
+    fmi2FreeInstanceTYPE *FreeInstance;
+} fmi;
+"""
+
+DRIVER = DRIVER_FUNCTIONS + r"""
+/* ARGS: VR_THETA VR_DELTA VR_STEER VR_WHEEL VR_LAW, then pairs (VR VALUE) of Real parameters;
+   law 'modified', lean theta_k+1 = 0.999 theta_k - 0.001 steer_command_k */
+static fmi2ValueReference in[2], out[2];
+static double theta, y[2];
+
+static int start(fmi2Component c, int argc, char **argv)
+{
+    fmi2ValueReference law = atoi(argv[9]);
+    fmi2String modified = "modified";
+    in[0] = atoi(argv[5]); in[1] = atoi(argv[6]); out[0] = atoi(argv[7]); out[1] = atoi(argv[8]);
+    theta = 0.05;
+    if (fmi.SetString(c, &law, 1, &modified) > fmi2Warning) return 1;
+    for (int i = 10; i + 1 < argc; i += 2) {
+        fmi2ValueReference vr = atoi(argv[i]);
+        fmi2Real v = atof(argv[i + 1]);
+        if (fmi.SetReal(c, &vr, 1, &v) > fmi2Warning) return 1;
+    }
+    return 0;
+}
+
+static int step(fmi2Component c, long k)
+{
+    fmi2Real u[2] = {theta, 0.0};
+    if (fmi.SetReal(c, in, 2, u) > fmi2Warning ||
+        fmi.DoStep(c, k * H, H, fmi2True) > fmi2Warning ||
+        fmi.GetReal(c, out, 2, y) > fmi2Warning) return 1;
+    theta = 0.999 * theta - 0.001 * y[0];
+    return 0;
+}
+""" + DRIVER_FRAME
 
 
 def libpython() -> str:
@@ -132,25 +165,32 @@ def compile_driver(work: Path, source: str = DRIVER, h: float = H) -> Path:
     return exe
 
 
-def driver_per_step(driver: Path, path: Path, unzipdir: str, preload: bool) -> float:
-    """(b): best seconds per step of the C driver."""
+def run_driver(driver: Path, path: Path, unzipdir: str, n: int, args: list[str],
+               preload: bool) -> float:
+    """Best seconds per step of ``driver LIBRARY GUID RESOURCE_URI n args...`` on the FMU at
+    ``path`` (unpacked in ``unzipdir``), with libpython preloaded if ``preload``."""
     md = read_model_description(str(path))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
     library = Path(unzipdir) / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
-    args = [str(driver), str(library), md.guid, (Path(unzipdir) / "resources").as_uri(),
-            str(N_C // 10 if preload else N_C),
-            *(str(vr[n]) for n in ("theta_measured", "delta_measured", "steer_command",
-                                   "wheel_speed_command", "law"))]
-    for name, value in PARAMS.items():
-        args += [str(vr[name]), repr(value)]
+    command = [str(driver), str(library), md.guid, (Path(unzipdir) / "resources").as_uri(),
+               str(n), *args]
     env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
     if preload:
         env["LD_PRELOAD"] = libpython()
-    proc = subprocess.run(args, capture_output=True, text=True, env=env, timeout=600,
+    proc = subprocess.run(command, capture_output=True, text=True, env=env, timeout=900,
                           check=False)
     if proc.returncode != 0:
         raise RuntimeError(f"driver failed ({proc.returncode}): {proc.stderr[-2000:]}")
     return float(proc.stdout) * 1e-9
+
+
+def driver_per_step(driver: Path, path: Path, unzipdir: str, preload: bool) -> float:
+    """(b): best seconds per step of the C driver."""
+    vr = {v.name: v.valueReference for v in read_model_description(str(path)).modelVariables}
+    args = [str(vr[n]) for n in ("theta_measured", "delta_measured", "steer_command",
+                                 "wheel_speed_command", "law")]
+    for name, value in PARAMS.items():
+        args += [str(vr[name]), repr(value)]
+    return run_driver(driver, path, unzipdir, N_C // 10 if preload else N_C, args, preload)
 
 
 def law_per_step() -> float:

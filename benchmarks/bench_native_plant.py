@@ -24,9 +24,7 @@ native step <= 3 us in the C driver, real-time factor ratio >= 3.  Nothing is as
 
 from __future__ import annotations
 
-import os
 import statistics
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -37,7 +35,12 @@ sys.path.insert(0, str(HERE))
 
 from bench_cosim import run_master  # noqa: E402
 from bench_fmu import GAIN, OMEGA, THETA0, plant_fmu_per_step  # noqa: E402
-from bench_native_controller import DRIVER_PRELUDE, compile_driver  # noqa: E402
+from bench_native_controller import (  # noqa: E402
+    DRIVER_FRAME,
+    DRIVER_FUNCTIONS,
+    compile_driver,
+    run_driver,
+)
 from fmpy import extract, read_model_description  # noqa: E402
 
 from cosim.scenario import load_scenario  # noqa: E402
@@ -52,76 +55,43 @@ SCENARIOS = HERE.parent / "scenarios"
 STEP_TARGET = 3e-6
 RTF_RATIO_TARGET = 3.0
 
-DRIVER = DRIVER_PRELUDE + r"""
-/* driver LIBRARY GUID RESOURCE_URI N VR_STEER VR_WHEEL VR_THETA0 VR_INTEGRATOR VR_OUT...:
-   the closed loop of the module doc, reading the outputs VR_OUT (the first is theta); prints
-   the best ns per step of REPEATS runs */
-int main(int argc, char **argv)
+DRIVER = DRIVER_FUNCTIONS + r"""
+/* ARGS: VR_STEER VR_WHEEL VR_THETA0 VR_INTEGRATOR VR_OUT... (the first output is theta):
+   the closed loop of the module doc */
+static fmi2ValueReference in[2], out[16];
+static size_t n_out;
+static double y[16];
+
+static int start(fmi2Component c, int argc, char **argv)
 {
-    void *lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
-    if (!lib) { fprintf(stderr, "%s\n", dlerror()); return 2; }
-    LOAD(fmi2Instantiate); LOAD(fmi2SetupExperiment); LOAD(fmi2EnterInitializationMode);
-    LOAD(fmi2ExitInitializationMode); LOAD(fmi2SetReal); LOAD(fmi2GetReal); LOAD(fmi2SetString);
-    LOAD(fmi2DoStep); LOAD(fmi2Terminate); LOAD(fmi2FreeInstance);
-    long n = atol(argv[4]);
-    fmi2ValueReference in[2] = {atoi(argv[5]), atoi(argv[6])};
     fmi2ValueReference theta0 = atoi(argv[7]), integrator = atoi(argv[8]);
-    size_t n_out = argc - 9;
-    fmi2ValueReference out[16];
-    for (size_t i = 0; i < n_out && i < 16; i++) out[i] = atoi(argv[9 + i]);
-    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
-    double best = 1e300;
-    for (int run = 0; run < REPEATS; run++) {
-        fmi2Component c = fmi2Instantiate("bench", fmi2CoSimulation, argv[2], argv[3], &cb,
-                                          fmi2False, fmi2False);
-        if (!c) return 3;
-        fmi2String rk4 = "rk4";
-        fmi2Real start[3] = {THETA0, 0.0, OMEGA};
-        if (fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) > fmi2Warning ||
-            fmi2EnterInitializationMode(c) > fmi2Warning ||
-            fmi2SetString(c, &integrator, 1, &rk4) > fmi2Warning ||
-            fmi2SetReal(c, &theta0, 1, start) > fmi2Warning ||
-            fmi2SetReal(c, in, 2, start + 1) > fmi2Warning ||
-            fmi2ExitInitializationMode(c) > fmi2Warning) return 4;
-        double y[16] = {THETA0};
-        struct timespec t0, t1;
-        clock_gettime(CLOCK_MONOTONIC, &t0);
-        for (long k = 0; k < n; k++) {
-            fmi2Real u[2] = {GAIN * y[0], OMEGA};
-            if (fmi2SetReal(c, in, 2, u) > fmi2Warning ||
-                fmi2DoStep(c, k * H, H, fmi2True) > fmi2Warning ||
-                fmi2GetReal(c, out, n_out, y) > fmi2Warning) return 6;
-        }
-        clock_gettime(CLOCK_MONOTONIC, &t1);
-        double ns = ((t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec)) / n;
-        if (ns < best) best = ns;
-        fmi2Terminate(c);
-        fmi2FreeInstance(c);
-    }
-    printf("%.3f\n", best);
-    return 0;
+    fmi2String rk4 = "rk4";
+    fmi2Real values[3] = {THETA0, 0.0, OMEGA};
+    in[0] = atoi(argv[5]); in[1] = atoi(argv[6]);
+    for (n_out = 0; n_out < 16 && (int)n_out + 9 < argc; n_out++) out[n_out] = atoi(argv[9 + n_out]);
+    y[0] = THETA0;
+    return fmi.SetString(c, &integrator, 1, &rk4) > fmi2Warning ||
+           fmi.SetReal(c, &theta0, 1, values) > fmi2Warning ||
+           fmi.SetReal(c, in, 2, values + 1) > fmi2Warning;
 }
-"""
+
+static int step(fmi2Component c, long k)
+{
+    fmi2Real u[2] = {GAIN * y[0], OMEGA};
+    return fmi.SetReal(c, in, 2, u) > fmi2Warning ||
+           fmi.DoStep(c, k * H, H, fmi2True) > fmi2Warning ||
+           fmi.GetReal(c, out, n_out, y) > fmi2Warning;
+}
+""" + DRIVER_FRAME
 
 THREE = ("theta", "theta_measured", "delta_measured")
 
 
 def driver_per_step(driver: Path, path: Path, unzipdir: str, outputs) -> float:
     """(a), C driver: best seconds per step."""
-    md = read_model_description(str(path))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    library = Path(unzipdir) / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
-    args = [str(driver), str(library), md.guid, (Path(unzipdir) / "resources").as_uri(),
-            str(N_C),
-            *(str(vr[n]) for n in ("steer_command", "wheel_speed_command", "theta0",
-                                   "integrator")),
-            *(str(vr[n]) for n in outputs)]
-    env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
-    proc = subprocess.run(args, capture_output=True, text=True, env=env, timeout=900,
-                          check=False)
-    if proc.returncode != 0:
-        raise RuntimeError(f"driver failed ({proc.returncode}): {proc.stderr[-2000:]}")
-    return float(proc.stdout) * 1e-9
+    vr = {v.name: v.valueReference for v in read_model_description(str(path)).modelVariables}
+    names = ("steer_command", "wheel_speed_command", "theta0", "integrator", *outputs)
+    return run_driver(driver, path, unzipdir, N_C, [str(vr[n]) for n in names], False)
 
 
 def rtf(path: Path, h: float) -> float:

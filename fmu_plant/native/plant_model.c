@@ -239,25 +239,18 @@ static int torque_field(const FieldArgs *f, const double *z, double *mu, double 
 static int rk4_step(const FieldArgs *f, const double *z, double dt, double *mu, double *y)
 {
     const double half = 0.5 * dt, sixth = dt / 6.0;
-    double k1[PLANT_N_STATES], k2[PLANT_N_STATES], k3[PLANT_N_STATES], k4[PLANT_N_STATES];
+    const double to_stage[4] = {0.0, half, half, dt};  /* stage s at z + to_stage[s] k_(s-1) */
+    double k[4][PLANT_N_STATES];
     for (int i = 0; i < PLANT_N_STATES; i++)
         y[i] = z[i];
-    if (f->field(f, z, mu, k1))
-        return -1;
+    for (int s = 0; s < 4; s++) {
+        for (int i = 0; s > 0 && i < PLANT_N_STATES; i++)
+            y[i] = z[i] + to_stage[s] * k[s - 1][i];
+        if (f->field(f, y, mu, k[s]))
+            return -1;
+    }
     for (int i = 0; i < PLANT_N_STATES; i++)
-        y[i] = z[i] + half * k1[i];
-    if (f->field(f, y, mu, k2))
-        return -1;
-    for (int i = 0; i < PLANT_N_STATES; i++)
-        y[i] = z[i] + half * k2[i];
-    if (f->field(f, y, mu, k3))
-        return -1;
-    for (int i = 0; i < PLANT_N_STATES; i++)
-        y[i] = z[i] + dt * k3[i];
-    if (f->field(f, y, mu, k4))
-        return -1;
-    for (int i = 0; i < PLANT_N_STATES; i++)
-        y[i] = z[i] + sixth * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+        y[i] = z[i] + sixth * (k[0][i] + 2.0 * (k[1][i] + k[2][i]) + k[3][i]);
     return 0;
 }
 
