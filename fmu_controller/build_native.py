@@ -28,6 +28,7 @@ import subprocess
 import tempfile
 import uuid
 import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -94,6 +95,14 @@ def compile_shared_object(sources_dir: Path, dest: Path, files=SOURCE_FILES) -> 
     return Path(dest)
 
 
+def python_model_description(build: Callable[[Path], Path]) -> bytes:
+    """The modelDescription.xml of the Python FMU that ``build(out_dir)`` writes (built into a
+    temporary directory)."""
+    with tempfile.TemporaryDirectory(prefix="bikefmu_python_") as tmp, \
+            zipfile.ZipFile(build(Path(tmp))) as zf:
+        return zf.read("modelDescription.xml")
+
+
 def native_model_description(python_xml: bytes, fmu: SourceFmu) -> bytes:
     """The Python FMU's modelDescription.xml turned into that of ``fmu`` (module doc)."""
     root = ET.fromstring(python_xml)
@@ -146,7 +155,4 @@ def build_native_controller_fmu(out_dir: Path) -> Path:
     fmu = SourceFmu(MODEL_IDENTIFIER, "bikefmu fmu_controller/build_native.py (gcc)",
                     SOURCE_FILES, {name: (NATIVE / name).read_bytes()
                                    for name in SOURCE_FILES + HEADERS}, _GUID_NAMESPACE)
-    with tempfile.TemporaryDirectory(prefix="bikefmu_native_") as tmp:
-        with zipfile.ZipFile(build_controller_fmu(Path(tmp))) as zf:
-            python_xml = zf.read("modelDescription.xml")
-    return write_source_fmu(fmu, python_xml, out_dir)
+    return write_source_fmu(fmu, python_model_description(build_controller_fmu), out_dir)

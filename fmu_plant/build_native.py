@@ -23,13 +23,11 @@ Only the integrator 'rk4' is compiled: the FMU refuses 'dop853' at initializatio
 
 from __future__ import annotations
 
-import tempfile
 import uuid
-import zipfile
 from pathlib import Path
 
 from fmu_controller.build_native import NATIVE as CONTROLLER_NATIVE
-from fmu_controller.build_native import SourceFmu, write_source_fmu
+from fmu_controller.build_native import SourceFmu, python_model_description, write_source_fmu
 from fmu_plant.build import build_plant_fmu
 from fmu_plant.native_table import plant_variables
 from fmu_plant.params import BicycleParameters, paper
@@ -77,9 +75,7 @@ def build_native_plant_fmu(out_dir: Path, params: BicycleParameters | None = Non
         fmu_controller.build_native.NativeBuildError: if gcc is missing or fails.
     """
     params = paper() if params is None else params
-    with tempfile.TemporaryDirectory(prefix="bikefmu_native_plant_") as tmp:
-        with zipfile.ZipFile(build_plant_fmu(Path(tmp), params)) as zf:
-            python_xml = zf.read("modelDescription.xml")
+    python_xml = python_model_description(lambda out: build_plant_fmu(out, params))
     fmu = SourceFmu(MODEL_IDENTIFIER, "bikefmu fmu_plant/build_native.py (gcc)", SOURCE_FILES,
                     native_plant_sources(python_xml, params), _GUID_NAMESPACE)
     return write_source_fmu(fmu, python_xml, out_dir)

@@ -538,8 +538,8 @@ def test_compiles_from_its_source_files(native_fmu, tmp_path):
     from fmpy.build import build_platform_binary
 
     start = {**RK4, **NOISY, "theta0": 0.05, "steer_command": 0.05, "wheel_speed_command": 15.0}
-    run = dict(start_values=start, stop_time=2.0, output_interval=0.01,
-               output=["theta", "delta", "theta_measured", "steer_torque"])
+    run = {"start_values": start, "stop_time": 2.0, "output_interval": 0.01,
+           "output": ["theta", "delta", "theta_measured", "steer_torque"]}
     shipped = simulate_fmu(str(native_fmu), **run)
     for how in ("gcc", "fmpy"):
         unzip = Path(extract(str(native_fmu), unzipdir=str(tmp_path / how)))
