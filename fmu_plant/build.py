@@ -2,7 +2,7 @@
 
 ``build_plant_fmu(out_dir, params=None)`` bundles the slave module ``bikefmu_bicycle_plant.py``,
 the model as the package ``bikefmu_plant_model`` inside ``resources/`` (copies of ``plant.py``,
-``variables.py``, ``whipple.py``, ``params.py``, ``generated/whipple.py``, the compiled
+``variables.py``, ``whipple.py``, ``params.py``, ``noise.py``, ``generated/whipple.py``, the compiled
 accelerator ``_whipple_ext*.so`` if it was built, and ``defaults.json``: the physical parameter
 set, ``paper`` unless ``params`` is given), the FMU support ``fmu_controller.fmi`` (as
 ``bikefmu_plant_fmi``) and a ``requirements.txt`` (numpy, scipy), and builds with
@@ -27,7 +27,7 @@ HERE = Path(__file__).resolve().parent
 FMU = PythonFmu(
     model_name="BicyclePlant", slave_module="bikefmu_bicycle_plant", source_package="fmu_plant",
     source_dir=HERE, model_package="bikefmu_plant_model", fmi_package="bikefmu_plant_fmi",
-    model_files=("plant.py", "variables.py", "whipple.py", "params.py",
+    model_files=("plant.py", "variables.py", "whipple.py", "params.py", "noise.py",
                  "generated/__init__.py", "generated/whipple.py"),
     requirements=("numpy", "scipy"))
 

@@ -17,8 +17,9 @@ Modes:
 A communication step [t, t + h] holds the inputs and is integrated with scipy DOP853 (rtol
 1e-10, atol 1e-12) or with classical RK4 over ``substeps(h, max_substep)`` equal substeps; in
 mode 'servo' a substep crossing a rate-limit switch is split at the crossing so that RK4 only
-integrates smooth pieces.  With the compiled accelerator the substeps that stay in one
-rate-limit region run in one C call (``servo_rk4_steps``), with the same arithmetic.
+integrates smooth pieces.  With the compiled accelerator a whole RK4 communication step is
+``plant_advance`` of ``fmu_plant/native/plant_model.c`` (the stepping of BicyclePlantNative.fmu),
+with the same arithmetic.
 """
 
 from __future__ import annotations
@@ -31,8 +32,9 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .generated import whipple as gen
+from .noise import NoiseGenerator
 from .params import FIELD_INFO, BicycleParameters
-from .variables import INPUTS
+from .variables import INPUTS, MODES
 from .whipple import Bicycle, solve_flat
 
 RTOL = 1e-10
@@ -96,8 +98,8 @@ class Plant:
     """
 
     def __init__(self, values: Mapping[str, Any], compiled: bool = True):
-        self.bike = Bicycle(BicycleParameters.from_dict(
-            {info.key: float(values[info.key]) for info in FIELD_INFO}), compiled=compiled)
+        physical = tuple(float(values[info.key]) for info in FIELD_INFO)
+        self.bike = Bicycle(BicycleParameters(*physical), compiled=compiled)
         self.R_r = self.bike.params.R_r
         self.mode = values["mode"]
         self.integrator = values["integrator"]
@@ -108,8 +110,13 @@ class Plant:
         self.fall_angle = float(values["fall_angle"])
         self.ref_gain, self.rate_gain = gen.servo_gains(
             float(values["actuator_frequency"]), float(values["actuator_damping"]), self.bike.K)
-        self._compiled_servo = self.mode == "servo" and self.tau_w == 0.0 and \
-            self.bike.ext is not None
+        ext = self.bike.ext
+        self._compiled_servo = self.mode == "servo" and self.tau_w == 0.0 and ext is not None
+        #: the compiled plant_model.c for integrator rk4 (None: the Python loop)
+        self._model = None if ext is None else ext.plant_model(
+            physical, MODES.index(self.mode), float(values["actuator_frequency"]),
+            float(values["actuator_damping"]), self.rate_limit, self.travel, self.tau_w,
+            self.max_substep)
 
     def servo(self, steer_command: float) -> Servo:
         """The servo for the held ``steer_command`` (rad)."""
@@ -199,7 +206,13 @@ class Plant:
         return sol.y[:, -1].tolist()
 
     def _rk4(self, z, h, inputs: Inputs):
-        """RK4 over substeps(h, max_substep) equal substeps, split at rate-limit switches."""
+        """RK4 over substeps(h, max_substep) equal substeps, split at rate-limit switches:
+        the compiled ``plant_advance``, else this loop with the same arithmetic."""
+        bike = self.bike
+        if self._model is not None:
+            mu, *z = bike.ext.plant_advance(self._model, z, h, inputs, bike.last_pitch)
+            bike.last_pitch = mu
+            return z
         n = substeps(h, self.max_substep)
         dt = h / n
         step = self.rk4_stepper(inputs)
@@ -208,17 +221,6 @@ class Plant:
                 z = step(z, dt)
             return z
         servo = self.servo(inputs.steer_command)
-        if self._compiled_servo:  # the compiled loop takes the substeps that stay in a region
-            bike, done = self.bike, 0
-            while done < n:
-                mu, k, *z = bike.ext.servo_rk4_steps(z, dt, n - done, *servo, bike.last_pitch,
-                                                     bike.K_array)
-                bike.last_pitch = mu
-                done += k
-                if done < n:  # this substep changes region: split it
-                    z = split_substep(step, z, dt, servo.delta_c, servo.band)
-                    done += 1
-            return z
         for _ in range(n):  # with no rate limit (band = inf) a split substep is one step
             z = split_substep(step, z, dt, servo.delta_c, servo.band)
         return z
@@ -313,16 +315,17 @@ class Sensor:
     delta_measured = delta + steer_noise_std n2, with the bias random walk
     b(t + h) = b(t) + bias_walk_std sqrt(h) n3, b(0) = 0.
 
-    n1, n2, n3 are standard normal samples drawn from a numpy Generator (PCG64, ``seed``) at
-    every :meth:`draw` (once per accepted step and once at initialization); nothing is drawn
-    when the three standard deviations are 0.
+    n1, n2, n3 are standard normal samples of :class:`fmu_plant.noise.NoiseGenerator` seeded
+    with ``seed`` (the same samples as its C copy in BicyclePlantNative.fmu), drawn at every
+    :meth:`draw` (once per accepted step and once at initialization); nothing is drawn when
+    the three standard deviations are 0.
     """
 
     def __init__(self, values: Mapping[str, Any]):
         self.drift = float(values["gyro_drift"])
         self.stds = (float(values["noise_std"]), float(values["steer_noise_std"]),
                      float(values["bias_walk_std"]))
-        self.generator = np.random.default_rng(int(values["seed"]))
+        self.generator = NoiseGenerator.from_seed(int(values["seed"]))
         self.bias = 0.0
         self.noise = [0.0, 0.0]
 
@@ -331,7 +334,7 @@ class Sensor:
         std, steer_std, walk = self.stds
         if std == steer_std == walk == 0.0:
             return
-        n = self.generator.standard_normal(3).tolist()
+        n = [self.generator.normal() for _ in range(3)]
         self.bias += walk * math.sqrt(h) * n[2]
         self.noise = [std * n[0], steer_std * n[1]]
 
@@ -343,11 +346,10 @@ class Sensor:
 
     def state(self) -> dict[str, Any]:
         """The sensor's state (generator state, bias, noise samples) as JSON-able values."""
-        return {"rng": self.generator.bit_generator.state, "bias": self.bias,
-                "noise": list(self.noise)}
+        return {"rng": list(self.generator.s), "bias": self.bias, "noise": list(self.noise)}
 
     def restore(self, state: Mapping[str, Any]) -> None:
         """Restore a :meth:`state`."""
-        self.generator.bit_generator.state = state["rng"]
+        self.generator = NoiseGenerator([int(v) for v in state["rng"]])
         self.bias = float(state["bias"])
         self.noise = [float(v) for v in state["noise"]]

@@ -22,7 +22,7 @@ from fmu_controller.fmi.table import (
 
 from .params import FIELD_INFO, BicycleParameters, paper
 
-MODES = ("servo", "torque")
+MODES = ("servo", "torque")  # in the order of PLANT_SERVO, PLANT_TORQUE of native/plant_model.h
 INTEGRATORS = ("dop853", "rk4")
 DEFAULT_MAX_SUBSTEP = 1e-3  # s
 
@@ -35,9 +35,13 @@ def is_fall_angle(v: float) -> bool:
     return v > 0.0 and v <= 1.5707963267948966
 
 
+#: the largest seed: the largest FMI Integer (the noise generator takes any 64-bit seed)
+SEED_MAX = 2**31 - 1
+
+
 def is_seed(v: int) -> bool:
-    """An integer seed >= 0."""
-    return v >= 0
+    """An integer seed in [0, SEED_MAX]."""
+    return v >= 0 and v <= SEED_MAX
 
 
 _INPUTS = (
@@ -125,8 +129,9 @@ _OTHER_PARAMETERS = (
              "The bicycle has fallen when |theta| > fall_angle"),
 )
 
-_SEED = Variable("seed", "parameter", "Seed of the sensor noise generator (numpy PCG64)",
-                 type="Integer", start=0, allowed="an integer >= 0", check=is_seed)
+_SEED = Variable("seed", "parameter", "Seed of the sensor noise generator (xoshiro256**, "
+                 "fmu_plant/noise.py)", type="Integer", start=0,
+                 allowed=f"an integer in [0, {SEED_MAX}]", check=is_seed)
 
 
 def physical_parameters(params: BicycleParameters) -> tuple[Variable, ...]:

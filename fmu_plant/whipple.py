@@ -32,7 +32,8 @@ except ImportError:  # no C compiler at install time: the generated Python code 
     _whipple_ext = None
 #: the kernels the model calls: an extension built from other sources lacks some, and is not used
 EXT_FUNCTIONS = ("lean_row", "lean_row_batch", "equations", "lean_state", "dynamics_state",
-                 "servo_field", "servo_torque", "servo_rk4", "servo_rk4_steps", "set_pitch_error")
+                 "servo_field", "servo_torque", "servo_rk4", "servo_rk4_steps", "set_pitch_error",
+                 "constants", "plant_model", "plant_advance")
 if not all(hasattr(_whipple_ext, name) for name in EXT_FUNCTIONS):
     _whipple_ext = None
 

@@ -72,10 +72,16 @@ def c_string(text: str) -> str:
 
 
 class Translator:
-    """C text of one function of the restricted subset (module docstring)."""
+    """C text of one function of the restricted subset (module docstring).
 
-    def __init__(self, function: ast.FunctionDef) -> None:
+    ``prefix``: of the C names of the function and of the functions in ``callees`` it may
+    call; ``static``: a file-local C function.
+    """
+
+    def __init__(self, function: ast.FunctionDef, prefix: str = PREFIX,
+                 callees: tuple[str, ...] = CORE, static: bool = False) -> None:
         self.fn = function
+        self.prefix, self.callees, self.static = prefix, callees, static
         self.names: set[str] = set()
 
     def error(self, node: ast.AST, what: str) -> TranslationError:
@@ -95,7 +101,9 @@ class Translator:
         for arg in args.args:
             params.append(f"{self.c_type(arg.annotation)} {arg.arg}")
             self.names.add(arg.arg)
-        return f"{self.c_type(self.fn.returns)} {PREFIX}{self.fn.name}({', '.join(params)})"
+        storage = "static " if self.static else ""
+        return (f"{storage}{self.c_type(self.fn.returns)} {self.prefix}{self.fn.name}"
+                f"({', '.join(params)})")
 
     def translate(self) -> str:
         body = list(self.fn.body)
@@ -169,15 +177,16 @@ class Translator:
         if (isinstance(func, ast.Attribute) and isinstance(func.value, ast.Name)
                 and func.value.id == "math" and func.attr in MATH_FUNCTIONS):
             return func.attr
-        if isinstance(func, ast.Name) and func.id in CORE:
-            return PREFIX + func.id
+        if isinstance(func, ast.Name) and func.id in self.callees:
+            return self.prefix + func.id
         raise self.error(func, f"a call of {ast.unparse(func)!r}")
 
 
-def translate(function) -> str:
-    """C definition of a core function of fmu_controller/laws.py."""
+def translate(function, **options) -> str:
+    """C definition of a function of the subset (by default a core function of
+    fmu_controller/laws.py; ``options`` of :class:`Translator`)."""
     tree = ast.parse(inspect.getsource(function))
-    return Translator(tree.body[0]).translate()
+    return Translator(tree.body[0], **options).translate()
 
 
 def c_prototype(function) -> str:

@@ -28,6 +28,7 @@ from .printing import (
     CPrinter,
     Printer,
     c_function,
+    emit_c_constants,
     emit_constants,
     python_function,
     straight_line,
@@ -119,7 +120,7 @@ def generate(d=None):
         " *",
         f" * Regenerate from the repository root with: {COMMAND}",
         f" * Generator: {generator_stamp()}, sympy {sp.__version__}.",
-        " * The same straight-line code as whipple.py; K = constants(*parameters).",
+        " * The same straight-line code as whipple.py; constants(parameters..., K).",
         " */",
         "#include <math.h>",
     ]
@@ -129,7 +130,7 @@ def generate(d=None):
     output_names.append("}")
     return {
         PY_OUTPUT: "\n".join(header + constants + [""] + body + output_names).rstrip() + "\n",
-        C_OUTPUT: "\n".join(c_header + c_body) + "\n",
+        C_OUTPUT: "\n".join(c_header + emit_c_constants(c_printer, pool) + c_body) + "\n",
     }
 
 

@@ -1,0 +1,149 @@
+"""Cost of the native and the Python plant FMU (run: python benchmarks/bench_native_plant.py).
+
+Builds BicyclePlant.fmu and BicyclePlantNative.fmu into a temporary directory and measures, in
+this run, mode 'servo', integrator 'rk4' (1 ms substeps), closed loop steer_command =
+-4 theta, wheel speed 7 rad/s, theta0 = 0.05:
+
+(a) one communication step of h = 1 ms, setReal(steer_command, wheel_speed_command) + doStep
+    + getReal(theta, theta_measured, delta_measured), and the same reading all 11 Real outputs
+    (the steer torque computed every step):
+    * the native FMU in a native host: a C driver compiled here with gcc that loads the FMU's
+      shared library with dlopen (clock_gettime, N_C steps, best of REPEATS runs; the Python
+      FMU is not run there: with libpython preloaded the interpreter's heap breaks down in
+      such a host after some hundred steps, with or without this project's changes);
+    * both FMUs in FMPy (``fmpy.fmi2.FMU2Slave``, ``bench_fmu.plant_fmu_per_step``; median of
+      REPEATS runs);
+(b) real-time factor (simulated s / wall s of ``cosim.master.simulate``, instantiation
+    included) of scenarios/modified_straight.toml (60 s) with both Python FMUs against
+    scenarios/modified_straight_native.toml with both native FMUs, at h = 1 ms and 10 ms
+    (best of RTF_REPEATS runs, ``bench_cosim.run_master``).
+
+Prints microseconds per step, real-time factors and the ratios Python / native.  Targets:
+native step <= 3 us in the C driver, real-time factor ratio >= 3.  Nothing is asserted.
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import tempfile
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
+
+from bench_cosim import run_master  # noqa: E402
+from bench_fmu import GAIN, OMEGA, THETA0, plant_fmu_per_step  # noqa: E402
+from bench_native_controller import (  # noqa: E402
+    DRIVER_FRAME,
+    DRIVER_FUNCTIONS,
+    compile_driver,
+    run_driver,
+)
+from fmpy import extract, read_model_description  # noqa: E402
+
+from cosim.scenario import load_scenario  # noqa: E402
+from fmu_plant.build import build_plant_fmu  # noqa: E402
+from fmu_plant.build_native import build_native_plant_fmu  # noqa: E402
+
+H = 1e-3
+N_C = 100_000
+REPEATS = 5
+RTF_REPEATS = 3
+SCENARIOS = HERE.parent / "scenarios"
+STEP_TARGET = 3e-6
+RTF_RATIO_TARGET = 3.0
+
+DRIVER = DRIVER_FUNCTIONS + r"""
+/* ARGS: VR_STEER VR_WHEEL VR_THETA0 VR_INTEGRATOR VR_OUT... (the first output is theta):
+   the closed loop of the module doc */
+static fmi2ValueReference in[2], out[16];
+static size_t n_out;
+static double y[16];
+
+static int start(fmi2Component c, int argc, char **argv)
+{
+    fmi2ValueReference theta0 = atoi(argv[7]), integrator = atoi(argv[8]);
+    fmi2String rk4 = "rk4";
+    fmi2Real values[3] = {THETA0, 0.0, OMEGA};
+    in[0] = atoi(argv[5]); in[1] = atoi(argv[6]);
+    for (n_out = 0; n_out < 16 && (int)n_out + 9 < argc; n_out++) out[n_out] = atoi(argv[9 + n_out]);
+    y[0] = THETA0;
+    return fmi.SetString(c, &integrator, 1, &rk4) > fmi2Warning ||
+           fmi.SetReal(c, &theta0, 1, values) > fmi2Warning ||
+           fmi.SetReal(c, in, 2, values + 1) > fmi2Warning;
+}
+
+static int step(fmi2Component c, long k)
+{
+    fmi2Real u[2] = {GAIN * y[0], OMEGA};
+    return fmi.SetReal(c, in, 2, u) > fmi2Warning ||
+           fmi.DoStep(c, k * H, H, fmi2True) > fmi2Warning ||
+           fmi.GetReal(c, out, n_out, y) > fmi2Warning;
+}
+""" + DRIVER_FRAME
+
+THREE = ("theta", "theta_measured", "delta_measured")
+
+
+def driver_per_step(driver: Path, path: Path, unzipdir: str, outputs) -> float:
+    """(a), C driver: best seconds per step."""
+    vr = {v.name: v.valueReference for v in read_model_description(str(path)).modelVariables}
+    names = ("steer_command", "wheel_speed_command", "theta0", "integrator", *outputs)
+    return run_driver(driver, path, unzipdir, N_C, [str(vr[n]) for n in names], False)
+
+
+def rtf(path: Path, h: float) -> float:
+    """(b): best real-time factor of the scenario at step h."""
+    scenario = load_scenario(path, {"experiment.step": h})
+    stop = scenario.experiment.stop - scenario.experiment.start
+    run_master(scenario)  # warm-up
+    return max(stop / run_master(scenario)[1] for _ in range(RTF_REPEATS))
+
+
+def main() -> int:
+    with tempfile.TemporaryDirectory(prefix="bikefmu_bench_native_plant_") as tmp:
+        work = Path(tmp)
+        fmus = {"python": build_plant_fmu(work / "python"),
+                "native": build_native_plant_fmu(work / "native")}
+        dirs = {k: extract(str(p), unzipdir=str(work / f"{k}-unzipped")) for k, p in fmus.items()}
+        source = (f"#define THETA0 {THETA0!r}\n#define OMEGA {OMEGA!r}\n#define GAIN {GAIN!r}\n"
+                  + DRIVER)
+        driver = compile_driver(work, source, H)
+        all_outputs = [v.name for v in read_model_description(str(fmus["native"])).modelVariables
+                       if v.causality == "output" and v.type == "Real"]
+        all_outputs.remove("theta")
+        rows = []
+        for label, outputs, every in (("3 outputs", THREE, False),
+                                      ("11 outputs", ["theta", *all_outputs], True)):
+            host = driver_per_step(driver, fmus["native"], dirs["native"], outputs)
+            in_fmpy = {k: statistics.median(
+                plant_fmu_per_step(fmus[k], dirs[k], "rk4", H, every) for _ in range(REPEATS))
+                for k in fmus}
+            rows.append((label, host, in_fmpy))
+        rtfs = {h: {"python": rtf(SCENARIOS / "modified_straight.toml", h),
+                    "native": rtf(SCENARIOS / "modified_straight_native.toml", h)}
+                for h in (0.001, 0.01)}
+    print(f"plant FMU, mode 'servo', integrator 'rk4', h = {H * 1e3:g} ms, closed loop "
+          f"steer_command = {GAIN:g} theta: setReal(2) + doStep + getReal per step")
+    print(f"{'read':<12}{'native, C driver':>18}{'native, FMPy':>14}{'Python, FMPy':>14}"
+          f"{'Python FMPy / native C':>24}{'Python / native, FMPy':>23}")
+    for label, host, t in rows:
+        print(f"{label:<12}{host * 1e6:>16.3f}us{t['native'] * 1e6:>12.3f}us"
+              f"{t['python'] * 1e6:>12.3f}us{t['python'] / host:>23.1f}x"
+              f"{t['python'] / t['native']:>22.1f}x")
+    print(f"   target: native step in the C driver <= {STEP_TARGET * 1e6:g} us")
+    print()
+    print(f"(b) cosim.master.simulate, modified_straight (60 s), real-time factor, best of "
+          f"{RTF_REPEATS} (instantiation included)")
+    print(f"{'h':>6}{'Python FMUs':>14}{'native FMUs':>14}{'native/Python':>15}")
+    for h, r in rtfs.items():
+        print(f"{h * 1e3:>4g}ms{r['python']:>14.1f}{r['native']:>14.1f}"
+              f"{r['native'] / r['python']:>14.1f}x")
+    print(f"   target: ratio >= {RTF_RATIO_TARGET:g}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
