@@ -31,7 +31,7 @@ falls is a row with status "failed" and its reason; the sweep carries on.
 
 ``latency_sweep(scenario_path, steps, delays)`` runs the grid (communication step h, delay of
 the plant -> controller ``theta_measured`` connection), classifies each run with
-:func:`classify` and compares it with :mod:`cosim.latency`: the loop is linearised about the
+:func:`classify` and compares it with :mod:`fmu_plant.sampled_loop`: the loop is linearised about the
 equilibrium nearest upright, with every parameter taken from the components' start values
 (:func:`loop_parameters`), the delay rounded to whole steps plus the implicit delay of the
 coupling scheme (:func:`implicit_delay_steps`); predicted stable iff the spectral radius
@@ -425,7 +425,7 @@ def start_values(component) -> dict[str, Any]:
 
 
 def loop_parameters(scenario) -> dict[str, Any]:
-    """Parameters of the plant-controller loop for :mod:`cosim.latency`, from the start values
+    """Parameters of the plant-controller loop for :mod:`fmu_plant.sampled_loop`, from the start values
     of the scenario's plant and controller: {"bike", "c1", "c0", "omega0", "wn", "zeta",
     "law", "eps", "delta1", "delta_star", "drift", "theta0", "rate_limit"}.
 
@@ -457,9 +457,9 @@ def loop_parameters(scenario) -> dict[str, Any]:
 
 def equilibrium(params: Mapping[str, Any]) -> tuple[float, float, float]:
     """(theta, delta, intercept) of the loop's equilibrium nearest upright (the one
-    cosim.latency linearises about), rad; the intercept is c0 for the linear law and the
+    fmu_plant.sampled_loop linearises about), rad; the intercept is c0 for the linear law and the
     equilibrium value of c0~ (delta = c1 (theta + drift) + c0~ = delta_star) for 'modified'."""
-    from cosim import latency
+    from fmu_plant import sampled_loop as latency
     from fmu_plant.stability import equilibria_modified
 
     bike, c1, omega0 = params["bike"], params["c1"], params["omega0"]
@@ -496,7 +496,7 @@ def equilibrium_start(scenario, params: Mapping[str, Any], perturbation: float
 
 
 def theory_kwargs(params: Mapping[str, Any]) -> dict[str, Any]:
-    """Keyword arguments of cosim.latency.stability_map / critical_delay from loop_parameters
+    """Keyword arguments of fmu_plant.sampled_loop.stability_map / critical_delay from loop_parameters
     (without bike, c1, omega0)."""
     kw = {k: params[k] for k in ("c0", "wn", "zeta", "law", "delta_star", "drift")}
     if params["law"] == "modified":
@@ -578,7 +578,7 @@ def latency_sweep(scenario_path: str | os.PathLike, steps: Sequence[float],
     Returns (rows, info): one row per (h, tau) in product order with ``step``, ``delay``, the
     metrics (envelope about the equilibrium lean), ``final_abs_dev`` / ``initial_abs_dev``
     (|theta - equilibrium lean| at the end / start), ``observed`` (:func:`classify`),
-    ``rho`` (spectral radius, cosim.latency.stability_map with the scheme's implicit delay),
+    ``rho`` (spectral radius, fmu_plant.sampled_loop.stability_map with the scheme's implicit delay),
     ``predicted`` (stable iff rho < 1), ``near_boundary`` (a grid neighbour is predicted the
     other way) and ``agree``; info holds the loop parameters, the equilibrium lean, the
     connection key and the implicit delay steps per h.
@@ -633,8 +633,8 @@ def latency_sweep(scenario_path: str | os.PathLike, steps: Sequence[float],
 
 def prediction_grid(params: Mapping[str, Any], steps: Sequence[float],
                     delays: Sequence[float], extra_delay_steps: int = 0) -> np.ndarray:
-    """Spectral radii rho[i_h, j_delay] of the sampled loop (cosim.latency.stability_map)."""
-    from cosim import latency
+    """Spectral radii rho[i_h, j_delay] of the sampled loop (fmu_plant.sampled_loop.stability_map)."""
+    from fmu_plant import sampled_loop as latency
     return latency.stability_map(params["bike"], params["c1"], params["c0"], params["omega0"],
                                  params["wn"], params["zeta"], list(steps), list(delays),
                                  law=params["law"],
@@ -647,7 +647,7 @@ def fine_prediction(params: Mapping[str, Any], steps: Sequence[float], delays: S
                     extra_delay_steps: Sequence[int]) -> np.ndarray:
     """prediction_grid on a fine grid: the model is linearised once and each distinct
     (h, whole delay steps) evaluated once; extra_delay_steps per step."""
-    from cosim import latency
+    from fmu_plant import sampled_loop as latency
     kw = theory_kwargs(params)
     A, B, C = latency.loop_model(params["bike"], params["c1"], params["omega0"], kw["c0"],
                                  kw["wn"], kw["zeta"], kw["law"], kw["delta_star"], kw["drift"])
@@ -667,9 +667,9 @@ def fine_prediction(params: Mapping[str, Any], steps: Sequence[float], delays: S
 def critical_delays(params: Mapping[str, Any], omegas: Sequence[float], h: float,
                     extra_delay_steps: int = 0, max_delay: float = 2.0) -> np.ndarray:
     """Largest stable delay (s) of the theta_measured connection at each omega0 (rad/s) and
-    step h (cosim.latency.critical_delay less the scheme's implicit delay; NaN where the loop
+    step h (fmu_plant.sampled_loop.critical_delay less the scheme's implicit delay; NaN where the loop
     is unstable at zero delay or has no equilibrium, inf if stable up to max_delay)."""
-    from cosim import latency
+    from fmu_plant import sampled_loop as latency
     out = np.empty(len(omegas))
     kw = theory_kwargs(params)
     for i, w in enumerate(omegas):

@@ -1,6 +1,6 @@
 """The co-simulation against the theory: first-order convergence of the zero-order-hold
 coupling to the monolithic reference, and stability over (step, delay) against the
-sampled-data prediction of cosim.latency."""
+sampled-data prediction of fmu_plant.sampled_loop."""
 
 import numpy as np
 import pytest
@@ -8,7 +8,7 @@ from conftest import CLOSED_LOOP_CONNECTIONS
 
 from cosim import sweep
 from cosim.master import simulate
-from cosim.monolithic import simulate_monolithic
+from fmu_plant.monolithic import simulate_monolithic
 from cosim.scenario import load_scenario
 from fmu_plant.params import get_parameters
 from fmu_plant.whipple import Bicycle

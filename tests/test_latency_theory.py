@@ -1,4 +1,5 @@
-"""Tests of cosim.latency (sampled-data theory of the co-simulated loop) and cosim.monolithic."""
+"""Tests of fmu_plant.sampled_loop (sampled-data theory of the co-simulated loop) and
+fmu_plant.monolithic."""
 
 import math
 
@@ -7,8 +8,8 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from cosim import latency as L
-from cosim.monolithic import simulate_monolithic
+from fmu_plant import sampled_loop as L
+from fmu_plant.monolithic import simulate_monolithic
 from fmu_controller.laws import ControlLaw, advance_intercept
 from fmu_plant.params import get_parameters
 from fmu_plant.stability import critical_speed, equilibria
