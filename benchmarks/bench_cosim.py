@@ -1,19 +1,19 @@
 """Cost of the co-simulation master (run: python benchmarks/bench_cosim.py [SECTION ...]).
 
 Measures in this run, on scenarios/modified_straight.toml (plant + controller, feedthrough
-coupling) with the project's FMUs from ``cosim.fmus.project_fmu``:
+coupling) with the project's FMUs from ``cosim.project_fmu``:
 
 1. cost per communication step at h = 1 ms, STOP_STEP s simulated, for each plant integrator:
-   * master: ``cosim.master.simulate`` with the scenario's outputs; the stepping loop
-     (``cosim.master._run``, wrapped with a timer) divided by the number of steps, and the
+   * master: ``cosim.simulate`` with the scenario's outputs; the stepping loop
+     (``cosim.engine.master._run``, wrapped with a timer) divided by the number of steps, and the
      whole ``simulate`` call (instantiation, initialisation and teardown included) divided by
      the same number; also the loop with every input and output recorded ("master all");
    * bare FMPy: a plain loop on the same two FMU instances making the master's FMI calls in
-     the master's order (the batches of ``cosim.exchange.plan``: one getReal/getBoolean per
+     the master's order (the batches of ``cosim.engine.exchange.plan``: one getReal/getBoolean per
      component and level, one setReal per receiving component, doStep and the ``fallen``
      check of each component) with ``fmpy.fmi2.FMU2Slave``'s methods, values passed between
      them in Python lists; nothing recorded;
-   * bare ctypes: the same calls through the same preallocated ``cosim.instance.Batch``
+   * bare ctypes: the same calls through the same preallocated ``cosim.engine.instance.Batch``
      objects the master uses (FMPy's ctypes functions), nothing else: the floor;
    * overhead (master loop - bare) / bare against both.
    Each figure is the minimum over REPEATS runs (the machine may be shared: other load only
@@ -22,7 +22,7 @@ coupling) with the project's FMUs from ``cosim.fmus.project_fmu``:
    the scenario as shipped (60 s, RK4 plant, every input and output recorded) at h = 1 ms and
    h = 10 ms; the same with the native (C) controller (component type ``native_controller``)
    and with the plant's DOP853 integrator (10 s).  Best of RTF_REPEATS runs.
-3. sweep throughput (runs / s) of ``cosim.sweep.run_grid`` on SWEEP_RUNS runs of the scenario
+3. sweep throughput (runs / s) of ``cosim.run_grid`` on SWEEP_RUNS runs of the scenario
    (controller gain c1 varied, stop = SWEEP_STOP s, h = 10 ms) with 1 worker (in this process)
    and 2 workers (spawned processes, their start-up included).
 
@@ -41,10 +41,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cosim import master  # noqa: E402
-from cosim.exchange import Read, plan  # noqa: E402
-from cosim.instance import Instance  # noqa: E402
-from cosim.scenario import load_scenario  # noqa: E402
+from cosim import load_scenario  # noqa: E402
+from cosim.engine import master  # noqa: E402
+from cosim.engine.exchange import Read, plan  # noqa: E402
+from cosim.engine.instance import Instance  # noqa: E402
 
 SCENARIO = str(Path(__file__).resolve().parents[1] / "scenarios" / "modified_straight.toml")
 INTEGRATORS = ("rk4", "dop853")
@@ -60,7 +60,7 @@ SWEEP_STOP = 60.0
 # -- master -----------------------------------------------------------------------------------
 
 class _LoopTimer:
-    """Wraps cosim.master._run and keeps the wall time of the last call."""
+    """Wraps cosim.engine.master._run and keeps the wall time of the last call."""
 
     def __init__(self):
         self.inner = master._run
@@ -212,7 +212,7 @@ def per_step_section() -> None:
         print(f"{integrator:>10}  {m * 1e6:>9.1f}us  {ma * 1e6:>8.1f}us  {mw * 1e6:>10.1f}us  "
               f"{b * 1e6:>7.1f}us  {c * 1e6:>9.1f}us  {(m - b) / b:>8.1%}  {(m - c) / c:>8.1%}  "
               f"{'<=' + format(OVERHEAD_TARGET, '.0%'):>6}")
-    print(f"   master loop: cosim.master._run / steps with the scenario's outputs "
+    print(f"   master loop: cosim.engine.master._run / steps with the scenario's outputs "
           f"({len(sc.outputs.variables)} variables); master all: every input and output "
           f"({len(sc_all.outputs.variables)});\n   master whole: simulate() / steps; bare "
           "FMPy / bare ctypes: the master's FMI call sequence with FMU2Slave methods / with its "
@@ -247,7 +247,7 @@ def rtf_section() -> None:
 
 
 def sweep_section() -> None:
-    from cosim.sweep import run_grid
+    from cosim import run_grid
 
     c1_values = [-3.0 - 0.125 * i for i in range(SWEEP_RUNS)]
     grid = {"components.controller.start.c1": c1_values}

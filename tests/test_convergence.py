@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from conftest import CLOSED_LOOP_CONNECTIONS
 
-from cosim import sweep
-from cosim.master import simulate
+from cosim import studies
+from cosim import simulate
 from fmu_plant.monolithic import simulate_monolithic
-from cosim.scenario import load_scenario
+from cosim import load_scenario
 from fmu_plant.params import get_parameters
 from fmu_plant.whipple import Bicycle
 
@@ -67,7 +67,7 @@ def test_zero_order_hold_converges_at_first_order(scenario):
 def test_latency_map_matches_the_sampled_data_prediction(scenario):
     """steps {10, 50} ms x delays {0, 0.1, 0.3} s: the co-simulation's classification equals
     the prediction (rho < 1) in every cell not adjacent to the predicted boundary."""
-    rows, info = sweep.latency_sweep(scenario, [0.01, 0.05], [0.0, 0.1, 0.3], workers=2,
+    rows, info = studies.latency_sweep(scenario, [0.01, 0.05], [0.0, 0.1, 0.3], workers=2,
                                      fixed={"experiment.stop": 4.0}, progress=False)
     assert info["extra_delay_steps"] == {0.01: 0, 0.05: 0}  # feedthrough: no implicit delay
     assert info["theta_eq"] == pytest.approx(-0.108, abs=2e-3)  # the drift's steady turn
@@ -87,9 +87,9 @@ def test_latency_map_of_the_modified_law_from_its_equilibrium(scenario):
              "components.controller.start.eps": 0.01,
              "components.controller.start.delta1": 0.05,
              "components.controller.start.c0": -0.1, "experiment.stop": 3.0}
-    rows, info = sweep.latency_sweep(scenario, [0.05], [0.0, 0.3], workers=2, fixed=fixed,
+    rows, info = studies.latency_sweep(scenario, [0.05], [0.0, 0.3], workers=2, fixed=fixed,
                                      progress=False, perturbation=0.01)
-    theta_eq, _, c0_eq = sweep.equilibrium(info["params"])
+    theta_eq, _, c0_eq = studies.equilibrium(info["params"])
     assert abs(theta_eq) < 1e-9  # delta_star = 0: straight running
     assert c0_eq == pytest.approx(-C1 * DRIFT)  # the intercept cancels the drift
     assert info["overrides"]["components.controller.start.c0"] == pytest.approx(c0_eq)
@@ -101,5 +101,5 @@ def test_latency_map_of_the_modified_law_from_its_equilibrium(scenario):
 
 def test_jacobi_adds_one_step_of_loop_delay(scenario):
     sc = load_scenario(scenario, {"experiment.coupling": "jacobi"})
-    assert sweep.implicit_delay_steps(sc) == 1
-    assert sweep.implicit_delay_steps(load_scenario(scenario)) == 0
+    assert studies.implicit_delay_steps(sc) == 1
+    assert studies.implicit_delay_steps(load_scenario(scenario)) == 0

@@ -13,9 +13,10 @@ from conftest import FALLING_BICYCLE
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
-from cosim import master
+from cosim.engine import master
 from cosim.cli import main
-from cosim.run_cli import parse_value, shipped_scenarios
+from cosim import shipped_scenarios
+from cosim.cli.common import parse_value
 
 
 pytestmark = pytest.mark.usefixtures("project_fmu_cache")
@@ -72,6 +73,8 @@ def test_failed_run_exit_1_and_complete_csv(tmp_path, capsys):
     (["straight", "--set", "experiment.step=-1"], "experiment.step"),
     (["straight", "--set", "components.controller.start.c11=1"], "'c1'"),
     (["straight", "--set", "nokey"], "expected KEY=VALUE"),
+    (["straight", "--set", "experiment.stop=1", "--set", "experiment.stop=2"],
+     "--set experiment.stop: given twice"),
 ])
 def test_bad_scenario_exit_2_one_line(tmp_path, capsys, args, text):
     assert main(["run", *args, "--output-dir", str(tmp_path)]) == 2

@@ -11,43 +11,43 @@ import pytest
 
 pytest.importorskip("pythonfmu")
 
-from cosim import fmus
+from cosim import project
 
 
 def test_built_once_and_cached(tmp_path, monkeypatch):
     monkeypatch.setenv("BIKEFMU_CACHE", str(tmp_path))
-    path = fmus.project_fmu("SteeringController")
+    path = project.project_fmu("SteeringController")
     assert path.parent.parent == tmp_path and path.name == "SteeringController.fmu"
-    assert fmus.source_hash("SteeringController") in path.parent.name
+    assert project.source_hash("SteeringController") in path.parent.name
     with zipfile.ZipFile(path) as zf:
         assert "modelDescription.xml" in zf.namelist()
     mtime = path.stat().st_mtime_ns
-    assert fmus.project_fmu("SteeringController") == path
+    assert project.project_fmu("SteeringController") == path
     assert path.stat().st_mtime_ns == mtime
     assert [p.name for p in tmp_path.iterdir()] == [path.parent.name]  # no temp dirs left
 
 
 def test_hash_changes_with_the_sources(monkeypatch, tmp_path):
-    names = {f.name for f in fmus.source_files("SteeringController")}
+    names = {f.name for f in project.source_files("SteeringController")}
     assert {"laws.py", "bikefmu_steering_controller.py", "build.py", "guard.py"} <= names
-    assert "whipple_generated.py" in {f.name for f in fmus.source_files("BicyclePlant")}
-    for f in fmus.source_files("SteeringController"):
-        rel = f.relative_to(fmus.ROOT)
+    assert "whipple_generated.py" in {f.name for f in project.source_files("BicyclePlant")}
+    for f in project.source_files("SteeringController"):
+        rel = f.relative_to(project.ROOT)
         (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / rel).write_bytes(f.read_bytes())
-    before = fmus.source_hash("SteeringController")
-    monkeypatch.setattr(fmus, "ROOT", tmp_path)
-    assert fmus.source_hash("SteeringController") == before
+    before = project.source_hash("SteeringController")
+    monkeypatch.setattr(project, "ROOT", tmp_path)
+    assert project.source_hash("SteeringController") == before
     laws = tmp_path / "fmu_controller" / "laws.py"
     laws.write_bytes(laws.read_bytes() + b"\n# changed\n")
-    assert fmus.source_hash("SteeringController") != before
+    assert project.source_hash("SteeringController") != before
     with pytest.raises(ValueError, match="unknown project FMU"):
-        fmus.project_fmu("Bicycle")
+        project.project_fmu("Bicycle")
 
 
 def test_concurrent_builds(tmp_path):
-    code = (f"import sys; sys.path.insert(0, {str(fmus.ROOT)!r}); "
-            "from cosim.fmus import project_fmu; print(project_fmu('SteeringController'))")
+    code = (f"import sys; sys.path.insert(0, {str(project.ROOT)!r}); "
+            "from cosim import project_fmu; print(project_fmu('SteeringController'))")
     env = {**os.environ, "BIKEFMU_CACHE": str(tmp_path)}
     procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True, env=env) for _ in range(3)]

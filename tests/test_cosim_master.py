@@ -13,10 +13,11 @@ pytest.importorskip("pythonfmu")
 
 from fmpy import extract, instantiate_fmu, read_model_description
 
-from cosim.fmus import project_fmu
-from cosim.master import _forget_imports, loop_latencies, simulate
-from cosim.results import write_csv
-from cosim.scenario import load_scenario
+from cosim import project_fmu
+from cosim import loop_latencies, simulate
+from cosim.engine.master import _forget_imports
+from cosim import write_csv
+from cosim import load_scenario
 
 LOOP = """
 description = "test loop"
@@ -209,7 +210,7 @@ def test_loop_latencies_name_the_loop(loop):
 
 def test_failure_reason_is_the_failing_fmus_own_message():
     # two FMUs: the plant's log message must reach the plant, not the last instantiated FMU
-    from cosim.scenario import resolve_scenario
+    from cosim import resolve_scenario
 
     scenario = load_scenario(resolve_scenario("straight"),
                              {"components.controller.start.omega0": 2.0, "experiment.stop": 5.0})

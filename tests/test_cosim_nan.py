@@ -19,10 +19,10 @@ from conftest import toml_connections
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
-from cosim import sweep
+from cosim import studies
 from cosim.cli import main
-from cosim.master import simulate
-from cosim.scenario import load_scenario
+from cosim import simulate
+from cosim import load_scenario
 from fmu_controller.fmi import pythonfmu_build
 
 SENSOR_SOURCE = Path(__file__).with_name("fmus") / "bikefmu_faulty_sensor.py"
@@ -117,7 +117,7 @@ def test_nan_run_exits_1_with_every_row_in_the_csv(scenario, tmp_path, capsys):
 
 def test_sweep_records_the_nan_run_as_a_failed_row_and_carries_on(scenario):
     key = "components.sensor.start.nan_time"
-    rows = sweep.run_grid(scenario(), {key: [NAN_TIME, 100.0]}, workers=1, progress=False)
+    rows = studies.run_grid(scenario(), {key: [NAN_TIME, 100.0]}, workers=1, progress=False)
     assert [r[key] for r in rows] == [NAN_TIME, 100.0]
     failed, ok = rows
     assert failed["status"] == "failed" and "NaN in sensor.y" in failed["reason"]

@@ -10,8 +10,8 @@ from conftest import CLOSED_LOOP_CONNECTIONS
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
-from cosim.fmus import project_fmu
-from cosim.scenario import ScenarioError, load_scenario
+from cosim import project_fmu
+from cosim import ScenarioError, load_scenario
 
 BASE = """
 description = "test loop"
@@ -150,7 +150,7 @@ def test_unreadable_scenarios(tmp_path):
 
 
 def test_shipped_scenarios_are_valid():
-    from cosim.run_cli import shipped_scenarios
+    from cosim import shipped_scenarios
     shipped = shipped_scenarios()
     assert len(shipped) == 7
     for name, (path, description) in shipped.items():

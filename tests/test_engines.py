@@ -2,7 +2,7 @@
 
 libcosim (libcosimpy) runs the SSP package and the OspSystemStructure.xml, ecos runs the SSP
 through its Python API and its CLI; each in a subprocess (tests/engines.py).  The reference is
-``cosim.master.simulate`` with coupling "jacobi" and the same step, 2 s (200 steps).
+``cosim.simulate`` with coupling "jacobi" and the same step, 2 s (200 steps).
 
 Two differences of observation, both explained and checked here rather than tolerated:
 
@@ -28,10 +28,10 @@ import pytest
 from engines import run_engine
 
 from fmu_controller.fmi.archive import write_deterministic_zip
-from cosim.master import simulate
-from cosim.osp import write_osp
-from cosim.scenario import load_scenario, resolve_scenario
-from cosim.ssp import PARAMETER_SET, SSD_NAME, ExportWarning, write_ssp
+from cosim import simulate
+from cosim.export.osp import write_osp
+from cosim import load_scenario, resolve_scenario
+from cosim.export.ssp import PARAMETER_SET, SSD_NAME, ExportWarning, write_ssp
 
 STOP, STEP = 2.0, 0.01
 N = round(STOP / STEP)

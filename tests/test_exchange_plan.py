@@ -1,4 +1,4 @@
-"""The master's call plan (cosim.exchange.plan) for the closed loop, per coupling scheme: one
+"""The master's call plan (cosim.engine.exchange.plan) for the closed loop, per coupling scheme: one
 batched get per component and feedthrough level, one set per receiver, in an order that
 respects the declared direct feedthrough."""
 
@@ -9,9 +9,10 @@ import pytest
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
-from cosim.exchange import Read, Rows, Write, plan
-from cosim.instance import Instance
-from cosim.scenario import SCENARIO_DIR, load_scenario
+from cosim.engine.exchange import Read, Write, plan
+from cosim.engine.recorder import Rows
+from cosim.engine.instance import Instance
+from cosim.project import SCENARIO_DIR, load_scenario
 
 pytestmark = pytest.mark.usefixtures("project_fmu_cache")
 

@@ -1,4 +1,4 @@
-"""The effective loop latency of a multi-rate loop (cosim.master.loop_latencies) against numbers
+"""The effective loop latency of a multi-rate loop (cosim.loop_latencies) against numbers
 derived by hand and against the age measured in the real co-simulation.
 
 Plant at h = 10 ms, linear-law controller at 4 h, a 20 ms delay on the steer command.  By
@@ -23,8 +23,8 @@ from conftest import CLOSED_LOOP_CONNECTIONS
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
-from cosim.master import loop_latencies, simulate
-from cosim.scenario import load_scenario
+from cosim import loop_latencies, simulate
+from cosim import load_scenario
 
 H, N, DELAY, C1 = 0.01, 4, 0.02, -4.0
 

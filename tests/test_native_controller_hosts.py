@@ -1,6 +1,6 @@
 """SteeringControllerNative.fmu in co-simulation hosts: this project's master, libcosim, ecos.
 
-* Closed loop (cosim.master.simulate, the shipped modified-law straight-running scenario):
+* Closed loop (cosim.simulate, the shipped modified-law straight-running scenario):
   plant + native controller equals plant + Python controller to 1e-12.
 * libcosimpy and the ecos CLI load the FMU with no libpython in the process (no LD_PRELOAD),
   each in a child process (an engine crash fails one test only); their outputs are checked
@@ -25,9 +25,9 @@ import pytest
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
-from cosim.fmus import NATIVE_CONTROLLER, project_fmu
-from cosim.master import simulate
-from cosim.scenario import load_scenario
+from cosim.project import NATIVE_CONTROLLER, project_fmu
+from cosim import simulate
+from cosim import load_scenario
 from fmu_controller.laws import ControlLaw, advance_intercept, steer_command
 
 ROOT = Path(__file__).resolve().parents[1]

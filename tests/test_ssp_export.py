@@ -1,4 +1,5 @@
-"""SSP and OSP export (cosim.ssp, cosim.osp, bikefmu export): structure, schema, warnings, CLI."""
+"""SSP and OSP export (cosim.export.ssp, cosim.export.osp, bikefmu export): structure, schema,
+warnings, CLI."""
 
 import io
 import warnings
@@ -13,11 +14,11 @@ from fmpy import read_model_description
 from lxml import etree
 
 from cosim.cli import main
-from cosim.osp import FILE_NAME as OSP_FILE
-from cosim.osp import NAMESPACE as OSP_NS
-from cosim.osp import write_osp
-from cosim.scenario import load_scenario, resolve_scenario
-from cosim.ssp import (
+from cosim.export.osp import FILE_NAME as OSP_FILE
+from cosim.export.osp import NAMESPACE as OSP_NS
+from cosim.export.osp import write_osp
+from cosim import load_scenario, resolve_scenario
+from cosim.export.ssp import (
     DELAY_ANNOTATION,
     NS,
     PARAMETER_SET,
@@ -250,6 +251,8 @@ def test_cli_export_ssp_and_osp(project_fmu_cache, tmp_path):
      "modified_straight.toml: experiment.stpo: unknown key (did you mean 'stop'"),
     (["ssp", "modified_straight", "-o", "{tmp}/x.ssp", "--set", "stop"],
      "--set 'stop': expected KEY=VALUE"),
+    (["ssp", "modified_straight", "-o", "{tmp}/x.ssp", "--set", "experiment.stop=1",
+      "--set", "experiment.stop=2"], "--set experiment.stop: given twice"),
     (["osp", "modified_straight", "-o", "{tmp}/file"], "{tmp}/file: cannot write"),
     (["modelica", "--params", "{tmp}/none.toml", "-o", "{tmp}/P.mo"], "{tmp}/none.toml"),
 ])

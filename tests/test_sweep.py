@@ -1,4 +1,4 @@
-"""Tests of cosim.sweep (run metrics, grids, CSV, heat maps) and 'bikefmu sweep'."""
+"""Tests of cosim.studies (run metrics, grids, CSV, heat maps) and 'bikefmu sweep'."""
 
 import math
 from types import SimpleNamespace
@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from conftest import CLOSED_LOOP_CONNECTIONS
 
-from cosim import sweep
+from cosim import studies
 from cosim.cli import main
-from cosim.sweep_cli import parse_set, split_values
+from cosim.cli.common import parse_set, split_values
 
 SCENARIO = """\
 description = "sweep test: linear law, omega0 = 7, drift"
@@ -57,7 +57,7 @@ def test_envelope_rate_of_synthetic_oscillations(sigma, dt):
     t = np.arange(0.0, 12.0 + dt / 2, dt)
     omega = 2 * np.pi * 0.9
     theta = 0.03 * np.exp(sigma * t) * np.sin(omega * t + 0.3)
-    m = sweep.metrics(fake_result(t, theta))
+    m = studies.metrics(fake_result(t, theta))
     assert m["envelope_rate"] == pytest.approx(sigma, rel=1e-3)
     assert m["n_peaks"] >= 20
     assert m["max_abs_theta"] == pytest.approx(np.abs(theta).max())
@@ -68,63 +68,63 @@ def test_envelope_rate_of_synthetic_oscillations(sigma, dt):
 def test_envelope_about_a_reference_lean():
     t = np.arange(0.0, 10.0, 0.005)
     theta = -0.1 + 0.02 * np.exp(-0.4 * t) * np.cos(4.0 * t)
-    assert sweep.metrics(fake_result(t, theta), reference=-0.1)["envelope_rate"] == \
+    assert studies.metrics(fake_result(t, theta), reference=-0.1)["envelope_rate"] == \
         pytest.approx(-0.4, rel=1e-3)
-    m = sweep.metrics(fake_result(t, theta), reference=-0.1)
+    m = studies.metrics(fake_result(t, theta), reference=-0.1)
     assert m["initial_abs_dev"] == pytest.approx(0.02)
     assert m["final_abs_dev"] < 1e-3
 
 
 def test_fewer_than_three_peaks_give_nan():
     t = np.arange(0.0, 5.0, 0.01)
-    m = sweep.metrics(fake_result(t, 0.02 * np.exp(-t)))  # monotonic: no peak
+    m = studies.metrics(fake_result(t, 0.02 * np.exp(-t)))  # monotonic: no peak
     assert math.isnan(m["envelope_rate"]) and m["n_peaks"] == 0
-    m = sweep.metrics(fake_result(t, 0.02 * np.exp(-t) * np.cos(0.5 * t)))  # one peak
+    m = studies.metrics(fake_result(t, 0.02 * np.exp(-t) * np.cos(0.5 * t)))  # one peak
     assert math.isnan(m["envelope_rate"]) and m["n_peaks"] < 3
 
 
 def test_settling_time():
     t = np.arange(0.0, 20.0, 0.01)
     theta = 0.2 * np.exp(-t)  # band: max(2 % of 0.2, 1e-3) = 4e-3 rad
-    m = sweep.metrics(fake_result(t, theta))
+    m = studies.metrics(fake_result(t, theta))
     expected = math.log(0.2 / (4e-3 + 0.2 * math.exp(-t[-1])))
     assert m["settling_time"] == pytest.approx(expected, abs=0.011)
     small = 5e-4 * np.cos(t)  # never leaves the 1e-3 rad band
-    assert sweep.metrics(fake_result(t, small))["settling_time"] == 0.0
+    assert studies.metrics(fake_result(t, small))["settling_time"] == 0.0
 
 
 def test_failed_and_fallen_runs():
     t = np.arange(0.0, 1.0, 0.01)
     theta = 0.02 * np.exp(4 * t)
-    m = sweep.metrics(fake_result(t, theta, "failed", "plant fell (fallen = true) in the step",
+    m = studies.metrics(fake_result(t, theta, "failed", "plant fell (fallen = true) in the step",
                                   0.99, fallen=(theta > 1.0).astype(float)))
     assert m["status"] == "failed" and m["fallen"] is True and m["fail_time"] == 0.99
     assert math.isnan(m["settling_time"])
-    assert sweep.classify(m) == "unstable"
-    row = sweep.failed_row("ValueError: boom")
+    assert studies.classify(m) == "unstable"
+    row = studies.failed_row("ValueError: boom")
     assert row["status"] == "failed" and row["reason"] == "ValueError: boom"
-    assert set(row) == set(sweep.METRICS)
+    assert set(row) == set(studies.METRICS)
 
 
 def test_classify():
-    assert sweep.classify({"status": "ok", "fallen": False, "envelope_rate": -0.1}) == "stable"
-    assert sweep.classify({"status": "ok", "fallen": False, "envelope_rate": 0.1}) == "unstable"
+    assert studies.classify({"status": "ok", "fallen": False, "envelope_rate": -0.1}) == "stable"
+    assert studies.classify({"status": "ok", "fallen": False, "envelope_rate": 0.1}) == "unstable"
     no_peaks = {"status": "ok", "fallen": False, "envelope_rate": math.nan}
-    assert sweep.classify({**no_peaks, "initial_abs_dev": 0.1, "final_abs_dev": 0.01}) == \
+    assert studies.classify({**no_peaks, "initial_abs_dev": 0.1, "final_abs_dev": 0.01}) == \
         "stable"
-    assert sweep.classify({**no_peaks, "initial_abs_dev": 0.1, "final_abs_dev": 0.3}) == \
+    assert studies.classify({**no_peaks, "initial_abs_dev": 0.1, "final_abs_dev": 0.3}) == \
         "unstable"
 
 
 def test_near_boundary():
     p = np.array([[True, True, False], [True, False, False]])
-    assert sweep.near_boundary(p).tolist() == [[False, True, True], [True, True, False]]
+    assert studies.near_boundary(p).tolist() == [[False, True, True], [True, True, False]]
 
 
 # -- grids ------------------------------------------------------------------------------------
 
 def fake_simulate(scenario):
-    """Picklable stand-in for cosim.master.simulate: c1 = 1 raises, c1 = 2 falls."""
+    """Picklable stand-in for cosim.simulate: c1 = 1 raises, c1 = 2 falls."""
     c1 = scenario.components["controller"].start["c1"]
     t = np.arange(0.0, 2.0, 0.01)
     if c1 == 1.0:
@@ -137,7 +137,7 @@ def fake_simulate(scenario):
 
 def test_run_grid_keeps_going_after_failures(scenario):
     key = "components.controller.start.c1"
-    rows = sweep.run_grid(scenario, {key: [-1.0, 1.0, 2.0, -0.5]}, workers=2,
+    rows = studies.run_grid(scenario, {key: [-1.0, 1.0, 2.0, -0.5]}, workers=2,
                           simulate=fake_simulate, progress=False)
     assert [r[key] for r in rows] == [-1.0, 1.0, 2.0, -0.5]  # product order, not finish order
     assert [r["status"] for r in rows] == ["ok", "failed", "failed", "ok"]
@@ -151,7 +151,7 @@ def test_run_grid_end_to_end(scenario, tmp_path):
     """Real co-simulations: a stable run, a fall (c1 > 0 steers away from the fall) and an
     override the scenario rejects are three rows."""
     grid = {"components.controller.start.c1": [-4.0, 3.0], "experiment.step": [0.01, 0.03]}
-    rows = sweep.run_grid(scenario, grid, workers=2, progress=False)
+    rows = studies.run_grid(scenario, grid, workers=2, progress=False)
     by = {(r["components.controller.start.c1"], r["experiment.step"]): r for r in rows}
     assert by[(-4.0, 0.01)]["status"] == "ok"
     assert by[(-4.0, 0.01)]["max_abs_theta"] < 0.15
@@ -160,12 +160,12 @@ def test_run_grid_end_to_end(scenario, tmp_path):
     for c1 in (-4.0, 3.0):  # stop = 1 s is not a multiple of 0.03 s
         assert by[(c1, 0.03)]["status"] == "failed"
         assert "ScenarioError" in by[(c1, 0.03)]["reason"]
-    csv = sweep.write_rows_csv(rows, tmp_path / "rows.csv")
+    csv = studies.write_rows_csv(rows, tmp_path / "rows.csv")
     lines = csv.read_text().splitlines()
     assert lines[0].split(",")[:3] == ["components.controller.start.c1", "experiment.step",
                                        "status"]
     assert len(lines) == 5
-    png = sweep.heatmap(rows, "components.controller.start.c1", "experiment.step",
+    png = studies.heatmap(rows, "components.controller.start.c1", "experiment.step",
                         "max_abs_theta", tmp_path / "map.png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -173,16 +173,16 @@ def test_run_grid_end_to_end(scenario, tmp_path):
 def test_csv_and_heatmap_of_synthetic_rows(tmp_path):
     rows = [{"a": a, "b": b, "status": "ok", "reason": 'x, "y"', "m": a * b, "flag": a > 1}
             for a in (1, 2) for b in (0.5, 1.5, 2.5)]
-    text = sweep.write_rows_csv(rows, tmp_path / "r.csv").read_text().splitlines()
+    text = studies.write_rows_csv(rows, tmp_path / "r.csv").read_text().splitlines()
     assert text[0] == "a,b,status,reason,m,flag"
     assert text[1] == '1,0.5,ok,"x, ""y""",0.5,false'
-    xs, ys, Z = sweep.grid_matrix(rows, "a", "b", "m")
+    xs, ys, Z = studies.grid_matrix(rows, "a", "b", "m")
     assert xs == [1, 2] and ys == [0.5, 1.5, 2.5] and Z[2, 1] == 5.0
-    sweep.heatmap(rows, "a", "b", "m", tmp_path / "h.png")
+    studies.heatmap(rows, "a", "b", "m", tmp_path / "h.png")
     with pytest.raises(ValueError, match="2-D grid"):
-        sweep.heatmap(rows + rows[:1], "a", "b", "m", tmp_path / "h2.png")
+        studies.heatmap(rows + rows[:1], "a", "b", "m", tmp_path / "h2.png")
     with pytest.raises(ValueError, match="no column"):
-        sweep.grid_matrix(rows, "a", "nope", "m")
+        studies.grid_matrix(rows, "a", "nope", "m")
 
 
 # -- command line -----------------------------------------------------------------------------
@@ -222,6 +222,10 @@ def test_set_parsing():
     (["latency", "{s}", "--steps", "0.02", "--delays", "0.03"], "not a multiple"),
     (["latency", "{s}", "--steps", "0.01", "--delays", "0", "--set", "experiment.stop=1,2"],
      "one value"),
+    (["{s}", "--set", "experiment.stop=1.0", "--set", "experiment.stop=2.0"],
+     "--set experiment.stop: given twice"),
+    (["latency", "{s}", "--steps", "0.01", "--delays", "0", "--set", "experiment.stop=1",
+      "--set", "experiment.stop=2"], "--set experiment.stop: given twice"),
 ])
 def test_cli_bad_arguments_exit_2(scenario, capsys, argv, message):
     argv = ["sweep"] + [a.format(s=scenario) for a in argv]

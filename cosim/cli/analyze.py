@@ -22,26 +22,19 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 
 import numpy as np
 
-from . import stability
-from .params import get_parameters
-from .whipple import Bicycle
+from cosim.cli.common import fail, subcommand
+from fmu_plant import stability
+from fmu_plant.params import get_parameters
+from fmu_plant.whipple import Bicycle
 
-_PROG = "bikefmu analyze"
+PROG = "bikefmu analyze"
 
 
 class UsageError(ValueError):
     """A bad command-line argument (reported on one line, exit status 2)."""
-
-
-def _one_line_error(parser: argparse.ArgumentParser):
-    def error(message: str):
-        print(f"{parser.prog}: error: {' '.join(str(message).split())}", file=sys.stderr)
-        raise SystemExit(2)
-    return error
 
 
 def _jsonable(x):
@@ -277,7 +270,7 @@ def _hopf(args) -> int:
     _required(args, "c1", "eps", "delta1")
     _positive("eps", args.eps)
     _positive("delta1", args.delta1)
-    from .hopf import hopf
+    from fmu_plant.hopf import hopf
 
     result = hopf(_bike(args), args.c1, args.eps, args.delta1)
     if args.json:
@@ -290,7 +283,7 @@ def _limit_cycle(args) -> int:
     _required(args, "c1", "omega0", "eps", "delta1")
     for name in ("omega0", "eps", "delta1"):
         _positive(name, getattr(args, name))
-    from .hopf import limit_cycle
+    from fmu_plant.hopf import limit_cycle
 
     result = limit_cycle(_bike(args), args.c1, args.omega0, args.eps, args.delta1)
     if args.json:
@@ -302,7 +295,7 @@ def _limit_cycle(args) -> int:
 
 def _sensitivity(args) -> int:
     _required(args, "c1")
-    from .sensitivity import load_gammas, sensitivity
+    from fmu_plant.sensitivity import load_gammas, sensitivity
 
     gammas = load_gammas(args.gammas) if args.gammas else None
     result = sensitivity(get_parameters(args.params), args.c1, gammas=gammas)
@@ -381,23 +374,20 @@ def _wrap(handler):
             msg = str(err) or type(err).__name__
         except Exception as err:  # noqa: BLE001 - one line, never a traceback
             msg = f"{type(err).__name__}: {err}"
-        print(f"{_PROG} {args.what}: error: {' '.join(msg.split())}", file=sys.stderr)
-        return 2
+        return fail(msg, f"{PROG} {args.what}")
     return run
 
 
 def add_analyze_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register ``bikefmu analyze <what>``."""
-    parser = subparsers.add_parser("analyze", help="stability analysis (critical speed, "
-                                   "equilibria, regions, ...)",
-                                   description="Stability analysis of the servo-controlled "
-                                   "Whipple bicycle (bikefmu analyze WHAT --help).")
-    parser.error = _one_line_error(parser)
+    parser = subcommand(subparsers, "analyze", help="stability analysis (critical speed, "
+                        "equilibria, regions, ...)",
+                        description="Stability analysis of the servo-controlled Whipple "
+                        "bicycle (bikefmu analyze WHAT --help).")
     whats = parser.add_subparsers(dest="what", required=True, metavar="WHAT")
 
     def sub(name, handler, help_, plot=False):
-        p = whats.add_parser(name, help=help_)
-        p.error = _one_line_error(p)
+        p = subcommand(whats, name, help=help_)
         p.add_argument("--params", default="paper", metavar="SET",
                        help="built-in set (paper, benchmark) or a .toml/.json file")
         p.add_argument("--json", action="store_true", help="print one JSON object")

@@ -1,28 +1,32 @@
-"""The project's own FMUs, built on first use into a cache directory.
+"""The project's FMUs and scenarios: component types, shipped scenarios, ``load_scenario``.
 
 ``project_fmu(name)`` returns the path of ``BicyclePlant.fmu``, ``SteeringController.fmu`` or
-``SteeringControllerNative.fmu`` (the controller compiled from C; needs gcc).
-The FMU lives in ``<cache>/<name>-<hash>/<name>.fmu`` where ``<cache>`` is ``$BIKEFMU_CACHE``
-(default ``~/.cache/bikefmu``) and ``<hash>`` is a SHA-256 (first 16 hex digits) of every source
-file that goes into that FMU (slave module, bundled model files, build scripts, the shared
-build tools and guard) and of the installed pythonfmu version.  Editing any of them makes a new
-hash, hence a rebuild; a fresh clone needs no build step.
+``SteeringControllerNative.fmu`` (the controller compiled from C; needs gcc), built on first
+use.  The FMU lives in ``<cache>/<name>-<hash>/<name>.fmu`` where ``<cache>`` is
+:func:`cosim.engine.unpack.cache_dir` and ``<hash>`` is a SHA-256 (first 16 hex digits) of
+every source file that goes into that FMU (:func:`source_files`: slave module, bundled model
+files, build scripts, the shared build tools and guard) and of the installed pythonfmu
+version.  Editing any of them makes a new hash, hence a rebuild; a fresh clone needs no build
+step.  Concurrent builds are safe (:func:`cosim.engine.unpack.publish`).
 
-Concurrent builds are safe: each process builds into its own temporary directory inside the
-cache and renames it into place atomically; the loser of a race discards its copy and uses
-the winner's.
+A scenario component ``type = "plant"``, ``"controller"`` or ``"native_controller"``
+(:data:`COMPONENT_TYPES`) stands for the project FMU; :func:`load_scenario` is the engine's
+loader with these types.
 """
 
 from __future__ import annotations
 
-import compileall
+import functools
 import hashlib
-import os
-import shutil
-import tempfile
+import tomllib
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any, NamedTuple
+
+from cosim.engine.loading import load_scenario as load_with_types
+from cosim.engine.model import Scenario
+from cosim.engine.unpack import cache_dir, publish
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -31,6 +35,7 @@ CONTROLLER = "SteeringController"
 NATIVE_CONTROLLER = "SteeringControllerNative"
 NAMES = (PLANT, CONTROLLER, NATIVE_CONTROLLER)
 
+#: the source files (relative to ROOT) whose content names each cached project FMU
 _COMMON = ("fmu_controller/fmi/pythonfmu_build.py", "fmu_controller/fmi/archive.py",
            "fmu_controller/fmi/guard.py")
 _PLANT_SOURCES = ("fmu_plant/bikefmu_bicycle_plant.py", "fmu_plant/whipple.py",
@@ -42,11 +47,9 @@ _NATIVE_SOURCES = ("fmu_controller/build_native.py",
                    "fmu_controller/native/controller_law.c",
                    "fmu_controller/native/controller_law.h")
 
-
-def cache_dir() -> Path:
-    """The cache root: ``$BIKEFMU_CACHE`` or ``~/.cache/bikefmu``."""
-    env = os.environ.get("BIKEFMU_CACHE")
-    return Path(env).expanduser() if env else Path.home() / ".cache" / "bikefmu"
+#: the shipped scenarios: the top-level scenarios/ directory, through the link cosim/scenarios
+#: in a checkout and as the package data cosim/scenarios of an installed wheel
+SCENARIO_DIR = (Path(__file__).resolve().parent / "scenarios").resolve()
 
 
 def source_files(name: str) -> list[Path]:
@@ -104,57 +107,56 @@ def project_fmu(name: str) -> Path:
     """
     if name not in NAMES:
         raise ValueError(f"unknown project FMU {name!r}: expected one of {', '.join(NAMES)}")
-    root = cache_dir()
-    final_dir = root / f"{name}-{source_hash(name)}"
+    final_dir = cache_dir() / f"{name}-{source_hash(name)}"
     fmu = final_dir / f"{name}.fmu"
     if _valid(fmu):
         return fmu
-    root.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=root))
-    try:
+
+    def build(tmp: Path) -> None:
         built = _builder(name)(tmp)
         if built.name != fmu.name:  # pragma: no cover - the build scripts fix the name
             raise RuntimeError(f"build of {name} produced {built.name}")
-        if final_dir.exists() and not _valid(fmu):
-            shutil.rmtree(final_dir, ignore_errors=True)  # a broken leftover
-        try:
-            os.rename(tmp, final_dir)  # atomic; fails if another process got there first
-        except OSError:
-            if not _valid(fmu):
-                raise
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
+
+    publish(final_dir, build, lambda directory: _valid(directory / fmu.name))
     return fmu
 
 
-def unpacked(fmu: Path) -> Path:
-    """The directory holding the files of the archive ``fmu``, extracted once.
+#: scenario component type -> the project FMU it stands for (built on first use)
+COMPONENT_TYPES: dict[str, Callable[[], Path]] = {
+    "plant": functools.partial(project_fmu, PLANT),
+    "controller": functools.partial(project_fmu, CONTROLLER),
+    "native_controller": functools.partial(project_fmu, NATIVE_CONTROLLER),
+}
 
-    ``<cache>/unpacked/<SHA-256 of the archive, 16 hex digits>``: every later run of the same
-    FMU (any path) reuses it.  The Python modules under ``resources/`` (Python-based FMUs) are
-    byte-compiled at extraction (``compileall``; also when ``PYTHONDONTWRITEBYTECODE`` is set),
-    so they are compiled once, not at every instantiation.  The extraction is atomic (temporary
-    directory, then rename), like the builds.
-    """
-    digest = hashlib.sha256(Path(fmu).read_bytes()).hexdigest()[:16]
-    root = cache_dir() / "unpacked"
-    final = root / digest
-    if (final / "modelDescription.xml").is_file():
-        return final
-    root.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{digest}-", dir=root))
-    try:
-        with zipfile.ZipFile(fmu) as zf:
-            zf.extractall(tmp)
-        if (tmp / "resources").is_dir():  # a module that does not compile is left to import
-            compileall.compile_dir(tmp / "resources", quiet=2)
+
+def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
+    """:func:`cosim.engine.loading.load_scenario` with the project's :data:`COMPONENT_TYPES`."""
+    return load_with_types(path, overrides, COMPONENT_TYPES)
+
+
+def resolve_scenario(name: str) -> Path:
+    """A scenario file path, or the shipped scenario `scenarios/NAME.toml` for a bare name."""
+    path = Path(name)
+    if path.exists() or path.suffix:
+        return path
+    shipped = SCENARIO_DIR / f"{name}.toml"
+    return shipped if shipped.exists() else path
+
+
+class ShippedScenario(NamedTuple):
+    path: Path
+    #: its ``description``, on one line
+    description: str
+
+
+def shipped_scenarios() -> dict[str, ShippedScenario]:
+    """{name: (path, description)} of the scenarios shipped in ``scenarios/``."""
+    out = {}
+    for path in sorted(SCENARIO_DIR.glob("*.toml")):
         try:
-            os.rename(tmp, final)
-        except OSError:
-            if not (final / "modelDescription.xml").is_file():
-                raise
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-    return final
+            with path.open("rb") as fh:
+                description = tomllib.load(fh).get("description", "")
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            description = f"(unreadable: {exc})"
+        out[path.stem] = ShippedScenario(path, " ".join(str(description).split()))
+    return out

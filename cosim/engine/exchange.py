@@ -2,7 +2,7 @@
 
 Every value the run needs (recorded variables and connection sources) has a slot in a table
 of current values, one ctypes array per FMI type; every connected input has a slot in a table
-of input values.  A :class:`~cosim.instance.Batch` reads or writes a contiguous run of slots
+of input values.  A :class:`~cosim.engine.instance.Batch` reads or writes a contiguous run of slots
 of one component in one FMI call, so one communication point costs one get per component
 and level and one set per receiving component and level, not one call per connection.
 
@@ -17,26 +17,22 @@ is read by the master's check after each of its steps, into its slot, not again.
 Coupling ``jacobi``: every component is read (level 0), every input is set, then the outputs
 that depend directly on a connected input are read again (the recorded values are those after
 the exchange; the first read includes them, with the inputs of the previous step).  Coupling
-``gauss-seidel`` uses the same tables; its visiting order is the
-master's (``cosim.master``).
+``gauss-seidel`` uses the same tables, with one read and one write per component and kind; its
+visiting order is :class:`cosim.engine.coupling.GaussSeidel`'s.
 
-Rows: ``time`` then every slot of every table (:attr:`Plan.tables`, in order);
-:attr:`Plan.columns` gives the row index of each recorded column.  :class:`Rows` appends them
-as raw bytes to typed arrays (no Python object per row, nothing for the garbage collector).
+A row of the run (:mod:`cosim.engine.recorder`) is ``time`` then every slot of every table
+(:attr:`Plan.tables`, in order); :attr:`Plan.columns` gives the row index of each recorded
+column.
 """
 
 from __future__ import annotations
 
-import array
 import collections
 import ctypes
-import math
 from dataclasses import dataclass
 
-import numpy as np
-
-from cosim.instance import Batch, Instance, value_array, view
-from cosim.scenario import Connection, Scenario, ScenarioError
+from cosim.engine.instance import Batch, Instance, value_array, view
+from cosim.engine.model import Connection, Scenario, ScenarioError
 
 #: FMI types a connection or a recorded column may have
 KINDS = ("Real", "Integer", "Enumeration", "Boolean")
@@ -62,7 +58,8 @@ class Write:
 
     Before the call, ``batch.values[i] = source[s]`` for every ``(i, s)`` in ``pairs``
     (``source`` is the table of current values of the kind); the entries of ``buffered``,
-    ``(i, connection index)``, come from the connections' delay lines (set by the master).
+    ``(i, connection index)``, come from the connections' delay lines
+    (:mod:`cosim.engine.coupling`).
     ``entries`` lists ``(i, connection index)`` for every input of the batch.
     """
 
@@ -255,41 +252,3 @@ def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
         sequence += [write(g, js) for g, js in wgroups.items() if g[2] == level]
     rereads = [read(g, cvs) for g, cvs in _grouped(rgroup, batched, slot.get).items() if g[3]]
     return Plan(tables, columns, sequence, rereads, {}, {}, source_of)
-
-
-class Rows:
-    """The rows of a run: ``time``, then the current contents of every table of a plan."""
-
-    def __init__(self, tables: list[ctypes.Array]):
-        self._tables = tables
-        self._bytes = [memoryview(t).cast("B") for t in tables]
-        self._buffers = [array.array("d" if t._type_ is ctypes.c_double else "i") for t in tables]
-        self._reals = [memoryview(t).cast("B").cast("d") for t in tables
-                       if t._type_ is ctypes.c_double]
-        self.times = array.array("d")
-
-    def append(self, t: float) -> None:
-        """Record the tables as they are now, at time ``t`` (s)."""
-        self.times.append(t)
-        for buffer, raw in zip(self._buffers, self._bytes):
-            buffer.frombytes(raw)
-
-    def nan_now(self) -> bool:
-        """A Real table holds a NaN now (or an inf - inf pair: check the entries)."""
-        return any(math.isnan(sum(values)) for values in self._reals)
-
-    def current(self) -> list[float]:
-        """The row as it would be appended now, without the time."""
-        return [float(v) for table in self._tables for v in table]
-
-    def __len__(self) -> int:
-        return len(self.times)
-
-    def table(self) -> np.ndarray:
-        """All rows as an (n, 1 + table entries) float array."""
-        n = len(self.times)
-        parts = [np.frombuffer(self.times, dtype=float).reshape(n, 1)]
-        for buffer, t in zip(self._buffers, self._tables):
-            dtype = float if t._type_ is ctypes.c_double else np.intc
-            parts.append(np.frombuffer(buffer, dtype=dtype).reshape(n, len(t)).astype(float))
-        return np.hstack(parts)

@@ -2,6 +2,7 @@
 
 BicyclePlant.fmu and SteeringController.fmu; with ``--native`` also
 SteeringControllerNative.fmu (the controller compiled from C with gcc, no Python needed).
+Exit status 2 for a bad parameter set, 1 if the native build fails.
 """
 
 from __future__ import annotations
@@ -10,17 +11,18 @@ import argparse
 import sys
 from pathlib import Path
 
+from cosim.cli.common import bicycle_parameters, reports_errors, subcommand
 
+#: the prefix of its error messages (as of the top-level command)
+PROG = "bikefmu"
+
+
+@reports_errors(PROG)
 def _build(args: argparse.Namespace) -> int:
     from fmu_controller.build import build_controller_fmu
     from fmu_plant.build import build_plant_fmu
-    from fmu_plant.params import ParameterError, get_parameters
 
-    try:
-        params = get_parameters(args.params)
-    except (ParameterError, OSError) as err:
-        print(" ".join(f"bikefmu: error: {err}".split()), file=sys.stderr)
-        return 2
+    params = bicycle_parameters(args.params)
     out = Path(args.out)
     print(build_plant_fmu(out, params))
     print(build_controller_fmu(out))
@@ -29,14 +31,15 @@ def _build(args: argparse.Namespace) -> int:
         try:
             print(build_native_controller_fmu(out))
         except NativeBuildError as err:
-            print(f"bikefmu: error: {err}", file=sys.stderr)
+            print(f"{PROG}: error: {err}", file=sys.stderr)
             return 1
     return 0
 
 
 def add_build_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register ``bikefmu build``."""
-    parser = subparsers.add_parser("build", help="build BicyclePlant.fmu and SteeringController.fmu")
+    parser = subcommand(subparsers, "build",
+                        help="build BicyclePlant.fmu and SteeringController.fmu")
     parser.add_argument("--out", default="dist", metavar="DIR",
                         help="output directory (default: dist)")
     parser.add_argument("--params", default="paper", metavar="SET",

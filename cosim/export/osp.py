@@ -11,9 +11,9 @@ it against its schema when loading) and the components' FMUs beside it:
 * one ``VariableConnection`` per connection.
 
 OSP has no transport delay, libcosim steps Jacobi-style and exchanges the values of a slower
-simulator at other times than bikefmu's master: see :func:`cosim.ssp.limitations`.  The
-stop time is not part of the format (``EndTime`` is only read by some libcosim versions), so
-pass it to the engine.
+simulator at other times than bikefmu's master: see :func:`cosim.export.ssp.limitations`.
+The stop time is not part of the format (``EndTime`` is only read by some libcosim
+versions), so pass it to the engine.
 """
 
 from __future__ import annotations
@@ -21,9 +21,9 @@ from __future__ import annotations
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from cosim.engine.model import Scenario
+from cosim.export.ssp import resource_names, value_text, warn_limitations
 from fmu_controller.fmi.archive import serialize_xml
-from cosim.scenario import Scenario
-from cosim.ssp import resource_names, value_text, warn_limitations
 
 NAMESPACE = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
 FILE_NAME = "OspSystemStructure.xml"

@@ -1,4 +1,4 @@
-"""Results of a co-simulation run: the Result dataclass, CSV and PNG writers.
+"""Results of a co-simulation run: the Result record and its CSV file.
 
 ``Result.data`` is a numpy structured array with a ``time`` field and one float64 field per
 recorded ``"component.variable"`` (Booleans as 0.0/1.0).  ``write_csv`` writes the metadata as
@@ -29,6 +29,8 @@ def versions() -> dict[str, str]:
 
 @dataclass
 class Result:
+    """One run: the recorded samples (module docstring) and what produced them."""
+
     data: np.ndarray
     scenario: str
     overrides: dict[str, Any]
@@ -105,59 +107,4 @@ def write_csv(result: Result, path: str | Path) -> Path:
     for row in zip(*cols):
         lines.append(",".join(repr(float(v)) for v in row))
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return path
-
-
-def _column(result: Result, *suffixes: str) -> str | None:
-    for suffix in suffixes:
-        for name in result.columns:
-            if name.endswith("." + suffix):
-                return name
-    return None
-
-
-def plot(result: Result, path: str | Path) -> Path:
-    """PNG: lean, steer and intercept vs time, and the rear contact path (x, y), equal axes."""
-    import matplotlib
-    matplotlib.use("Agg")
-    from matplotlib.figure import Figure
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig = Figure(figsize=(11, 7), layout="constrained")
-    axes = fig.subplots(2, 2)
-    t = result.data["time"]
-    panels = [
-        (axes[0, 0], ("theta",), "lean theta [rad]"),
-        (axes[0, 1], ("delta", "steer_command"), "steer delta [rad]"),
-        (axes[1, 0], ("intercept",), "intercept c0~ [rad]"),
-    ]
-    for ax, suffixes, label in panels:
-        name = _column(result, *suffixes)
-        if name is not None and len(t):
-            ax.plot(t, result.data[name], lw=1.0, label=name)
-            ax.legend(loc="best", fontsize=8)
-        else:
-            ax.text(0.5, 0.5, "not recorded", ha="center", va="center", transform=ax.transAxes)
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel(label)
-        ax.grid(True, alpha=0.3)
-    ax = axes[1, 1]
-    x, y = _column(result, "x"), _column(result, "y")
-    if x is not None and y is not None and len(t):
-        ax.plot(result.data[x], result.data[y], lw=1.0)
-        ax.plot(result.data[x][:1], result.data[y][:1], "o", ms=4, label="start")
-        ax.legend(loc="best", fontsize=8)
-    else:
-        ax.text(0.5, 0.5, "not recorded", ha="center", va="center", transform=ax.transAxes)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title("rear contact path")
-    ax.grid(True, alpha=0.3)
-    title = f"{Path(result.scenario).stem}: {result.coupling}, h = {result.step!r} s"
-    if result.status != "ok":
-        title += f" - {result.status}: {result.reason}"
-    fig.suptitle(title[:160], fontsize=10)
-    fig.savefig(path, dpi=100)
     return path

@@ -1,9 +1,9 @@
 """``bikefmu export ssp|osp|modelica``: a scenario for third-party engines, the plant as Modelica.
 
 * ``bikefmu export ssp SCENARIO -o FILE [--set KEY=VALUE ...]``: an SSP 1.0 package
-  (:mod:`cosim.ssp`);
+  (:mod:`cosim.export.ssp`);
 * ``bikefmu export osp SCENARIO -o DIR [--set KEY=VALUE ...]``: ``DIR/OspSystemStructure.xml``
-  with the FMUs beside it (:mod:`cosim.osp`);
+  with the FMUs beside it (:mod:`cosim.export.osp`);
 * ``bikefmu export modelica [--params SET] [--mode servo|torque] [--standalone] -o FILE``: the
   plant as Modelica source (:mod:`fmu_plant.modelica`).
 
@@ -20,77 +20,81 @@ import sys
 import warnings
 from pathlib import Path
 
+from cosim.cli.common import (
+    ArgError,
+    add_set_option,
+    bicycle_parameters,
+    fail,
+    parse_overrides,
+    reports_errors,
+    subcommand,
+)
 
-def _fail(message: str) -> int:
-    print(" ".join(f"bikefmu export: error: {message}".split()), file=sys.stderr)
-    return 2
+PROG = "bikefmu export"
 
 
+@reports_errors(PROG)
 def _scenario_export(args: argparse.Namespace) -> int:
-    from cosim.osp import write_osp
-    from cosim.run_cli import parse_overrides
-    from cosim.scenario import ScenarioError, load_scenario, resolve_scenario
-    from cosim.ssp import ExportWarning, write_ssp
+    from cosim.engine.model import ScenarioError
+    from cosim.export.osp import write_osp
+    from cosim.export.ssp import ExportWarning, write_ssp
+    from cosim.project import load_scenario, resolve_scenario
 
     write = write_ssp if args.format == "ssp" else write_osp
-    try:
-        overrides = parse_overrides(args.set)
-    except ValueError as err:
-        return _fail(str(err))
+    overrides = parse_overrides(args.set)
     try:
         scenario = load_scenario(resolve_scenario(args.scenario), overrides)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", ExportWarning)
             written = write(scenario, args.output)
     except ScenarioError as err:
-        return _fail(str(err))
+        return fail(str(err), PROG)
     except OSError as err:
-        return _fail(f"{err.filename or args.output}: cannot write: {err.strerror or err}")
+        return fail(f"{err.filename or args.output}: cannot write: {err.strerror or err}", PROG)
     for w in caught:
-        print(" ".join(f"bikefmu export: warning: {w.message}".split()), file=sys.stderr)
+        print(" ".join(f"{PROG}: warning: {w.message}".split()), file=sys.stderr)
     print(written)
     return 0
 
 
+@reports_errors(PROG)
 def _modelica(args: argparse.Namespace) -> int:
-    from fmu_plant.params import ParameterError, get_parameters
+    from fmu_plant.modelica import export_modelica
 
     try:
-        params = get_parameters(args.params)
-    except (ParameterError, OSError) as err:
-        return _fail(f"--params {args.params}: {err}")
-    from fmu_plant.modelica import export_modelica
+        params = bicycle_parameters(args.params)
+    except ArgError as err:
+        raise ArgError(f"--params {args.params}: {err}") from None
     try:
         written = export_modelica(Path(args.output), params, args.mode, args.standalone)
     except OSError as err:
-        return _fail(f"{err.filename or args.output}: cannot write: {err.strerror or err}")
+        return fail(f"{err.filename or args.output}: cannot write: {err.strerror or err}", PROG)
     print(written)
     return 0
 
 
 def _scenario_parser(formats: argparse._SubParsersAction, name: str, help_text: str,
                      metavar: str, output: str) -> None:
-    parser = formats.add_parser(name, help=help_text, description=help_text)
+    parser = subcommand(formats, name, help=help_text, description=help_text)
     parser.add_argument("scenario", metavar="SCENARIO",
                         help="scenario file, or the name of a shipped scenario")
     parser.add_argument("-o", "--output", required=True, metavar=metavar,
                         help=output)
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="override a field by dotted key, e.g. experiment.stop=5 (repeatable)")
+    add_set_option(parser)
     parser.set_defaults(func=_scenario_export)
 
 
 def add_export_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register ``bikefmu export ssp|osp|modelica``."""
-    parser = subparsers.add_parser("export", help="export a scenario (SSP, OSP) or the plant "
-                                                  "(Modelica)")
+    parser = subcommand(subparsers, "export", help="export a scenario (SSP, OSP) or the plant "
+                                                   "(Modelica)")
     formats = parser.add_subparsers(dest="format", required=True, metavar="FORMAT")
     _scenario_parser(formats, "ssp", "write a scenario as an SSP 1.0 package (.ssp)",
                      "FILE", "the .ssp package to write")
     _scenario_parser(formats, "osp", "write a scenario as OspSystemStructure.xml + FMUs",
                      "DIR", "directory of OspSystemStructure.xml and the FMUs")
-    modelica = formats.add_parser("modelica", help="write the plant as Modelica source",
-                                  description="Write the nonlinear plant as a Modelica model.")
+    modelica = subcommand(formats, "modelica", help="write the plant as Modelica source",
+                          description="Write the nonlinear plant as a Modelica model.")
     modelica.add_argument("--params", default="paper", metavar="SET",
                           help="parameter set: paper, benchmark or a .toml/.json file "
                                "(default: paper)")

@@ -1,18 +1,18 @@
 """One running FMU of a co-simulation: FMPy's ``FMU2Slave`` with batched FMI calls.
 
-:class:`Instance` instantiates an FMU from the files of :func:`cosim.fmus.unpacked` (extracted
-once per archive content and reused) with ``loggingOn`` (its messages go to the
-``bikefmu.cosim`` logger and are kept for error reports) and sets the start values in
-initialization mode.
+:class:`Instance` instantiates an FMU from the files of :func:`cosim.engine.unpack.unpacked`
+(extracted once per archive content and reused) with ``loggingOn`` (its messages go to this
+module's logger, ``cosim.engine.instance``, and are kept for error reports) and sets the start
+values in initialization mode.
 
 :class:`Batch` is the master's hot path: one ``fmi2GetReal``/``fmi2SetReal`` (or Integer,
 Boolean) of a fixed list of variables through value-reference and value arrays allocated
-once.  It calls the FMU's function directly, with arguments that are already ctypes objects
-and no ``argtypes`` (:meth:`Instance.function`): FMPy's ``getReal`` builds both arrays and a
-list and converts every argument on each call, which made a call about twice as expensive.
-The value array may be a view into a larger array (:func:`view`), so that a batch reads
-straight into the master's table of current values.  A status worse than fmi2Warning raises
-FMPy's ``FMICallException``, as FMPy's own wrappers do.
+once.  It calls the FMU's function directly, with arguments that are already ctypes
+objects and no ``argtypes`` (:meth:`Instance.function`), where FMPy's ``getReal`` builds
+both arrays and a list and converts every argument on each call.  The value array may be a
+view into a larger array (:func:`view`), so that a batch reads straight into the master's
+table of current values.  A status worse than fmi2Warning raises FMPy's
+``FMICallException``, as FMPy's own wrappers do.
 """
 
 from __future__ import annotations
@@ -32,25 +32,29 @@ from fmpy.fmi2 import (
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    fmi2Discard,
+    fmi2Error,
+    fmi2Fatal,
     fmi2Integer,
+    fmi2OK,
     fmi2Real,
     fmi2ValueReference,
+    fmi2Warning,
 )
 from fmpy.logging import addLoggerProxy
 
-from cosim.fmus import unpacked
-from cosim.scenario import Component
+from cosim.engine.model import Component
+from cosim.engine.unpack import unpacked
 
-log = logging.getLogger("bikefmu.cosim")
+log = logging.getLogger(__name__)
 
 #: instanceName -> Instance, for routing log messages (FMPy keeps one logger callback)
 _INSTANCES: weakref.WeakValueDictionary[str, Instance] = weakref.WeakValueDictionary()
 
-FMI2_WARNING = 1
-FMI2_FATAL = 4
 _TRUE = ctypes.c_int(1)
-_LEVELS = {0: logging.DEBUG, 1: logging.WARNING, 2: logging.WARNING, 3: logging.ERROR,
-           4: logging.CRITICAL}
+#: FMI status of a logged message -> logging level
+_LEVELS = {fmi2OK: logging.DEBUG, fmi2Warning: logging.WARNING, fmi2Discard: logging.WARNING,
+           fmi2Error: logging.ERROR, fmi2Fatal: logging.CRITICAL}
 
 #: FMI type -> (ctypes element type of the value array, getter name, setter name)
 _TYPES = {
@@ -91,12 +95,12 @@ class Batch:
 
     def read(self) -> None:
         status = self._get(self._component, self._vrs, self._n, self.values)
-        if status > FMI2_WARNING:
+        if status > fmi2Warning:
             raise FMICallException(function=self._get.__name__, status=status)
 
     def write(self) -> None:
         status = self._set(self._component, self._vrs, self._n, self.values)
-        if status > FMI2_WARNING:
+        if status > fmi2Warning:
             raise FMICallException(function=self._set.__name__, status=status)
 
 
@@ -159,7 +163,8 @@ class Instance:
         recent = [m for m in self.messages if m[0] >= since] or list(self.messages)[-1:]
         if not recent:
             return "no message"
-        own = [t for _, st, t in recent if st >= 1 and not t.startswith("Fatal py exception")]
+        own = [t for _, st, t in recent
+               if st >= fmi2Warning and not t.startswith("Fatal py exception")]
         return own[0] if own else recent[-1][2]
 
     # --- FMI calls --------------------------------------------------------------------------
@@ -198,7 +203,7 @@ class Instance:
         try:
             self.fmu.exitInitializationMode()
         except FMICallException as exc:
-            self.fatal = exc.status == FMI2_FATAL
+            self.fatal = exc.status == fmi2Fatal
             raise
 
     def function(self, name: str):
@@ -212,8 +217,8 @@ class Instance:
         """fmi2DoStep(t, h, noSetFMUStatePriorToCurrentPoint = true); FMICallException if worse
         than fmi2Warning (``fatal`` is then set for fmi2Fatal)."""
         status = self._do_step(self.component, ctypes.c_double(t), ctypes.c_double(h), _TRUE)
-        if status > FMI2_WARNING:
-            self.fatal = status == FMI2_FATAL
+        if status > fmi2Warning:
+            self.fatal = status == fmi2Fatal
             raise FMICallException(function="fmi2DoStep", status=status)
 
     @property

@@ -1,0 +1,153 @@
+"""What every ``bikefmu`` subcommand shares: one-line errors (exit status 2) and ``--set``.
+
+Every error of a subcommand is one line on stderr, ``PROG: error: MESSAGE`` (whitespace
+collapsed), with exit status 2: argparse's own errors (:func:`subcommand` parsers) and the
+handlers' (:func:`fail`, :class:`ArgError`).
+
+``--set KEY=VALUE`` overrides a scenario field by its dotted key; VALUE is read as a TOML
+value (number, boolean, quoted string, array) and taken as a plain string if it is not one.
+A key may be given once per command: a second ``--set`` of the same key is an error naming it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import sys
+import tomllib
+from collections.abc import Callable, Iterable
+from typing import Any
+
+
+class ArgError(Exception):
+    """A bad command-line argument (one line, exit status 2)."""
+
+
+def fail(message: str, prog: str | None = None) -> int:
+    """Print ``PROG: error: MESSAGE`` (``MESSAGE`` alone without prog) as one line on stderr
+    and return the exit status 2."""
+    text = f"{prog}: error: {message}" if prog else str(message)
+    print(" ".join(text.split()), file=sys.stderr)
+    return 2
+
+
+def reports_errors(prog: str | None) -> Callable:
+    """Decorator of a handler: an ArgError it raises is printed by :func:`fail` (prefix
+    ``prog``) and the handler returns 2."""
+
+    def decorate(handler: Callable[[argparse.Namespace], int]):
+        @functools.wraps(handler)
+        def run(args: argparse.Namespace) -> int:
+            try:
+                return handler(args)
+            except ArgError as err:
+                return fail(str(err), prog)
+        return run
+    return decorate
+
+
+def _one_line_errors(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Make argparse's errors of ``parser``, unrecognized arguments included, one line."""
+
+    def error(message: str):
+        sys.exit(fail(message, parser.prog))
+
+    parse_known = parser.parse_known_args
+
+    def parse_known_args(args=None, namespace=None):
+        ns, extras = parse_known(args, namespace)
+        if extras:
+            error(f"unrecognized arguments: {' '.join(extras)}")
+        return ns, extras
+
+    parser.error = error
+    parser.parse_known_args = parse_known_args
+    return parser
+
+
+def subcommand(subparsers: argparse._SubParsersAction, name: str,
+               **kwargs) -> argparse.ArgumentParser:
+    """``subparsers.add_parser(name, **kwargs)`` with one-line errors."""
+    return _one_line_errors(subparsers.add_parser(name, **kwargs))
+
+
+def parse_value(text: str):
+    """A ``--set`` value: a TOML value if it parses as one, else the plain string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def split_values(text: str) -> list[str]:
+    """Split at commas outside brackets and quotes."""
+    parts, depth, quote, cur = [], 0, None, []
+    for ch in text:
+        if quote:
+            quote = None if ch == quote else quote
+        elif ch in "\"'":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            parts.append("".join(cur))
+            cur = []
+            continue
+        cur.append(ch)
+    parts.append("".join(cur))
+    return [p.strip() for p in parts]
+
+
+def parse_set(text: str) -> tuple[str, list]:
+    """``KEY=V1,V2,...`` -> (key, [values]); ArgError if malformed."""
+    key, sep, values = text.partition("=")
+    key = key.strip()
+    if not sep or not key or not values.strip():
+        raise ArgError(f"--set {text!r}: expected KEY=V1,V2,...")
+    parsed = [parse_value(v) for v in split_values(values)]
+    if any(v == "" for v in parsed):
+        raise ArgError(f"--set {text!r}: empty value")
+    return key, parsed
+
+
+def _parse_override(text: str) -> tuple[str, Any]:
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise ArgError(f"--set {text!r}: expected KEY=VALUE")
+    return key.strip(), parse_value(value.strip())
+
+
+def once_each(pairs: Iterable[tuple[str, Any]]) -> dict[str, Any]:
+    """{key: value} of ``--set`` pairs; ArgError naming a key given twice."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise ArgError(f"--set {key}: given twice")
+        out[key] = value
+    return out
+
+
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """``--set KEY=VALUE`` items as {dotted key: value}; ArgError naming a malformed item or
+    a key given twice."""
+    return once_each(_parse_override(item) for item in items)
+
+
+def add_set_option(parser: argparse.ArgumentParser) -> None:
+    """The repeatable ``--set KEY=VALUE`` option (into ``args.set``)."""
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a field by dotted key, e.g. experiment.stop=5 "
+                             "(repeatable, each key once)")
+
+
+def bicycle_parameters(spec: str):
+    """The bicycle parameter set ``spec`` (:func:`fmu_plant.params.get_parameters`: a
+    built-in name or a file); ArgError naming the problem."""
+    from fmu_plant.params import ParameterError, get_parameters
+
+    try:
+        return get_parameters(spec)
+    except (ParameterError, OSError) as err:
+        raise ArgError(str(err)) from None

@@ -1,0 +1,118 @@
+"""``bikefmu run SCENARIO [--set KEY=VALUE ...] [--output-dir DIR]`` and ``bikefmu run --list``.
+
+SCENARIO is a scenario file or the name of a shipped scenario (``scenarios/NAME.toml``).
+``--set`` overrides any field by its dotted key (``experiment.stop=5``,
+``components.controller.start.c1=-3``; :mod:`cosim.cli.common`).  The CSV and PNG go to
+``outputs.csv``/``outputs.plot`` (default ``NAME.csv``/``NAME.png``) inside ``--output-dir``
+(default: the current directory).
+
+Exit status: 0 on success, 1 if the run failed (files still written), 2 for a bad scenario or
+argument (one line on stderr), 130 on Ctrl-C (what has been simulated so far is written
+first).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from cosim.cli.common import (
+    add_set_option,
+    fail,
+    parse_overrides,
+    reports_errors,
+    subcommand,
+)
+
+PROG = "bikefmu run"
+
+
+def _write(result, scenario, out_dir: Path) -> tuple[Path, Path]:
+    from cosim.engine.results import write_csv
+    from cosim.plot import plot_result
+    csv = out_dir / (scenario.outputs.csv or f"{scenario.name}.csv")
+    png = out_dir / (scenario.outputs.plot or f"{scenario.name}.png")
+    return write_csv(result, csv), plot_result(result, png)
+
+
+def _list() -> int:
+    from cosim.project import shipped_scenarios
+
+    scenarios = shipped_scenarios()
+    width = max((len(n) for n in scenarios), default=0)
+    for name, shipped in scenarios.items():
+        print(f"{name:<{width}}  {shipped.description}")
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.list:
+        return _list()
+    if args.scenario is None:
+        return fail("give a SCENARIO (file or shipped name) or --list", PROG)
+    logger = logging.getLogger("cosim")
+    if args.verbose:
+        handler: logging.Handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("%(name)s: %(message)s"))
+        logger.setLevel(logging.DEBUG)
+    else:  # the reason of a failure is printed anyway
+        handler = logging.NullHandler()
+    logger.addHandler(handler)
+    logger.propagate = False
+    try:
+        return _simulate(args)
+    finally:
+        logger.removeHandler(handler)
+        logger.propagate = True
+
+
+@reports_errors(PROG)
+def _simulate(args: argparse.Namespace) -> int:
+    from cosim.engine.master import SimulationInterrupted, simulate
+    from cosim.engine.model import ScenarioError
+    from cosim.project import load_scenario, resolve_scenario
+
+    overrides = parse_overrides(args.set)
+    out_dir = Path(args.output_dir)
+    try:
+        scenario = load_scenario(resolve_scenario(args.scenario), overrides)
+        try:
+            result = simulate(scenario)
+        except SimulationInterrupted as stop:
+            csv, png = _write(stop.result, scenario, out_dir)
+            print(f"interrupted at t = {stop.result.fail_time!r} s: {len(stop.result)} rows "
+                  f"written to {csv} and {png}", file=sys.stderr)
+            return 130
+    except ScenarioError as err:
+        return fail(str(err), PROG)
+    except KeyboardInterrupt:  # before the run started (loading, building, initializing)
+        print(f"{PROG}: interrupted before the run started; nothing written", file=sys.stderr)
+        return 130
+    csv, png = _write(result, scenario, out_dir)
+    print(f"{scenario.name}: {result.status}, {len(result)} rows, loop latency "
+          f"{result.loop_latency!r} s")
+    print(csv)
+    print(png)
+    if result.status != "ok":
+        print(" ".join(f"{PROG}: {scenario.name} failed at t = {result.fail_time!r} s: "
+                       f"{result.reason}".split()), file=sys.stderr)
+        return 1
+    return 0
+
+
+def add_run_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``bikefmu run``."""
+    parser = subcommand(subparsers, "run", help="run a co-simulation scenario (TOML)",
+                        description="Run a co-simulation scenario and write CSV + PNG.")
+    parser.add_argument("scenario", nargs="?", metavar="SCENARIO",
+                        help="scenario file, or the name of a shipped scenario")
+    add_set_option(parser)
+    parser.add_argument("--output-dir", default=".", metavar="DIR",
+                        help="directory of the CSV and PNG (default: current directory)")
+    parser.add_argument("--verbose", action="store_true",
+                        help="print the FMUs' log messages on stderr")
+    parser.add_argument("--list", action="store_true",
+                        help="list the shipped scenarios with their descriptions")
+    parser.set_defaults(func=_run)

@@ -1,0 +1,19 @@
+"""A generic fixed-step FMI 2.0 co-simulation master on FMPy.
+
+It knows nothing of the FMUs it runs: a scenario (:mod:`cosim.engine.loading`) names FMU files,
+or component types resolved by the mapping given to :func:`load_scenario`.  It imports only
+FMPy, numpy and the standard library.
+"""
+
+from cosim.engine.graph import loop_latencies
+from cosim.engine.loading import ComponentTypes, load_scenario, read_variables
+from cosim.engine.master import SimulationInterrupted, simulate
+from cosim.engine.model import COUPLINGS, Component, Connection, Scenario, ScenarioError
+from cosim.engine.results import Result, make_data, write_csv
+from cosim.engine.unpack import cache_dir, unpacked
+
+__all__ = [
+    "COUPLINGS", "Component", "ComponentTypes", "Connection", "Result", "Scenario",
+    "ScenarioError", "SimulationInterrupted", "cache_dir", "load_scenario", "loop_latencies",
+    "make_data", "read_variables", "simulate", "unpacked", "write_csv",
+]

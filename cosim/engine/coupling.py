@@ -1,0 +1,279 @@
+"""Coupling schemes: what the master does at a communication point t_k = start + k h.
+
+A component with ``step_multiple = N`` steps from t_k to t_k + N h at every k that is a
+multiple of N and is idle otherwise: its inputs are only sampled at its own steps (zero-order
+hold) and its outputs, as seen by the other components and in the result, are held from its
+last step.  No component steps at the last point (t_n = stop).
+
+* ``feedthrough`` (:class:`Feedthrough`): the values are propagated in the topological order of
+  the direct feedthrough declared in ModelStructure/Outputs (the levels of
+  :func:`cosim.engine.exchange.plan`), so a controller whose output depends directly on its
+  input acts on the plant's current output (no computational delay).
+* ``jacobi`` (:class:`Jacobi`): all outputs are read first (a feedthrough output therefore
+  still reflects the inputs of the previous step), then all inputs are set, then all
+  components step.
+* ``gauss-seidel`` (:class:`GaussSeidel`): the components are visited in ``experiment.order``;
+  each one gets the freshest outputs of the others (already advanced ones included, and an
+  idle multi-rate component's output at the end of its current step) and steps at once.
+
+Delays: each delayed connection has a ring buffer (delay line) of ``delay_steps`` samples,
+filled initially with the source's output right after initialization; it is sampled at the
+receiver's steps.
+
+Rows (:class:`~cosim.engine.recorder.Recorder`): one per communication point, recorded after
+the exchange, i.e. each component's inputs are the values it steps with; under Gauss-Seidel
+each component's values are taken just before it steps.
+
+A failed FMI call, a failed step, a true Boolean output ``fallen`` after a step and a NaN in
+a recorded column raise :class:`~cosim.engine.model.RunFailure`.
+"""
+
+from __future__ import annotations
+
+import collections
+import ctypes
+from collections.abc import Callable
+from typing import NamedTuple
+
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import fmi2Fatal
+
+from cosim.engine.exchange import Plan, Read, Write
+from cosim.engine.instance import Instance
+from cosim.engine.model import RunFailure, Scenario
+from cosim.engine.recorder import Recorder
+
+
+def step(i: Instance, k: int, t0: float, h: float) -> None:
+    """fmi2DoStep of ``i`` from t_k over its own step N h, then its ``fallen`` check.
+
+    RunFailure if the step fails (at t_k, or at t_k + N h when the component fell in it) or
+    the component fell (at t_k + N h).
+    """
+    t, t_end = t0 + k * h, t0 + (k + i.N) * h
+    hc = h * i.N
+    mark = i.n_messages
+    try:
+        i.do_step(t, hc)
+    except FMICallException as exc:
+        if i.fallen():
+            raise RunFailure(f"{i.name} fell (fallen = true) in the step from t = {t!r} s: "
+                             f"{i.last_error(mark)}", t_end) from None
+        raise RunFailure(f"{i.name}: doStep from t = {t!r} s (h = {hc!r} s) failed with "
+                         f"status {exc.status}: {i.last_error(mark)}", t) from None
+    if i.fallen():
+        raise RunFailure(f"{i.name} fell (fallen = true) in the step from t = {t!r} s", t_end)
+
+
+def call_failure(i: Instance, exc: FMICallException, t: float) -> RunFailure:
+    """The RunFailure of a failed get or set of ``i`` at time ``t`` (s)."""
+    i.fatal = i.fatal or exc.status == fmi2Fatal
+    return RunFailure(f"{i.name}: an FMI call at t = {t!r} s failed with status {exc.status}: "
+                      f"{i.last_error()}", t)
+
+
+class _Call(NamedTuple):
+    """One FMI call of a communication point (a batch read or write) of ``component``."""
+
+    component: str
+    call: Callable[[], None]
+
+
+class _Advance(NamedTuple):
+    """A feedthrough delay line that takes its source's value after the reads of a point."""
+
+    line: collections.deque
+    table: ctypes.Array
+    slot: int
+    receiver: str
+
+
+class _Schedule(NamedTuple):
+    """The calls of one communication point for the components active at it, in order."""
+
+    exchange: list[_Call]
+    rereads: list[_Call]
+    steppers: list[Instance]
+    advancing: list[_Advance]
+
+    def only(self, on: set[str]) -> _Schedule:
+        """The calls of the components named in ``on``."""
+        return _Schedule([c for c in self.exchange if c.component in on],
+                         [c for c in self.rereads if c.component in on],
+                         [i for i in self.steppers if i.name in on],
+                         [a for a in self.advancing if a.receiver in on])
+
+
+class Scheme:
+    """A coupling scheme running on initialized ``instances`` with the batches of ``plan``.
+
+    Precondition: every value of the plan was read once after initialization (the delay
+    lines start from the sources' values).
+    """
+
+    def __init__(self, scenario: Scenario, instances: dict[str, Instance], plan: Plan,
+                 recorder: Recorder):
+        exp = scenario.experiment
+        self.t0, self.h = exp.start, exp.step
+        self.instances, self.plan, self.recorder = instances, plan, recorder
+        self.connections = list(scenario.connections)
+        #: connection index -> delay line, the oldest value first
+        self.lines: dict[int, collections.deque] = {}
+        for j, c in enumerate(self.connections):
+            if c.delay_steps:
+                table, slot = plan.source_of[j]
+                self.lines[j] = collections.deque([table[slot]] * c.delay_steps)
+
+    def point(self, k: int, t: float, last: bool) -> None:
+        """Exchange the values at t_k = ``t``, record the row, step the components active
+        at k (none if ``last``); RunFailure stops the run."""
+        raise NotImplementedError
+
+
+class _Sequenced(Scheme):
+    """The plan's sequence of reads and writes, its rereads, the row, then the steps."""
+
+    def __init__(self, scenario: Scenario, instances: dict[str, Instance], plan: Plan,
+                 recorder: Recorder):
+        super().__init__(scenario, instances, plan, recorder)
+        self._all = _Schedule(
+            [_Call(item.component, self._call(item)) for item in plan.sequence],
+            [_Call(item.component, item.batch.read) for item in plan.rereads],
+            list(instances.values()), self._advancing())
+        self._multi_rate = any(i.N != 1 for i in instances.values())
+        self._schedules: dict[tuple[bool, ...], _Schedule] = {}
+
+    def _call(self, item: Read | Write) -> Callable[[], None]:
+        if isinstance(item, Read):
+            return item.batch.read
+        if item.buffered:
+            return self._buffered_write(item)
+        dst, src, pairs, write = item.batch.values, item.source, item.pairs, item.batch.write
+
+        def set_inputs():
+            for i, s in pairs:
+                dst[i] = src[s]
+            write()
+        return set_inputs
+
+    def _buffered_write(self, item: Write) -> Callable[[], None]:
+        """The write of a batch with delayed inputs."""
+        raise NotImplementedError
+
+    def _advancing(self) -> list[_Advance]:
+        return []
+
+    def _schedule(self, k: int) -> _Schedule:
+        if not self._multi_rate:
+            return self._all
+        active = tuple(k % i.N == 0 for i in self.instances.values())
+        schedule = self._schedules.get(active)
+        if schedule is None:
+            on = {name for name, a in zip(self.instances, active) if a}
+            schedule = self._schedules[active] = self._all.only(on)
+        return schedule
+
+    def point(self, k: int, t: float, last: bool) -> None:
+        s = self._schedule(k)
+        current = ""
+        try:
+            for current, call in s.exchange:
+                call()
+            for current, call in s.rereads:
+                call()
+        except FMICallException as exc:
+            raise call_failure(self.instances[current], exc, t) from None
+        for line, table, slot, _ in s.advancing:
+            line.append(table[slot])
+            line.popleft()
+        self.recorder.record(t)
+        if not last:
+            t0, h = self.t0, self.h
+            for i in s.steppers:
+                step(i, k, t0, h)
+
+
+class Feedthrough(_Sequenced):
+    """``feedthrough``: a delayed input gets the oldest value of its line; the lines advance
+    after the reads of the point."""
+
+    def _buffered_write(self, item: Write) -> Callable[[], None]:
+        dst, src, pairs, write = item.batch.values, item.source, item.pairs, item.batch.write
+        lines = [(i, self.lines[j]) for i, j in item.buffered]
+
+        def set_buffered_inputs():
+            for i, s in pairs:
+                dst[i] = src[s]
+            for i, line in lines:
+                dst[i] = line[0]
+            write()
+        return set_buffered_inputs
+
+    def _advancing(self) -> list[_Advance]:
+        return [_Advance(self.lines[j], *self.plan.source_of[j], c.dst)
+                for j, c in enumerate(self.connections) if c.delay_steps]
+
+
+class Jacobi(_Sequenced):
+    """``jacobi``: at the write of a delayed input its source's value (read at this point)
+    enters the line and the oldest leaves it."""
+
+    def _buffered_write(self, item: Write) -> Callable[[], None]:
+        dst, src, pairs, write = item.batch.values, item.source, item.pairs, item.batch.write
+        lines = [(i, self.lines[j], *self.plan.source_of[j]) for i, j in item.buffered]
+
+        def set_buffered_inputs():
+            for i, s in pairs:
+                dst[i] = src[s]
+            for i, line, table, s in lines:
+                line.append(table[s])
+                dst[i] = line.popleft()
+            write()
+        return set_buffered_inputs
+
+
+class GaussSeidel(Scheme):
+    """``gauss-seidel``: each active component in ``experiment.order`` gets the current
+    outputs of its sources, is read and steps; after a failure the remaining components are
+    still read (their row is complete) but do not step."""
+
+    def __init__(self, scenario: Scenario, instances: dict[str, Instance], plan: Plan,
+                 recorder: Recorder):
+        super().__init__(scenario, instances, plan, recorder)
+        self._order = [instances[name] for name in scenario.experiment.order]
+
+    def _visit(self, i: Instance, k: int, last: bool) -> None:
+        inst = self.instances
+        for w in self.plan.writes_of.get(i.name, ()):
+            for slot, j in w.entries:  # live values, also from an idle source
+                c = self.connections[j]
+                value = inst[c.src].get(c.src_var)
+                if c.delay_steps:
+                    self.lines[j].append(value)
+                    value = self.lines[j].popleft()
+                w.batch.values[slot] = value
+            w.batch.write()
+        for r in self.plan.reads_of.get(i.name, ()):
+            r.batch.read()
+        if not last:
+            step(i, k, self.t0, self.h)
+
+    def point(self, k: int, t: float, last: bool) -> None:
+        failure = None
+        for i in self._order:
+            if k % i.N:
+                continue
+            try:
+                self._visit(i, k, last or failure is not None)
+            except RunFailure as f:
+                failure = f
+            except FMICallException as exc:
+                failure = call_failure(i, exc, t)
+        self.recorder.record(t)
+        if failure is not None:
+            raise failure
+
+
+#: experiment.coupling -> its scheme
+SCHEMES: dict[str, type[Scheme]] = {"feedthrough": Feedthrough, "jacobi": Jacobi,
+                                    "gauss-seidel": GaussSeidel}

@@ -1,0 +1,372 @@
+"""Co-simulation scenarios: TOML files loaded into validated records (:mod:`cosim.engine.model`).
+
+A scenario file::
+
+    description = "one line shown by 'bikefmu run --list'"
+
+    [components.plant]
+    type = "plant"                  # a component type of ``component_types``, or:
+    # fmu = "other/BicyclePlant.fmu" # any FMI 2.0 co-simulation FMU (relative to this file)
+    start = { theta0 = 0.02, gyro_drift = 0.03 }  # parameters / start values
+    step_multiple = 1               # steps every N communication steps (multi-rate)
+
+    [[connections]]
+    from = "plant.theta_measured"
+    to = "controller.theta_measured"
+    delay = 0.02                    # seconds, or: delay_steps = 2 (steps of the receiver)
+
+    [experiment]
+    start = 0.0
+    stop = 10.0
+    step = 0.01                     # communication step h (s)
+    coupling = "feedthrough"        # "feedthrough" | "jacobi" | "gauss-seidel"
+    order = ["controller", "plant"] # gauss-seidel only (default: declaration order)
+
+    [outputs]
+    variables = ["plant.theta", "controller.intercept"]  # default: every input and output
+    csv = "run.csv"                 # default: <scenario name>.csv
+    plot = "run.png"                # default: <scenario name>.png
+
+``load_scenario(path, overrides, component_types)`` applies ``overrides`` ({dotted key: value},
+e.g. ``{"experiment.step": 0.01, "components.controller.start.c1": -3}``; list items by index,
+``connections.0.delay``) to the file's table, then validates everything against the FMUs'
+``modelDescription.xml`` before anything runs.  ``component_types`` maps each allowed
+``type`` to a function of no argument returning the FMU's path (called only for the types the
+scenario uses).  Every problem raises :class:`~cosim.engine.model.ScenarioError` (a
+ValueError) naming the file, the key and what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+from fmpy import read_model_description
+
+from cosim.engine.checks import Context, apply_overrides, check_keys, closest, number, table_of
+from cosim.engine.graph import feedthrough_loop
+from cosim.engine.model import (
+    COUPLINGS,
+    Component,
+    Connection,
+    Experiment,
+    Outputs,
+    Scenario,
+    ScenarioError,
+    Variable,
+)
+
+#: component type -> function returning the path of its FMU
+ComponentTypes = Mapping[str, Callable[[], Path]]
+
+_TOP_KEYS = ("description", "components", "connections", "experiment", "outputs")
+_COMPONENT_KEYS = ("type", "fmu", "start", "step_multiple")
+_CONNECTION_KEYS = ("from", "to", "delay", "delay_steps")
+_EXPERIMENT_KEYS = ("start", "stop", "step", "coupling", "order")
+_OUTPUT_KEYS = ("variables", "csv", "plot")
+#: relative tolerance when checking that times are multiples of a step
+_MULTIPLE_RTOL = 1e-9
+_PY_TYPES = {"Real": "a number", "Integer": "an integer", "Boolean": "true or false",
+             "String": "a string", "Enumeration": "an integer"}
+
+
+def read_variables(fmu: Path) -> tuple[Any, dict[str, Variable]]:
+    """(model description, {name: Variable}) of an FMI 2.0 co-simulation FMU."""
+    md = read_model_description(str(fmu))
+    deps: dict[str, tuple[str, ...] | None] = {}
+    for unknown in md.outputs:
+        d = unknown.dependencies
+        deps[unknown.variable.name] = None if d is None else tuple(v.name for v in d)
+    variables = {
+        v.name: Variable(v.name, v.type, v.causality, v.variability, v.valueReference,
+                         deps.get(v.name) if v.causality == "output" else None)
+        for v in md.modelVariables
+    }
+    return md, variables
+
+
+def _type_ok(kind: str, value) -> bool:
+    if kind == "Real":
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if kind in ("Integer", "Enumeration"):
+        return isinstance(value, int) and not isinstance(value, bool)
+    if kind == "Boolean":
+        return isinstance(value, bool)
+    if kind == "String":
+        return isinstance(value, str)
+    return False
+
+
+def _component_fmu(ctx: Context, key: str, raw: dict, types: ComponentTypes) -> Path:
+    """The FMU of a component table: its ``fmu`` path, else the FMU of its ``type``."""
+    ctype = raw.get("type")
+    if ctype is not None and ctype not in types:
+        raise ctx.error(f"{key}.type", f"{ctype!r} is not allowed{closest(str(ctype), types)}; "
+                                       f"allowed: {', '.join(repr(t) for t in types)}")
+    if "fmu" in raw:
+        if not isinstance(raw["fmu"], str):
+            raise ctx.error(f"{key}.fmu", f"expected a path string, got {raw['fmu']!r}")
+        fmu = (ctx.path.parent / raw["fmu"]).resolve()
+        if not fmu.is_file():
+            raise ctx.error(f"{key}.fmu", f"FMU file {fmu} does not exist")
+        return fmu
+    if ctype is None:
+        if not types:
+            raise ctx.error(key, "needs 'fmu' (a path)")
+        raise ctx.error(key, "needs 'fmu' (a path) or 'type' (" +
+                        " or ".join(repr(t) for t in types) + ")")
+    return types[ctype]()
+
+
+def _check_start(ctx: Context, key: str, start: dict, model_name: str,
+                 variables: dict[str, Variable]) -> None:
+    settable = [n for n, v in variables.items() if v.causality in ("parameter", "input")]
+    for var, value in start.items():
+        vkey = f"{key}.start.{var}"
+        if var not in variables:
+            raise ctx.error(vkey, f"{model_name} has no variable {var!r}"
+                                  f"{closest(var, settable)}")
+        v = variables[var]
+        if v.causality not in ("parameter", "input"):
+            raise ctx.error(vkey, f"{var!r} is an {v.causality}; start values are allowed for "
+                                  "parameters and inputs only")
+        if not _type_ok(v.type, value) or (v.type == "Real" and not math.isfinite(value)):
+            raise ctx.error(vkey, f"{value!r} has the wrong type: {var} is {v.type}, "
+                                  f"expected {_PY_TYPES.get(v.type, v.type)}")
+
+
+def _load_component(ctx: Context, name: str, raw, types: ComponentTypes) -> Component:
+    key = f"components.{name}"
+    raw = table_of(ctx, raw, key)
+    check_keys(ctx, raw, _COMPONENT_KEYS, key + ".")
+    fmu = _component_fmu(ctx, key, raw, types)
+    try:
+        md, variables = read_variables(fmu)
+    except Exception as exc:  # noqa: BLE001 - any unreadable FMU is a scenario error
+        raise ctx.error(f"{key}.fmu", f"{fmu} is not a valid FMU ({type(exc).__name__}: "
+                                      f"{' '.join(str(exc).split())})") from None
+    if md.fmiVersion != "2.0" or md.coSimulation is None:
+        raise ctx.error(f"{key}.fmu", f"{fmu}: FMI {md.fmiVersion} without FMI 2.0 "
+                                      "co-simulation; allowed: FMI 2.0 co-simulation FMUs")
+    start = dict(table_of(ctx, raw.get("start", {}), f"{key}.start"))
+    _check_start(ctx, key, start, md.modelName, variables)
+    multiple = raw.get("step_multiple", 1)
+    if isinstance(multiple, bool) or not isinstance(multiple, int) or multiple < 1:
+        raise ctx.error(f"{key}.step_multiple", f"{multiple!r} is not allowed; allowed: an "
+                                                "integer >= 1")
+    return Component(name=name, fmu=fmu, type=raw.get("type"), start=start,
+                     step_multiple=multiple, model_name=md.modelName,
+                     model_identifier=md.coSimulation.modelIdentifier, guid=md.guid,
+                     variables=variables)
+
+
+def _endpoint(ctx: Context, key: str, text, components: dict[str, Component]) -> tuple[str, str]:
+    if not isinstance(text, str) or text.count(".") < 1:
+        raise ctx.error(key, f"{text!r} is not 'component.variable'")
+    comp, var = text.split(".", 1)
+    if comp not in components:
+        raise ctx.error(key, f"unknown component {comp!r}{closest(comp, components)}; "
+                             f"components: {', '.join(components)}")
+    if var not in components[comp].variables:
+        raise ctx.error(key, f"{comp} ({components[comp].model_name}) has no variable {var!r}"
+                             f"{closest(var, components[comp].variables)}")
+    return comp, var
+
+
+def _nearest_multiples(value: float, unit: float) -> str:
+    lo = math.floor(value / unit) * unit
+    return f"{lo!r} or {lo + unit!r}" if lo > 0 else f"0.0 or {unit!r}"
+
+
+def _nearest_stops(start: float, span: float, unit: float) -> str:
+    lo = max(math.floor(span / unit), 1)
+    return f"{start + lo * unit!r} or {start + (lo + 1) * unit!r}"
+
+
+def _multiple_of(value: float, unit: float) -> bool:
+    n = round(value / unit)
+    return n >= 1 and abs(n * unit - value) <= _MULTIPLE_RTOL * max(abs(value), unit)
+
+
+def _delay(ctx: Context, key: str, raw: dict, dst: str, h_dst: float) -> tuple[float, int]:
+    """(delay in s, in receiver steps) of a connection table."""
+    if "delay" in raw and "delay_steps" in raw:
+        raise ctx.error(key, "give 'delay' (seconds) or 'delay_steps', not both")
+    if "delay_steps" in raw:
+        n = raw["delay_steps"]
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise ctx.error(f"{key}.delay_steps", f"{n!r} is not allowed; allowed: an integer "
+                                                  ">= 0")
+        return n * h_dst, n
+    delay = number(ctx, raw.get("delay", 0.0), f"{key}.delay")
+    if delay < 0:
+        raise ctx.error(f"{key}.delay", f"{delay!r} is negative; allowed: >= 0, a multiple "
+                                        f"of the receiver's step {h_dst!r} s")
+    n = round(delay / h_dst)
+    if abs(n * h_dst - delay) > _MULTIPLE_RTOL * max(delay, h_dst):
+        raise ctx.error(f"{key}.delay", f"{delay!r} s is not a multiple of the step of "
+                                        f"{dst} ({h_dst!r} s); nearest valid values: "
+                                        f"{_nearest_multiples(delay, h_dst)}")
+    return delay, n
+
+
+def _load_connection(ctx: Context, i: int, raw, components, step: float) -> Connection:
+    key = f"connections[{i}]"
+    raw = table_of(ctx, raw, key)
+    check_keys(ctx, raw, _CONNECTION_KEYS, key + ".")
+    for k in ("from", "to"):
+        if k not in raw:
+            raise ctx.error(f"{key}.{k}", "missing")
+    src, src_var = _endpoint(ctx, f"{key}.from", raw["from"], components)
+    dst, dst_var = _endpoint(ctx, f"{key}.to", raw["to"], components)
+    sv, dv = components[src].variables[src_var], components[dst].variables[dst_var]
+    if sv.causality != "output":
+        raise ctx.error(f"{key}.from", f"{raw['from']} is an {sv.causality}; 'from' must be an "
+                                       f"output ({', '.join(components[src].outputs())})")
+    if dv.causality != "input":
+        raise ctx.error(f"{key}.to", f"{raw['to']} is an {dv.causality}; 'to' must be an input "
+                                     f"({', '.join(components[dst].inputs())})")
+    if sv.type != dv.type:
+        raise ctx.error(key, f"type mismatch: {raw['from']} is {sv.type}, {raw['to']} is "
+                             f"{dv.type}; both ends must have the same type")
+    delay, n = _delay(ctx, key, raw, dst, step * components[dst].step_multiple)
+    return Connection(src, src_var, dst, dst_var, float(delay), int(n))
+
+
+def _read_toml(path: Path) -> dict:
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: scenario file does not exist") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read scenario file: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: invalid TOML: {exc}") from None
+
+
+def _load_experiment(ctx: Context, raw: dict) -> dict:
+    """The experiment table with start, stop, step and coupling checked (order: later)."""
+    exp = table_of(ctx, raw.get("experiment", {}), "experiment")
+    check_keys(ctx, exp, _EXPERIMENT_KEYS, "experiment.")
+    t0 = number(ctx, exp.get("start", 0.0), "experiment.start")
+    if "stop" not in exp:
+        raise ctx.error("experiment.stop", "missing (the stop time in s)")
+    t1 = number(ctx, exp["stop"], "experiment.stop")
+    h = number(ctx, exp.get("step", 0.01), "experiment.step")
+    if h <= 0:
+        raise ctx.error("experiment.step", f"{h!r} is not allowed; allowed: a step > 0 s")
+    if t1 <= t0:
+        raise ctx.error("experiment.stop", f"{t1!r} is not allowed; allowed: stop > start "
+                                           f"({t0!r})")
+    coupling = exp.get("coupling", "feedthrough")
+    if coupling not in COUPLINGS:
+        raise ctx.error("experiment.coupling", f"{coupling!r} is not allowed"
+                                               f"{closest(str(coupling), COUPLINGS)}; allowed: "
+                                               f"{', '.join(repr(c) for c in COUPLINGS)}")
+    return {**exp, "start": t0, "stop": t1, "step": h, "coupling": coupling}
+
+
+def _check_grid(ctx: Context, exp: dict, components: dict[str, Component]) -> None:
+    """stop - start is a multiple of every component's step."""
+    t0, h = exp["start"], exp["step"]
+    span = exp["stop"] - t0
+    for c in components.values():
+        hc = h * c.step_multiple
+        key = (f"components.{c.name}.step_multiple" if c.step_multiple > 1
+               else "experiment.stop")
+        if not _multiple_of(span, hc):
+            raise ctx.error(key, f"stop - start = {span!r} s is not a multiple of the step of "
+                                 f"{c.name} ({hc!r} s); nearest valid stop times: "
+                                 f"{_nearest_stops(t0, span, hc)}")
+
+
+def _load_order(ctx: Context, exp: dict, components: dict[str, Component]) -> tuple[str, ...]:
+    order = exp.get("order", list(components))
+    if "order" in exp and exp["coupling"] != "gauss-seidel":
+        raise ctx.error("experiment.order", "only allowed with coupling = 'gauss-seidel'")
+    if not isinstance(order, list) or sorted(map(str, order)) != sorted(components):
+        raise ctx.error("experiment.order", f"{order!r} is not allowed; allowed: every "
+                                            f"component exactly once ({', '.join(components)})")
+    return tuple(order)
+
+
+def _load_connections(ctx: Context, raw: dict, components: dict[str, Component],
+                      exp: dict) -> tuple[Connection, ...]:
+    conns_raw = raw.get("connections", [])
+    if not isinstance(conns_raw, list):
+        raise ctx.error("connections", "expected an array of tables ([[connections]])")
+    connections = tuple(_load_connection(ctx, i, c, components, exp["step"])
+                        for i, c in enumerate(conns_raw))
+    into: dict[tuple[str, str], int] = {}
+    for i, c in enumerate(connections):
+        if (c.dst, c.dst_var) in into:
+            j = into[(c.dst, c.dst_var)]
+            raise ctx.error(f"connections[{i}].to", f"{c.dst}.{c.dst_var} is already fed by "
+                                                    f"connections[{j}] "
+                                                    f"({connections[j].label}); an input "
+                                                    "takes one connection")
+        into[(c.dst, c.dst_var)] = i
+    if exp["coupling"] == "feedthrough":
+        loop = feedthrough_loop(components, connections)
+        if loop:
+            names = " -> ".join(f"{c.src}.{c.src_var} -> {c.dst}.{c.dst_var}" for c in loop)
+            raise ctx.error("connections", f"algebraic loop of direct feedthrough: {names}; "
+                                           "break it with a delay or use coupling 'jacobi'")
+    return connections
+
+
+def _load_outputs(ctx: Context, raw: dict, components: dict[str, Component]) -> Outputs:
+    out = table_of(ctx, raw.get("outputs", {}), "outputs")
+    check_keys(ctx, out, _OUTPUT_KEYS, "outputs.")
+    if "variables" in out:
+        if not isinstance(out["variables"], list):
+            raise ctx.error("outputs.variables", "expected a list of 'component.variable'")
+        variables = []
+        for i, text in enumerate(out["variables"]):
+            comp, var = _endpoint(ctx, f"outputs.variables[{i}]", text, components)
+            if components[comp].variables[var].type not in ("Real", "Integer", "Boolean"):
+                raise ctx.error(f"outputs.variables[{i}]", f"{text} is "
+                                f"{components[comp].variables[var].type}; allowed: Real, "
+                                "Integer or Boolean variables")
+            variables.append(f"{comp}.{var}")
+    else:
+        variables = [f"{c.name}.{n}" for c in components.values()
+                     for n, v in c.variables.items()
+                     if v.causality in ("input", "output")
+                     and v.type in ("Real", "Integer", "Boolean")]
+    for k in ("csv", "plot"):
+        if k in out and not isinstance(out[k], str):
+            raise ctx.error(f"outputs.{k}", f"expected a path string, got {out[k]!r}")
+    return Outputs(tuple(variables), out.get("csv"), out.get("plot"))
+
+
+def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None,
+                  component_types: ComponentTypes | None = None) -> Scenario:
+    """Read, override and validate a scenario file (module docstring)."""
+    path = Path(path)
+    ctx = Context(path)
+    types = component_types or {}
+    overrides = dict(overrides or {})
+    raw = apply_overrides(_read_toml(path), overrides, ctx)
+    check_keys(ctx, raw, _TOP_KEYS, "")
+    description = raw.get("description", "")
+    if not isinstance(description, str):
+        raise ctx.error("description", f"expected a string, got {description!r}")
+    exp = _load_experiment(ctx, raw)  # first: delays are checked against the step
+    comps_raw = table_of(ctx, raw.get("components", {}), "components")
+    if not comps_raw:
+        raise ctx.error("components", "no components")
+    components = {name: _load_component(ctx, name, c, types) for name, c in comps_raw.items()}
+    _check_grid(ctx, exp, components)
+    order = _load_order(ctx, exp, components)
+    connections = _load_connections(ctx, raw, components, exp)
+    return Scenario(
+        path=path.resolve(), name=path.stem, description=description, components=components,
+        connections=connections,
+        experiment=Experiment(exp["start"], exp["stop"], exp["step"], exp["coupling"], order),
+        outputs=_load_outputs(ctx, raw, components), overrides=overrides,
+    )

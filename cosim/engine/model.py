@@ -1,0 +1,112 @@
+"""The records of a co-simulation scenario, validated by :mod:`cosim.engine.loading`.
+
+Times in s; a component's step is ``step_multiple`` times the communication step; a
+connection's delay is a whole number of its receiver's steps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+#: the coupling schemes of ``experiment.coupling`` (:mod:`cosim.engine.coupling`)
+COUPLINGS = ("feedthrough", "jacobi", "gauss-seidel")
+
+
+class ScenarioError(ValueError):
+    """An invalid scenario file, key or value (the message names the file and the key)."""
+
+
+class RunFailure(Exception):
+    """What stops a run: ``reason`` (one line) and ``time`` (s), the failure's time."""
+
+    def __init__(self, reason: str, time: float):
+        super().__init__(reason)
+        self.reason, self.time = reason, time
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One FMU variable as declared in modelDescription.xml."""
+
+    name: str
+    type: str
+    causality: str
+    variability: str
+    value_reference: int
+    #: output only: names of the inputs it depends on directly (None: all inputs)
+    dependencies: tuple[str, ...] | None = None
+
+
+@dataclass(frozen=True)
+class Component:
+    """One FMU of a scenario; ``type`` is the component type it was given by, if any."""
+
+    name: str
+    fmu: Path
+    type: str | None
+    start: dict[str, Any]
+    step_multiple: int
+    model_name: str
+    model_identifier: str
+    guid: str
+    variables: dict[str, Variable] = field(repr=False)
+
+    def inputs(self) -> list[str]:
+        return [n for n, v in self.variables.items() if v.causality == "input"]
+
+    def outputs(self) -> list[str]:
+        return [n for n, v in self.variables.items() if v.causality == "output"]
+
+    def feedthrough(self, output: str) -> tuple[str, ...]:
+        """The inputs that ``output`` depends on directly."""
+        deps = self.variables[output].dependencies
+        return tuple(self.inputs()) if deps is None else deps
+
+
+@dataclass(frozen=True)
+class Connection:
+    src: str
+    src_var: str
+    dst: str
+    dst_var: str
+    #: delay in seconds (a multiple of the receiver's step) and in receiver steps
+    delay: float = 0.0
+    delay_steps: int = 0
+
+    @property
+    def label(self) -> str:
+        return f"{self.src}.{self.src_var} -> {self.dst}.{self.dst_var}"
+
+
+@dataclass(frozen=True)
+class Experiment:
+    start: float
+    stop: float
+    step: float
+    coupling: str
+    order: tuple[str, ...]
+
+    @property
+    def n_steps(self) -> int:
+        return round((self.stop - self.start) / self.step)
+
+
+@dataclass(frozen=True)
+class Outputs:
+    variables: tuple[str, ...]
+    csv: str | None
+    plot: str | None
+
+
+@dataclass(frozen=True)
+class Scenario:
+    path: Path
+    name: str
+    description: str
+    components: dict[str, Component]
+    connections: tuple[Connection, ...]
+    experiment: Experiment
+    outputs: Outputs
+    overrides: dict[str, Any]
