@@ -25,6 +25,7 @@ import math
 
 import numpy as np
 
+from cosim.cli import analyze_figures as figures
 from cosim.cli.common import fail, subcommand
 from fmu_plant import stability
 from fmu_plant.params import get_parameters
@@ -81,23 +82,6 @@ def _bike(args) -> Bicycle:
     return Bicycle(get_parameters(args.params))
 
 
-def _savefig(fig, path):
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _table(rows):
     width = max(len(k) for k, _ in rows)
     for key, value in rows:
@@ -115,16 +99,7 @@ def _critical_speed(args) -> int:
     bike = _bike(args)
     result = stability.critical_speed(bike, args.c1)
     if args.plot:
-        plt = _pyplot()
-        c1 = np.linspace(min(-20.0, 2 * args.c1), -0.2, 400)
-        om2 = result["a"] - result["b"] / c1
-        fig, ax = plt.subplots()
-        ax.plot(c1, np.sqrt(np.where(om2 > 0, om2, np.nan)))
-        ax.plot([args.c1], [result["omega_c"]], "o")
-        ax.set_xlabel("c1 (rad/rad)")
-        ax.set_ylabel("omega_c (rad/s)")
-        ax.set_title("critical rear-wheel speed, omega_c^2 = a - b / c1")
-        _savefig(fig, args.plot)
+        figures.critical_speed(result, args.c1, args.plot)
     if args.json:
         return _emit_json({k: result[k] for k in ("c1", "omega_c", "a", "b")})
     _table([("c1 (rad/rad)", float(args.c1)), ("omega_c (rad/s)", result["omega_c"]),
@@ -155,26 +130,7 @@ def _eigenvalues(args) -> int:
     else:
         speed = None
     if args.plot:
-        plt = _pyplot()
-        v = np.linspace(0.0, 10.0, 501)
-        ev = np.array([model.eigenvalues(s) for s in v])
-        fig, ax = plt.subplots()
-        ax.plot(v, ev.real, "k.", ms=2)
-        ax.plot(v, np.abs(ev.imag), "b.", ms=1)
-        ax.plot([], [], "k.", label="Re(lambda)")
-        ax.plot([], [], "b.", label="|Im(lambda)|")
-        try:
-            v_w, v_c = model.self_stable_speeds()
-            ax.axvline(v_w, color="g", ls="--", label=f"weave {v_w:.3f} m/s")
-            ax.axvline(v_c, color="r", ls="--", label=f"capsize {v_c:.3f} m/s")
-        except ValueError:
-            pass
-        ax.axhline(0.0, color="gray", lw=0.5)
-        ax.set_ylim(-10, 10)
-        ax.set_xlabel("forward speed v = R_r omega (m/s)")
-        ax.set_ylabel("eigenvalues (1/s)")
-        ax.legend()
-        _savefig(fig, args.plot)
+        figures.eigenvalues(model, args.plot)
     if speed is None:
         return 0
     eigs = [[float(e.real), float(e.imag)] for e in model.eigenvalues(speed)]
@@ -235,20 +191,7 @@ def _plot_modified(bike, args):
                          max(e[0] for e in eq["eigenvalues"]), eq["stable"]))
     if not rows:
         raise UsageError(f"no equilibrium for delta_star in [{a}, {b}]")
-    plt = _pyplot()
-    data = np.array([r[:5] for r in rows])
-    stable = np.array([r[5] for r in rows])
-    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(6, 9))
-    for ax, k, label in zip(axes, range(1, 5),
-                            ["theta0 (rad)", "c0~ (rad)", "curvature (1/m)", "max Re(lambda) (1/s)"]):
-        ax.plot(data[stable, 0], data[stable, k], "b.", ms=3, label="stable")
-        ax.plot(data[~stable, 0], data[~stable, k], "r.", ms=3, label="unstable")
-        ax.set_ylabel(label)
-    axes[3].axhline(0.0, color="gray", lw=0.5)
-    axes[0].legend()
-    axes[-1].set_xlabel("delta_star (rad)")
-    axes[0].set_title(f"modified-law equilibria, c1 = {args.c1}, omega0 = {args.omega0} rad/s")
-    _savefig(fig, args.plot)
+    figures.modified_equilibria(rows, args.c1, args.omega0, args.plot)
 
 
 def _drift(args) -> int:
@@ -325,24 +268,7 @@ def _regions(args) -> int:
     bike = _bike(args)
     result = stability.region_map(bike, np.linspace(c1a, c1b, n), np.linspace(wa, wb, n))
     if args.plot:
-        plt = _pyplot()
-        code = {"none": 0, "I": 1, "II": 2, "III": 3}
-        z = np.vectorize(code.get)(result["region"]) + 4 * result["stable"]
-        fig, ax = plt.subplots()
-        ax.pcolormesh(result["c1"], result["omega0"], z.T, shading="nearest", cmap="tab10",
-                      vmin=0, vmax=9)
-        for name, k in code.items():
-            for s in (False, True):
-                if np.any((result["region"] == name) & (result["stable"] == s)):
-                    ax.plot([], [], "s", color=plt.get_cmap("tab10")((k + 4 * s) / 9.0),
-                            label=f"{name} {'stable' if s else 'unstable'}")
-        if c1a < result["c1_star"] < c1b:
-            ax.axvline(result["c1_star"], color="k", ls="--", lw=0.8)
-        ax.set_xlabel("c1 (rad/rad)")
-        ax.set_ylabel("omega0 (rad/s)")
-        ax.set_title("upright stability of the 2-D system (c0 = 0)")
-        ax.legend(fontsize=7)
-        _savefig(fig, args.plot)
+        figures.regions(result, c1a, c1b, args.plot)
     summary = {
         "c1": result["c1"], "omega0": result["omega0"], "labels": result["labels"],
         "region": result["region"], "stable": result["stable"], "c1_star": result["c1_star"],

@@ -185,6 +185,19 @@ def _grouped(groups: dict, members, key) -> dict[tuple, list]:
     return dict(sorted(out.items(), key=lambda kv: (kv[0][2], kv[0][1], kv[0][0])))
 
 
+def _row_layout(parts) -> tuple[list[ctypes.Array], dict[tuple[str, str], int]]:
+    """(tables, {(component, variable): row index}) of a row: time, then the tables of each
+    part (tables by kind, {key: slot}, {key: group}, key -> (component, variable)) in order."""
+    tables, index, row = [], {}, 1
+    for table, keys, groups, name in parts:
+        for kind, arr in table.items():
+            tables.append(arr)
+            index.update({name(key): row + n for key, n in keys.items()
+                          if groups[key][0] == kind})
+            row += len(arr)
+    return tables, index
+
+
 def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
     """The tables, batches and call order of ``scenario`` for the running ``instances``."""
     conns = list(scenario.connections)
@@ -203,16 +216,9 @@ def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
     for comp, var in checked:
         instances[comp].fallen_into(view(values["Boolean"], slot[(comp, var)], 1))
 
-    # rows: time, the tables of current values, then the input tables
-    tables, index, row = [], {}, 1
-    for table, keys, groups, name in (
-            (values, slot, rgroup, lambda cv: cv),
-            (inputs, in_slot, wgroup, lambda j: (conns[j].dst, conns[j].dst_var))):
-        for kind, arr in table.items():
-            tables.append(arr)
-            index.update({name(key): row + n for key, n in keys.items()
-                          if groups[key][0] == kind})
-            row += len(arr)
+    tables, index = _row_layout(((values, slot, rgroup, lambda cv: cv),
+                                 (inputs, in_slot, wgroup,
+                                  lambda j: (conns[j].dst, conns[j].dst_var))))
     columns = [index[cv] for cv in wanted]
 
     def read(g: tuple, cvs: list[tuple[str, str]]) -> Read:
