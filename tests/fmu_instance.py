@@ -4,8 +4,7 @@ from __future__ import annotations
 
 from fmpy import extract, instantiate_fmu, read_model_description
 from fmpy.fmi1 import FMICallException
-
-FMI2_FATAL = 4
+from fmpy.fmi2 import fmi2Fatal
 
 
 class FmuInstance:
@@ -45,7 +44,7 @@ class FmuInstance:
         except FMICallException as exc:
             # pythonfmu destroys the Python object on fmi2Fatal: any later call but
             # fmi2FreeInstance (even fmi2Terminate) would crash the process
-            self.fatal = exc.status == FMI2_FATAL
+            self.fatal = exc.status == fmi2Fatal
             raise
         return self
 

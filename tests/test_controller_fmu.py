@@ -25,13 +25,11 @@ pytest.importorskip("pythonfmu")
 
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import fmi2Discard, fmi2Fatal
 from fmpy.validation import validate_fmu
 
 from fmu_controller.build import build_controller_fmu
 from fmu_controller.laws import ControlLaw, advance_intercept, steer_command
-
-FMI2_DISCARD = 2
-FMI2_FATAL = 4
 
 MODIFIED = {"law": "modified", "c1": -2.0, "c0": 0.05, "omega0": 12.0, "eps": 0.3,
             "delta1": 0.05, "delta_star": 0.02, "steer_limit": 0.12}
@@ -277,7 +275,7 @@ def test_bad_parameter_fails_initialization(make, params, field):
     inst = make()
     with pytest.raises(FMICallException) as info:
         inst.init(params)
-    assert info.value.status == FMI2_FATAL
+    assert info.value.status == fmi2Fatal
     text = " ".join(m for _, m in inst.messages)
     value = params[field]
     assert f"{field} = {value!r}" in text and "allowed" in text
@@ -366,7 +364,7 @@ def test_non_finite_input_refused_state_unchanged(make, name, bad):
     inst.set(**{name: bad})
     with pytest.raises(FMICallException) as info:
         inst.step(h, h)
-    assert info.value.status == FMI2_DISCARD
+    assert info.value.status == fmi2Discard
     assert any(name in m and "not finite" in m for _, m in inst.messages)
     assert inst.get("intercept") == [c0]
     # a valid step from the same point continues from the unchanged state
@@ -381,7 +379,7 @@ def test_non_positive_step_refused(make, h):
     before = inst.get("intercept")
     with pytest.raises(FMICallException) as info:
         inst.step(0.0, h)
-    assert info.value.status == FMI2_DISCARD
+    assert info.value.status == fmi2Discard
     assert any("step size" in m for _, m in inst.messages)
     assert inst.get("intercept") == before
     inst.step(0.0, 0.01)

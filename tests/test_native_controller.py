@@ -24,6 +24,7 @@ pytest.importorskip("pythonfmu")
 
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import fmi2Discard, fmi2Error
 from fmpy.validation import validate_fmu
 
 from fmu_controller.build import build_controller_fmu
@@ -38,8 +39,6 @@ from fmu_controller.laws import ControlLaw, advance_intercept, steer_command
 ROOT = Path(__file__).resolve().parents[1]
 GENERATOR = ROOT / "tools" / "gen_native_controller.py"
 
-FMI2_DISCARD = 2
-FMI2_ERROR = 3
 
 MODIFIED = {"law": "modified", "c1": -2.0, "c0": 0.05, "omega0": 12.0, "eps": 0.3,
             "delta1": 0.05, "delta_star": 0.02, "steer_limit": 0.12}
@@ -279,7 +278,7 @@ def test_law_string_parameter(make, vr):
     assert inst.fmu.getString([vr["law"]]) == [b"modified"]
     with pytest.raises(FMICallException) as info:
         inst.fmu.setString([vr["law"]], ["linear"])
-    assert info.value.status == FMI2_ERROR
+    assert info.value.status == fmi2Error
     assert inst.fmu.getString([vr["law"]]) == [b"modified"]
     assert "law is fixed" in errors(inst)
 
@@ -319,7 +318,7 @@ def test_serialized_state_into_a_fresh_instance(make):
     assert got == expected
     with pytest.raises(FMICallException) as info:
         b.fmu.deSerializeFMUstate(bytes(len(blob)))  # not a state of this FMU
-    assert info.value.status == FMI2_ERROR
+    assert info.value.status == fmi2Error
 
 
 # --- refusals ------------------------------------------------------------------------------
@@ -337,7 +336,7 @@ def test_bad_parameter_fails_initialization(make, params, field, shown):
     inst = make()
     with pytest.raises(FMICallException) as info:
         inst.init(params)
-    assert info.value.status == FMI2_ERROR
+    assert info.value.status == fmi2Error
     with pytest.raises(ValueError) as python:  # the same verdict and text as the Python law
         ControlLaw(**params)
     assert f"{field} = {shown}" in errors(inst)
@@ -354,7 +353,7 @@ def test_non_positive_step_is_discarded(make, h):
     before = inst.get("intercept")
     with pytest.raises(FMICallException) as info:
         inst.fmu.doStep(0.0, h)
-    assert info.value.status == FMI2_DISCARD
+    assert info.value.status == fmi2Discard
     assert "step size" in errors(inst)
     assert inst.get("intercept") == before
     inst.fmu.doStep(0.0, 0.01)
@@ -372,7 +371,7 @@ def test_non_finite_input_is_discarded(make, name, bad):
     inst.set(**{name: bad})
     with pytest.raises(FMICallException) as info:
         inst.fmu.doStep(t, 0.05)
-    assert info.value.status == FMI2_DISCARD
+    assert info.value.status == fmi2Discard
     assert f"input {name}" in errors(inst) and "not finite" in errors(inst)
     inst.set(theta_measured=0.01, delta_measured=0.0)
     assert inst.fmu.serializeFMUstate(inst.fmu.getFMUstate()) == state_before
@@ -382,7 +381,7 @@ def test_step_before_initialization_is_discarded(make):
     inst = make()
     with pytest.raises(FMICallException) as info:
         inst.fmu.doStep(0.0, 0.01)
-    assert info.value.status == FMI2_DISCARD
+    assert info.value.status == fmi2Discard
 
 
 def test_fixed_parameters_and_outputs_cannot_be_set(make):
@@ -390,7 +389,7 @@ def test_fixed_parameters_and_outputs_cannot_be_set(make):
     for name, value in (("c1", 5.0), ("intercept", 1.0)):
         with pytest.raises(FMICallException) as info:
             inst.set(**{name: value})
-        assert info.value.status == FMI2_ERROR
+        assert info.value.status == fmi2Error
     assert inst.get("c1", "intercept") == [MODIFIED["c1"], MODIFIED["c0"]]
     assert "c1 is fixed" in errors(inst) and "intercept cannot be set" in errors(inst)
 
@@ -405,7 +404,7 @@ def test_messages_only_while_logging_is_on(make):
     inst.fmu.setDebugLogging(True, [])
     with pytest.raises(FMICallException):
         inst.fmu.doStep(0.0, -1.0)
-    assert [status for status, _ in inst.messages] == [FMI2_DISCARD]
+    assert [status for status, _ in inst.messages] == [fmi2Discard]
     assert "step size h = -1" in errors(inst)
 
 
