@@ -157,3 +157,30 @@ def test_shipped_scenarios_are_valid():
         s = load_scenario(path)
         assert description and s.experiment.step == 0.01, name
         assert s.components["controller"].start["c1"] == -4.0
+
+
+def test_the_generic_loader_takes_the_component_types_it_is_given(base):
+    from cosim.engine import load_scenario as load_generic
+
+    with pytest.raises(ScenarioError, match=r"components\.plant\.type: 'plant' is not allowed; "
+                                            r"allowed: none \(give 'fmu', a path\)"):
+        load_generic(base)
+    called = []
+
+    def fmu_of(name):
+        def build():
+            called.append(name)
+            return project_fmu(name)
+        return build
+
+    def unused():
+        raise AssertionError("a type the scenario does not use is resolved")
+
+    types = {"plant": fmu_of("BicyclePlant"), "controller": fmu_of("SteeringController"),
+             "unused": unused}
+    s = load_generic(base, {"experiment.step": 0.02}, types)
+    assert called == ["BicyclePlant", "SteeringController"]
+    assert s.components["plant"].fmu == project_fmu("BicyclePlant")
+    assert s.components["plant"].type == "plant" and s.experiment.n_steps == 50
+    with pytest.raises(ScenarioError, match="'unused'"):
+        load_generic(base, {"components.plant.type": "plnt"}, types)

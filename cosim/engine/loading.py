@@ -104,8 +104,9 @@ def _component_fmu(ctx: Context, key: str, raw: dict, types: ComponentTypes) -> 
     """The FMU of a component table: its ``fmu`` path, else the FMU of its ``type``."""
     ctype = raw.get("type")
     if ctype is not None and ctype not in types:
+        allowed = ", ".join(repr(t) for t in types) or "none (give 'fmu', a path)"
         raise ctx.error(f"{key}.type", f"{ctype!r} is not allowed{closest(str(ctype), types)}; "
-                                       f"allowed: {', '.join(repr(t) for t in types)}")
+                                       f"allowed: {allowed}")
     if "fmu" in raw:
         if not isinstance(raw["fmu"], str):
             raise ctx.error(f"{key}.fmu", f"expected a path string, got {raw['fmu']!r}")
