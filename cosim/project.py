@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import importlib
 import tomllib
 import zipfile
 from collections.abc import Callable
@@ -35,17 +36,27 @@ CONTROLLER = "SteeringController"
 NATIVE_CONTROLLER = "SteeringControllerNative"
 NAMES = (PLANT, CONTROLLER, NATIVE_CONTROLLER)
 
-#: the source files (relative to ROOT) whose content names each cached project FMU
 _COMMON = ("fmu_controller/fmi/pythonfmu_build.py", "fmu_controller/fmi/archive.py",
            "fmu_controller/fmi/guard.py")
-_PLANT_SOURCES = ("fmu_plant/bikefmu_bicycle_plant.py", "fmu_plant/whipple.py",
-                  "fmu_plant/whipple_generated.py", "fmu_plant/params.py", "fmu_plant/build.py")
 _CONTROLLER_SOURCES = ("fmu_controller/bikefmu_steering_controller.py",
                        "fmu_controller/laws.py", "fmu_controller/build.py")
-_NATIVE_SOURCES = ("fmu_controller/build_native.py",
-                   "fmu_controller/native/fmi2_steering_controller.c",
-                   "fmu_controller/native/controller_law.c",
-                   "fmu_controller/native/controller_law.h")
+#: FMU name -> the source files (relative to ROOT; glob patterns allowed) whose content names
+#: its cached build
+SOURCES: dict[str, tuple[str, ...]] = {
+    PLANT: ("fmu_plant/bikefmu_bicycle_plant.py", "fmu_plant/whipple.py",
+            "fmu_plant/whipple_generated.py", "fmu_plant/params.py", "fmu_plant/build.py",
+            *_COMMON, "fmu_plant/_whipple_ext*.so"),
+    CONTROLLER: (*_CONTROLLER_SOURCES, *_COMMON),
+    # its modelDescription.xml is derived from the controller's
+    NATIVE_CONTROLLER: (*_CONTROLLER_SOURCES, *_COMMON, "fmu_controller/build_native.py",
+                        "fmu_controller/native/fmi2_steering_controller.c",
+                        "fmu_controller/native/controller_law.c",
+                        "fmu_controller/native/controller_law.h"),
+}
+#: FMU name -> "module:function" building it into a given directory (returns its path)
+BUILDERS = {PLANT: "fmu_plant.build:build_plant_fmu",
+            CONTROLLER: "fmu_controller.build:build_controller_fmu",
+            NATIVE_CONTROLLER: "fmu_controller.build_native:build_native_controller_fmu"}
 
 #: the shipped scenarios: the top-level scenarios/ directory, through the link cosim/scenarios
 #: in a checkout and as the package data cosim/scenarios of an installed wheel
@@ -53,16 +64,13 @@ SCENARIO_DIR = (Path(__file__).resolve().parent / "scenarios").resolve()
 
 
 def source_files(name: str) -> list[Path]:
-    """The source files whose content determines the FMU ``name``."""
-    if name == PLANT:
-        files = [ROOT / p for p in _PLANT_SOURCES + _COMMON]
-        files += sorted((ROOT / "fmu_plant").glob("_whipple_ext*.so"))
-    elif name == CONTROLLER:
-        files = [ROOT / p for p in _CONTROLLER_SOURCES + _COMMON]
-    elif name == NATIVE_CONTROLLER:  # its modelDescription.xml is derived from the controller's
-        files = [ROOT / p for p in _CONTROLLER_SOURCES + _COMMON + _NATIVE_SOURCES]
-    else:
+    """The source files whose content determines the FMU ``name`` (a pattern: every match,
+    sorted)."""
+    if name not in SOURCES:
         raise ValueError(f"unknown project FMU {name!r}: expected one of {', '.join(NAMES)}")
+    files = []
+    for pattern in SOURCES[name]:
+        files += sorted(ROOT.glob(pattern)) if "*" in pattern else [ROOT / pattern]
     return files
 
 
@@ -82,14 +90,8 @@ def source_hash(name: str) -> str:
 
 
 def _builder(name: str) -> Callable[[Path], Path]:
-    if name == PLANT:
-        from fmu_plant.build import build_plant_fmu
-        return build_plant_fmu
-    if name == NATIVE_CONTROLLER:
-        from fmu_controller.build_native import build_native_controller_fmu
-        return build_native_controller_fmu
-    from fmu_controller.build import build_controller_fmu
-    return build_controller_fmu
+    module, function = BUILDERS[name].split(":")
+    return getattr(importlib.import_module(module), function)
 
 
 def _valid(fmu: Path) -> bool:
