@@ -161,6 +161,7 @@ class _Sequenced(Scheme):
         raise NotImplementedError
 
     def _advancing(self) -> list[_Advance]:
+        """The delay lines that take their source's value after the reads of a point."""
         return []
 
     def _schedule(self, k: int) -> _Schedule:
