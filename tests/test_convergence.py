@@ -6,10 +6,8 @@ import numpy as np
 import pytest
 from conftest import CLOSED_LOOP_CONNECTIONS
 
-from cosim import studies
-from cosim import simulate
+from cosim import load_scenario, simulate, studies
 from fmu_plant.monolithic import simulate_monolithic
-from cosim import load_scenario
 from fmu_plant.params import get_parameters
 from fmu_plant.whipple import Bicycle
 

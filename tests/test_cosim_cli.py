@@ -13,11 +13,10 @@ from conftest import FALLING_BICYCLE
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
-from cosim.engine import master
-from cosim.cli import main
 from cosim import shipped_scenarios
+from cosim.cli import main
 from cosim.cli.common import parse_value
-
+from cosim.engine import master
 
 pytestmark = pytest.mark.usefixtures("project_fmu_cache")
 

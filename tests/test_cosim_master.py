@@ -13,11 +13,8 @@ pytest.importorskip("pythonfmu")
 
 from fmpy import extract, instantiate_fmu, read_model_description
 
-from cosim import project_fmu
-from cosim import loop_latencies, simulate
+from cosim import load_scenario, loop_latencies, project_fmu, simulate, write_csv
 from cosim.engine.master import _forget_imports
-from cosim import write_csv
-from cosim import load_scenario
 
 LOOP = """
 description = "test loop"

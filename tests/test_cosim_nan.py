@@ -19,10 +19,8 @@ from conftest import toml_connections
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
-from cosim import studies
+from cosim import load_scenario, simulate, studies
 from cosim.cli import main
-from cosim import simulate
-from cosim import load_scenario
 from fmu_controller.fmi import pythonfmu_build
 
 SENSOR_SOURCE = Path(__file__).with_name("fmus") / "bikefmu_faulty_sensor.py"

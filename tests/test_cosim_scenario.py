@@ -10,8 +10,7 @@ from conftest import CLOSED_LOOP_CONNECTIONS
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
-from cosim import project_fmu
-from cosim import ScenarioError, load_scenario
+from cosim import ScenarioError, load_scenario, project_fmu
 
 BASE = """
 description = "test loop"

@@ -27,11 +27,10 @@ import numpy as np
 import pytest
 from engines import run_engine
 
-from fmu_controller.fmi.archive import write_deterministic_zip
-from cosim import simulate
+from cosim import load_scenario, resolve_scenario, simulate
 from cosim.export.osp import write_osp
-from cosim import load_scenario, resolve_scenario
 from cosim.export.ssp import PARAMETER_SET, SSD_NAME, ExportWarning, write_ssp
+from fmu_controller.fmi.archive import write_deterministic_zip
 
 STOP, STEP = 2.0, 0.01
 N = round(STOP / STEP)

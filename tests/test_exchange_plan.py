@@ -10,8 +10,8 @@ pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
 from cosim.engine.exchange import Read, Write, plan
-from cosim.engine.recorder import Rows
 from cosim.engine.instance import Instance
+from cosim.engine.recorder import Rows
 from cosim.project import SCENARIO_DIR, load_scenario
 
 pytestmark = pytest.mark.usefixtures("project_fmu_cache")

@@ -8,9 +8,9 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
+from fmu_controller.laws import ControlLaw, advance_intercept
 from fmu_plant import sampled_loop as L
 from fmu_plant.monolithic import simulate_monolithic
-from fmu_controller.laws import ControlLaw, advance_intercept
 from fmu_plant.params import get_parameters
 from fmu_plant.stability import critical_speed, equilibria
 from fmu_plant.systems import LinearLawSystem

@@ -23,8 +23,7 @@ from conftest import CLOSED_LOOP_CONNECTIONS
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
-from cosim import loop_latencies, simulate
-from cosim import load_scenario
+from cosim import load_scenario, loop_latencies, simulate
 
 H, N, DELAY, C1 = 0.01, 4, 0.02, -4.0
 

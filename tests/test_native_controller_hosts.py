@@ -25,9 +25,8 @@ import pytest
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
+from cosim import load_scenario, simulate
 from cosim.project import NATIVE_CONTROLLER, project_fmu
-from cosim import simulate
-from cosim import load_scenario
 from fmu_controller.laws import ControlLaw, advance_intercept, steer_command
 
 ROOT = Path(__file__).resolve().parents[1]

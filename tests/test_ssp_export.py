@@ -13,11 +13,11 @@ import pytest
 from fmpy import read_model_description
 from lxml import etree
 
+from cosim import load_scenario, resolve_scenario
 from cosim.cli import main
 from cosim.export.osp import FILE_NAME as OSP_FILE
 from cosim.export.osp import NAMESPACE as OSP_NS
 from cosim.export.osp import write_osp
-from cosim import load_scenario, resolve_scenario
 from cosim.export.ssp import (
     DELAY_ANNOTATION,
     NS,
