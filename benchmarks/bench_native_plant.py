@@ -13,7 +13,7 @@ this run, mode 'servo', integrator 'rk4' (1 ms substeps), closed loop steer_comm
       such a host after some hundred steps, with or without this project's changes);
     * both FMUs in FMPy (``fmpy.fmi2.FMU2Slave``, ``bench_fmu.plant_fmu_per_step``; median of
       REPEATS runs);
-(b) real-time factor (simulated s / wall s of ``cosim.master.simulate``, instantiation
+(b) real-time factor (simulated s / wall s of ``cosim.simulate``, instantiation
     included) of scenarios/modified_straight.toml (60 s) with both Python FMUs against
     scenarios/modified_straight_native.toml with both native FMUs, at h = 1 ms and 10 ms
     (best of RTF_REPEATS runs, ``bench_cosim.run_master``).
@@ -43,7 +43,7 @@ from bench_native_controller import (  # noqa: E402
 )
 from fmpy import extract, read_model_description  # noqa: E402
 
-from cosim.scenario import load_scenario  # noqa: E402
+from cosim import load_scenario  # noqa: E402
 from fmu_plant.build import build_plant_fmu  # noqa: E402
 from fmu_plant.build_native import build_native_plant_fmu  # noqa: E402
 
@@ -135,7 +135,7 @@ def main() -> int:
               f"{t['python'] / t['native']:>22.1f}x")
     print(f"   target: native step in the C driver <= {STEP_TARGET * 1e6:g} us")
     print()
-    print(f"(b) cosim.master.simulate, modified_straight (60 s), real-time factor, best of "
+    print(f"(b) cosim.simulate, modified_straight (60 s), real-time factor, best of "
           f"{RTF_REPEATS} (instantiation included)")
     print(f"{'h':>6}{'Python FMUs':>14}{'native FMUs':>14}{'native/Python':>15}")
     for h, r in rtfs.items():

@@ -25,10 +25,8 @@ from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
-from cosim.fmus import NATIVE_PLANT, project_fmu, source_files
-from cosim.master import simulate
-from cosim.run_cli import shipped_scenarios
-from cosim.scenario import load_scenario
+from cosim import load_scenario, shipped_scenarios, simulate
+from cosim.project import NATIVE_PLANT, project_fmu, source_files
 from fmu_controller.build_native import compile_shared_object, fmi2_headers
 from fmu_plant import variables
 from fmu_plant.build import build_plant_fmu

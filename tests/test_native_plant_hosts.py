@@ -2,7 +2,7 @@
 
 The SSP export of the scenario runs in the ecos CLI with no libpython in the process (no
 LD_PRELOAD: nothing of Python is needed) and in libcosim, each in a subprocess
-(tests/engines.py), against ``cosim.master.simulate`` with coupling "jacobi", 2 s at 10 ms
+(tests/engines.py), against ``cosim.simulate`` with coupling "jacobi", 2 s at 10 ms
 (the comparisons of tests/test_engines.py: 1e-9 for libcosim, the CSV's 6 decimals for ecos).
 """
 
@@ -15,9 +15,8 @@ import numpy as np
 import pytest
 from engines import ecos_binary, read_ecos_csv, run_engine
 
-from cosim.master import simulate
-from cosim.scenario import load_scenario, resolve_scenario
-from cosim.ssp import PARAMETER_SET, ExportWarning, write_ssp
+from cosim import ExportWarning, load_scenario, resolve_scenario, simulate, write_ssp
+from cosim.export.ssp import PARAMETER_SET
 
 pytest.importorskip("fmpy")
 

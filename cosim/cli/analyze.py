@@ -22,26 +22,20 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 
 import numpy as np
 
-from . import stability
-from .params import get_parameters
-from .whipple import Bicycle
+from cosim.cli import analyze_figures as figures
+from cosim.cli.common import fail, subcommand
+from fmu_plant import stability
+from fmu_plant.params import get_parameters
+from fmu_plant.whipple import Bicycle
 
-_PROG = "bikefmu analyze"
+PROG = "bikefmu analyze"
 
 
 class UsageError(ValueError):
     """A bad command-line argument (reported on one line, exit status 2)."""
-
-
-def _one_line_error(parser: argparse.ArgumentParser):
-    def error(message: str):
-        print(f"{parser.prog}: error: {' '.join(str(message).split())}", file=sys.stderr)
-        raise SystemExit(2)
-    return error
 
 
 def _jsonable(x):
@@ -88,23 +82,6 @@ def _bike(args) -> Bicycle:
     return Bicycle(get_parameters(args.params))
 
 
-def _savefig(fig, path):
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _table(rows):
     width = max(len(k) for k, _ in rows)
     for key, value in rows:
@@ -122,16 +99,7 @@ def _critical_speed(args) -> int:
     bike = _bike(args)
     result = stability.critical_speed(bike, args.c1)
     if args.plot:
-        plt = _pyplot()
-        c1 = np.linspace(min(-20.0, 2 * args.c1), -0.2, 400)
-        om2 = result["a"] - result["b"] / c1
-        fig, ax = plt.subplots()
-        ax.plot(c1, np.sqrt(np.where(om2 > 0, om2, np.nan)))
-        ax.plot([args.c1], [result["omega_c"]], "o")
-        ax.set_xlabel("c1 (rad/rad)")
-        ax.set_ylabel("omega_c (rad/s)")
-        ax.set_title("critical rear-wheel speed, omega_c^2 = a - b / c1")
-        _savefig(fig, args.plot)
+        figures.critical_speed(result, args.c1, args.plot)
     if args.json:
         return _emit_json({k: result[k] for k in ("c1", "omega_c", "a", "b")})
     _table([("c1 (rad/rad)", float(args.c1)), ("omega_c (rad/s)", result["omega_c"]),
@@ -162,26 +130,7 @@ def _eigenvalues(args) -> int:
     else:
         speed = None
     if args.plot:
-        plt = _pyplot()
-        v = np.linspace(0.0, 10.0, 501)
-        ev = np.array([model.eigenvalues(s) for s in v])
-        fig, ax = plt.subplots()
-        ax.plot(v, ev.real, "k.", ms=2)
-        ax.plot(v, np.abs(ev.imag), "b.", ms=1)
-        ax.plot([], [], "k.", label="Re(lambda)")
-        ax.plot([], [], "b.", label="|Im(lambda)|")
-        try:
-            v_w, v_c = model.self_stable_speeds()
-            ax.axvline(v_w, color="g", ls="--", label=f"weave {v_w:.3f} m/s")
-            ax.axvline(v_c, color="r", ls="--", label=f"capsize {v_c:.3f} m/s")
-        except ValueError:
-            pass
-        ax.axhline(0.0, color="gray", lw=0.5)
-        ax.set_ylim(-10, 10)
-        ax.set_xlabel("forward speed v = R_r omega (m/s)")
-        ax.set_ylabel("eigenvalues (1/s)")
-        ax.legend()
-        _savefig(fig, args.plot)
+        figures.eigenvalues(model, args.plot)
     if speed is None:
         return 0
     eigs = [[float(e.real), float(e.imag)] for e in model.eigenvalues(speed)]
@@ -242,20 +191,7 @@ def _plot_modified(bike, args):
                          max(e[0] for e in eq["eigenvalues"]), eq["stable"]))
     if not rows:
         raise UsageError(f"no equilibrium for delta_star in [{a}, {b}]")
-    plt = _pyplot()
-    data = np.array([r[:5] for r in rows])
-    stable = np.array([r[5] for r in rows])
-    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(6, 9))
-    for ax, k, label in zip(axes, range(1, 5),
-                            ["theta0 (rad)", "c0~ (rad)", "curvature (1/m)", "max Re(lambda) (1/s)"]):
-        ax.plot(data[stable, 0], data[stable, k], "b.", ms=3, label="stable")
-        ax.plot(data[~stable, 0], data[~stable, k], "r.", ms=3, label="unstable")
-        ax.set_ylabel(label)
-    axes[3].axhline(0.0, color="gray", lw=0.5)
-    axes[0].legend()
-    axes[-1].set_xlabel("delta_star (rad)")
-    axes[0].set_title(f"modified-law equilibria, c1 = {args.c1}, omega0 = {args.omega0} rad/s")
-    _savefig(fig, args.plot)
+    figures.modified_equilibria(rows, args.c1, args.omega0, args.plot)
 
 
 def _drift(args) -> int:
@@ -277,7 +213,7 @@ def _hopf(args) -> int:
     _required(args, "c1", "eps", "delta1")
     _positive("eps", args.eps)
     _positive("delta1", args.delta1)
-    from .hopf import hopf
+    from fmu_plant.hopf import hopf
 
     result = hopf(_bike(args), args.c1, args.eps, args.delta1)
     if args.json:
@@ -290,7 +226,7 @@ def _limit_cycle(args) -> int:
     _required(args, "c1", "omega0", "eps", "delta1")
     for name in ("omega0", "eps", "delta1"):
         _positive(name, getattr(args, name))
-    from .hopf import limit_cycle
+    from fmu_plant.hopf import limit_cycle
 
     result = limit_cycle(_bike(args), args.c1, args.omega0, args.eps, args.delta1)
     if args.json:
@@ -302,7 +238,7 @@ def _limit_cycle(args) -> int:
 
 def _sensitivity(args) -> int:
     _required(args, "c1")
-    from .sensitivity import load_gammas, sensitivity
+    from fmu_plant.sensitivity import load_gammas, sensitivity
 
     gammas = load_gammas(args.gammas) if args.gammas else None
     result = sensitivity(get_parameters(args.params), args.c1, gammas=gammas)
@@ -332,24 +268,7 @@ def _regions(args) -> int:
     bike = _bike(args)
     result = stability.region_map(bike, np.linspace(c1a, c1b, n), np.linspace(wa, wb, n))
     if args.plot:
-        plt = _pyplot()
-        code = {"none": 0, "I": 1, "II": 2, "III": 3}
-        z = np.vectorize(code.get)(result["region"]) + 4 * result["stable"]
-        fig, ax = plt.subplots()
-        ax.pcolormesh(result["c1"], result["omega0"], z.T, shading="nearest", cmap="tab10",
-                      vmin=0, vmax=9)
-        for name, k in code.items():
-            for s in (False, True):
-                if np.any((result["region"] == name) & (result["stable"] == s)):
-                    ax.plot([], [], "s", color=plt.get_cmap("tab10")((k + 4 * s) / 9.0),
-                            label=f"{name} {'stable' if s else 'unstable'}")
-        if c1a < result["c1_star"] < c1b:
-            ax.axvline(result["c1_star"], color="k", ls="--", lw=0.8)
-        ax.set_xlabel("c1 (rad/rad)")
-        ax.set_ylabel("omega0 (rad/s)")
-        ax.set_title("upright stability of the 2-D system (c0 = 0)")
-        ax.legend(fontsize=7)
-        _savefig(fig, args.plot)
+        figures.regions(result, c1a, c1b, args.plot)
     summary = {
         "c1": result["c1"], "omega0": result["omega0"], "labels": result["labels"],
         "region": result["region"], "stable": result["stable"], "c1_star": result["c1_star"],
@@ -381,23 +300,20 @@ def _wrap(handler):
             msg = str(err) or type(err).__name__
         except Exception as err:  # noqa: BLE001 - one line, never a traceback
             msg = f"{type(err).__name__}: {err}"
-        print(f"{_PROG} {args.what}: error: {' '.join(msg.split())}", file=sys.stderr)
-        return 2
+        return fail(msg, f"{PROG} {args.what}")
     return run
 
 
 def add_analyze_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register ``bikefmu analyze <what>``."""
-    parser = subparsers.add_parser("analyze", help="stability analysis (critical speed, "
-                                   "equilibria, regions, ...)",
-                                   description="Stability analysis of the servo-controlled "
-                                   "Whipple bicycle (bikefmu analyze WHAT --help).")
-    parser.error = _one_line_error(parser)
+    parser = subcommand(subparsers, "analyze", help="stability analysis (critical speed, "
+                        "equilibria, regions, ...)",
+                        description="Stability analysis of the servo-controlled Whipple "
+                        "bicycle (bikefmu analyze WHAT --help).")
     whats = parser.add_subparsers(dest="what", required=True, metavar="WHAT")
 
     def sub(name, handler, help_, plot=False):
-        p = whats.add_parser(name, help=help_)
-        p.error = _one_line_error(p)
+        p = subcommand(whats, name, help=help_)
         p.add_argument("--params", default="paper", metavar="SET",
                        help="built-in set (paper, benchmark) or a .toml/.json file")
         p.add_argument("--json", action="store_true", help="print one JSON object")

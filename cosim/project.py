@@ -1,0 +1,181 @@
+"""The project's FMUs and scenarios: component types, shipped scenarios, ``load_scenario``.
+
+``project_fmu(name)`` returns the path of ``BicyclePlant.fmu``, ``SteeringController.fmu``,
+``SteeringControllerNative.fmu`` or ``BicyclePlantNative.fmu`` (the native FMUs are compiled from
+C; they need gcc), built on first use.  The FMU lives in ``<cache>/<name>-<hash>/<name>.fmu`` where ``<cache>`` is
+:func:`cosim.engine.unpack.cache_dir` and ``<hash>`` is a SHA-256 (first 16 hex digits) of
+every source file that goes into that FMU (:func:`source_files`: slave module, bundled model
+files, build scripts, the shared build tools and guard) and of the installed pythonfmu
+version.  Editing any of them makes a new hash, hence a rebuild; a fresh clone needs no build
+step.  Concurrent builds are safe (:func:`cosim.engine.unpack.publish`).
+
+A scenario component ``type = "plant"``, ``"controller"``, ``"native_controller"`` or
+``"native_plant"``
+(:data:`COMPONENT_TYPES`) stands for the project FMU; :func:`load_scenario` is the engine's
+loader with these types.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib
+import tomllib
+import zipfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from cosim.engine.loading import load_scenario as load_with_types
+from cosim.engine.model import Scenario
+from cosim.engine.unpack import cache_dir, publish
+
+ROOT = Path(__file__).resolve().parent.parent
+
+PLANT = "BicyclePlant"
+CONTROLLER = "SteeringController"
+NATIVE_CONTROLLER = "SteeringControllerNative"
+NATIVE_PLANT = "BicyclePlantNative"
+NAMES = (PLANT, CONTROLLER, NATIVE_CONTROLLER, NATIVE_PLANT)
+
+_COMMON = ("fmu_controller/fmi/__init__.py", "fmu_controller/fmi/pythonfmu_build.py",
+           "fmu_controller/fmi/archive.py", "fmu_controller/fmi/slave.py",
+           "fmu_controller/fmi/table.py")
+_PLANT_SOURCES = ("fmu_plant/bikefmu_bicycle_plant.py", "fmu_plant/plant.py",
+                  "fmu_plant/variables.py", "fmu_plant/whipple.py", "fmu_plant/params.py",
+                  "fmu_plant/noise.py", "fmu_plant/generated/__init__.py",
+                  "fmu_plant/generated/whipple.py", "fmu_plant/build.py",
+                  "fmu_controller/build.py", *_COMMON, "fmu_plant/_whipple_ext*.so")
+_CONTROLLER_SOURCES = ("fmu_controller/bikefmu_steering_controller.py",
+                       "fmu_controller/laws.py", "fmu_controller/variables.py",
+                       "fmu_controller/build.py", *_COMMON)
+#: the native FMUs: the FMI layer and the build of source FMUs
+_NATIVE_COMMON = ("fmu_controller/build_native.py", "fmu_controller/native/fmi2_common.c",
+                  "fmu_controller/native/fmi2_common.h")
+#: FMU name -> the source files (relative to ROOT; glob patterns allowed) whose content names
+#: its cached build
+SOURCES: dict[str, tuple[str, ...]] = {
+    PLANT: _PLANT_SOURCES,
+    CONTROLLER: _CONTROLLER_SOURCES,
+    # its modelDescription.xml is derived from the controller's
+    NATIVE_CONTROLLER: (*_CONTROLLER_SOURCES, *_NATIVE_COMMON,
+                        "fmu_controller/native/fmi2_steering_controller.c",
+                        "fmu_controller/native/controller_law.c",
+                        "fmu_controller/native/controller_law.h"),
+    # its modelDescription.xml and its variable table: the plant's
+    NATIVE_PLANT: (*_PLANT_SOURCES, *_NATIVE_COMMON, "fmu_plant/build_native.py",
+                   "fmu_plant/native_table.py", "fmu_plant/generated/whipple.h",
+                   "fmu_controller/codegen/native_law.py", "fmu_plant/native/*.c",
+                   "fmu_plant/native/*.h"),
+}
+#: FMU name -> "module:function" building it into a given directory (returns its path)
+BUILDERS = {PLANT: "fmu_plant.build:build_plant_fmu",
+            CONTROLLER: "fmu_controller.build:build_controller_fmu",
+            NATIVE_CONTROLLER: "fmu_controller.build_native:build_native_controller_fmu",
+            NATIVE_PLANT: "fmu_plant.build_native:build_native_plant_fmu"}
+
+#: the shipped scenarios: the top-level scenarios/ directory, through the link cosim/scenarios
+#: in a checkout and as the package data cosim/scenarios of an installed wheel
+SCENARIO_DIR = (Path(__file__).resolve().parent / "scenarios").resolve()
+
+
+def source_files(name: str) -> list[Path]:
+    """The source files whose content determines the FMU ``name`` (a pattern: every match,
+    sorted)."""
+    if name not in SOURCES:
+        raise ValueError(f"unknown project FMU {name!r}: expected one of {', '.join(NAMES)}")
+    files = []
+    for pattern in SOURCES[name]:
+        files += sorted(ROOT.glob(pattern)) if "*" in pattern else [ROOT / pattern]
+    return files
+
+
+def source_hash(name: str) -> str:
+    """SHA-256 (16 hex digits) of the sources of ``name`` and the pythonfmu version."""
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        pythonfmu_version = version("pythonfmu")
+    except PackageNotFoundError:  # pragma: no cover
+        pythonfmu_version = "unknown"
+    digest = hashlib.sha256(f"{name}\0pythonfmu {pythonfmu_version}\0".encode())
+    for path in source_files(name):
+        digest.update(str(path.relative_to(ROOT)).encode() + b"\0")
+        digest.update(path.read_bytes())
+        digest.update(b"\0")
+    return digest.hexdigest()[:16]
+
+
+def _builder(name: str) -> Callable[[Path], Path]:
+    module, function = BUILDERS[name].split(":")
+    return getattr(importlib.import_module(module), function)
+
+
+def _valid(fmu: Path) -> bool:
+    try:
+        with zipfile.ZipFile(fmu) as zf:
+            return "modelDescription.xml" in zf.namelist()
+    except (OSError, zipfile.BadZipFile):
+        return False
+
+
+def project_fmu(name: str) -> Path:
+    """Path of the project's FMU ``name`` (one of ``NAMES``).
+
+    Built into the cache on first use or when its sources changed (module docstring).
+    """
+    if name not in NAMES:
+        raise ValueError(f"unknown project FMU {name!r}: expected one of {', '.join(NAMES)}")
+    final_dir = cache_dir() / f"{name}-{source_hash(name)}"
+    fmu = final_dir / f"{name}.fmu"
+    if _valid(fmu):
+        return fmu
+
+    def build(tmp: Path) -> None:
+        built = _builder(name)(tmp)
+        if built.name != fmu.name:  # pragma: no cover - the build scripts fix the name
+            raise RuntimeError(f"build of {name} produced {built.name}")
+
+    publish(final_dir, build, lambda directory: _valid(directory / fmu.name))
+    return fmu
+
+
+#: scenario component type -> the project FMU it stands for (built on first use)
+COMPONENT_TYPES: dict[str, Callable[[], Path]] = {
+    "plant": functools.partial(project_fmu, PLANT),
+    "controller": functools.partial(project_fmu, CONTROLLER),
+    "native_controller": functools.partial(project_fmu, NATIVE_CONTROLLER),
+    "native_plant": functools.partial(project_fmu, NATIVE_PLANT),
+}
+
+
+def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
+    """:func:`cosim.engine.loading.load_scenario` with the project's :data:`COMPONENT_TYPES`."""
+    return load_with_types(path, overrides, COMPONENT_TYPES)
+
+
+def resolve_scenario(name: str) -> Path:
+    """A scenario file path, or the shipped scenario `scenarios/NAME.toml` for a bare name."""
+    path = Path(name)
+    if path.exists() or path.suffix:
+        return path
+    shipped = SCENARIO_DIR / f"{name}.toml"
+    return shipped if shipped.exists() else path
+
+
+class ShippedScenario(NamedTuple):
+    path: Path
+    #: its ``description``, on one line
+    description: str
+
+
+def shipped_scenarios() -> dict[str, ShippedScenario]:
+    """{name: (path, description)} of the scenarios shipped in ``scenarios/``."""
+    out = {}
+    for path in sorted(SCENARIO_DIR.glob("*.toml")):
+        try:
+            with path.open("rb") as fh:
+                description = tomllib.load(fh).get("description", "")
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            description = f"(unreadable: {exc})"
+        out[path.stem] = ShippedScenario(path, " ".join(str(description).split()))
+    return out
