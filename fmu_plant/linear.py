@@ -24,6 +24,10 @@ from .whipple import Bicycle
 COMPLEX_STEP = 1e-30  # rad
 
 
+class NotSelfStableError(ValueError):
+    """The linearised bicycle has no self-stable speed range."""
+
+
 @dataclass(frozen=True)
 class LinearModel:
     """The matrices M, C1, K0, K2 (2 x 2) of the linearised uncontrolled bicycle."""
@@ -85,7 +89,8 @@ class LinearModel:
         for v0, v1, h0, h1 in zip(grid, grid[1:], values, values[1:]):
             if h0 < 0 <= h1:
                 return brentq(self.hurwitz_weave, v0, v1, xtol=1e-14, rtol=1e-15)
-        raise ValueError("no weave speed: the weave mode never becomes stable below v_max")
+        raise NotSelfStableError("no weave speed: the weave mode never becomes stable below "
+                                 "v_max")
 
     def self_stable_speeds(self):
         """(v_min, v_max) m/s: the speed range in which every eigenvalue has Re < 0."""
@@ -93,7 +98,8 @@ class LinearModel:
         v_min = self.weave_speed(v_max)
         mid = 0.5 * (v_min + v_max)
         if np.max(self.eigenvalues(mid).real) >= 0:
-            raise ValueError("the bicycle is not self-stable between weave and capsize speeds")
+            raise NotSelfStableError("the bicycle is not self-stable between weave and capsize "
+                                     "speeds")
         return v_min, v_max
 
 

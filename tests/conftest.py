@@ -1,11 +1,12 @@
-"""Shared test helpers: the published reference data in ../shared/reference (beside the repository)."""
+"""Shared test helpers: the published reference data (tests/data), scenario snippets, fixtures."""
 
 import json
 from pathlib import Path
 
 import pytest
 
-REFERENCE = Path(__file__).resolve().parents[1].parent / "shared" / "reference"
+#: published reference data, in this project's sign convention (each file names its source)
+REFERENCE = Path(__file__).resolve().parent / "data"
 
 def toml_connections(*links: tuple[str, str]) -> str:
     """The [[connections]] tables of a scenario file (TOML) for (from, to) pairs."""
@@ -37,11 +38,8 @@ def pytest_configure(config):
 
 
 def load_reference(name: str) -> dict:
-    """The JSON reference file `name`; skips the calling test if shared/ is not there."""
-    path = REFERENCE / name
-    if not path.is_file():
-        pytest.skip(f"reference data {path} not found (shared/ beside the repository)")
-    return json.loads(path.read_text(encoding="utf-8"))
+    """The JSON reference file ``tests/data/name``."""
+    return json.loads((REFERENCE / name).read_text(encoding="utf-8"))
 
 
 @pytest.fixture(scope="session")

@@ -132,7 +132,7 @@ def test_regions_json_and_table(tmp_path, capsys):
 
 
 def test_hopf_json(capsys):
-    hopf = pytest.importorskip("fmu_plant.hopf")
+    from fmu_plant import hopf
     data = run_json(capsys, "hopf", "--c1", "-4", "--eps", "0.1", "--delta1", "0.1")
     from fmu_plant.whipple import Bicycle
 
@@ -142,7 +142,7 @@ def test_hopf_json(capsys):
 
 
 def test_hopf_speed_matches_alpha1():
-    hopf = pytest.importorskip("fmu_plant.hopf")
+    from fmu_plant import hopf
     from fmu_plant.stability import alpha1
     from fmu_plant.whipple import Bicycle
 
@@ -152,7 +152,6 @@ def test_hopf_speed_matches_alpha1():
 
 
 def test_limit_cycle_json(capsys):
-    pytest.importorskip("fmu_plant.hopf")
     data = run_json(capsys, "limit-cycle", "--c1", "-4", "--omega0", "7.5", "--eps", "0.1",
                     "--delta1", "0.1")
     assert {"theta_amplitude", "delta_amplitude", "c0_amplitude", "period"} <= set(data)
@@ -160,7 +159,6 @@ def test_limit_cycle_json(capsys):
 
 
 def test_sensitivity_json(capsys):
-    pytest.importorskip("fmu_plant.sensitivity")
     data = run_json(capsys, "sensitivity", "--c1", "-4")
     assert {"omega_c", "indices", "bound", "omega_c_range", "independent"} <= set(data)
     assert isinstance(data["independent"], list)

@@ -6,8 +6,6 @@ import zipfile
 
 import pytest
 
-pytest.importorskip("pythonfmu")
-fmpy = pytest.importorskip("fmpy")
 
 from fmpy import read_model_description
 

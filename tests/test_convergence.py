@@ -68,7 +68,9 @@ def test_latency_map_matches_the_sampled_data_prediction(scenario):
     rows, info = studies.latency_sweep(scenario, [0.01, 0.05], [0.0, 0.1, 0.3], workers=2,
                                      fixed={"experiment.stop": 4.0}, progress=False)
     assert info["extra_delay_steps"] == {0.01: 0, 0.05: 0}  # feedthrough: no implicit delay
-    assert info["theta_eq"] == pytest.approx(-0.108, abs=2e-3)  # the drift's steady turn
+    # the drift's steady turn: a regression pin of this code's equilibrium (validated by the
+    # equilibrium tests of test_stability.py, not a published value)
+    assert info["theta_eq"] == pytest.approx(-0.108, abs=2e-3)
     assert len(rows) == 6
     away = [r for r in rows if not r["near_boundary"]]
     assert {r["predicted"] for r in away} == {"stable", "unstable"}  # both classes tested

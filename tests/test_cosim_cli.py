@@ -10,8 +10,6 @@ import numpy as np
 import pytest
 from conftest import FALLING_BICYCLE
 
-pytest.importorskip("fmpy")
-pytest.importorskip("pythonfmu")
 
 from cosim import shipped_scenarios
 from cosim.cli import main

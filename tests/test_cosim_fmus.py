@@ -9,7 +9,6 @@ import zipfile
 
 import pytest
 
-pytest.importorskip("pythonfmu")
 
 from cosim import project
 

@@ -8,8 +8,6 @@ import numpy as np
 import pytest
 from conftest import FALLING_BICYCLE, toml_connections
 
-pytest.importorskip("fmpy")
-pytest.importorskip("pythonfmu")
 
 from fmpy import extract, instantiate_fmu, read_model_description
 

@@ -16,8 +16,6 @@ import numpy as np
 import pytest
 from conftest import toml_connections
 
-pytest.importorskip("fmpy")
-pytest.importorskip("pythonfmu")
 
 from cosim import load_scenario, simulate, studies
 from cosim.cli import main

@@ -7,8 +7,6 @@ import shutil
 import pytest
 from conftest import CLOSED_LOOP_CONNECTIONS
 
-pytest.importorskip("fmpy")
-pytest.importorskip("pythonfmu")
 
 from cosim import ScenarioError, load_scenario, project_fmu
 

@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import pytest
 
-pytest.importorskip("fmpy")
-pytest.importorskip("pythonfmu")
 
 from cosim.engine.exchange import Read, Write, plan
 from cosim.engine.instance import Instance

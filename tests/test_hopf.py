@@ -107,9 +107,7 @@ def test_second_critical_speed(bike, info):
 
 
 def test_second_critical_speed_matches_stability_module(bike, info):
-    stability = pytest.importorskip("fmu_plant.stability")
-    if not hasattr(stability, "hurwitz_upright"):
-        pytest.skip("stability.hurwitz_upright not available")
+    from fmu_plant import stability
     w = info["omega_c_tilde"]
 
     def margin(omega0):  # their convention: a0 s^3 + a1 s^2 + a2 s + a3, a0 = 1
@@ -118,9 +116,8 @@ def test_second_critical_speed_matches_stability_module(bike, info):
 
     assert abs(margin(w)) < 1e-9
     assert margin(w - 1e-3) < 0 < margin(w + 1e-3)
-    if hasattr(stability, "alpha1"):
-        k = EPS / DELTA1
-        assert stability.alpha1(bike, C1, w + 1e-3) > k
+    k = EPS / DELTA1
+    assert stability.alpha1(bike, C1, w + 1e-3) > k
 
 
 def test_second_critical_speed_errors(bike, info):
@@ -153,7 +150,11 @@ def test_lyapunov_step_sizes_agree(bike, info):
 
 # -- limit cycle --------------------------------------------------------------------------
 def test_limit_cycle_paper(bike, info):
-    """The study's scenario: below omega_c (and omega~_c) the saturated law oscillates."""
+    """The study's scenario: below omega_c (and omega~_c) the saturated law oscillates.
+
+    The amplitudes and the period are regression pins (this code's own measurement, not
+    published values): the validation is the normal-form test below and the Hopf analysis.
+    """
     lc = H.limit_cycle(bike, C1, 6.0, EPS, DELTA1)
     assert lc["theta_amplitude"] == pytest.approx(0.1301, rel=2e-3)
     assert lc["delta_amplitude"] == pytest.approx(0.4899, rel=2e-3)

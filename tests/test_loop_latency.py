@@ -20,8 +20,6 @@ from __future__ import annotations
 import pytest
 from conftest import CLOSED_LOOP_CONNECTIONS
 
-pytest.importorskip("fmpy")
-pytest.importorskip("pythonfmu")
 
 from cosim import load_scenario, loop_latencies, simulate
 

@@ -18,8 +18,6 @@ from xml.etree import ElementTree as ET
 import numpy as np
 import pytest
 
-fmpy = pytest.importorskip("fmpy")
-pytest.importorskip("pythonfmu")
 
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
@@ -413,26 +411,29 @@ def test_simulate_fmu_bad_parameter_fails(native_fmu):
 
 # --- compiled from its sources ---------------------------------------------------------------
 
-def test_compiles_from_its_source_files(native_fmu, md, tmp_path):
-    """A user's build: the <SourceFiles> list compiled with plain gcc, and with FMPy (cmake)."""
-    from fmpy.build import build_platform_binary
+def _rebuilt(native_fmu, md, tmp_path, how):
+    """The FMU unpacked with its binary deleted and compiled again from ``sources/``."""
+    unzip = Path(extract(str(native_fmu), unzipdir=str(tmp_path / how)))
+    library = unzip / "binaries" / "linux64" / "SteeringControllerNative.so"
+    library.unlink()
+    if how == "gcc":
+        compile_shared_object(unzip / "sources", library, files=tuple(source_files(md)))
+    else:
+        from fmpy.build import build_platform_binary
+        build_platform_binary(unzip)
+    assert library.is_file()
+    return unzip
 
-    results = []
-    for how in ("gcc", "fmpy"):
-        unzip = Path(extract(str(native_fmu), unzipdir=str(tmp_path / how)))
-        library = unzip / "binaries" / "linux64" / "SteeringControllerNative.so"
-        library.unlink()
-        if how == "gcc":
-            compile_shared_object(unzip / "sources", library, files=tuple(source_files(md)))
-        else:
-            if not shutil.which("cmake"):
-                pytest.skip("cmake is not installed")
-            build_platform_binary(unzip)
-        assert library.is_file()
-        results.append(simulate_fmu(str(unzip), start_values=MODIFIED, stop_time=2.0,
-                                    output_interval=0.01, output=["intercept"]))
+
+@pytest.mark.parametrize("how", ["gcc", "fmpy"])
+def test_compiles_from_its_source_files(native_fmu, md, tmp_path, how):
+    """A user's build: the <SourceFiles> list compiled with plain gcc, and with FMPy (cmake)."""
+    if how == "fmpy" and not shutil.which("cmake"):
+        pytest.skip("cmake is not installed (FMPy's build needs it)")
+    unzip = _rebuilt(native_fmu, md, tmp_path, how)
+    result = simulate_fmu(str(unzip), start_values=MODIFIED, stop_time=2.0,
+                          output_interval=0.01, output=["intercept"])
     shipped = simulate_fmu(str(native_fmu), start_values=MODIFIED, stop_time=2.0,
                            output_interval=0.01, output=["intercept"])
-    for result in results:
-        np.testing.assert_array_equal(result["intercept"], shipped["intercept"])
+    np.testing.assert_array_equal(result["intercept"], shipped["intercept"])
     assert np.ptp(shipped["intercept"]) > 0.01

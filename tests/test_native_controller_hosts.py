@@ -22,8 +22,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("fmpy")
-pytest.importorskip("pythonfmu")
 
 from cosim import load_scenario, simulate
 from cosim.project import NATIVE_CONTROLLER, project_fmu

@@ -18,7 +18,6 @@ from engines import ecos_binary, read_ecos_csv, run_engine
 from cosim import ExportWarning, load_scenario, resolve_scenario, simulate, write_ssp
 from cosim.export.ssp import PARAMETER_SET
 
-pytest.importorskip("fmpy")
 
 STOP, STEP = 2.0, 0.01
 N = round(STOP / STEP)

@@ -10,7 +10,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from fmu_plant.linear import linearise
+from fmu_plant.linear import NotSelfStableError, linearise
 from fmu_plant.params import BicycleParameters, head_inertia_ground_axes, paper
 from fmu_plant.whipple import Bicycle
 
@@ -76,7 +76,7 @@ def test_alternative_readings_miss_the_published_range(name):
     make, margin = ALTERNATIVES[name]
     try:
         got = _range(make())
-    except ValueError as err:  # not self-stable at all
+    except NotSelfStableError as err:  # no self-stable range at all: it misses the published one
         print(f"{name}: {err}")
         return
     documented = _range(paper())

@@ -33,10 +33,18 @@ def central_jacobian(rhs, v, h=1e-6):
 
 # -- critical speed and self-stable range ----------------------------------------------------
 def test_critical_speed_paper(bike):
+    """The study's printed a = 6.7342, b = 129.9576 and omega_c = 6.26 rad/s (c1 = -4).
+
+    a grows linearly with the trail, which the study prints rounded to 0.046 m: over the trails
+    that round to it, 0.0455 .. 0.0465 m, a runs from 6.739 to 6.839; at 0.046 m it is 6.789,
+    0.81 % above the printed value, which a trail of 0.04545 m gives: a gets 1 %.  b does not
+    depend on the trail; the 5e-5 left come from the other printed, rounded parameters (b gets
+    1e-4).  omega_c is 0.12 % above the printed value (it gets 0.15 %).
+    """
     result = stability.critical_speed(bike, -4.0)
     assert result["a"] == pytest.approx(6.7342, rel=0.01)
-    assert result["b"] == pytest.approx(129.9576, rel=0.01)
-    assert result["omega_c"] == pytest.approx(6.26, rel=0.005)
+    assert result["b"] == pytest.approx(129.9576, rel=1e-4)
+    assert result["omega_c"] == pytest.approx(6.26, rel=0.0015)
     assert result["omega_c"] ** 2 == pytest.approx(result["a"] + result["b"] / 4.0, rel=1e-14)
 
 
@@ -46,9 +54,15 @@ def test_critical_speed_rejects_positive_gain(bike):
 
 
 def test_self_stable_paper(bike):
+    """The study's self-stable range, 10.25 .. 20.32 rad/s.
+
+    Over the trails that round to the printed 0.046 m (see test_critical_speed_paper) the
+    weave end runs from 10.253 to 10.278 rad/s and the capsize end from 20.30 to 20.61 rad/s:
+    each end gets the width of its interval (0.3 % and 1.5 %).
+    """
     result = stability.self_stable(bike)
-    assert result["omega_min"] == pytest.approx(10.25, rel=0.01)
-    assert result["omega_max"] == pytest.approx(20.32, rel=0.01)
+    assert result["omega_min"] == pytest.approx(10.25, rel=0.003)
+    assert result["omega_max"] == pytest.approx(20.32, rel=0.015)
     R_r = bike.params.R_r
     assert result["v_min"] == pytest.approx(result["omega_min"] * R_r, rel=1e-14)
     assert result["v_max"] == pytest.approx(result["omega_max"] * R_r, rel=1e-14)
