@@ -106,8 +106,9 @@ def _eigen_list(J):
 
 
 def _check_speed(omega0):
-    if not (math.isfinite(omega0) and omega0 > 0.0):
-        raise ValueError(f"omega0 = {omega0} is out of range: the rear-wheel speed must be > 0")
+    if not (math.isfinite(omega0) and omega0 != 0.0):
+        raise ValueError(f"omega0 = {omega0} is out of range: the rear-wheel speed must be "
+                         "finite and nonzero (negative: running backward)")
 
 
 def equilibria(bike: Bicycle, c0: float, c1: float, omega0: float):
@@ -251,10 +252,9 @@ def alpha1(bike: Bicycle, c1: float, omega0: float):
 
 
 REGION_DEFINITIONS = {
-    "I": "c1 < 0 and omega0 > omega_c(c1) (upright stable)",
-    "II": "c1 > 0 and D = m11 + c1 m12 > 0",
-    "III": "c1 > 0 and D = m11 + c1 m12 < 0 (beyond the singular gain c1* = -m11/m12)",
-    "none": "c1 <= 0 outside I (omega0 <= omega_c), or c1 > 0 with D = 0",
+    "I": "c1 < 0: upright stable running (forward, omega0 > omega_c(c1))",
+    "II": "c1 > 0, omega0 < 0: upright stable backward running (below the singular gain c1*)",
+    "III": "c1 > 0, omega0 > 0: upright stable forward running (beyond the singular gain c1*)",
 }
 
 
@@ -263,6 +263,7 @@ def upright_coefficients(bike: Bicycle, c1, omega0):
 
     D = m11 + c1 m12, damping = 2 (c113 + c1 c123) omega0,
     stiffness = -(P1_theta + c1 P1_delta - c1 c133_delta omega0^2) (module docstring).
+    Arrays broadcast; omega0 < 0 is backward running.
     """
     row = bike.lean_row(0.0, 0.0)
     partials = bike.lean_row_partials(0.0, 0.0)
@@ -273,46 +274,82 @@ def upright_coefficients(bike: Bicycle, c1, omega0):
     return D, damping, stiffness
 
 
-def region_map(bike: Bicycle, c1_values, omega0_values):
-    """Classify each (c1, omega0) of the 2-D system at upright (c0 = 0).
+def upright_stable(bike: Bicycle, c1, omega0):
+    """The 2-D system is stable at upright: D, damping and stiffness share one strict sign."""
+    D, damping, stiffness = upright_coefficients(bike, c1, omega0)
+    return ((D > 0) & (damping > 0) & (stiffness > 0)) | ((D < 0) & (damping < 0) & (stiffness < 0))
 
-    Stable iff D, damping and stiffness (upright_coefficients) are all > 0 or all < 0.
-    Regions (REGION_DEFINITIONS): I = {c1 < 0, omega0 > omega_c} (stable), II = {c1 > 0, D > 0},
-    III = {c1 > 0, D < 0}, D = m11 + c1 m12 (the lean equation's inertia, zero at the singular
-    gain c1* = -m11/m12); "none" otherwise.  Returns {"c1", "omega0" (1-D arrays), "region",
-    "stable", "labels" (2-D arrays indexed [i_c1, j_omega0], labels "REGION stable|unstable"),
-    "c1_star", "definitions", "summary" ({region: {"points", "stable_points",
-    "stable_omega0_min", "stable_omega0_max"}})}.
+
+def stiffness_speed(bike: Bicycle, c1):
+    """|omega0| (rad/s) at which the upright stiffness changes sign for the gain c1: the
+    critical speed omega_c for c1 < 0, the edge of Regions II and III for c1 > 0 (NaN where
+    the stiffness keeps its sign at every speed).  Arrays broadcast."""
+    partials = bike.lean_row_partials(0.0, 0.0)
+    c1 = np.asarray(c1, dtype=float)
+    with np.errstate(all="ignore"):
+        w2 = (partials[_P1_THETA] + c1 * partials[_P1_DELTA]) / (c1 * partials[_C133_DELTA])
+    return np.where(w2 >= 0.0, np.sqrt(np.where(w2 >= 0.0, w2, 0.0)), np.nan)
+
+
+def singular_gain(bike: Bicycle) -> float:
+    """c1* = -m11/m12 (rad/rad), where the lean equation's inertia D = m11 + c1 m12 vanishes."""
+    row = bike.lean_row(0.0, 0.0)
+    return float(-row[0] / row[1]) if row[1] != 0 else math.inf
+
+
+def _region_of(c1, omega0, stable):
+    region = np.full(np.shape(stable), "unstable", dtype=object)
+    region[stable & (c1 < 0)] = "I"
+    region[stable & (c1 > 0) & (omega0 < 0)] = "II"
+    region[stable & (c1 > 0) & (omega0 > 0)] = "III"
+    return region
+
+
+def region_map(bike: Bicycle, c1_values, omega0_values):
+    """Classify each (c1, omega0) of the 2-D system at upright (c0 = 0; omega0 < 0: backward).
+
+    Stable iff D, damping and stiffness (upright_coefficients) share one strict sign; the
+    stable points are Region I (c1 < 0), II (c1 > 0, backward) or III (c1 > 0, forward)
+    (REGION_DEFINITIONS), the others "unstable".  Returns {"c1", "omega0" (1-D arrays),
+    "region", "stable" (2-D arrays indexed [i_c1, j_omega0]), "c1_star", "definitions",
+    "summary" ({region: {"points", "c1_min", "c1_max", "omega0_min", "omega0_max"} over the
+    grid, None where empty})}.
     """
     c1s = np.asarray(c1_values, dtype=float)
     omegas = np.asarray(omega0_values, dtype=float)
     C1, W = np.meshgrid(c1s, omegas, indexing="ij")
-    D, damping, stiffness = upright_coefficients(bike, C1, W)
-    stable = ((D > 0) & (damping > 0) & (stiffness > 0)) | ((D < 0) & (damping < 0) & (stiffness < 0))
-    a, b = critical_speed_coefficients(bike)
-    with np.errstate(all="ignore"):
-        omega_c2 = np.where(C1 < 0, a - b / np.where(C1 < 0, C1, -1.0), np.inf)
-    region = np.full(C1.shape, "none", dtype=object)
-    region[(C1 < 0) & (W * W > omega_c2)] = "I"
-    region[(C1 > 0) & (D > 0)] = "II"
-    region[(C1 > 0) & (D < 0)] = "III"
-    labels = np.array([f"{r} {'stable' if s else 'unstable'}"
-                       for r, s in zip(region.ravel(), stable.ravel())],
-                      dtype=object).reshape(C1.shape)
-    row = bike.lean_row(0.0, 0.0)
+    stable = upright_stable(bike, C1, W)
+    region = _region_of(C1, W, stable)
     summary = {}
     for name in REGION_DEFINITIONS:
         inside = region == name
-        good = inside & stable
-        summary[name] = {
-            "points": int(inside.sum()),
-            "stable_points": int(good.sum()),
-            "stable_omega0_min": float(W[good].min()) if good.any() else None,
-            "stable_omega0_max": float(W[good].max()) if good.any() else None,
-        }
-    return {"c1": c1s, "omega0": omegas, "region": region, "stable": stable, "labels": labels,
-            "c1_star": float(-row[0] / row[1]) if row[1] != 0 else math.inf,
-            "definitions": dict(REGION_DEFINITIONS), "summary": summary}
+        found = bool(inside.any())
+        summary[name] = {"points": int(inside.sum()),
+                         **{f"{k}_{m}": float(f(v[inside])) if found else None
+                            for k, v in (("c1", C1), ("omega0", W))
+                            for m, f in (("min", np.min), ("max", np.max))}}
+    return {"c1": c1s, "omega0": omegas, "region": region, "stable": stable,
+            "c1_star": singular_gain(bike), "definitions": dict(REGION_DEFINITIONS),
+            "summary": summary}
+
+
+def region_ii(bike: Bicycle, n: int = 4001):
+    """The extent of Region II (upright stable backward running with c1 > 0) from its
+    boundaries: the gains between the root of the zero-speed stiffness, c1 = -P1_theta /
+    P1_delta, and c1*, and the speeds between -max stiffness_speed over those gains and 0.
+
+    {"c1_min", "c1_max", "omega0_min", "omega0_max"} (rad/rad, rad/s), or None when the
+    region is empty (checked with upright_stable at its centre).
+    """
+    partials = bike.lean_row_partials(0.0, 0.0)
+    lo, hi = -partials[_P1_THETA] / partials[_P1_DELTA], singular_gain(bike)
+    if not 0.0 < lo < hi:
+        return None
+    gains = np.linspace(lo, hi, n)[1:]
+    w_max = float(np.nanmax(stiffness_speed(bike, gains)))
+    if not (w_max > 0.0 and upright_stable(bike, 0.5 * (lo + hi), -0.25 * w_max)):
+        return None
+    return {"c1_min": float(lo), "c1_max": float(hi), "omega0_min": -w_max, "omega0_max": 0.0}
 
 
 def self_stable(bike: Bicycle):

@@ -117,18 +117,33 @@ def test_drift_json(capsys):
 
 
 def test_regions_json_and_table(tmp_path, capsys):
-    data = run_json(capsys, "regions", "--c1-range", "-10", "40", "--omega-range", "1", "20",
-                    "--points", "6")
-    assert {"c1", "omega0", "labels", "definitions", "summary", "c1_star"} <= set(data)
-    assert len(data["labels"]) == 6 and all(len(row) == 6 for row in data["labels"])
-    assert set(data["definitions"]) == {"I", "II", "III", "none"}
-    assert data["summary"]["I"]["stable_points"] == data["summary"]["I"]["points"] > 0
-    assert data["summary"]["II"]["stable_points"] == 0
+    data = run_json(capsys, "regions", "--c1-range", "-10", "40", "--omega-range", "-2", "20",
+                    "--points", "51")
+    assert {"c1", "omega0", "region", "definitions", "summary", "c1_star", "region_ii"} <= set(data)
+    assert len(data["region"]) == 51 and all(len(row) == 51 for row in data["region"])
+    assert set(data["definitions"]) == {"I", "II", "III"}
+    assert data["summary"]["I"]["points"] > 0 and data["summary"]["III"]["points"] > 0
+    assert data["summary"]["II"]["points"] > 0  # backward running, c1 in (19.1, 22.3)
+    assert data["summary"]["II"]["omega0_max"] < 0 < data["summary"]["II"]["c1_min"]
+    assert data["region_ii"]["c1_max"] == pytest.approx(data["c1_star"], rel=1e-14)
     path = tmp_path / "regions.png"
-    assert main(["analyze", "regions", "--points", "8", "--plot", str(path)]) == 0
+    assert main(["analyze", "regions", "--points", "21", "--plot", str(path)]) == 0
     out = capsys.readouterr().out
-    assert "c1* = -m11/m12" in out and "III" in out
-    assert path.exists()
+    assert "c1* = -m11/m12" in out and "III" in out and "Region II from its boundaries" in out
+    assert path.stat().st_size > 20_000
+
+
+def test_negative_numbers_in_any_notation_are_values(capsys):
+    data = run_json(capsys, "critical-speed", "--c1", "-1e-300")
+    assert data["c1"] == -1e-300 and data["omega_c"] > 1e150
+    assert run_json(capsys, "critical-speed", "--c1", "-4E0")["c1"] == -4.0
+
+
+def test_backward_speeds_are_accepted(capsys):
+    eq = run_json(capsys, "equilibria", "--c0", "0", "--c1", "21", "--omega0", "-0.5")
+    upright = [e for e in eq["equilibria"] if e["theta"] == 0.0][0]
+    assert upright["stable"] is True
+    assert len(run_json(capsys, "eigenvalues", "--omega", "-3")["eigenvalues"]) == 4
 
 
 def test_hopf_json(capsys):
@@ -173,7 +188,6 @@ def test_sensitivity_json(capsys):
         (["eigenvalues"], "--omega"),
         (["equilibria", "--c1", "-4", "--omega0", "7"], "--c0"),
         (["equilibria", "--c0", "0", "--c1", "-4", "--omega0", "0"], "omega0"),
-        (["equilibria", "--c0", "0", "--c1", "-4", "--omega0", "-3"], "omega0"),
         ([*MODIFIED[:-4], "--eps", "0", "--delta1", "0.1", "--delta-star", "0"], "eps"),
         ([*MODIFIED[:-4], "--eps", "-1", "--delta1", "0.1", "--delta-star", "0"], "eps"),
         ([*MODIFIED[:-2], "--delta1", "0", "--delta-star", "0"], "delta1"),
@@ -186,7 +200,9 @@ def test_sensitivity_json(capsys):
         (["hopf", "--c1", "-4", "--eps", "0", "--delta1", "0.1"], "eps"),
         (["limit-cycle", "--c1", "-4", "--omega0", "0", "--eps", "0.1", "--delta1", "0.1"],
          "omega0"),
-        (["regions", "--omega-range", "0", "10"], "omega"),
+        (["regions", "--omega-range", "10", "0"], "A < B"),
+        (["critical-speed", "--c1", "-inf"], "--c1 must be finite"),
+        (["eigenvalues", "--omega", "1e300"], "too large"),
         (["nonsense"], "nonsense"),
     ],
 )

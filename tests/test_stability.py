@@ -275,23 +275,53 @@ def test_lateral_symmetry_3d(bike, v):
 
 # -- region map ----------------------------------------------------------------------------
 def test_region_map_definitions(bike):
+    """I: c1 < 0 above omega_c; II: c1 > 0 backward, below c1*; III: c1 > 0 forward, beyond
+    c1* (the study's regions of upright stable running); the rest unstable."""
     c1_star = -np.divide(*bike.lean_row(0.0, 0.0)[:2])
-    c1s = np.array([-4.0, -4.0, 5.0, c1_star + 10.0, c1_star + 10.0])
-    result = stability.region_map(bike, c1s, [6.0, 7.0, 15.0])
+    c1s = np.array([-4.0, 21.0, c1_star + 10.0])
+    result = stability.region_map(bike, c1s, [-15.0, -0.5, 0.5, 6.0, 7.0, 15.0])
     assert result["c1_star"] == pytest.approx(c1_star, rel=1e-14)
-    labels = result["labels"]
-    assert labels[0, 0] == "none unstable"  # below omega_c = 6.27
-    assert labels[0, 1] == "I stable"
-    assert labels[0, 2] == "I stable"
-    assert list(labels[2]) == ["II unstable"] * 3
-    assert list(result["region"][3]) == ["III"] * 3
-    assert result["summary"]["I"]["stable_points"] == 4
-    assert set(result["definitions"]) == {"I", "II", "III", "none"}
+    region = result["region"]
+    assert list(region[0]) == ["unstable"] * 4 + ["I", "I"]  # omega_c(-4) = 6.27 rad/s
+    assert list(region[1]) == ["unstable", "II"] + ["unstable"] * 4
+    assert list(region[2]) == ["unstable"] * 3 + ["III"] * 3  # above the stiffness boundary
+    assert result["summary"]["II"] == {"points": 1, "c1_min": 21.0, "c1_max": 21.0,
+                                       "omega0_min": -0.5, "omega0_max": -0.5}
+    assert set(result["definitions"]) == {"I", "II", "III"}
+
+
+def test_region_ii_backward_running(bike):
+    """c1 = 21, omega0 = -0.5 rad/s is stable with eigenvalues about -0.32 and -64.8 (the
+    2-D system's Jacobian); Region II lies between the zero-speed stiffness root and c1*, at
+    backward speeds down to the stiffness boundary at c1* (about -0.98 rad/s)."""
+    J = LinearLawSystem(bike, 21.0, 0.0, -0.5).jacobian((0.0, 0.0))
+    eig = np.sort(np.linalg.eigvals(J).real)
+    assert eig == pytest.approx([-64.85, -0.3176], rel=1e-3)
+    extent = stability.region_ii(bike)
+    c1_star = stability.singular_gain(bike)
+    assert extent["c1_max"] == pytest.approx(c1_star, rel=1e-14)
+    assert extent["c1_min"] == pytest.approx(19.1437, rel=1e-5)
+    assert extent["omega0_min"] == pytest.approx(-float(stability.stiffness_speed(bike, c1_star)),
+                                                 rel=1e-6)
+    assert extent["omega0_min"] == pytest.approx(-0.9775, rel=1e-3)
+    # the boundaries against a fine grid (one grid step) and against the eigenvalues
+    c1s = np.linspace(18.5, 23.0, 181)
+    omegas = np.linspace(-1.5, 0.5, 161)
+    grid = stability.region_map(bike, c1s, omegas)["summary"]["II"]
+    assert abs(grid["c1_min"] - extent["c1_min"]) < c1s[1] - c1s[0]
+    assert abs(grid["c1_max"] - extent["c1_max"]) < c1s[1] - c1s[0]
+    assert abs(grid["omega0_min"] - extent["omega0_min"]) < omegas[1] - omegas[0]
+    for c1, w in ((19.3, -0.2), (22.1, -0.9), (20.0, -0.3)):
+        J = LinearLawSystem(bike, c1, 0.0, w).jacobian((0.0, 0.0))
+        assert np.max(np.linalg.eigvals(J).real) < 0, (c1, w)
+    for c1, w in ((19.0, -0.2), (22.5, -0.5), (21.0, -1.2), (21.0, 0.5)):
+        J = LinearLawSystem(bike, c1, 0.0, w).jacobian((0.0, 0.0))
+        assert np.max(np.linalg.eigvals(J).real) > 0, (c1, w)
 
 
 def test_region_map_agrees_with_eigenvalues(bike):
     c1s = np.linspace(-25.0, 45.0, 15)
-    omegas = np.linspace(1.0, 20.0, 9)
+    omegas = np.linspace(-20.0, 20.0, 17)
     result = stability.region_map(bike, c1s, omegas)
     c1_star = result["c1_star"]
     for i, c1 in enumerate(c1s):

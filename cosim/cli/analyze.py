@@ -70,6 +70,16 @@ def _positive(name: str, value):
     return value
 
 
+def _speed(name: str, value):
+    """A rear-wheel or forward speed: finite and nonzero (negative: running backward)."""
+    if value is None:
+        raise UsageError(f"the option --{name.replace('_', '-')} is required")
+    if not (math.isfinite(value) and value != 0.0):
+        raise UsageError(f"--{name.replace('_', '-')} = {value} is out of range: must be finite "
+                         "and nonzero (negative: backward running)")
+    return value
+
+
 def _required(args, *names):
     for name in names:
         if getattr(args, name) is None:
@@ -121,10 +131,9 @@ def _eigenvalues(args) -> int:
     bike = _bike(args)
     model = stability.linearise(bike)
     if args.omega is not None:
-        _positive("omega", args.omega)
-        speed = args.omega * bike.params.R_r
+        speed = _speed("omega", args.omega) * bike.params.R_r
     elif args.speed is not None:
-        speed = _positive("speed", args.speed)
+        speed = _speed("speed", args.speed)
     elif not args.plot:
         raise UsageError("one of the options --omega or --speed is required")
     else:
@@ -146,12 +155,13 @@ def _equilibria(args) -> int:
     bike = _bike(args)
     if args.law == "linear":
         _required(args, "c0", "c1", "omega0")
-        _positive("omega0", args.omega0)
+        _speed("omega0", args.omega0)
         result = stability.equilibria(bike, args.c0, args.c1, args.omega0)
         where = f"c0 = {args.c0}, c1 = {args.c1}, omega0 = {args.omega0}"
     else:
         _required(args, "c1", "omega0", "eps", "delta1", "delta_star")
-        for name in ("omega0", "eps", "delta1"):
+        _speed("omega0", args.omega0)
+        for name in ("eps", "delta1"):
             _positive(name, getattr(args, name))
         result = stability.equilibria_modified(bike, args.c1, args.omega0, args.eps, args.delta1,
                                                args.delta_star)
@@ -196,7 +206,7 @@ def _plot_modified(bike, args):
 
 def _drift(args) -> int:
     _required(args, "delta_measured", "theta_measured", "omega0")
-    _positive("omega0", args.omega0)
+    _speed("omega0", args.omega0)
     result = stability.drift(_bike(args), args.delta_measured, args.theta_measured, args.omega0)
     if args.json:
         return _emit_json({"theta": result["theta"], "drift": result["drift"]})
@@ -260,33 +270,37 @@ def _regions(args) -> int:
     wa, wb = args.omega_range
     if not (c1a < c1b and wa < wb):
         raise UsageError("--c1-range and --omega-range need A < B")
-    if not wa > 0.0:
-        raise UsageError(f"--omega-range lower bound {wa} is out of range: omega0 must be > 0")
     n = args.points
     if n < 2:
         raise UsageError("--points must be >= 2")
     bike = _bike(args)
     result = stability.region_map(bike, np.linspace(c1a, c1b, n), np.linspace(wa, wb, n))
+    region_ii = stability.region_ii(bike)
     if args.plot:
-        figures.regions(result, c1a, c1b, args.plot)
+        figures.regions(bike, result, region_ii, args.plot)
     summary = {
-        "c1": result["c1"], "omega0": result["omega0"], "labels": result["labels"],
-        "region": result["region"], "stable": result["stable"], "c1_star": result["c1_star"],
+        "c1": result["c1"], "omega0": result["omega0"], "region": result["region"],
+        "stable": result["stable"], "c1_star": result["c1_star"],
         "definitions": result["definitions"], "summary": result["summary"],
+        "region_ii": region_ii,
         "stability": "stable iff D, damping = 2 (c113 + c1 c123) omega0 and stiffness = "
                      "-(P1_theta + c1 P1_delta - c1 c133_delta omega0^2) share one strict sign",
     }
     if args.json:
         return _emit_json(summary)
-    print("Upright stability of the 2-D system (c0 = 0) from the linearised lean equation")
-    print(f"  D theta_ddot + damping theta_dot + stiffness theta = 0; {summary['stability']}.")
+    print("Upright stability of the 2-D system (c0 = 0; omega0 < 0: backward running) from the")
+    print(f"  linearised lean equation D theta_ddot + damping theta_dot + stiffness theta = 0; "
+          f"{summary['stability']}.")
     print(f"  singular gain c1* = -m11/m12 = {result['c1_star']:.6g}")
     for name, text in result["definitions"].items():
         s = result["summary"][name]
-        where = ("never stable on the grid" if not s["stable_points"] else
-                 f"stable at {s['stable_points']}/{s['points']} points, omega0 in "
-                 f"[{s['stable_omega0_min']:.4g}, {s['stable_omega0_max']:.4g}] rad/s")
-        print(f"  {name:<5} {text}: {s['points']} points, {where}")
+        where = ("none on the grid" if not s["points"] else
+                 f"{s['points']} grid points, c1 in [{s['c1_min']:.4g}, {s['c1_max']:.4g}], "
+                 f"omega0 in [{s['omega0_min']:.4g}, {s['omega0_max']:.4g}] rad/s")
+        print(f"  {name:<4} {text}: {where}")
+    if region_ii:
+        print(f"  Region II from its boundaries: c1 in ({region_ii['c1_min']:.6g}, "
+              f"{region_ii['c1_max']:.6g}), omega0 in ({region_ii['omega0_min']:.6g}, 0) rad/s")
     return 0
 
 
@@ -296,6 +310,8 @@ def _wrap(handler):
             return handler(args)
         except ImportError as err:
             msg = f"this analysis is not available ({err})"
+        except OverflowError:
+            msg = "a value is too large: the computation overflows (use smaller inputs)"
         except (UsageError, ValueError, ArithmeticError, OSError) as err:
             msg = str(err) or type(err).__name__
         except Exception as err:  # noqa: BLE001 - one line, never a traceback
@@ -349,5 +365,6 @@ def add_analyze_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--gammas", metavar="FILE", help="parameter uncertainty file")
     p = sub("regions", _regions, "stability regions I, II, III of upright running", plot=True)
     p.add_argument("--c1-range", type=float, nargs=2, default=(-30.0, 40.0), metavar=("A", "B"))
-    p.add_argument("--omega-range", type=float, nargs=2, default=(0.5, 25.0), metavar=("A", "B"))
-    p.add_argument("--points", type=int, default=71, help="grid points per axis (default 71)")
+    p.add_argument("--omega-range", type=float, nargs=2, default=(-5.0, 25.0), metavar=("A", "B"),
+                   help="rear-wheel speeds (rad/s; negative: backward)")
+    p.add_argument("--points", type=int, default=141, help="grid points per axis (default 141)")

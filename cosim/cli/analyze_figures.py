@@ -80,24 +80,57 @@ def modified_equilibria(rows, c1: float, omega0: float, path) -> None:
     _savefig(fig, path)
 
 
-def regions(result, c1_lo: float, c1_hi: float, path) -> None:
-    """The region map ``result`` (stability.region_map) over (c1, omega0), a colour per region
-    and stability, the singular gain c1* dashed when inside (c1_lo, c1_hi)."""
+_REGION_COLOURS = {"I": "#9ecae1", "II": "#fdae6b", "III": "#a1d99b"}
+
+
+def _region_panel(ax, bike, c1s, omegas, c1_star) -> None:
+    """Stable regions shaded on a fine grid, unstable white, the boundaries drawn."""
+    from fmu_plant import stability
+
+    C1, W = np.meshgrid(c1s, omegas, indexing="ij")
+    region = stability.region_map(bike, c1s, omegas)["region"]
+    for k, (name, colour) in enumerate(_REGION_COLOURS.items()):
+        ax.contourf(C1, W, (region == name).astype(float), levels=[0.5, 1.5], colors=[colour])
+    gains = np.linspace(c1s[0], c1s[-1], 2000)
+    edge = stability.stiffness_speed(bike, gains)
+    ax.plot(gains, np.where(gains < 0, edge, np.nan), "k-", lw=1.0,
+            label="omega_c(c1): omega_c^2 = a - b/c1")
+    for sign in (1.0, -1.0):
+        ax.plot(gains, np.where(gains > 0, sign * edge, np.nan), "k:", lw=1.0)
+    if c1s[0] < c1_star < c1s[-1]:
+        ax.axvline(c1_star, color="k", ls="--", lw=0.8, label=f"c1* = {c1_star:.4g}")
+    ax.axhline(0.0, color="0.4", lw=0.6)
+    ax.set_xlim(c1s[0], c1s[-1])
+    ax.set_ylim(omegas[0], omegas[-1])
+
+
+def regions(bike, result, region_ii, path) -> None:
+    """The stability regions of upright running over (c1, omega0): stable regions shaded and
+    labelled I/II/III on a fine grid, unstable white, the critical speed omega_c(c1), the
+    stiffness boundary for c1 > 0 (dotted) and c1* (dashed); an inset enlarges Region II."""
     plt = _pyplot()
-    code = {"none": 0, "I": 1, "II": 2, "III": 3}
-    z = np.vectorize(code.get)(result["region"]) + 4 * result["stable"]
-    fig, ax = plt.subplots()
-    ax.pcolormesh(result["c1"], result["omega0"], z.T, shading="nearest", cmap="tab10",
-                  vmin=0, vmax=9)
-    for name, k in code.items():
-        for s in (False, True):
-            if np.any((result["region"] == name) & (result["stable"] == s)):
-                ax.plot([], [], "s", color=plt.get_cmap("tab10")((k + 4 * s) / 9.0),
-                        label=f"{name} {'stable' if s else 'unstable'}")
-    if c1_lo < result["c1_star"] < c1_hi:
-        ax.axvline(result["c1_star"], color="k", ls="--", lw=0.8)
+    c1s = np.linspace(result["c1"][0], result["c1"][-1], 701)
+    omegas = np.linspace(result["omega0"][0], result["omega0"][-1], 701)
+    fig, ax = plt.subplots(figsize=(8, 5.5))
+    _region_panel(ax, bike, c1s, omegas, result["c1_star"])
+    for name, colour in _REGION_COLOURS.items():
+        ax.plot([], [], "s", color=colour, ms=10, label=f"Region {name}")
+    for name, (x, y) in {"I": (0.5 * c1s[0], 0.7 * omegas[-1]),
+                         "III": (0.5 * (result["c1_star"] + c1s[-1]), 0.7 * omegas[-1])}.items():
+        ax.text(x, y, name, fontsize=16, ha="center", va="center")
+    if region_ii:
+        box = (region_ii["c1_min"] - 1.0, region_ii["c1_max"] + 1.0,
+               region_ii["omega0_min"] - 0.4, 0.4)
+        inset = ax.inset_axes([0.42, 0.5, 0.26, 0.3])
+        _region_panel(inset, bike, np.linspace(box[0], box[1], 301),
+                      np.linspace(box[2], box[3], 301), result["c1_star"])
+        inset.text(0.5 * (region_ii["c1_min"] + region_ii["c1_max"]),
+                   0.5 * region_ii["omega0_min"], "II", fontsize=12, ha="center", va="center")
+        inset.set_title("Region II (backward)", fontsize=8)
+        inset.tick_params(labelsize=7)
+        ax.indicate_inset_zoom(inset, edgecolor="0.3")
     ax.set_xlabel("c1 (rad/rad)")
-    ax.set_ylabel("omega0 (rad/s)")
-    ax.set_title("upright stability of the 2-D system (c0 = 0)")
-    ax.legend(fontsize=7)
+    ax.set_ylabel("omega0 (rad/s; < 0: backward)")
+    ax.set_title("upright stable running of the 2-D system (c0 = 0); white: unstable")
+    ax.legend(fontsize=7, loc="lower left")
     _savefig(fig, path)

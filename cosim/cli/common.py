@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import re
 import sys
 import tomllib
 from collections.abc import Callable, Iterable
@@ -46,8 +47,16 @@ def reports_errors(prog: str | None) -> Callable:
     return decorate
 
 
+#: what argparse takes for a negative number (the value of an option, not an option): its own
+#: pattern (-4, -0.5) with exponents and -inf/-nan too
+NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$",
+                             re.IGNORECASE)
+
+
 def _one_line_errors(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """Make argparse's errors of ``parser``, unrecognized arguments included, one line."""
+    """Make argparse's errors of ``parser``, unrecognized arguments included, one line, and
+    let its options take any negative number (``--c1 -1e-300``, ``--c1 -inf``)."""
+    parser._negative_number_matcher = NEGATIVE_NUMBER
 
     def error(message: str):
         sys.exit(fail(message, parser.prog))
