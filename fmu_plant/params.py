@@ -73,7 +73,12 @@ class BicycleParameters:
             value = getattr(self, info.name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
                 raise ParameterError(f"{info.key} = {value!r} is not a real number")
-            object.__setattr__(self, info.name, float(value))
+            try:
+                object.__setattr__(self, info.name, float(value))
+            except OverflowError:
+                raise ParameterError(f"{info.key} = an integer of {len(str(abs(value)))} digits "
+                                     "is out of range: too large for a floating-point "
+                                     "number") from None
         self.validate()
 
     def validate(self) -> None:
@@ -272,6 +277,8 @@ def read_table(path: str | os.PathLike[str], kind: str = "parameter") -> dict:
             return json.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, json.JSONDecodeError) as err:
         raise ParameterError(f"invalid {suffix[1:].upper()}: {err}") from err
+    except UnicodeDecodeError as err:
+        raise ParameterError(f"not UTF-8 text (byte {err.start}: {err.reason})") from None
     raise ParameterError(f"unsupported {kind} file type {suffix!r}: expected .toml or .json")
 
 

@@ -268,6 +268,17 @@ def test_load_reports_bad_files(tmp_path):
         save(paper(), tmp_path / "p.txt")
     with pytest.raises(FileNotFoundError):
         load(tmp_path / "absent.toml")
+    for suffix in (".toml", ".json"):
+        latin1 = tmp_path / f"latin1{suffix}"
+        latin1.write_bytes(b'{"w": "\xe9"}' if suffix == ".json" else b"w = '\xe9'\n")
+        with pytest.raises(ParameterError, match=r"^not UTF-8 text \(byte \d+"):
+            load(latin1)
+
+
+def test_integers_too_large_for_a_float_are_named(tmp_path):
+    values = paper().to_dict() | {"m_s": 10**400}
+    with pytest.raises(ParameterError, match="^m_s = an integer of 401 digits is out of range"):
+        BicycleParameters.from_dict(values)
 
 
 def test_load_validates_and_names_keys(tmp_path):

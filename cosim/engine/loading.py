@@ -247,6 +247,8 @@ def _read_toml(path: Path) -> dict:
         raise ScenarioError(f"{path}: cannot read scenario file: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: invalid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte {exc.start}: {exc.reason})") from None
 
 
 def _load_experiment(ctx: Context, raw: dict) -> dict:
