@@ -186,5 +186,5 @@ def test_the_generic_loader_takes_the_component_types_it_is_given(base):
 def test_a_scenario_file_that_is_not_utf8_is_named(tmp_path):
     path = tmp_path / "latin1.toml"
     path.write_bytes(b'description = "caf\xe9"\n')
-    with pytest.raises(ScenarioError, match=r"latin1\.toml: not UTF-8 text \(byte 16"):
+    with pytest.raises(ScenarioError, match=r"latin1\.toml: not UTF-8 text \(byte 18"):
         load_scenario(path)
