@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import shutil
 
 import pytest
@@ -188,3 +189,19 @@ def test_a_scenario_file_that_is_not_utf8_is_named(tmp_path):
     path.write_bytes(b'description = "caf\xe9"\n')
     with pytest.raises(ScenarioError, match=r"latin1\.toml: not UTF-8 text \(byte 18"):
         load_scenario(path)
+
+
+def test_infinite_real_start_values_reach_the_fmu_nan_is_refused(base):
+    s = load_scenario(base, {"components.plant.start.steer_rate_limit": math.inf})
+    assert s.components["plant"].start["steer_rate_limit"] == math.inf
+    with pytest.raises(ScenarioError, match=r"components\.plant\.start\.theta0: nan is not "
+                                            r"allowed: theta0 needs a number"):
+        load_scenario(base, {"components.plant.start.theta0": math.nan})
+
+
+@pytest.mark.parametrize("seed", [10_000_000_000, 2**31, -2**31 - 1])
+def test_integer_start_values_outside_an_fmi_integer_are_refused(base, seed):
+    with pytest.raises(ScenarioError, match=rf"components\.plant\.start\.seed: {seed} is out of "
+                                            r"range: an FMI Integer is in \[-2147483648, "
+                                            r"2147483647\]"):
+        load_scenario(base, {"components.plant.start.seed": seed})

@@ -64,6 +64,8 @@ ComponentTypes = Mapping[str, Callable[[], Path]]
 
 _TOP_KEYS = ("description", "components", "connections", "experiment", "outputs")
 _COMPONENT_KEYS = ("type", "fmu", "start", "step_multiple")
+#: the range of an FMI 2 Integer (fmi2Integer is a 32-bit int)
+INT32_MIN, INT32_MAX = -2**31, 2**31 - 1
 _CONNECTION_KEYS = ("from", "to", "delay", "delay_steps")
 _EXPERIMENT_KEYS = ("start", "stop", "step", "coupling", "order")
 _OUTPUT_KEYS = ("variables", "csv", "plot")
@@ -134,9 +136,15 @@ def _check_start(ctx: Context, key: str, start: dict, model_name: str,
         if v.causality not in ("parameter", "input"):
             raise ctx.error(vkey, f"{var!r} is an {v.causality}; start values are allowed for "
                                   "parameters and inputs only")
-        if not _type_ok(v.type, value) or (v.type == "Real" and not math.isfinite(value)):
+        if not _type_ok(v.type, value):
             raise ctx.error(vkey, f"{value!r} has the wrong type: {var} is {v.type}, "
                                   f"expected {_PY_TYPES.get(v.type, v.type)}")
+        if v.type == "Real" and math.isnan(value):
+            raise ctx.error(vkey, f"nan is not allowed: {var} needs a number (inf and -inf are "
+                                  "passed on to the FMU, which checks its own range)")
+        if v.type in ("Integer", "Enumeration") and not INT32_MIN <= value <= INT32_MAX:
+            raise ctx.error(vkey, f"{value!r} is out of range: an FMI Integer is in "
+                                  f"[{INT32_MIN}, {INT32_MAX}]")
 
 
 def _load_component(ctx: Context, name: str, raw, types: ComponentTypes) -> Component:
