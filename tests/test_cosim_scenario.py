@@ -205,3 +205,28 @@ def test_integer_start_values_outside_an_fmi_integer_are_refused(base, seed):
                                             r"range: an FMI Integer is in \[-2147483648, "
                                             r"2147483647\]"):
         load_scenario(base, {"components.plant.start.seed": seed})
+
+
+@pytest.mark.parametrize("overrides, fragment", [
+    ({"experiment.step": 5e-324}, "experiment.step: 5e-324 s gives inf communication steps"),
+    ({"experiment.step": 1e-12}, "at most 1e+09"),
+    ({"outputs.variables": ["plant.theta", "controller.intercept", "plant.theta"]},
+     "outputs.variables[2]: plant.theta is listed already (outputs.variables[0])"),
+    ({"outputs.plot": "run.jpg"}, "outputs.plot: 'run.jpg' is not allowed: a .png file"),
+    ({"outputs.csv": "run.txt"}, "outputs.csv: 'run.txt' is not allowed: a .csv file"),
+    ({"outputs.csv": "../../elsewhere.csv"}, "relative to the output directory, without '..'"),
+    ({"outputs.plot": "/tmp/elsewhere.png"}, "relative to the output directory, without '..'"),
+])
+def test_experiment_and_output_values_are_checked_up_front(base, overrides, fragment):
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(base, overrides)
+    assert fragment in str(info.value)
+
+
+def test_an_fmu_path_that_is_a_directory_is_named(tmp_path):
+    folder = tmp_path / "unpacked.fmu"
+    folder.mkdir()
+    path = tmp_path / "dir.toml"
+    path.write_text(f'[components.a]\nfmu = "{folder.as_posix()}"\n[experiment]\nstop = 1.0\n')
+    with pytest.raises(ScenarioError, match="is a directory; allowed: an FMU file"):
+        load_scenario(path)

@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Callable, Mapping
-from pathlib import Path
+from pathlib import Path, PurePath
 from typing import Any
 
 from fmpy import read_model_description
@@ -64,6 +64,8 @@ ComponentTypes = Mapping[str, Callable[[], Path]]
 
 _TOP_KEYS = ("description", "components", "connections", "experiment", "outputs")
 _COMPONENT_KEYS = ("type", "fmu", "start", "step_multiple")
+#: the most communication steps of a run
+MAX_STEPS = 10**9
 #: the range of an FMI 2 Integer (fmi2Integer is a 32-bit int)
 INT32_MIN, INT32_MAX = -2**31, 2**31 - 1
 _CONNECTION_KEYS = ("from", "to", "delay", "delay_steps")
@@ -113,6 +115,9 @@ def _component_fmu(ctx: Context, key: str, raw: dict, types: ComponentTypes) -> 
         if not isinstance(raw["fmu"], str):
             raise ctx.error(f"{key}.fmu", f"expected a path string, got {raw['fmu']!r}")
         fmu = (ctx.path.parent / raw["fmu"]).resolve()
+        if fmu.is_dir():
+            raise ctx.error(f"{key}.fmu", f"{fmu} is a directory; allowed: an FMU file (the "
+                                          ".fmu archive, not an unpacked folder)")
         if not fmu.is_file():
             raise ctx.error(f"{key}.fmu", f"FMU file {fmu} does not exist")
         return fmu
@@ -273,6 +278,11 @@ def _load_experiment(ctx: Context, raw: dict) -> dict:
     if t1 <= t0:
         raise ctx.error("experiment.stop", f"{t1!r} is not allowed; allowed: stop > start "
                                            f"({t0!r})")
+    steps = (t1 - t0) / h
+    if not steps <= MAX_STEPS:
+        raise ctx.error("experiment.step", f"{h!r} s gives {steps:.3g} communication steps from "
+                                           f"{t0!r} to {t1!r} s; allowed: at most {MAX_STEPS:.0e} "
+                                           "(a larger step or a shorter run)")
     coupling = exp.get("coupling", "feedthrough")
     if coupling not in COUPLINGS:
         raise ctx.error("experiment.coupling", f"{coupling!r} is not allowed"
@@ -339,6 +349,10 @@ def _load_outputs(ctx: Context, raw: dict, components: dict[str, Component]) -> 
         variables = []
         for i, text in enumerate(out["variables"]):
             comp, var = _endpoint(ctx, f"outputs.variables[{i}]", text, components)
+            if f"{comp}.{var}" in variables:
+                raise ctx.error(f"outputs.variables[{i}]", f"{text} is listed already "
+                                f"(outputs.variables[{variables.index(f'{comp}.{var}')}]); "
+                                "each variable once")
             if components[comp].variables[var].type not in ("Real", "Integer", "Boolean"):
                 raise ctx.error(f"outputs.variables[{i}]", f"{text} is "
                                 f"{components[comp].variables[var].type}; allowed: Real, "
@@ -349,9 +363,17 @@ def _load_outputs(ctx: Context, raw: dict, components: dict[str, Component]) -> 
                      for n, v in c.variables.items()
                      if v.causality in ("input", "output")
                      and v.type in ("Real", "Integer", "Boolean")]
-    for k in ("csv", "plot"):
-        if k in out and not isinstance(out[k], str):
+    for k, suffix in (("csv", ".csv"), ("plot", ".png")):
+        if k not in out:
+            continue
+        if not isinstance(out[k], str):
             raise ctx.error(f"outputs.{k}", f"expected a path string, got {out[k]!r}")
+        name = PurePath(out[k])
+        if name.is_absolute() or ".." in name.parts or not name.parts:
+            raise ctx.error(f"outputs.{k}", f"{out[k]!r} is not allowed: a file name relative to "
+                                            "the output directory, without '..'")
+        if name.suffix.lower() != suffix:
+            raise ctx.error(f"outputs.{k}", f"{out[k]!r} is not allowed: a {suffix} file")
     return Outputs(tuple(variables), out.get("csv"), out.get("plot"))
 
 
