@@ -20,8 +20,10 @@ from __future__ import annotations
 import functools
 import hashlib
 import importlib
+import logging
 import tomllib
 import zipfile
+import zlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -29,6 +31,8 @@ from typing import Any, NamedTuple
 from cosim.engine.loading import load_scenario as load_with_types
 from cosim.engine.model import Scenario
 from cosim.engine.unpack import cache_dir, publish
+
+log = logging.getLogger(__name__)
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -111,10 +115,21 @@ def _builder(name: str) -> Callable[[Path], Path]:
 
 
 def _valid(fmu: Path) -> bool:
+    """The archive is complete and every member's CRC is right (checked once per process and
+    version of the file)."""
     try:
-        with zipfile.ZipFile(fmu) as zf:
-            return "modelDescription.xml" in zf.namelist()
-    except (OSError, zipfile.BadZipFile):
+        stat = fmu.stat()
+    except OSError:
+        return False
+    return _intact(str(fmu), stat.st_mtime_ns, stat.st_size)
+
+
+@functools.lru_cache(maxsize=64)
+def _intact(path: str, mtime_ns: int, size: int) -> bool:
+    try:
+        with zipfile.ZipFile(path) as zf:
+            return "modelDescription.xml" in zf.namelist() and zf.testzip() is None
+    except (OSError, zipfile.BadZipFile, zlib.error, EOFError):
         return False
 
 
@@ -129,6 +144,8 @@ def project_fmu(name: str) -> Path:
     fmu = final_dir / f"{name}.fmu"
     if _valid(fmu):
         return fmu
+    if final_dir.exists():
+        log.warning("%s: the cached build is damaged: built again", fmu)
 
     def build(tmp: Path) -> None:
         built = _builder(name)(tmp)

@@ -119,3 +119,15 @@ def test_ctrl_c_writes_partial_results_and_exits_130(tmp_path, capsys, monkeypat
     assert header["status"] == "interrupted"
     assert 1 < len(data) < 2000001
     assert data["time"][-1] == pytest.approx(float(header["fail time"]))
+
+
+@pytest.mark.parametrize("where", ["a file", "under a file"])
+def test_an_unusable_output_dir_is_refused_before_the_run(tmp_path, capsys, where):
+    blocker = tmp_path / "results"
+    blocker.write_text("a file")
+    out = blocker if where == "a file" else blocker / "sub"
+    status = main(["run", "modified_straight", "--output-dir", str(out)])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert f"{blocker} is a file, not a directory" in err and len(err.strip().splitlines()) == 1
+    assert blocker.read_text() == "a file"

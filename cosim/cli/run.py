@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -35,6 +36,22 @@ def _write(result, scenario, out_dir: Path) -> tuple[Path, Path]:
     csv = out_dir / (scenario.outputs.csv or f"{scenario.name}.csv")
     png = out_dir / (scenario.outputs.plot or f"{scenario.name}.png")
     return write_csv(result, csv), plot_result(result, png)
+
+
+def _check_output_dir(out_dir: Path) -> str | None:
+    """Why the results could not be written into ``out_dir`` (created if missing), or None."""
+    for parent in (out_dir, *out_dir.parents):
+        if parent.exists() and not parent.is_dir():
+            return f"--output-dir {out_dir}: {parent} is a file, not a directory"
+        if parent.exists():
+            break
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return f"--output-dir {out_dir}: cannot create it ({exc.strerror or exc})"
+    if not os.access(out_dir, os.W_OK | os.X_OK):
+        return f"--output-dir {out_dir}: not writable"
+    return None
 
 
 def _list() -> int:
@@ -78,6 +95,9 @@ def _simulate(args: argparse.Namespace) -> int:
     out_dir = Path(args.output_dir)
     try:
         scenario = load_scenario(resolve_scenario(args.scenario), overrides)
+        problem = _check_output_dir(out_dir)
+        if problem:
+            return fail(problem, PROG)
         try:
             result = simulate(scenario)
         except SimulationInterrupted as stop:
