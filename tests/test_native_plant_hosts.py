@@ -13,7 +13,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from engines import ecos_binary, read_ecos_csv, run_engine
+from engines import EngineCrashWarning, ecos_binary, read_ecos_csv, run_engine
 
 from cosim import ExportWarning, load_scenario, resolve_scenario, simulate, write_ssp
 from cosim.export.ssp import PARAMETER_SET
@@ -40,24 +40,35 @@ def run(project_fmu_cache, tmp_path_factory):
                            reference={v: reference[v] for v in ["time", *COMPARED]})
 
 
+#: runs of each engine: a crash at exit (seen with Python FMUs) must show
+REPEATS = 20
+
+
 def test_ecos_cli_runs_the_native_fmus_without_python(run):
-    work = run.work / "ecos-cli"
-    work.mkdir()
     env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
-    proc = subprocess.run(
-        [str(ecos_binary(work)), "simulate", "--path", str(run.ssp), "--stopTime", repr(STOP),
-         "--stepSize", repr(STEP), "--noParallel", "--parameterSet", PARAMETER_SET],
-        capture_output=True, text=True, timeout=300, cwd=work, env=env, check=False)
-    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-2000:]
-    (csv_file,) = work.glob("*.csv")
-    data = read_ecos_csv(csv_file, COMPARED)
-    assert np.max(np.abs(data["time"] - run.reference["time"][:N])) <= 1e-12  # none at stop
+    first = None
+    for k in range(REPEATS):
+        work = run.work / f"ecos-cli-{k}"
+        work.mkdir()
+        proc = subprocess.run(
+            [str(ecos_binary(work)), "simulate", "--path", str(run.ssp), "--stopTime",
+             repr(STOP), "--stepSize", repr(STEP), "--noParallel", "--parameterSet",
+             PARAMETER_SET], capture_output=True, text=True, timeout=300, cwd=work, env=env,
+            check=False)
+        assert proc.returncode == 0, (k, (proc.stdout + proc.stderr)[-2000:])
+        (csv_file,) = work.glob("*.csv")
+        data = read_ecos_csv(csv_file, COMPARED)
+        first = first or data
+        assert all(np.array_equal(data[v], first[v]) for v in ["time", *COMPARED]), k
+    assert np.max(np.abs(first["time"] - run.reference["time"][:N])) <= 1e-12  # none at stop
     for v in COMPARED:
-        assert np.max(np.abs(data[v] - run.reference[v][:N])) <= CSV_ATOL, v
+        assert np.max(np.abs(first[v] - run.reference[v][:N])) <= CSV_ATOL, v
 
 
 def test_libcosim_runs_the_native_fmus_like_the_jacobi_master(run):
-    data = run_engine("libcosim", run.ssp, COMPARED, run.work / "libcosim", stop=STOP,
-                      step=STEP)
-    for v in COMPARED:
-        assert np.max(np.abs(data[v] - run.reference[v])) <= 1e-9, v
+    warnings.simplefilter("error", EngineCrashWarning)  # no crash tolerated, not even once
+    for k in range(REPEATS):
+        data = run_engine("libcosim", run.ssp, COMPARED, run.work / f"libcosim-{k}", stop=STOP,
+                          step=STEP)
+        for v in COMPARED:
+            assert np.max(np.abs(data[v] - run.reference[v])) <= 1e-9, (k, v)
