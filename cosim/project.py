@@ -11,8 +11,8 @@ step.  Concurrent builds are safe (:func:`cosim.engine.unpack.publish`).
 
 A scenario component ``type = "plant"``, ``"controller"``, ``"native_controller"`` or
 ``"native_plant"``
-(:data:`COMPONENT_TYPES`) stands for the project FMU; :func:`load_scenario` is the engine's
-loader with these types.
+(:data:`COMPONENT_TYPES`) stands for the project FMU; :func:`load_scenario` and
+:func:`load_scenario_text` are the engine's loaders with these types.
 """
 
 from __future__ import annotations
@@ -26,7 +26,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from cosim.engine.loading import FmuResolver
 from cosim.engine.loading import load_scenario as load_with_types
+from cosim.engine.loading import load_scenario_text as load_text_with_types
 from cosim.engine.model import Scenario
 from cosim.engine.unpack import cache_dir, publish
 
@@ -148,17 +150,26 @@ COMPONENT_TYPES: dict[str, Callable[[], Path]] = {
 }
 
 
-def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
+def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None,
+                  fmu_resolver: FmuResolver | None = None) -> Scenario:
     """:func:`cosim.engine.loading.load_scenario` with the project's :data:`COMPONENT_TYPES`."""
-    return load_with_types(path, overrides, COMPONENT_TYPES)
+    return load_with_types(path, overrides, COMPONENT_TYPES, fmu_resolver)
 
 
-def resolve_scenario(name: str) -> Path:
-    """A scenario file path, or the shipped scenario `scenarios/NAME.toml` for a bare name."""
+def load_scenario_text(text: str, path: str | Path, overrides: dict[str, Any] | None = None,
+                       fmu_resolver: FmuResolver | None = None) -> Scenario:
+    """:func:`cosim.engine.loading.load_scenario_text` with the project's
+    :data:`COMPONENT_TYPES`."""
+    return load_text_with_types(text, path, overrides, COMPONENT_TYPES, fmu_resolver)
+
+
+def resolve_scenario(name: str, directory: Path = SCENARIO_DIR) -> Path:
+    """A scenario file path, or the shipped scenario `scenarios/NAME.toml` for a bare name
+    (``directory/NAME.toml`` for another directory of shipped files)."""
     path = Path(name)
     if path.exists() or path.suffix:
         return path
-    shipped = SCENARIO_DIR / f"{name}.toml"
+    shipped = directory / f"{name}.toml"
     return shipped if shipped.exists() else path
 
 

@@ -6,14 +6,21 @@ FMPy, numpy and the standard library.
 """
 
 from cosim.engine.graph import loop_latencies
-from cosim.engine.loading import ComponentTypes, load_scenario, read_variables
+from cosim.engine.loading import (
+    ComponentTypes,
+    FmuResolver,
+    load_scenario,
+    load_scenario_text,
+    read_variables,
+)
 from cosim.engine.master import SimulationInterrupted, simulate
 from cosim.engine.model import COUPLINGS, Component, Connection, Scenario, ScenarioError
 from cosim.engine.results import Result, make_data, write_csv
 from cosim.engine.unpack import cache_dir, unpacked
 
 __all__ = [
-    "COUPLINGS", "Component", "ComponentTypes", "Connection", "Result", "Scenario",
-    "ScenarioError", "SimulationInterrupted", "cache_dir", "load_scenario", "loop_latencies",
-    "make_data", "read_variables", "simulate", "unpacked", "write_csv",
+    "COUPLINGS", "Component", "ComponentTypes", "Connection", "FmuResolver", "Result",
+    "Scenario", "ScenarioError", "SimulationInterrupted", "cache_dir", "load_scenario",
+    "load_scenario_text", "loop_latencies", "make_data", "read_variables", "simulate",
+    "unpacked", "write_csv",
 ]

@@ -32,8 +32,12 @@ e.g. ``{"experiment.step": 0.01, "components.controller.start.c1": -3}``; list i
 ``connections.0.delay``) to the file's table, then validates everything against the FMUs'
 ``modelDescription.xml`` before anything runs.  ``component_types`` maps each allowed
 ``type`` to a function of no argument returning the FMU's path (called only for the types the
-scenario uses).  Every problem raises :class:`~cosim.engine.model.ScenarioError` (a
-ValueError) naming the file, the key and what is allowed.
+scenario uses).  ``load_scenario_text(text, path, ...)`` does the same for the TOML text of a
+scenario file.  With an ``fmu_resolver`` (:data:`FmuResolver`), every component's FMU, by
+``type`` or ``fmu`` alike, is ``fmu_resolver(name, table)`` once the component's table (after
+the overrides) has passed the usual checks: the FMU files of another machine replaced by local
+copies.  Every problem raises :class:`~cosim.engine.model.ScenarioError` (a ValueError) naming
+the file, the key and what is allowed.
 """
 
 from __future__ import annotations
@@ -61,6 +65,8 @@ from cosim.engine.model import (
 
 #: component type -> function returning the path of its FMU
 ComponentTypes = Mapping[str, Callable[[], Path]]
+#: ``resolver(component name, component table) -> FMU path`` (module docstring)
+FmuResolver = Callable[[str, dict], Path]
 
 _TOP_KEYS = ("description", "components", "connections", "experiment", "outputs")
 _COMPONENT_KEYS = ("type", "fmu", "start", "step_multiple")
@@ -100,8 +106,11 @@ def _type_ok(kind: str, value) -> bool:
     return False
 
 
-def _component_fmu(ctx: Context, key: str, raw: dict, types: ComponentTypes) -> Path:
-    """The FMU of a component table: its ``fmu`` path, else the FMU of its ``type``."""
+def _component_fmu(ctx: Context, name: str, raw: dict, types: ComponentTypes,
+                   resolver: FmuResolver | None) -> Path:
+    """The FMU of a component table: its ``fmu`` path, else the FMU of its ``type``; with a
+    ``resolver``, ``resolver(name, raw)`` for either."""
+    key = f"components.{name}"
     ctype = raw.get("type")
     if ctype is not None and ctype not in types:
         allowed = ", ".join(repr(t) for t in types) or "none (give 'fmu', a path)"
@@ -110,7 +119,8 @@ def _component_fmu(ctx: Context, key: str, raw: dict, types: ComponentTypes) -> 
     if "fmu" in raw:
         if not isinstance(raw["fmu"], str):
             raise ctx.error(f"{key}.fmu", f"expected a path string, got {raw['fmu']!r}")
-        fmu = (ctx.path.parent / raw["fmu"]).resolve()
+        fmu = (ctx.path.parent / raw["fmu"]).resolve() if resolver is None else \
+            resolver(name, raw)
         if not fmu.is_file():
             raise ctx.error(f"{key}.fmu", f"FMU file {fmu} does not exist")
         return fmu
@@ -119,7 +129,7 @@ def _component_fmu(ctx: Context, key: str, raw: dict, types: ComponentTypes) -> 
             raise ctx.error(key, "needs 'fmu' (a path)")
         raise ctx.error(key, "needs 'fmu' (a path) or 'type' (" +
                         " or ".join(repr(t) for t in types) + ")")
-    return types[ctype]()
+    return types[ctype]() if resolver is None else resolver(name, raw)
 
 
 def _check_start(ctx: Context, key: str, start: dict, model_name: str,
@@ -139,11 +149,12 @@ def _check_start(ctx: Context, key: str, start: dict, model_name: str,
                                   f"expected {_PY_TYPES.get(v.type, v.type)}")
 
 
-def _load_component(ctx: Context, name: str, raw, types: ComponentTypes) -> Component:
+def _load_component(ctx: Context, name: str, raw, types: ComponentTypes,
+                    resolver: FmuResolver | None) -> Component:
     key = f"components.{name}"
     raw = table_of(ctx, raw, key)
     check_keys(ctx, raw, _COMPONENT_KEYS, key + ".")
-    fmu = _component_fmu(ctx, key, raw, types)
+    fmu = _component_fmu(ctx, name, raw, types, resolver)
     try:
         md, variables = read_variables(fmu)
     except Exception as exc:  # noqa: BLE001 - any unreadable FMU is a scenario error
@@ -346,13 +357,33 @@ def _load_outputs(ctx: Context, raw: dict, components: dict[str, Component]) -> 
 
 
 def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None,
-                  component_types: ComponentTypes | None = None) -> Scenario:
+                  component_types: ComponentTypes | None = None,
+                  fmu_resolver: FmuResolver | None = None) -> Scenario:
     """Read, override and validate a scenario file (module docstring)."""
     path = Path(path)
+    return _scenario(_read_toml(path), path, dict(overrides or {}), component_types or {},
+                     fmu_resolver)
+
+
+def load_scenario_text(text: str, path: str | Path, overrides: dict[str, Any] | None = None,
+                       component_types: ComponentTypes | None = None,
+                       fmu_resolver: FmuResolver | None = None) -> Scenario:
+    """As :func:`load_scenario` for the TOML ``text`` of a scenario file; ``path`` names it in
+    messages and in ``Scenario.path``/``name`` (no file is read from it) and relative ``fmu``
+    paths are relative to its directory (without an ``fmu_resolver``)."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: invalid TOML: {exc}") from None
+    return _scenario(raw, path, dict(overrides or {}), component_types or {}, fmu_resolver)
+
+
+def _scenario(raw: dict, path: Path, overrides: dict[str, Any], types: ComponentTypes,
+              resolver: FmuResolver | None) -> Scenario:
+    """Override and validate the table ``raw`` of the scenario file ``path``."""
     ctx = Context(path)
-    types = component_types or {}
-    overrides = dict(overrides or {})
-    raw = apply_overrides(_read_toml(path), overrides, ctx)
+    raw = apply_overrides(raw, overrides, ctx)
     check_keys(ctx, raw, _TOP_KEYS, "")
     description = raw.get("description", "")
     if not isinstance(description, str):
@@ -361,7 +392,8 @@ def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None,
     comps_raw = table_of(ctx, raw.get("components", {}), "components")
     if not comps_raw:
         raise ctx.error("components", "no components")
-    components = {name: _load_component(ctx, name, c, types) for name, c in comps_raw.items()}
+    components = {name: _load_component(ctx, name, c, types, resolver)
+                  for name, c in comps_raw.items()}
     _check_grid(ctx, exp, components)
     order = _load_order(ctx, exp, components)
     connections = _load_connections(ctx, raw, components, exp)
