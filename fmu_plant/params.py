@@ -22,8 +22,8 @@ from types import MappingProxyType
 
 import numpy as np
 
-# Relative tolerance of the triangle inequality on principal moments of inertia.
-_TRIANGLE_RTOL = 1e-12
+#: relative tolerance of the triangle inequality on principal moments of inertia
+TRIANGLE_RTOL = 1e-12
 
 
 class ParameterError(ValueError):
@@ -82,7 +82,7 @@ class BicycleParameters:
         for key, value in values.items():
             if not math.isfinite(value):
                 raise _out_of_range(key, value, "must be finite")
-        for key in _POSITIVE_KEYS:
+        for key in POSITIVE_KEYS:
             if values[key] <= 0.0:
                 raise _out_of_range(key, values[key], "must be > 0")
         if abs(values["lambda"]) >= math.pi / 2:
@@ -133,7 +133,8 @@ FIELD_INFO: tuple[FieldInfo, ...] = tuple(
     for f in fields(BicycleParameters)
 )
 _UNITS = {info.key: info.unit for info in FIELD_INFO}
-_POSITIVE_KEYS = (
+#: the file keys whose values must be > 0
+POSITIVE_KEYS = (
     "w", "R_r", "m_r", "I_r_xx", "I_r_yy",
     "m_s", "I_s_xx", "I_s_yy", "I_s_zz",
     "m_h", "I_h_xx", "I_h_yy", "I_h_zz",
@@ -149,7 +150,7 @@ def _check_frame_inertia(v: Mapping[str, float], body: str) -> None:
     """Positive definiteness and triangle inequality of [[Ixx,0,Ixz],[0,Iyy,0],[Ixz,0,Izz]]."""
     kxx, kyy, kzz, kxz = (f"I_{body}_{ax}" for ax in ("xx", "yy", "zz", "xz"))
     ixx, iyy, izz, ixz = v[kxx], v[kyy], v[kzz], v[kxz]
-    tol = _TRIANGLE_RTOL * (ixx + iyy + izz)
+    tol = TRIANGLE_RTOL * (ixx + iyy + izz)
     # Diagonal entries are already > 0, so positive definite <=> Ixz^2 < Ixx Izz.
     if ixz * ixz >= ixx * izz:
         limit = math.sqrt(ixx * izz)
@@ -174,7 +175,7 @@ def _check_wheel_inertia(v: Mapping[str, float], wheel: str) -> None:
     """Triangle inequality of diag(Ixx, Iyy, Ixx): Iyy <= 2 Ixx."""
     kxx, kyy = f"I_{wheel}_xx", f"I_{wheel}_yy"
     ixx, iyy = v[kxx], v[kyy]
-    if iyy > 2.0 * ixx * (1.0 + _TRIANGLE_RTOL):
+    if iyy > 2.0 * ixx * (1.0 + TRIANGLE_RTOL):
         raise _out_of_range(kyy, iyy, f"must be <= 2*{kxx} = {2.0 * ixx:.6g} (triangle inequality)")
 
 

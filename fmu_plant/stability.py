@@ -25,15 +25,16 @@ from .linear import linearise
 from .systems import LinearLawSystem, ModifiedLawSystem
 from .whipple import Bicycle
 
-# indices into Bicycle.lean_row_partials: theta partials first, then delta partials
-_P1_THETA, _P1_DELTA, _C133_DELTA = 2, 9 + 2, 9 + 8
+#: indices into Bicycle.lean_row_partials (theta partials first, then delta partials) of
+#: P1_theta, P1_delta and c133_delta
+P1_THETA, P1_DELTA, C133_DELTA = 2, 9 + 2, 9 + 8
 
 
 def critical_speed_coefficients(bike: Bicycle):
     """(a, b) (rad^2/s^2) of omega_c^2 = a - b / c1."""
     partials = bike.lean_row_partials(0.0, 0.0)
-    c133_delta = partials[_C133_DELTA]
-    return partials[_P1_DELTA] / c133_delta, -partials[_P1_THETA] / c133_delta
+    c133_delta = partials[C133_DELTA]
+    return partials[P1_DELTA] / c133_delta, -partials[P1_THETA] / c133_delta
 
 
 def critical_speed(bike: Bicycle, c1: float):
@@ -268,8 +269,8 @@ def upright_coefficients(bike: Bicycle, c1, omega0):
     partials = bike.lean_row_partials(0.0, 0.0)
     D = row[0] + c1 * row[1]
     damping = 2.0 * (row[5] + c1 * row[7]) * omega0
-    stiffness = -(partials[_P1_THETA] + c1 * partials[_P1_DELTA]
-                  - c1 * partials[_C133_DELTA] * omega0 * omega0)
+    stiffness = -(partials[P1_THETA] + c1 * partials[P1_DELTA]
+                  - c1 * partials[C133_DELTA] * omega0 * omega0)
     return D, damping, stiffness
 
 
