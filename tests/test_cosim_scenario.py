@@ -183,3 +183,39 @@ def test_the_generic_loader_takes_the_component_types_it_is_given(base):
     assert s.components["plant"].type == "plant" and s.experiment.n_steps == 50
     with pytest.raises(ScenarioError, match="'unused'"):
         load_generic(base, {"components.plant.type": "plnt"}, types)
+
+
+def test_scenario_text_with_an_fmu_resolver(base, tmp_path):
+    """The text loader with a resolver: every component's FMU (type or fmu) is the resolver's,
+    given the table after the overrides and its checks; without one, as load_scenario."""
+    from cosim import load_scenario_text
+
+    local = tmp_path / "local"
+    local.mkdir()
+    for name in ("BicyclePlant", "SteeringController"):
+        shutil.copy(project_fmu(name), local / f"{name}.fmu")
+    seen = []
+
+    def resolver(name, table):
+        seen.append((name, dict(table)))
+        model = "BicyclePlant" if name == "plant" else "SteeringController"
+        return local / f"{model}.fmu"
+
+    text = BASE.replace('type = "controller"', 'fmu = "elsewhere/ctl.fmu"')
+    s = load_scenario_text(text, tmp_path / "remote" / "loop.toml",
+                           {"components.plant.start.theta0": 0.05}, resolver)
+    assert s.components["plant"].fmu == local / "BicyclePlant.fmu"
+    assert s.components["controller"].fmu == local / "SteeringController.fmu"
+    assert s.name == "loop" and s.path == (tmp_path / "remote" / "loop.toml").resolve()
+    assert seen == [("plant", {"type": "plant", "start": {"theta0": 0.05, "gyro_drift": 0.03}}),
+                    ("controller", {"fmu": "elsewhere/ctl.fmu", "start": {
+                        "law": "linear", "c1": -4.0, "c0": 0.0, "omega0": 7.0}})]
+    assert load_scenario_text(BASE, base).components == load_scenario(base).components
+    with pytest.raises(ScenarioError, match=r"components\.plant\.type: 'plnt' is not allowed"):
+        load_scenario_text(BASE, base, {"components.plant.type": "plnt"}, resolver)
+    with pytest.raises(ScenarioError, match=r"loop\.toml: invalid TOML"):
+        load_scenario_text("[experiment\nstop = 1", base, fmu_resolver=resolver)
+    with pytest.raises(ScenarioError, match=r"components\.plant\.fmu: FMU file .* does not "
+                                            r"exist"):
+        load_scenario_text(BASE, base, {"components.plant.fmu": "x.fmu"},
+                           lambda name, table: tmp_path / "missing.fmu")
