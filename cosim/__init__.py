@@ -6,9 +6,10 @@
     write_csv(result, "run.csv"); plot_result(result, "run.png")
 
 :func:`load_scenario` knows the project's component types (``type = "plant"`` etc., the FMUs
-built on first use); the generic master is :mod:`cosim.engine`.  Sweeps and the latency study:
-:func:`run_grid`, :func:`latency_sweep` (:mod:`cosim.studies`); export to other engines:
-:func:`write_ssp`, :func:`write_osp`.
+built on first use); the generic master is :mod:`cosim.engine`.  Sweeps, Monte-Carlo studies
+and the latency study, on a Dask cluster (:func:`connect`): :func:`run_grid`,
+:func:`load_study` / :func:`run_study`, :func:`latency_sweep` (:mod:`cosim.studies`); export to
+other engines: :func:`write_ssp`, :func:`write_osp`.
 """
 
 from cosim.engine import (
@@ -25,11 +26,22 @@ from cosim.plot import plot_result
 from cosim.project import (
     COMPONENT_TYPES,
     load_scenario,
+    load_scenario_text,
     project_fmu,
     resolve_scenario,
     shipped_scenarios,
 )
-from cosim.studies import latency_sweep, metrics, run_grid, write_rows_csv
+from cosim.studies import (
+    connect,
+    latency_sweep,
+    load_study,
+    metrics,
+    resolve_study,
+    run_grid,
+    run_study,
+    shipped_studies,
+    write_rows_csv,
+)
 
 __all__ = [
     "COMPONENT_TYPES",
@@ -38,15 +50,21 @@ __all__ = [
     "Scenario",
     "ScenarioError",
     "SimulationInterrupted",
+    "connect",
     "latency_sweep",
     "load_scenario",
+    "load_scenario_text",
+    "load_study",
     "loop_latencies",
     "metrics",
     "plot_result",
     "project_fmu",
     "resolve_scenario",
+    "resolve_study",
     "run_grid",
+    "run_study",
     "shipped_scenarios",
+    "shipped_studies",
     "simulate",
     "write_csv",
     "write_osp",

@@ -18,6 +18,29 @@ CLOSED_LOOP_CONNECTIONS = toml_connections(
     ("controller.steer_command", "plant.steer_command"),
     ("controller.wheel_speed_command", "plant.wheel_speed_command"))
 
+#: the closed loop with a sensor FMU (component ``sensor``) in the lean connection (TOML)
+SENSOR_LOOP_CONNECTIONS = toml_connections(
+    ("plant.theta_measured", "sensor.u"), ("sensor.y", "controller.theta_measured"),
+    ("controller.steer_command", "plant.steer_command"),
+    ("controller.wheel_speed_command", "plant.wheel_speed_command"))
+
+#: the source of the faulty sensor FMU: y = u, NaN from nan_time on
+SENSOR_SOURCE = Path(__file__).with_name("fmus") / "bikefmu_faulty_sensor.py"
+
+
+def build_faulty_sensor(out_dir: Path) -> Path:
+    """``out_dir/FaultySensor.fmu`` built from :data:`SENSOR_SOURCE`."""
+    import uuid
+
+    from fmu_controller.fmi import pythonfmu_build
+
+    return pythonfmu_build.build_fmu(
+        slave_module=SENSOR_SOURCE.stem, slave_source=SENSOR_SOURCE.read_bytes(), sources={},
+        fmu_name="FaultySensor.fmu", out_dir=out_dir,
+        guid_namespace=uuid.uuid5(uuid.NAMESPACE_URL, "bikefmu:tests:FaultySensor"),
+        units={"u": "rad", "y": "rad", "nan_time": "s"}, dependencies={"y": ("u",)})
+
+
 #: an uncontrolled slow bicycle that falls within 10 s (scenario file, TOML)
 FALLING_BICYCLE = """\
 description = "uncontrolled slow bicycle"

@@ -9,21 +9,18 @@ CSV header; ``bikefmu run`` exits 1; a sweep records the run as a failed row and
 from __future__ import annotations
 
 import math
-import uuid
-from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import toml_connections
+from conftest import SENSOR_LOOP_CONNECTIONS as CONNECTIONS
+from conftest import build_faulty_sensor
 
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
 from cosim import load_scenario, simulate, studies
 from cosim.cli import main
-from fmu_controller.fmi import pythonfmu_build
 
-SENSOR_SOURCE = Path(__file__).with_name("fmus") / "bikefmu_faulty_sensor.py"
 NAN_TIME = 0.245  # s: the sensor's output is NaN from the step ending at t = 0.25 s on
 FAIL_TIME = 0.25
 H = 0.01
@@ -52,22 +49,12 @@ step = {h}
 variables = ["plant.theta", "plant.delta", "sensor.y", "controller.steer_command"]
 """
 
-#: the closed loop with the sensor in the lean connection
-CONNECTIONS = toml_connections(
-    ("plant.theta_measured", "sensor.u"), ("sensor.y", "controller.theta_measured"),
-    ("controller.steer_command", "plant.steer_command"),
-    ("controller.wheel_speed_command", "plant.wheel_speed_command"))
-
 pytestmark = pytest.mark.usefixtures("project_fmu_cache")
 
 
 @pytest.fixture(scope="module")
 def sensor_fmu(tmp_path_factory):
-    return pythonfmu_build.build_fmu(
-        slave_module=SENSOR_SOURCE.stem, slave_source=SENSOR_SOURCE.read_bytes(), sources={},
-        fmu_name="FaultySensor.fmu", out_dir=tmp_path_factory.mktemp("sensor"),
-        guid_namespace=uuid.uuid5(uuid.NAMESPACE_URL, "bikefmu:tests:FaultySensor"),
-        units={"u": "rad", "y": "rad", "nan_time": "s"}, dependencies={"y": ("u",)})
+    return build_faulty_sensor(tmp_path_factory.mktemp("sensor"))
 
 
 @pytest.fixture

@@ -1,5 +1,6 @@
-"""The wheel carries the shipped scenarios: ``pip wheel`` of a copy of the source tree, then
-``bikefmu run --list`` from the unpacked wheel (no checkout on the path) lists all of them."""
+"""The wheel carries the shipped scenarios and studies: ``pip wheel`` of a copy of the source
+tree, then ``bikefmu run --list`` and ``bikefmu montecarlo --list`` from the unpacked wheel (no
+checkout on the path) list all of them."""
 
 from __future__ import annotations
 
@@ -11,10 +12,11 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = sorted(p.name for p in (ROOT / "scenarios").glob("*.toml"))
+STUDIES = sorted(p.name for p in (ROOT / "scenarios" / "studies").glob("*.toml"))
 
 
 def test_wheel_contains_the_shipped_scenarios(tmp_path):
-    assert len(SHIPPED) == 8
+    assert len(SHIPPED) == 8 and len(STUDIES) == 2
     src = tmp_path / "src"  # a copy, so that the build writes nothing into the source tree
     src.mkdir()
     for name in ("pyproject.toml", "setup.py", "README.md"):
@@ -27,15 +29,21 @@ def test_wheel_contains_the_shipped_scenarios(tmp_path):
     wheel, = (tmp_path / "dist").glob("bikefmu-*.whl")
     with zipfile.ZipFile(wheel) as zf:
         names = zf.namelist()
-        packaged = sorted(n.split("/")[-1] for n in names if n.startswith("cosim/scenarios/"))
-        assert packaged == SHIPPED
-        for name in SHIPPED:
-            assert zf.read(f"cosim/scenarios/{name}") == (ROOT / "scenarios" / name).read_bytes()
+        for directory, shipped in (("scenarios", SHIPPED), ("scenarios/studies", STUDIES)):
+            packaged = sorted(n.split("/")[-1] for n in names
+                              if n.rpartition("/")[0] == f"cosim/{directory}")
+            assert packaged == shipped
+            for name in shipped:
+                assert zf.read(f"cosim/{directory}/{name}") == \
+                    (ROOT / directory / name).read_bytes()
         zf.extractall(tmp_path / "site")
     out = subprocess.run(
         [sys.executable, "-c", "import sys; sys.path[0:0] = [sys.argv[1]]; "
-         "import cosim; from cosim.cli import main; print(cosim.__file__); main(['run', '--list'])",
+         "import cosim; from cosim.cli import main; print(cosim.__file__); main(['run', '--list']);"
+         " print('--'); main(['montecarlo', '--list'])",
          str(tmp_path / "site")],
         cwd=tmp_path, check=True, timeout=120, capture_output=True, text=True).stdout.splitlines()
     assert out[0] == str(tmp_path / "site" / "cosim" / "__init__.py")
-    assert sorted(line.split()[0] + ".toml" for line in out[1:]) == SHIPPED
+    scenarios, studies = out[1:out.index("--")], out[out.index("--") + 1:]
+    assert sorted(line.split()[0] + ".toml" for line in scenarios) == SHIPPED
+    assert sorted(line.split(":")[0] + ".toml" for line in studies) == STUDIES

@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 from cosim.cli.analyze import add_analyze_parser
 from cosim.cli.build import add_build_parser
 from cosim.cli.export import add_export_parser
+from cosim.cli.montecarlo import add_montecarlo_parser
 from cosim.cli.params import add_params_parser
 from cosim.cli.run import add_run_parser
 from cosim.cli.sweep import add_sweep_parser
@@ -24,6 +25,7 @@ SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     add_build_parser,
     add_run_parser,
     add_sweep_parser,
+    add_montecarlo_parser,
     add_export_parser,
 ]
 

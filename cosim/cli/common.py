@@ -1,8 +1,14 @@
-"""What every ``bikefmu`` subcommand shares: one-line errors (exit status 2) and ``--set``.
+"""What every ``bikefmu`` subcommand shares: one-line errors (exit status 2), ``--set`` and the
+cluster options of the commands that run on the sweep engine.
 
 Every error of a subcommand is one line on stderr, ``PROG: error: MESSAGE`` (whitespace
 collapsed), with exit status 2: argparse's own errors (:func:`subcommand` parsers) and the
 handlers' (:func:`fail`, :class:`ArgError`).
+
+``bikefmu sweep`` and ``bikefmu montecarlo`` take ``--scheduler ADDRESS`` (default:
+``$BIKEFMU_SCHEDULER``) or ``--workers N`` (not both) and ``--batch-size N``
+(:func:`add_engine_arguments`, :func:`check_engine_options`); a Ctrl-C exits with status 130
+(INTERRUPTED) and a line saying how many finished rows were written (:func:`interrupted`).
 
 ``--set KEY=VALUE`` overrides a scenario field by its dotted key; VALUE is read as a TOML
 value (number, boolean, quoted string, array) and taken as a plain string if it is not one.
@@ -13,10 +19,14 @@ from __future__ import annotations
 
 import argparse
 import functools
+import os
 import sys
 import tomllib
 from collections.abc import Callable, Iterable
 from typing import Any
+
+#: exit status after Ctrl-C (128 + SIGINT)
+INTERRUPTED = 130
 
 
 class ArgError(Exception):
@@ -31,9 +41,10 @@ def fail(message: str, prog: str | None = None) -> int:
     return 2
 
 
-def reports_errors(prog: str | None) -> Callable:
+def reports_errors(prog: str | None, interrupts: bool = False) -> Callable:
     """Decorator of a handler: an ArgError it raises is printed by :func:`fail` (prefix
-    ``prog``) and the handler returns 2."""
+    ``prog``) and the handler returns 2; with ``interrupts``, a KeyboardInterrupt is reported
+    by :func:`interrupted` and the handler returns 130."""
 
     def decorate(handler: Callable[[argparse.Namespace], int]):
         @functools.wraps(handler)
@@ -42,6 +53,10 @@ def reports_errors(prog: str | None) -> Callable:
                 return handler(args)
             except ArgError as err:
                 return fail(str(err), prog)
+            except KeyboardInterrupt as exc:
+                if not interrupts:
+                    raise
+                return interrupted(str(prog), exc)
         return run
     return decorate
 
@@ -151,3 +166,42 @@ def bicycle_parameters(spec: str):
         return get_parameters(spec)
     except (ParameterError, OSError) as err:
         raise ArgError(str(err)) from None
+
+
+def interrupted(prog: str, exc: KeyboardInterrupt) -> int:
+    """Report a Ctrl-C (with the rows written, for a SweepInterrupted) and return 130."""
+    from cosim.studies.distributed import SweepInterrupted
+
+    if isinstance(exc, SweepInterrupted):
+        where = f" to {exc.csv}" if exc.csv is not None else ""
+        print(f"{prog}: interrupted: wrote the {len(exc.rows)} finished of {exc.total} "
+              f"rows{where}", file=sys.stderr)
+    else:
+        print(f"{prog}: interrupted before any run finished", file=sys.stderr)
+    return INTERRUPTED
+
+
+def check_engine_options(args: argparse.Namespace) -> None:
+    """Validate --workers, --batch-size and --scheduler (ArgError naming the option)."""
+    from cosim.studies.cluster import SCHEDULER_ENV
+
+    for option, value in (("--workers", args.workers), ("--batch-size", args.batch_size)):
+        if value is not None and value < 1:
+            raise ArgError(f"{option} {value}: allowed: an integer >= 1")
+    if (args.scheduler or os.environ.get(SCHEDULER_ENV)) and args.workers is not None:
+        raise ArgError(f"--workers sizes the embedded local cluster; with --scheduler (or "
+                       f"${SCHEDULER_ENV}) the cluster's own workers run the sweep")
+
+
+def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
+    """--scheduler, --workers and --batch-size (checked by :func:`check_engine_options`)."""
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help="Dask scheduler of an existing cluster, e.g. tcp://host:8786 "
+                             "(default: $BIKEFMU_SCHEDULER; without it an embedded local "
+                             "cluster of --workers processes)")
+    parser.add_argument("--workers", type=int, default=None, metavar="N",
+                        help="worker processes of the embedded local cluster (default: the "
+                             "number of CPUs)")
+    parser.add_argument("--batch-size", type=int, default=None, metavar="N",
+                        help="runs per task (default: decreasing batches, the remaining runs "
+                             "over 8 tasks per worker thread, at most 16)")

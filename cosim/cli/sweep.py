@@ -2,11 +2,11 @@
 
 Two forms::
 
-    bikefmu sweep SCENARIO --set KEY=V1,V2,... [--set ...] [--workers N] [--output-dir DIR]
-                  [--metric NAME]
+    bikefmu sweep SCENARIO --set KEY=V1,V2,... [--set ...] [--scheduler ADDRESS | --workers N]
+                  [--batch-size N] [--output-dir DIR] [--metric NAME]
     bikefmu sweep latency SCENARIO --steps H1,H2,... --delays D1,D2,... [--set KEY=V ...]
-                  [--workers N] [--output-dir DIR] [--critical-delay-omegas W1,W2,...]
-                  [--start-at-equilibrium PERTURBATION]
+                  [--scheduler ADDRESS | --workers N] [--batch-size N] [--output-dir DIR]
+                  [--critical-delay-omegas W1,W2,...] [--start-at-equilibrium PERTURBATION]
 
 SCENARIO is a scenario file or the name of a shipped scenario (``scenarios/NAME.toml``; a
 scenario file literally called ``latency`` is ``./latency``).  Each ``--set`` value is read as
@@ -14,11 +14,16 @@ a TOML value (number, boolean, quoted string) and taken as a plain string if it 
 commas separate the values of a grid key (commas inside brackets or quotes do not); a key may
 be given once.
 
-Grid form: runs every combination of the ``--set`` values (``cosim.studies.run_grid``, in
-``--workers`` processes, default: the number of CPUs) and writes ``DIR/NAME_sweep.csv``, one
-row per run (the override values, then the metrics of ``cosim.studies.metrics``); with exactly
-two keys of more than one value, also the heat map ``DIR/NAME_sweep_METRIC.png`` of
-``--metric`` (default ``final_abs_theta``) over them (first key on x).
+Both forms run on a Dask cluster (``cosim.studies.distributed``): the one whose scheduler is
+at ``--scheduler`` (default: ``$BIKEFMU_SCHEDULER``), else an embedded local cluster of
+``--workers`` processes (default: the number of CPUs); ``--batch-size`` runs per task.
+
+Grid form: runs every combination of the ``--set`` values (``cosim.studies.run_grid``) and
+writes ``DIR/NAME_sweep.csv`` (rows appended to ``NAME_sweep.csv.partial`` as they arrive, the
+CSV written atomically at the end), one row per run (the override values, then the metrics of
+``cosim.studies.metrics``); with exactly two keys of more than one value, also the heat map
+``DIR/NAME_sweep_METRIC.png`` of ``--metric`` (default ``final_abs_theta``) over them (first
+key on x).
 
 Latency form: runs every (communication step h in ``--steps``, delay in ``--delays`` on the
 plant -> controller ``theta_measured`` connection; seconds, multiples of h), classifies each
@@ -36,8 +41,9 @@ classes as markers, the predicted boundary rho = 1 as a contour); with ``--criti
 ``.png``: the predicted critical delay against omega0 for each step.  The theory has no steer
 rate limit: set ``components.plant.start.steer_rate_limit`` large for a like-for-like map.
 
-A run that fails is a row with status "failed"; the exit status is still 0.  Exit status 2:
-bad arguments or a bad scenario (one line on stderr).
+A run that fails is a row with status "failed"; the exit status is still 0 (never with a
+row missing).  Ctrl-C: exit status 130, the CSV holds every finished row.  Exit status 2: bad
+arguments or a bad scenario (one line on stderr).
 """
 
 
@@ -50,6 +56,8 @@ from pathlib import Path
 
 from cosim.cli.common import (
     ArgError,
+    add_engine_arguments,
+    check_engine_options,
     fail,
     once_each,
     parse_set,
@@ -102,10 +110,13 @@ def _grid(args: argparse.Namespace) -> int:
                 load_scenario(path, {**first, key: v})
     except ScenarioError as err:
         return fail(str(err), PROG)
-    rows = studies.run_grid(path, grid, args.workers, progress=not args.quiet)
     out = Path(args.output_dir)
     name = path.stem
-    print(f"wrote {studies.write_rows_csv(rows, out / f'{name}_sweep.csv')}")
+    csv = out / f"{name}_sweep.csv"
+    with studies.connect(args.scheduler, args.workers) as client:
+        rows = studies.run_grid(path, grid, progress=not args.quiet, client=client,
+                                batch_size=args.batch_size, csv=csv)
+    print(f"wrote {csv}")
     varying = [k for k, v in grid.items() if len(v) > 1]
     if len(varying) == 2:
         png = studies.heatmap(rows, varying[0], varying[1], args.metric,
@@ -189,12 +200,19 @@ def _latency(args: argparse.Namespace) -> int:
     if params["rate_limit"] < 1e3:
         print(f"note: the plant's steer_rate_limit is {params['rate_limit']:g} rad/s; the "
               "prediction assumes none", file=sys.stderr)
-    rows, info = studies.latency_sweep(path, steps, delays, args.workers, fixed,
-                                       progress=not args.quiet,
-                                       perturbation=args.start_at_equilibrium)
     out = Path(args.output_dir)
     name = path.stem
-    print(f"wrote {studies.write_rows_csv(rows, out / f'{name}_latency.csv')}")
+    csv = out / f"{name}_latency.csv"
+    try:
+        with studies.connect(args.scheduler, args.workers) as client:
+            rows, info = studies.latency_sweep(path, steps, delays, fixed=fixed,
+                                               progress=not args.quiet,
+                                               perturbation=args.start_at_equilibrium,
+                                               client=client, batch_size=args.batch_size)
+    except studies.SweepInterrupted as exc:
+        studies.write_rows_csv(exc.rows, csv)
+        raise
+    print(f"wrote {studies.write_rows_csv(rows, csv)}")
     png = studies.latency_plot(rows, info, out / f"{name}_latency.png",
                                title=f"{name}: co-simulation vs sampled-data prediction")
     print(f"wrote {png}")
@@ -208,10 +226,9 @@ def _latency(args: argparse.Namespace) -> int:
     return 0
 
 
-@reports_errors(PROG)
+@reports_errors(PROG, interrupts=True)
 def _run(args: argparse.Namespace) -> int:
-    if args.workers is not None and args.workers < 1:
-        raise ArgError(f"--workers {args.workers}: allowed: an integer >= 1")
+    check_engine_options(args)
     if args.target == "latency":
         if args.scenario is None:
             raise ArgError("'sweep latency' needs SCENARIO")
@@ -228,11 +245,13 @@ def add_sweep_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subcommand(
         subparsers, "sweep", help="run a scenario over a grid of overrides, or map its "
         "stability over (step, delay) against the sampled-data theory",
-        usage="bikefmu sweep SCENARIO --set KEY=V1,V2,... [--set ...] [--workers N] "
-              "[--output-dir DIR] [--metric NAME]\n"
+        usage="bikefmu sweep SCENARIO --set KEY=V1,V2,... [--set ...] "
+              "[--scheduler ADDRESS | --workers N] [--batch-size N] [--output-dir DIR] "
+              "[--metric NAME]\n"
               "       bikefmu sweep latency SCENARIO --steps H1,H2,... --delays D1,D2,... "
-              "[--set KEY=V ...] [--workers N] [--output-dir DIR] "
-              "[--critical-delay-omegas W1,W2,...] [--start-at-equilibrium P]",
+              "[--set KEY=V ...] [--scheduler ADDRESS | --workers N] [--batch-size N] "
+              "[--output-dir DIR] [--critical-delay-omegas W1,W2,...] "
+              "[--start-at-equilibrium P]",
         description="Grid form: every combination of the --set values; writes "
                     "DIR/NAME_sweep.csv and, for two varying keys, a heat map of --metric. "
                     "Latency form: co-simulated stability over (communication step, delay of "
@@ -247,8 +266,7 @@ def add_sweep_parser(subparsers: argparse._SubParsersAction) -> None:
                         dest="sets", help="override KEY (dotted scenario key, each key "
                         "once); the grid form sweeps the comma-separated values, the latency "
                         "form takes one")
-    parser.add_argument("--workers", type=int, default=None, metavar="N",
-                        help="worker processes (default: the number of CPUs)")
+    add_engine_arguments(parser)
     parser.add_argument("--output-dir", default=".", metavar="DIR",
                         help="where the CSV and PNG files go (default: .)")
     parser.add_argument("--metric", default=None, metavar="NAME",

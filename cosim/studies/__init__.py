@@ -1,6 +1,10 @@
-"""Studies of the bicycle loop over many co-simulation runs: metrics of a run, grids of
-overrides run in parallel, the latency study against the sampled-data theory, their figures."""
+"""Studies of the bicycle loop over many co-simulation runs: metrics of a run, the engine that
+runs jobs on a Dask cluster, grids of overrides, Monte-Carlo studies and their outcome
+classes, the latency study against the sampled-data theory, their figures."""
 
+from cosim.studies.cluster import connect, local_client
+from cosim.studies.distributed import DaskEngine, SweepInterrupted, SweepRun, run_jobs
+from cosim.studies.jobs import Evaluation, Job, run_one
 from cosim.studies.latency import (
     critical_delays,
     equilibrium,
@@ -14,21 +18,28 @@ from cosim.studies.latency import (
     prediction_grid,
 )
 from cosim.studies.metrics import METRICS, NUMERIC_METRICS, classify, failed_row, metrics
-from cosim.studies.plots import critical_delay_plot, grid_matrix, heatmap, latency_plot
-from cosim.studies.runner import (
-    Executor,
-    Job,
-    ProcessPool,
-    combinations,
-    run_grid,
-    run_one,
-    write_rows_csv,
+from cosim.studies.montecarlo import (
+    Study,
+    StudyError,
+    load_study,
+    resolve_study,
+    run_study,
+    shipped_studies,
+    summarise,
+    wilson,
 )
+from cosim.studies.outcomes import Outcomes
+from cosim.studies.plots import critical_delay_plot, grid_matrix, heatmap, latency_plot
+from cosim.studies.rows import write_rows_csv
+from cosim.studies.runner import Executor, combinations, run_grid
 
 __all__ = [
-    "METRICS", "NUMERIC_METRICS", "Executor", "Job", "ProcessPool", "classify", "combinations",
-    "critical_delay_plot", "critical_delays", "equilibrium", "equilibrium_lean",
+    "METRICS", "NUMERIC_METRICS", "DaskEngine", "Evaluation", "Executor", "Job", "Outcomes",
+    "Study", "StudyError", "SweepInterrupted", "SweepRun", "classify", "combinations",
+    "connect", "critical_delay_plot", "critical_delays", "equilibrium", "equilibrium_lean",
     "equilibrium_start", "failed_row", "grid_matrix", "heatmap", "implicit_delay_steps",
-    "latency_plot", "latency_sweep", "loop_parameters", "measured_lean_connection", "metrics",
-    "near_boundary", "prediction_grid", "run_grid", "run_one", "write_rows_csv",
+    "latency_plot", "latency_sweep", "load_study", "local_client", "loop_parameters",
+    "measured_lean_connection", "metrics", "near_boundary", "prediction_grid",
+    "resolve_study", "run_grid", "run_jobs", "run_one", "run_study", "shipped_studies",
+    "summarise", "wilson", "write_rows_csv",
 ]

@@ -25,8 +25,10 @@ from fmpy import read_model_description
 from cosim.engine.graph import loop_latencies
 from cosim.engine.model import Component, Scenario
 from cosim.project import load_scenario
+from cosim.studies.distributed import DaskEngine
+from cosim.studies.jobs import Job
 from cosim.studies.metrics import classify
-from cosim.studies.runner import Executor, Job, ProcessPool
+from cosim.studies.runner import Executor
 
 #: component types the latency sweep looks for (model names of the project's FMUs)
 PLANT_MODEL = "BicyclePlant"
@@ -194,15 +196,16 @@ def _delay_steps_per_step(path: str, fixed: Mapping[str, Any], key: str,
 
 def _compared(results: Sequence[Mapping[str, Any]], steps: Sequence[float],
               delays: Sequence[float], rho: np.ndarray) -> list[dict[str, Any]]:
-    """The rows of :func:`latency_sweep` from the runs' metrics (product order of
-    ``steps`` x ``delays``) and the predicted spectral radii ``rho[i_h, j_delay]``."""
+    """The rows of :func:`latency_sweep` from the runs' rows (``step``, ``delay``, the
+    metrics; product order of ``steps`` x ``delays``) and the predicted spectral radii
+    ``rho[i_h, j_delay]``."""
     predicted_stable = rho < 1.0
     near = near_boundary(predicted_stable)
     rows = []
     runs = iter(results)
-    for i, h in enumerate(steps):
-        for j, tau in enumerate(delays):
-            row = {"step": float(h), "delay": float(tau), **next(runs)}
+    for i in range(len(steps)):
+        for j in range(len(delays)):
+            row = dict(next(runs))
             row["observed"] = classify(row)
             row["rho"] = float(rho[i, j])
             row["predicted"] = "stable" if predicted_stable[i, j] else "unstable"
@@ -215,13 +218,14 @@ def _compared(results: Sequence[Mapping[str, Any]], steps: Sequence[float],
 def latency_sweep(scenario_path: str | os.PathLike, steps: Sequence[float],
                   delays: Sequence[float], workers: int | None = None,
                   fixed: Mapping[str, Any] | None = None, progress: bool | None = None,
-                  perturbation: float | None = None, executor: Executor | None = None):
+                  perturbation: float | None = None, executor: Executor | None = None,
+                  client=None, batch_size: int | None = None):
     """Co-simulate every (communication step h, delay tau of the plant -> controller
     theta_measured connection) and compare with the sampled-data prediction.
 
     perturbation (rad): start every run at the equilibrium the theory linearises about, lean
     perturbed by this much (:func:`equilibrium_start`); None keeps the scenario's start values.
-    workers, progress: those of the default :class:`~cosim.studies.runner.ProcessPool`
+    workers, progress, client, batch_size: as for :func:`~cosim.studies.runner.run_grid`
     (ignored with an ``executor``).
 
     Returns (rows, info): one row per (h, tau) in product order with ``step``, ``delay``, the
@@ -248,10 +252,12 @@ def latency_sweep(scenario_path: str | os.PathLike, steps: Sequence[float],
             return round(tau / (h * ctrl.step_multiple))
         return float(tau)
 
-    jobs = [Job(path, {**fixed, "experiment.step": h, key: delay_value(h, tau)}, theta_eq)
-            for h in steps for tau in delays]
-    executor = executor or ProcessPool(workers, progress, f"latency {Path(path).name}")
-    results = executor.run(jobs)
+    cells = [(float(h), float(tau)) for h in steps for tau in delays]
+    jobs = [Job(i, {**fixed, "experiment.step": h, key: delay_value(h, tau)}, theta_eq,
+                {"step": h, "delay": tau}) for i, (h, tau) in enumerate(cells)]
+    executor = executor or DaskEngine(client, workers, batch_size, None, None, progress,
+                                      f"latency {Path(path).name}")
+    results = executor.run(path, jobs)
     rho = np.empty((len(steps), len(delays)))
     for i, h in enumerate(steps):
         rho[i] = prediction_grid(params, [h], delays, extra[h])[0]

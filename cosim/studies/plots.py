@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from cosim.studies.latency import fine_prediction
-from cosim.studies.runner import columns_of
+from cosim.studies.rows import columns_of
 
 
 def _sorted_values(values) -> list:

@@ -1,0 +1,82 @@
+"""Dask clusters for sweeps: an existing one by its scheduler's address, or an embedded one.
+
+:func:`connect` gives a ``distributed.Client`` of the scheduler at an address (default:
+``$BIKEFMU_SCHEDULER``), else of an embedded ``distributed.LocalCluster``
+(:func:`local_client`).  A scheduler counts a worker's death against every task the worker
+held, queued ones too: the embedded cluster allows ALLOWED_FAILURES deaths per task and hands a
+worker a task only when its thread is free (``worker-saturation`` 1), so that a death counts
+only against the task that was running.  Give an existing scheduler the same settings
+(``DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES=1``,
+``DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION=1.0``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import signal
+import threading
+from collections.abc import Iterator
+from typing import Any
+
+#: worker deaths a task survives on the embedded cluster
+ALLOWED_FAILURES = 1
+#: environment variable with the scheduler address of an existing cluster
+SCHEDULER_ENV = "BIKEFMU_SCHEDULER"
+
+
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored meanwhile (in the main thread; processes started now inherit it)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextlib.contextmanager
+def local_client(workers: int | None = None) -> Iterator[Any]:
+    """A Client of a new LocalCluster: ``workers`` processes (default: the number of CPUs),
+    one thread each, the scheduler's HTTP server on a free port; closed on exit.  The worker
+    processes are started with SIGINT ignored (inherited), so that a Ctrl-C in the terminal
+    reaches this process only."""
+    import dask
+    import distributed
+
+    n = max(1, int(workers or os.cpu_count() or 1))
+    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
+                          "distributed.scheduler.worker-saturation": 1.0}), _sigint_ignored():
+        cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                           dashboard_address=":0",
+                                           silence_logs=logging.CRITICAL)
+    try:
+        with distributed.Client(cluster) as client:
+            yield client
+    finally:
+        with contextlib.suppress(Exception):
+            cluster.close(timeout=10)
+
+
+@contextlib.contextmanager
+def connect(address: str | None = None, workers: int | None = None) -> Iterator[Any]:
+    """A Client of the scheduler at ``address`` (default: $BIKEFMU_SCHEDULER); without
+    either, of an embedded LocalCluster of ``workers`` processes (:func:`local_client`)."""
+    address = address or os.environ.get(SCHEDULER_ENV) or None
+    if address is None:
+        with local_client(workers) as client:
+            yield client
+        return
+    import distributed
+    with distributed.Client(address, timeout=30) as client:
+        yield client
+
+
+def threads(client) -> int:
+    """The worker threads of the client's cluster (at least 1)."""
+    workers = client.scheduler_info().get("workers", {})
+    return max(1, sum(int(w.get("nthreads", 1)) for w in workers.values()))

@@ -1,0 +1,111 @@
+"""Rows of runs as CSV: one cell format, files written atomically, a journal of arriving rows.
+
+A row is {column: value}; a table's columns are its rows' keys in order of first appearance
+(:func:`columns_of`) unless given.  Cells (:func:`cell`): floats as repr, booleans as
+true/false, integers as such, other values on one line, quoted (CSV style) when they hold a
+comma or a quote; a missing cell is empty.
+
+Files are written atomically (:func:`write_atomic`: a temporary file in the same directory,
+renamed), so a reader sees the old file or the complete new one.  A :class:`Journal` appends
+each row to ``<csv>.partial`` as it arrives (flushed) and at the end writes the rows in their
+final order to ``<csv>`` and removes the journal.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def cell(value) -> str:
+    """One CSV cell (module docstring)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, np.floating):
+        return repr(float(value))
+    text = " ".join(str(value).split())
+    if any(ch in text for ch in ',"'):
+        text = '"' + text.replace('"', '""') + '"'
+    return text
+
+
+def columns_of(rows: Iterable[Mapping[str, Any]]) -> list[str]:
+    """Every key of the rows, in order of first appearance."""
+    cols: dict[str, None] = {}
+    for row in rows:
+        cols.update(dict.fromkeys(row))
+    return list(cols)
+
+
+def csv_line(row: Mapping[str, Any], columns: Sequence[str]) -> str:
+    """The CSV line of ``row`` over ``columns`` (missing cells empty)."""
+    return ",".join(cell(row[c]) if c in row else "" for c in columns)
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """``data`` into a temporary file in ``path``'s directory, renamed to ``path``: readers see
+    the old file or the complete new one.  Permissions as for a new file (umask)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}-", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp gives 0600
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def write_rows_csv(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike,
+                   columns: Sequence[str] | None = None) -> Path:
+    """Write the rows as CSV (a header, then one line per row), atomically; return the path.
+    ``columns`` (default: :func:`columns_of` the rows) also gives the header of an empty
+    table."""
+    path = Path(path)
+    cols = list(columns) if columns is not None else columns_of(rows)
+    lines = [csv_line(dict(zip(cols, cols)), cols)] + [csv_line(r, cols) for r in rows]
+    write_atomic(path, ("\n".join(lines) + "\n").encode("utf-8"))
+    return path
+
+
+class Journal:
+    """The rows of ``csv`` as they arrive (``<csv>.partial``) and the final CSV (module
+    docstring); with ``csv`` None it keeps nothing."""
+
+    def __init__(self, csv: Path | None, columns: Sequence[str]):
+        self.csv, self.columns = csv, list(columns)
+        self._fh = None
+        if csv is not None:
+            csv.parent.mkdir(parents=True, exist_ok=True)
+            self.partial = csv.with_name(csv.name + ".partial")
+            self._fh = self.partial.open("w", encoding="utf-8")
+            self._write(dict(zip(self.columns, self.columns)))
+
+    def _write(self, row: Mapping[str, Any]) -> None:
+        self._fh.write(csv_line(row, self.columns) + "\n")
+        self._fh.flush()
+
+    def append(self, row: Mapping[str, Any]) -> None:
+        """Journal one arrived row."""
+        if self._fh is not None:
+            self._write(row)
+
+    def finish(self, rows: Sequence[Mapping[str, Any]]) -> None:
+        """Write ``rows`` to the CSV atomically and remove the journal."""
+        if self.csv is None:
+            return
+        self._fh.close()
+        write_rows_csv(rows, self.csv, self.columns)
+        self.partial.unlink(missing_ok=True)

@@ -1,0 +1,191 @@
+"""Monte-Carlo studies (cosim.studies.montecarlo, cosim.studies.outcomes, 'bikefmu
+montecarlo'): study files, outcome classes, Wilson intervals, and results that do not depend
+on the number of workers or on a retried run."""
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from conftest import CLOSED_LOOP_CONNECTIONS
+from fault_injection import KillWorker
+
+from cosim.cli import main
+from cosim.studies import montecarlo
+from cosim.studies.montecarlo import StudyError, load_study, run_study, summarise, wilson
+from cosim.studies.outcomes import Outcomes, tail_curvature
+
+pytestmark = pytest.mark.usefixtures("project_fmu_cache")
+
+SCENARIO = """\
+description = "montecarlo test scenario"
+[components.plant]
+type = "plant"
+start = { theta0 = 0.02, gyro_drift = 0.0, integrator = "rk4", max_substep = 0.0025 }
+[components.controller]
+type = "controller"
+start = { law = "modified", c1 = -4.0, c0 = 0.0, omega0 = 7.0, eps = 0.01, delta1 = 0.05 }
+""" + CLOSED_LOOP_CONNECTIONS + """
+[experiment]
+stop = 2.0
+step = 0.01
+"""
+
+STUDY = """\
+description = "test study"
+scenario = "base.toml"
+samples = 3
+seed = 42
+[set]
+"components.plant.start.noise_std" = 0.001
+[grid]
+"components.controller.start.law" = ["linear", "modified"]
+[random]
+"components.plant.start.gyro_drift" = "uniform(-0.03, 0.03)"
+"components.plant.start.I_f_yy" = "relative_uniform(0.2)"
+"components.plant.start.m_s" = "normal(13.249, 0.2, low=12.9, high=13.6)"
+[outcomes]
+tail = 1.0
+"""
+
+
+@pytest.fixture
+def study_file(tmp_path):
+    (tmp_path / "base.toml").write_text(SCENARIO)
+    path = tmp_path / "study.toml"
+    path.write_text(STUDY)
+    return path
+
+
+def test_wilson_interval():
+    assert wilson(0, 10) == pytest.approx((0.0, 0.27753279986288634))
+    lo, hi = wilson(5, 10)
+    assert (lo, hi) == pytest.approx((0.23659309051256008, 0.7634069094874399))
+    assert wilson(20, 20)[1] == 1.0 and math.isnan(wilson(0, 0)[0])
+
+
+def fake(t, theta, x=None, y=None, psi=None, status="ok", reason=""):
+    cols = ["time", "plant.theta", "plant.x", "plant.y", "plant.psi"]
+    data = np.zeros(len(t), dtype=[(c, "f8") for c in cols])
+    data["time"], data["plant.theta"] = t, theta
+    for name, v in (("plant.x", x), ("plant.y", y), ("plant.psi", psi)):
+        if v is not None:
+            data[name] = v
+    return SimpleNamespace(data=data, status=status, reason=reason)
+
+
+def test_outcome_classes_of_synthetic_runs():
+    t = np.linspace(0.0, 30.0, 3001)
+    scenario = SimpleNamespace(components={"plant": SimpleNamespace(
+        name="plant", model_name="BicyclePlant")})
+    rules = Outcomes(tail=10.0, straight_curvature=0.02, weave_amplitude=0.005)
+    ok = {"status": "ok", "fallen": False}
+    radius, speed = 5.0, 2.0  # a circle of 5 m: curvature 0.2 1/m
+    ang = speed * t / radius
+    circle = fake(t, np.full_like(t, -0.1), radius * np.sin(ang), radius * (1 - np.cos(ang)),
+                  ang)
+    out = rules(scenario, circle, ok)
+    assert out["outcome"] == "circle"
+    assert out["tail_curvature"] == pytest.approx(0.2, rel=1e-3)
+    straight = fake(t, 1e-4 * np.sin(t), speed * t, 0 * t, 0 * t)
+    assert rules(scenario, straight, ok)["outcome"] == "straight"
+    weave = fake(t, 0.05 * np.sin(2.0 * t), speed * t, 0 * t, 0 * t)
+    out = rules(scenario, weave, ok)
+    assert out["outcome"] == "weave" and out["tail_amplitude"] == pytest.approx(0.05, rel=1e-3)
+    assert rules(scenario, weave, {"status": "failed", "fallen": True})["outcome"] == "fell"
+    assert rules.failed({"status": "failed", "fallen": False})["outcome"] == "failed"
+    assert math.isnan(out["final_intercept_error"])  # no controller
+    assert math.isnan(tail_curvature(t, 0 * t, 0 * t, 0 * t, 5.0))
+
+
+def test_summary_per_grid_point():
+    rows = [{"g": g, "outcome": o, "final_intercept_error": e, "settling_time": 1.0}
+            for g, o, e in [(1, "straight", 0.1), (1, "circle", 0.3), (2, "weave", np.nan)]]
+    s = summarise(rows, ["g"])
+    assert [r["g"] for r in s] == [1, 2] and s[0]["runs"] == 2
+    assert s[0]["p_straight"] == 0.5 and s[0]["p_circle_low"] == wilson(1, 2)[0]
+    assert s[0]["final_intercept_error_mean"] == pytest.approx(0.2)
+    assert s[1]["p_weave"] == 1.0 and math.isnan(s[1]["final_intercept_error_mean"])
+
+
+@pytest.mark.parametrize("text, message", [
+    ('scenario = "base.toml"\nsamples = 0', "samples"),
+    ('scenario = "base.toml"\nsamples = 2\nrandom = { "a.b" = "uniform(1)" }', "random.a.b"),
+    ('scenario = "base.toml"\nsamples = 2\ninvalid = "drop"', "invalid"),
+    ('scenario = "base.toml"\nsamples = 2\ncolour = 1', "unknown key"),
+    ('samples = 2', "scenario: missing"),
+    ('scenario = "base.toml"\nsamples = 2\nkind = "lottery"', "kind"),
+    ('scenario = "base.toml"\nsamples = 2\n[grid]\nx = [1]\n[plots]\nx = "y"', "plots.x"),
+    ('kind = "critical-speed"\nsamples = 2\nc1 = 1.0', "c1"),
+])
+def test_bad_study_files(tmp_path, text, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(StudyError, match=message):
+        load_study(path)
+
+
+def test_the_shipped_studies_load():
+    names = montecarlo.shipped_studies()
+    assert {"critical-speed", "drift-robustness"} <= set(names)
+    study = load_study(montecarlo.resolve_study("drift-robustness"))
+    assert study.grid["components.controller.start.omega0"] == [6.0, 6.25, 6.5, 7.0]
+    assert len(study.random) == 16 and study.invalid == "redraw"
+
+
+def test_jobs_share_their_samples_across_grid_points_and_get_valid_bicycles(study_file):
+    study = load_study(study_file)
+    jobs, _ = montecarlo.study_jobs(study)
+    assert len(jobs) == 6 and [j.index for j in jobs] == list(range(6))
+    lin, mod = jobs[:3], jobs[3:]
+    drift = "components.plant.start.gyro_drift"
+    assert [j.overrides[drift] for j in lin] == [j.overrides[drift] for j in mod]
+    assert len({j.overrides["components.plant.start.seed"] for j in lin}) == 3
+    for j in jobs:  # the paper set's I_f_yy may grow only up to 2 I_f_xx = 0.0586
+        assert 0.8 * 0.0584 <= j.overrides["components.plant.start.I_f_yy"] <= 0.0586
+        assert 12.9 <= j.overrides["components.plant.start.m_s"] <= 13.6
+        assert j.overrides["outputs.variables"] == [
+            "plant.theta", "plant.psi", "plant.x", "plant.y", "plant.fallen",
+            "controller.intercept"]
+
+
+def test_results_do_not_depend_on_workers_or_on_a_retried_run(study_file, tmp_path):
+    """1 worker, 3 workers, and 2 workers with a run that kills its worker the first time:
+    byte-identical CSVs."""
+    study = load_study(study_file)
+    one = run_study(study, workers=1, csv=tmp_path / "one.csv", progress=False)
+    run_study(study, workers=3, csv=tmp_path / "three.csv", progress=False, batch_size=1)
+    jobs, _ = montecarlo.study_jobs(study)
+    drift = jobs[4].overrides["components.plant.start.gyro_drift"]  # sample 1, modified law
+    run_study(study, workers=2, csv=tmp_path / "retried.csv", progress=False, batch_size=2,
+              simulate=KillWorker("components.plant.start.gyro_drift", drift,
+                                  str(tmp_path / "killed")))
+    assert (tmp_path / "killed").is_file()
+    text = (tmp_path / "one.csv").read_bytes()
+    assert text == (tmp_path / "three.csv").read_bytes() == \
+        (tmp_path / "retried.csv").read_bytes()
+    assert len(text.decode().splitlines()) == 7
+    assert all(r["status"] == "ok" for r in one.rows)
+    law = {r["components.controller.start.law"] for r in one.rows}
+    assert law == {"linear", "modified"} and len(one.summary) == 2
+
+
+def test_cli_montecarlo(study_file, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["montecarlo", str(study_file), "--samples", "2", "--workers", "2",
+                 "--quiet", "--output-dir", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "law = linear:" in text and "law = modified:" in text
+    assert len((out / "study_runs.csv").read_text().splitlines()) == 5
+    summary = (out / "study_summary.csv").read_text().splitlines()
+    assert summary[0].startswith("components.controller.start.law,runs,p_straight,")
+    for name in ("study_probabilities.png", "study_final_intercept_error.png"):
+        assert (out / name).is_file()
+    assert main(["montecarlo", "--list"]) == 0
+    assert "critical-speed:" in capsys.readouterr().out
+    assert main(["montecarlo", str(study_file), "--samples", "0"]) == 2
+    assert main(["montecarlo", str(study_file), "--scheduler", "tcp://127.0.0.1:1",
+                 "--workers", "2"]) == 2
+    assert "--workers sizes the embedded local cluster" in capsys.readouterr().err
+    assert main(["montecarlo", "no_such_study"]) == 2
+    assert "does not exist" in capsys.readouterr().err
