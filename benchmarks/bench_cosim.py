@@ -23,8 +23,9 @@ coupling) with the project's FMUs from ``cosim.project_fmu``:
    h = 10 ms; the same with the native (C) controller (component type ``native_controller``)
    and with the plant's DOP853 integrator (10 s).  Best of RTF_REPEATS runs.
 3. sweep throughput (runs / s) of ``cosim.run_grid`` on SWEEP_RUNS runs of the scenario
-   (controller gain c1 varied, stop = SWEEP_STOP s, h = 10 ms) with 1 worker (in this process)
-   and 2 workers (spawned processes, their start-up included).
+   (controller gain c1 varied, stop = SWEEP_STOP s, h = 10 ms) on an embedded Dask
+   LocalCluster of 1 and of 2 worker processes (their start-up included;
+   benchmarks/bench_distributed.py measures warm clusters).
 
 SECTION: per-step, rtf, sweep (default: all three, in this order).
 Targets printed next to the figures: overhead <= 20 %, real-time factor >= 20 (1 ms) and
@@ -263,7 +264,7 @@ def sweep_section() -> None:
         wall = time.perf_counter() - t0
         ok = sum(r.get("status") == "ok" for r in rows)
         print(f"{workers:>7}  {wall:>7.3f}  {len(rows) / wall:>7.2f}  {ok:>2}/{len(rows)}")
-    print("   1 worker runs in this process; 2 workers are spawned processes (start-up "
+    print("   an embedded local cluster of 1 or 2 worker processes per sweep (start-up "
           "included)")
 
 
