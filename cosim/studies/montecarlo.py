@@ -54,8 +54,12 @@ from typing import Any
 import numpy as np
 
 from cosim.project import SCENARIO_DIR, load_scenario, resolve_scenario
+from cosim.studies.distributed import run_jobs
+from cosim.studies.jobs import Job
+from cosim.studies.latency import start_values
 from cosim.studies.outcomes import CLASSES, NEEDED, Outcomes
-from fmu_plant.sampling import RandomVariable, parse_variable
+from cosim.studies.runner import combinations
+from fmu_plant.sampling import RandomVariable, draw, parse_variable
 
 KINDS = ("cosimulation", "critical-speed")
 #: the shipped studies: scenarios/studies/ (package data cosim/scenarios/studies of a wheel)
@@ -227,8 +231,6 @@ def _lookup(table: Mapping, dotted: str):
 def nominal_values(study: Study, base) -> dict[str, Any]:
     """{random key: nominal value}: the scenario's (with ``[set]``), else the component's
     start value (``components.NAME.start.VAR``)."""
-    from cosim.studies.latency import start_values
-
     with open(study.scenario, "rb") as fh:
         raw = tomllib.load(fh)
     out = {}
@@ -245,8 +247,8 @@ def nominal_values(study: Study, base) -> dict[str, Any]:
 def _plant_validity(study: Study, base):
     """valid(samples) -> mask: the sampled physical parameters of each BicyclePlant (the
     others at their nominal values) form valid parameter sets; None if none is sampled."""
-    from cosim.studies.latency import start_values
-    from fmu_plant.uncertainty import KEYS, valid_mask
+    from fmu_plant.uncertainty import KEYS, valid_mask  # on use: its import slices the generated code
+
 
     groups = {}
     for comp in base.components.values():
@@ -282,10 +284,6 @@ def _python(value):
 def study_jobs(study: Study):
     """(jobs, base scenario) of a co-simulation study: every grid point x every sample
     (module docstring); ScenarioError/StudyError if an override or value is invalid."""
-    from cosim.studies.jobs import Job
-    from cosim.studies.runner import combinations
-    from fmu_plant.sampling import draw
-
     base = load_scenario(study.scenario, study.fixed)
     combos = combinations(study.grid) if study.grid else [{}]
     for key, values in study.grid.items():  # every grid value once
@@ -373,8 +371,6 @@ def run_study(study: Study, *, client=None, workers: int | None = None,
     """Run a co-simulation study on the sweep engine
     (:func:`cosim.studies.distributed.run_jobs`; ``csv``: the per-run file, written as the
     runs arrive; SweepInterrupted on Ctrl-C)."""
-    from cosim.studies.distributed import run_jobs
-
     if study.kind != "cosimulation":
         raise StudyError(f"{study.path}: kind {study.kind!r} has no co-simulation runs")
     jobs, _ = study_jobs(study)

@@ -27,6 +27,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from cosim.studies.latency import equilibrium, loop_parameters
+
 #: the outcome classes, in report order
 CLASSES = ("straight", "circle", "weave", "fell", "failed")
 
@@ -50,8 +52,6 @@ def tail_curvature(t, x, y, psi, tail: float) -> float:
 
 def intercept_error(scenario, intercept: float) -> float:
     """final_intercept_error (module docstring) for the controller's final intercept."""
-    from cosim.studies.latency import equilibrium, loop_parameters
-
     try:
         p = loop_parameters(scenario)
         if p["law"] == "modified":
