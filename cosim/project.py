@@ -28,7 +28,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from cosim.engine.loading import FmuResolver
+from cosim.engine.components import FmuResolver
 from cosim.engine.loading import load_scenario as load_with_types
 from cosim.engine.loading import load_scenario_text as load_text_with_types
 from cosim.engine.model import Scenario

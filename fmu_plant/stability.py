@@ -288,7 +288,7 @@ def stiffness_speed(bike: Bicycle, c1):
     partials = bike.lean_row_partials(0.0, 0.0)
     c1 = np.asarray(c1, dtype=float)
     with np.errstate(all="ignore"):
-        w2 = (partials[_P1_THETA] + c1 * partials[_P1_DELTA]) / (c1 * partials[_C133_DELTA])
+        w2 = (partials[P1_THETA] + c1 * partials[P1_DELTA]) / (c1 * partials[C133_DELTA])
     return np.where(w2 >= 0.0, np.sqrt(np.where(w2 >= 0.0, w2, 0.0)), np.nan)
 
 
@@ -343,7 +343,7 @@ def region_ii(bike: Bicycle, n: int = 4001):
     region is empty (checked with upright_stable at its centre).
     """
     partials = bike.lean_row_partials(0.0, 0.0)
-    lo, hi = -partials[_P1_THETA] / partials[_P1_DELTA], singular_gain(bike)
+    lo, hi = -partials[P1_THETA] / partials[P1_DELTA], singular_gain(bike)
     if not 0.0 < lo < hi:
         return None
     gains = np.linspace(lo, hi, n)[1:]

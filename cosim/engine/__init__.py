@@ -5,14 +5,9 @@ or component types resolved by the mapping given to :func:`load_scenario`.  It i
 FMPy, numpy and the standard library.
 """
 
+from cosim.engine.components import ComponentTypes, FmuResolver, read_variables
 from cosim.engine.graph import loop_latencies
-from cosim.engine.loading import (
-    ComponentTypes,
-    FmuResolver,
-    load_scenario,
-    load_scenario_text,
-    read_variables,
-)
+from cosim.engine.loading import load_scenario, load_scenario_text
 from cosim.engine.master import SimulationInterrupted, simulate
 from cosim.engine.model import COUPLINGS, Component, Connection, Scenario, ScenarioError
 from cosim.engine.results import Result, make_data, write_csv

@@ -44,13 +44,11 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Callable, Mapping
 from pathlib import Path, PurePath
 from typing import Any
 
-from fmpy import read_model_description
-
 from cosim.engine.checks import Context, apply_overrides, check_keys, closest, number, table_of
+from cosim.engine.components import ComponentTypes, FmuResolver, load_component
 from cosim.engine.graph import feedthrough_loop
 from cosim.engine.model import (
     COUPLINGS,
@@ -60,132 +58,17 @@ from cosim.engine.model import (
     Outputs,
     Scenario,
     ScenarioError,
-    Variable,
 )
 
-#: component type -> function returning the path of its FMU
-ComponentTypes = Mapping[str, Callable[[], Path]]
-#: ``resolver(component name, component table) -> FMU path`` (module docstring)
-FmuResolver = Callable[[str, dict], Path]
 
 _TOP_KEYS = ("description", "components", "connections", "experiment", "outputs")
-_COMPONENT_KEYS = ("type", "fmu", "start", "step_multiple")
 #: the most communication steps of a run
 MAX_STEPS = 10**9
-#: the range of an FMI 2 Integer (fmi2Integer is a 32-bit int)
-INT32_MIN, INT32_MAX = -2**31, 2**31 - 1
 _CONNECTION_KEYS = ("from", "to", "delay", "delay_steps")
 _EXPERIMENT_KEYS = ("start", "stop", "step", "coupling", "order")
 _OUTPUT_KEYS = ("variables", "csv", "plot")
 #: relative tolerance when checking that times are multiples of a step
 _MULTIPLE_RTOL = 1e-9
-_PY_TYPES = {"Real": "a number", "Integer": "an integer", "Boolean": "true or false",
-             "String": "a string", "Enumeration": "an integer"}
-
-
-def read_variables(fmu: Path) -> tuple[Any, dict[str, Variable]]:
-    """(model description, {name: Variable}) of an FMI 2.0 co-simulation FMU."""
-    md = read_model_description(str(fmu))
-    deps: dict[str, tuple[str, ...] | None] = {}
-    for unknown in md.outputs:
-        d = unknown.dependencies
-        deps[unknown.variable.name] = None if d is None else tuple(v.name for v in d)
-    variables = {
-        v.name: Variable(v.name, v.type, v.causality, v.variability, v.valueReference,
-                         deps.get(v.name) if v.causality == "output" else None)
-        for v in md.modelVariables
-    }
-    return md, variables
-
-
-def _type_ok(kind: str, value) -> bool:
-    if kind == "Real":
-        return isinstance(value, (int, float)) and not isinstance(value, bool)
-    if kind in ("Integer", "Enumeration"):
-        return isinstance(value, int) and not isinstance(value, bool)
-    if kind == "Boolean":
-        return isinstance(value, bool)
-    if kind == "String":
-        return isinstance(value, str)
-    return False
-
-
-def _component_fmu(ctx: Context, name: str, raw: dict, types: ComponentTypes,
-                   resolver: FmuResolver | None) -> Path:
-    """The FMU of a component table: its ``fmu`` path, else the FMU of its ``type``; with a
-    ``resolver``, ``resolver(name, raw)`` for either."""
-    key = f"components.{name}"
-    ctype = raw.get("type")
-    if ctype is not None and ctype not in types:
-        allowed = ", ".join(repr(t) for t in types) or "none (give 'fmu', a path)"
-        raise ctx.error(f"{key}.type", f"{ctype!r} is not allowed{closest(str(ctype), types)}; "
-                                       f"allowed: {allowed}")
-    if "fmu" in raw:
-        if not isinstance(raw["fmu"], str):
-            raise ctx.error(f"{key}.fmu", f"expected a path string, got {raw['fmu']!r}")
-        fmu = (ctx.path.parent / raw["fmu"]).resolve() if resolver is None else \
-            resolver(name, raw)
-        if fmu.is_dir():
-            raise ctx.error(f"{key}.fmu", f"{fmu} is a directory; allowed: an FMU file (the "
-                                          ".fmu archive, not an unpacked folder)")
-        if not fmu.is_file():
-            raise ctx.error(f"{key}.fmu", f"FMU file {fmu} does not exist")
-        return fmu
-    if ctype is None:
-        if not types:
-            raise ctx.error(key, "needs 'fmu' (a path)")
-        raise ctx.error(key, "needs 'fmu' (a path) or 'type' (" +
-                        " or ".join(repr(t) for t in types) + ")")
-    return types[ctype]() if resolver is None else resolver(name, raw)
-
-
-def _check_start(ctx: Context, key: str, start: dict, model_name: str,
-                 variables: dict[str, Variable]) -> None:
-    settable = [n for n, v in variables.items() if v.causality in ("parameter", "input")]
-    for var, value in start.items():
-        vkey = f"{key}.start.{var}"
-        if var not in variables:
-            raise ctx.error(vkey, f"{model_name} has no variable {var!r}"
-                                  f"{closest(var, settable)}")
-        v = variables[var]
-        if v.causality not in ("parameter", "input"):
-            raise ctx.error(vkey, f"{var!r} is an {v.causality}; start values are allowed for "
-                                  "parameters and inputs only")
-        if not _type_ok(v.type, value):
-            raise ctx.error(vkey, f"{value!r} has the wrong type: {var} is {v.type}, "
-                                  f"expected {_PY_TYPES.get(v.type, v.type)}")
-        if v.type == "Real" and math.isnan(value):
-            raise ctx.error(vkey, f"nan is not allowed: {var} needs a number (inf and -inf are "
-                                  "passed on to the FMU, which checks its own range)")
-        if v.type in ("Integer", "Enumeration") and not INT32_MIN <= value <= INT32_MAX:
-            raise ctx.error(vkey, f"{value!r} is out of range: an FMI Integer is in "
-                                  f"[{INT32_MIN}, {INT32_MAX}]")
-
-
-def _load_component(ctx: Context, name: str, raw, types: ComponentTypes,
-                    resolver: FmuResolver | None) -> Component:
-    key = f"components.{name}"
-    raw = table_of(ctx, raw, key)
-    check_keys(ctx, raw, _COMPONENT_KEYS, key + ".")
-    fmu = _component_fmu(ctx, name, raw, types, resolver)
-    try:
-        md, variables = read_variables(fmu)
-    except Exception as exc:  # noqa: BLE001 - any unreadable FMU is a scenario error
-        raise ctx.error(f"{key}.fmu", f"{fmu} is not a valid FMU ({type(exc).__name__}: "
-                                      f"{' '.join(str(exc).split())})") from None
-    if md.fmiVersion != "2.0" or md.coSimulation is None:
-        raise ctx.error(f"{key}.fmu", f"{fmu}: FMI {md.fmiVersion} without FMI 2.0 "
-                                      "co-simulation; allowed: FMI 2.0 co-simulation FMUs")
-    start = dict(table_of(ctx, raw.get("start", {}), f"{key}.start"))
-    _check_start(ctx, key, start, md.modelName, variables)
-    multiple = raw.get("step_multiple", 1)
-    if isinstance(multiple, bool) or not isinstance(multiple, int) or multiple < 1:
-        raise ctx.error(f"{key}.step_multiple", f"{multiple!r} is not allowed; allowed: an "
-                                                "integer >= 1")
-    return Component(name=name, fmu=fmu, type=raw.get("type"), start=start,
-                     step_multiple=multiple, model_name=md.modelName,
-                     model_identifier=md.coSimulation.modelIdentifier, guid=md.guid,
-                     variables=variables)
 
 
 def _endpoint(ctx: Context, key: str, text, components: dict[str, Component]) -> tuple[str, str]:
@@ -424,7 +307,7 @@ def _scenario(raw: dict, path: Path, overrides: dict[str, Any], types: Component
     comps_raw = table_of(ctx, raw.get("components", {}), "components")
     if not comps_raw:
         raise ctx.error("components", "no components")
-    components = {name: _load_component(ctx, name, c, types, resolver)
+    components = {name: load_component(ctx, name, c, types, resolver)
                   for name, c in comps_raw.items()}
     _check_grid(ctx, exp, components)
     order = _load_order(ctx, exp, components)
