@@ -220,6 +220,7 @@ def test_set_parsing():
     (["latency", "{s}", "--steps", "0.01"], "--delays"),
     (["latency", "{s}", "--steps", "0.01,-1", "--delays", "0"], "--steps"),
     (["latency", "{s}", "--steps", "0.02", "--delays", "0.03"], "not a multiple"),
+    (["latency", "{s}", "--steps", "0.01", "--delays", "1e9"], "at most 2000 steps"),
     (["latency", "{s}", "--steps", "0.01", "--delays", "0", "--set", "experiment.stop=1,2"],
      "one value"),
     (["{s}", "--set", "experiment.stop=1.0", "--set", "experiment.stop=2.0"],

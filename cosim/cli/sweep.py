@@ -138,6 +138,11 @@ def _latency_fixed(args: argparse.Namespace) -> dict:
     return {key: values[0] for key, values in fixed.items()}
 
 
+#: the longest loop delay of the latency theory, in communication steps (its transition matrix
+#: has a row per delayed sample)
+MAX_DELAY_STEPS = 2000
+
+
 def _check_latency_scenario(path: Path, fixed: dict, steps: list[float],
                             delays: list[float]) -> dict:
     """The loop parameters of the scenario; ScenarioError, ValueError or ArgError if a run
@@ -147,11 +152,15 @@ def _check_latency_scenario(path: Path, fixed: dict, steps: list[float],
 
     base = load_scenario(path, fixed)
     studies.measured_lean_connection(path, base)
+    span = base.experiment.stop - base.experiment.start
     for h in steps:
         for tau in delays:
             n = round(tau / h)
             if abs(n * h - tau) > 1e-9 * max(tau, h):
                 raise ArgError(f"--delays {tau!r} is not a multiple of the step {h!r}")
+            if n > MAX_DELAY_STEPS or tau >= span:
+                raise ArgError(f"--delays {tau!r}: {n} steps of {h!r} s; allowed: at most "
+                               f"{MAX_DELAY_STEPS} steps and less than the run ({span!r} s)")
         load_scenario(path, {**fixed, "experiment.step": h})
     params = studies.loop_parameters(base)
     studies.equilibrium_lean(params)
