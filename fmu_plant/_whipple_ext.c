@@ -36,7 +36,7 @@ static int get_constants(PyObject *obj, Py_buffer *view)
  * bundled copy inside the plant FMU is the package bikefmu_plant_model, not fmu_plant. */
 static PyObject *pitch_error_type = NULL;
 
-static PyObject *py_set_pitch_error(PyObject *self, PyObject *cls)
+static PyObject *py_set_pitch_error(PyObject *Py_UNUSED(self), PyObject *cls)
 {
     if (!PyExceptionClass_Check(cls)) {
         PyErr_SetString(PyExc_TypeError, "expected an exception class");
@@ -112,26 +112,32 @@ static void set_floats(PyObject *tuple, Py_ssize_t start, const double *x, int n
         PyTuple_SET_ITEM(tuple, start + i, PyFloat_FromDouble(x[i]));
 }
 
+/* (mu, x[0], ..., x[n - 1]): the pitch and n results. */
+static PyObject *pitch_and_values(double mu, const double *x, int n)
+{
+    PyObject *result = PyTuple_New(n + 1);
+    if (!result)
+        return NULL;
+    set_floats(result, 0, &mu, 1);
+    set_floats(result, 1, x, n);
+    return result;
+}
+
 /* (mu, outputs...) of a kernel at (theta, delta, mu_guess, K). */
 static PyObject *evaluate(PyObject *const *args, Py_ssize_t nargs, kernel f, int n_out)
 {
     double mu, a[PLANT_N_ARGS], out[N_EQUATIONS];
     if (evaluate_kernels(args, nargs, f, &mu, a, out, NULL) < 0)
         return NULL;
-    PyObject *result = PyTuple_New(n_out + 1);
-    if (!result)
-        return NULL;
-    set_floats(result, 0, &mu, 1);
-    set_floats(result, 1, out, n_out);
-    return result;
+    return pitch_and_values(mu, out, n_out);
 }
 
-static PyObject *py_lean_row(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+static PyObject *py_lean_row(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ssize_t nargs)
 {
     return evaluate(args, nargs, plant_lean_row, N_LEAN_ROW);
 }
 
-static PyObject *py_equations(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+static PyObject *py_equations(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ssize_t nargs)
 {
     return evaluate(args, nargs, plant_equations, N_EQUATIONS);
 }
@@ -153,12 +159,13 @@ static PyObject *evaluate_state(PyObject *const *args, Py_ssize_t nargs, kernel 
     return result;
 }
 
-static PyObject *py_lean_state(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+static PyObject *py_lean_state(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ssize_t nargs)
 {
     return evaluate_state(args, nargs, plant_lean_row, N_LEAN_ROW);
 }
 
-static PyObject *py_dynamics_state(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+static PyObject *py_dynamics_state(PyObject *Py_UNUSED(self),
+                                   PyObject *const *args, Py_ssize_t nargs)
 {
     return evaluate_state(args, nargs, plant_equations, N_EQUATIONS);
 }
@@ -191,6 +198,20 @@ static int servo_arguments(PyObject *state, PyObject *const *args, int n, double
     return parse_floats(state, PLANT_N_STATES, z, "z must be a sequence of 8 floats");
 }
 
+/* The arguments (z, x[0..n-1], K) of a servo entry point: 0 with the constants' buffer held
+ * in view (release it), or -1 with a Python error set (usage: the TypeError's text). */
+static int servo_call(PyObject *const *args, Py_ssize_t nargs, int n, const char *usage,
+                      double *z, double *x, Py_buffer *view)
+{
+    if (nargs != n + 2) {
+        PyErr_SetString(PyExc_TypeError, usage);
+        return -1;
+    }
+    if (servo_arguments(args[0], args + 1, n, z, x) < 0)
+        return -1;
+    return get_constants(args[n + 1], view);
+}
+
 /* The servo values (dc, ref_gain, rate_gain, rate_limit) from x[0..3]. */
 static PlantServo servo_values(const double *x)
 {
@@ -202,77 +223,48 @@ static PlantServo servo_values(const double *x)
     return servo;
 }
 
-/* (mu, x[0], ..., x[n - 1]): the pitch and n results. */
-static PyObject *servo_result(double mu, const double *x, int n)
-{
-    PyObject *result = PyTuple_New(n + 1);
-    if (!result)
-        return NULL;
-    set_floats(result, 0, &mu, 1);
-    set_floats(result, 1, x, n);
-    return result;
-}
-
 /* servo_field(z, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, z_dot (8)): the
  * servo-mode vector field with the ideal wheel. */
-static PyObject *py_servo_field(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+static PyObject *py_servo_field(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 7) {
-        PyErr_SetString(PyExc_TypeError,
-                        "expected (z, dc, ref_gain, rate_gain, rate_limit, mu_guess, K)");
-        return NULL;
-    }
     double z[PLANT_N_STATES], x[5], z_dot[PLANT_N_STATES];  /* x = (servo (4), mu) */
-    if (servo_arguments(args[0], args + 1, 5, z, x) < 0)
-        return NULL;
     Py_buffer view;
-    if (get_constants(args[6], &view) < 0)
+    if (servo_call(args, nargs, 5, "expected (z, dc, ref_gain, rate_gain, rate_limit, mu_guess, "
+                   "K)", z, x, &view) < 0)
         return NULL;
     const PlantServo servo = servo_values(x);
     int failed = plant_servo_derivative(view.buf, &servo, z, &x[4], z_dot);
     PyBuffer_Release(&view);
     if (failed)
         return pitch_error(z[0], z[1]);
-    return servo_result(x[4], z_dot, PLANT_N_STATES);
+    return pitch_and_values(x[4], z_dot, PLANT_N_STATES);
 }
 
 /* servo_torque(z, phi_r_ddot, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu,
  * steer torque): the generated servo_torque kernel on the equations at (theta, delta). */
-static PyObject *py_servo_torque(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+static PyObject *py_servo_torque(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 8) {
-        PyErr_SetString(PyExc_TypeError, "expected (z, phi_r_ddot, dc, ref_gain, rate_gain, "
-                                         "rate_limit, mu_guess, K)");
-        return NULL;
-    }
     double z[PLANT_N_STATES], x[6], torque;  /* x = (phi_r_ddot, servo (4), mu) */
-    if (servo_arguments(args[0], args + 1, 6, z, x) < 0)
-        return NULL;
     Py_buffer view;
-    if (get_constants(args[7], &view) < 0)
+    if (servo_call(args, nargs, 6, "expected (z, phi_r_ddot, dc, ref_gain, rate_gain, "
+                   "rate_limit, mu_guess, K)", z, x, &view) < 0)
         return NULL;
     const PlantServo servo = servo_values(x + 1);
     int failed = plant_servo_torque(view.buf, &servo, z, x[0], &x[5], &torque);
     PyBuffer_Release(&view);
     if (failed)
         return pitch_error(z[0], z[1]);
-    return servo_result(x[5], &torque, 1);
+    return pitch_and_values(x[5], &torque, 1);
 }
 
 /* servo_rk4(z, dt, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, z(dt) (8)):
  * one RK4 step of the servo mode with the ideal wheel. */
-static PyObject *py_servo_rk4(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+static PyObject *py_servo_rk4(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 8) {
-        PyErr_SetString(PyExc_TypeError,
-                        "expected (z, dt, dc, ref_gain, rate_gain, rate_limit, mu_guess, K)");
-        return NULL;
-    }
     double z[PLANT_N_STATES], x[6], y[PLANT_N_STATES];  /* x = (dt, servo (4), mu) */
-    if (servo_arguments(args[0], args + 1, 6, z, x) < 0)
-        return NULL;
     Py_buffer view;
-    if (get_constants(args[7], &view) < 0)
+    if (servo_call(args, nargs, 6, "expected (z, dt, dc, ref_gain, rate_gain, rate_limit, "
+                   "mu_guess, K)", z, x, &view) < 0)
         return NULL;
     const PlantServo servo = servo_values(x + 1);
     double mu = x[5];
@@ -280,25 +272,20 @@ static PyObject *py_servo_rk4(PyObject *self, PyObject *const *args, Py_ssize_t 
     PyBuffer_Release(&view);
     if (failed)
         return pitch_error(y[0], y[1]);
-    return servo_result(mu, y, PLANT_N_STATES);
+    return pitch_and_values(mu, y, PLANT_N_STATES);
 }
 
 /* servo_rk4_steps(z, dt, n, dc, ref_gain, rate_gain, rate_limit, mu_guess, K)
  * -> (mu, k, z (8)): up to n RK4 steps of length dt (servo_rk4 n times), stopping before a
  * step whose end lies in another rate-limit region than its start; k is the number of steps
  * taken (k < n: z is the start of the step that changes region). */
-static PyObject *py_servo_rk4_steps(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+static PyObject *py_servo_rk4_steps(PyObject *Py_UNUSED(self),
+                                    PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 9) {
-        PyErr_SetString(PyExc_TypeError, "expected (z, dt, n, dc, ref_gain, rate_gain, "
-                                         "rate_limit, mu_guess, K)");
-        return NULL;
-    }
     double z[PLANT_N_STATES], x[7], y[PLANT_N_STATES];  /* x = (dt, n, servo (4), mu) */
-    if (servo_arguments(args[0], args + 1, 7, z, x) < 0)
-        return NULL;
     Py_buffer view;
-    if (get_constants(args[8], &view) < 0)
+    if (servo_call(args, nargs, 7, "expected (z, dt, n, dc, ref_gain, rate_gain, "
+                   "rate_limit, mu_guess, K)", z, x, &view) < 0)
         return NULL;
     const PlantServo servo = servo_values(x + 2);
     double mu = x[6];
@@ -318,7 +305,7 @@ static PyObject *py_servo_rk4_steps(PyObject *self, PyObject *const *args, Py_ss
 
 /* constants(physical) -> K: the generated constant pool of the 26 physical parameters (in the
  * order of BicycleParameters), computed in C. */
-static PyObject *py_constants(PyObject *self, PyObject *physical)
+static PyObject *py_constants(PyObject *Py_UNUSED(self), PyObject *physical)
 {
     double p[PLANT_N_PHYSICAL], K[PLANT_N_CONSTANTS];
     if (parse_floats(physical, PLANT_N_PHYSICAL, p, "expected the 26 physical parameters") < 0)
@@ -341,7 +328,7 @@ static void free_model(PyObject *capsule)
 /* plant_model(physical, mode, wn, zeta, rate_limit, travel, wheel_time_constant,
  * max_substep) -> a capsule holding the PlantModel (plant_model_init; mode 0 servo, 1
  * torque; the parameters validated by the caller). */
-static PyObject *py_plant_model(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+static PyObject *py_plant_model(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ssize_t nargs)
 {
     if (nargs != 8) {
         PyErr_SetString(PyExc_TypeError, "expected (physical, mode, wn, zeta, rate_limit, "
@@ -381,7 +368,8 @@ static PyObject *py_plant_model(PyObject *self, PyObject *const *args, Py_ssize_
 
 /* plant_advance(model, z, h, inputs, mu_guess) -> (mu, z(t + h) (8)): plant_advance of the
  * capsule's model; PitchError or RuntimeError (messages of Plant) on failure. */
-static PyObject *py_plant_advance(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+static PyObject *py_plant_advance(PyObject *Py_UNUSED(self),
+                                  PyObject *const *args, Py_ssize_t nargs)
 {
     if (nargs != 5) {
         PyErr_SetString(PyExc_TypeError, "expected (model, z, h, inputs, mu_guess)");
@@ -399,7 +387,7 @@ static PyObject *py_plant_advance(PyObject *self, PyObject *const *args, Py_ssiz
     PlantFailure failure;
     switch (plant_advance(model, u, h, z, &mu, &failure)) {
     case PLANT_OK:
-        return servo_result(mu, z, PLANT_N_STATES);
+        return pitch_and_values(mu, z, PLANT_N_STATES);
     case PLANT_NO_PITCH:
         return pitch_error(failure.theta, failure.delta);
     case PLANT_NOT_FINITE: {
@@ -417,7 +405,8 @@ static PyObject *py_plant_advance(PyObject *self, PyObject *const *args, Py_ssiz
 }
 
 /* lean_row_batch(theta, delta, K, out): out[i] = (mu, lean_row...) for float64 arrays. */
-static PyObject *py_lean_row_batch(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+static PyObject *py_lean_row_batch(PyObject *Py_UNUSED(self),
+                                   PyObject *const *args, Py_ssize_t nargs)
 {
     if (nargs != 4) {
         PyErr_SetString(PyExc_TypeError, "expected (theta, delta, K, out)");
@@ -465,45 +454,49 @@ static PyObject *py_lean_row_batch(PyObject *self, PyObject *const *args, Py_ssi
     Py_RETURN_NONE;
 }
 
+/* a METH_FASTCALL entry of the method table: py_NAME as NAME */
+#define FASTCALL(name, doc) {#name, (PyCFunction)(void (*)(void))py_##name, METH_FASTCALL, doc}
+
 static PyMethodDef methods[] = {
-    {"lean_row", (PyCFunction)(void (*)(void))py_lean_row, METH_FASTCALL,
-     "lean_row(theta, delta, mu_guess, K) -> (mu, m11, m12, P1, c111, ..., c133)"},
-    {"equations", (PyCFunction)(void (*)(void))py_equations, METH_FASTCALL,
-     "equations(theta, delta, mu_guess, K) -> (mu, M upper triangle, c_abg (b <= g), P)"},
-    {"lean_state", (PyCFunction)(void (*)(void))py_lean_state, METH_FASTCALL,
+    FASTCALL(lean_row,
+     "lean_row(theta, delta, mu_guess, K) -> (mu, m11, m12, P1, c111, ..., c133)"),
+    FASTCALL(equations,
+     "equations(theta, delta, mu_guess, K) -> (mu, M upper triangle, c_abg (b <= g), P)"),
+    FASTCALL(lean_state,
      "lean_state(theta, delta, mu_guess, K) -> (mu, mu_t, mu_d, lean_row (9), Psi1..3, "
-     "Phi_f1..3)"},
-    {"dynamics_state", (PyCFunction)(void (*)(void))py_dynamics_state, METH_FASTCALL,
+     "Phi_f1..3)"),
+    FASTCALL(dynamics_state,
      "dynamics_state(theta, delta, mu_guess, K) -> (mu, mu_t, mu_d, equations (27), Psi1..3, "
-     "Phi_f1..3)"},
-    {"servo_field", (PyCFunction)(void (*)(void))py_servo_field, METH_FASTCALL,
+     "Phi_f1..3)"),
+    FASTCALL(servo_field,
      "servo_field(z, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, z_dot): the "
-     "servo-mode vector field with the ideal rear wheel"},
-    {"servo_torque", (PyCFunction)(void (*)(void))py_servo_torque, METH_FASTCALL,
+     "servo-mode vector field with the ideal rear wheel"),
+    FASTCALL(servo_torque,
      "servo_torque(z, phi_r_ddot, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, "
-     "steer torque) of the servo mode"},
-    {"servo_rk4", (PyCFunction)(void (*)(void))py_servo_rk4, METH_FASTCALL,
+     "steer torque) of the servo mode"),
+    FASTCALL(servo_rk4,
      "servo_rk4(z, dt, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, z(dt)): one "
-     "RK4 step of the servo mode with the ideal rear wheel"},
-    {"servo_rk4_steps", (PyCFunction)(void (*)(void))py_servo_rk4_steps, METH_FASTCALL,
+     "RK4 step of the servo mode with the ideal rear wheel"),
+    FASTCALL(servo_rk4_steps,
      "servo_rk4_steps(z, dt, n, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, k, "
-     "z (8)): up to n servo_rk4 steps, stopping before one that changes rate-limit region."},
+     "z (8)): up to n servo_rk4 steps, stopping before one that changes rate-limit region."),
     {"constants", py_constants, METH_O,
      "constants(physical) -> K: the generated constant pool of the 26 physical parameters"},
-    {"plant_model", (PyCFunction)(void (*)(void))py_plant_model, METH_FASTCALL,
+    FASTCALL(plant_model,
      "plant_model(physical, mode, wn, zeta, rate_limit, travel, wheel_time_constant, "
-     "max_substep) -> the PlantModel of fmu_plant/native/plant_model.c (a capsule)"},
-    {"plant_advance", (PyCFunction)(void (*)(void))py_plant_advance, METH_FASTCALL,
+     "max_substep) -> the PlantModel of fmu_plant/native/plant_model.c (a capsule)"),
+    FASTCALL(plant_advance,
      "plant_advance(model, z, h, inputs, mu_guess) -> (mu, z (8)): one communication step "
-     "of Plant.advance with integrator 'rk4'"},
+     "of Plant.advance with integrator 'rk4'"),
     {"set_pitch_error", py_set_pitch_error, METH_O,
      "set_pitch_error(cls): the exception class raised when no pitch is found"},
-    {"lean_row_batch", (PyCFunction)(void (*)(void))py_lean_row_batch, METH_FASTCALL,
-     "lean_row_batch(theta, delta, K, out): out[i] = (mu, lean_row...) for float64 arrays"},
+    FASTCALL(lean_row_batch,
+     "lean_row_batch(theta, delta, K, out): out[i] = (mu, lean_row...) for float64 arrays"),
     {NULL, NULL, 0, NULL},
 };
 
-static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_whipple_ext", NULL, -1, methods};
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_whipple_ext", NULL, -1, methods,
+                                     NULL, NULL, NULL, NULL};
 
 PyMODINIT_FUNC PyInit__whipple_ext(void)
 {
