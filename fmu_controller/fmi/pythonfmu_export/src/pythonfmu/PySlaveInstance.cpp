@@ -662,27 +662,54 @@ private:
     }
 
 
+    // An exception whose attribute fmi2_status is fmi2Error: the slave refused the call and
+    // remains usable. Its str() is the message.
+    static bool isRefusal(PyObject* pExcValue)
+    {
+        if (pExcValue == nullptr) return false;
+        PyObject* status = PyObject_GetAttrString(pExcValue, "fmi2_status");
+        if (status == nullptr) {
+            PyErr_Clear();
+            return false;
+        }
+        const bool refusal = PyLong_Check(status) && PyLong_AsLong(status) == fmi2Error;
+        Py_DECREF(status);
+        PyErr_Clear();
+        return refusal;
+    }
+
     // Reports the pending Python error (if any) as a C++ exception after releasing the GIL:
-    // fatal_error (fmi2Fatal) or, with fatal = false, std::runtime_error (fmi2Error). Never
-    // returns. The instance keeps its Python references: fmi2FreeInstance releases them once.
+    // fatal_error (fmi2Fatal) or, with fatal = false or for a refusal (isRefusal),
+    // std::runtime_error (fmi2Error). Never returns. The instance keeps its Python
+    // references: fmi2FreeInstance releases them once.
     [[noreturn]] void handle_py_exception(const std::string& what, PyGILState_STATE gilState, bool fatal = true) const
     {
         {
             PyObject *pExcType, *pExcValue, *pExcTraceback;
             PyErr_Fetch(&pExcType, &pExcValue, &pExcTraceback);
+            PyErr_NormalizeException(&pExcType, &pExcValue, &pExcTraceback);
             clearLogBuffer(); // what the slave logged before raising
 
             std::ostringstream oss;
-            oss << (fatal ? "Fatal py exception encountered: " : "Py exception encountered: ");
-            oss << what << "\n";
-            if (pExcValue != nullptr) {
-                PyObject* pRepr = PyObject_Repr(pExcValue);
-                PyObject* pyStr = PyUnicode_AsEncodedString(pRepr, "utf-8", nullptr);
-                oss << PyBytes_AsString(pyStr);
-                Py_DECREF(pyStr);
-                Py_DECREF(pRepr);
+            if (isRefusal(pExcValue)) {
+                fatal = false;
+                PyObject* pText = PyObject_Str(pExcValue);
+                PyObject* pyStr = pText == nullptr ? nullptr : PyUnicode_AsEncodedString(pText, "utf-8", nullptr);
+                oss << (pyStr == nullptr ? "refused" : PyBytes_AsString(pyStr));
+                Py_XDECREF(pyStr);
+                Py_XDECREF(pText);
             } else {
-                oss << "unknown error";
+                oss << (fatal ? "Fatal py exception encountered: " : "Py exception encountered: ");
+                oss << what << "\n";
+                if (pExcValue != nullptr) {
+                    PyObject* pRepr = PyObject_Repr(pExcValue);
+                    PyObject* pyStr = PyUnicode_AsEncodedString(pRepr, "utf-8", nullptr);
+                    oss << PyBytes_AsString(pyStr);
+                    Py_DECREF(pyStr);
+                    Py_DECREF(pRepr);
+                } else {
+                    oss << "unknown error";
+                }
             }
 
             PyErr_Clear();
