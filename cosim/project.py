@@ -5,9 +5,9 @@
 C; they need gcc), built on first use.  The FMU lives in ``<cache>/<name>-<hash>/<name>.fmu`` where ``<cache>`` is
 :func:`cosim.engine.unpack.cache_dir` and ``<hash>`` is a SHA-256 (first 16 hex digits) of
 every source file that goes into that FMU (:func:`source_files`: slave module, bundled model
-files, build scripts, the shared build tools and guard) and of the installed pythonfmu
-version.  Editing any of them makes a new hash, hence a rebuild; a fresh clone needs no build
-step.  Concurrent builds are safe (:func:`cosim.engine.unpack.publish`).
+files, build scripts, the shared build tools, slave support and export library) and of the
+installed pythonfmu version.  Editing any of them makes a new hash, hence a rebuild; a fresh
+clone needs no build step.  Concurrent builds are safe (:func:`cosim.engine.unpack.publish`).
 
 A scenario component ``type = "plant"``, ``"controller"``, ``"native_controller"`` or
 ``"native_plant"``
@@ -40,7 +40,9 @@ NAMES = (PLANT, CONTROLLER, NATIVE_CONTROLLER, NATIVE_PLANT)
 
 _COMMON = ("fmu_controller/fmi/__init__.py", "fmu_controller/fmi/pythonfmu_build.py",
            "fmu_controller/fmi/archive.py", "fmu_controller/fmi/slave.py",
-           "fmu_controller/fmi/table.py")
+           "fmu_controller/fmi/table.py", "fmu_controller/fmi/export_library.py",
+           # the sources of the export library the Python FMUs carry
+           "fmu_controller/fmi/pythonfmu_export/src/*/*")
 _PLANT_SOURCES = ("fmu_plant/bikefmu_bicycle_plant.py", "fmu_plant/plant.py",
                   "fmu_plant/variables.py", "fmu_plant/whipple.py", "fmu_plant/params.py",
                   "fmu_plant/noise.py", "fmu_plant/generated/__init__.py",

@@ -11,11 +11,13 @@ the law is ``fmu_controller.laws`` (both bundled into the FMU, see ``fmu_control
 * ``fmi2DoStep(t, h)`` advances ``c0~`` exactly over the step with ``theta_measured`` held
   (``laws.advance_intercept``); the linear law keeps ``c0~ = c0``.  ``delta_measured`` is
   checked (finite) but unused: the steer servo is taken as ideal.
-* Errors: a parameter out of range makes ``fmi2ExitInitializationMode`` fail with a message
-  naming the variable, its value and the allowed range; setting a parameter after
-  initialization or an output is refused (logged); ``fmi2DoStep`` refuses (``fmi2Discard``,
-  state unchanged) ``h <= 0``, non-finite ``t``/``h`` or inputs, and a call before
-  initialization.  Messages reach the host only with ``loggingOn``.
+* Errors (the status contract of ``fmu_controller.fmi.slave``): a parameter out of range
+  makes ``fmi2ExitInitializationMode`` fail (fmi2Error) with a message naming the variable,
+  its value and the allowed range, the instance staying in initialization mode; setting a
+  parameter after initialization or an output, an unknown value reference and a call out of
+  the FMI life cycle are refused (fmi2Error); ``fmi2DoStep`` refuses (``fmi2Discard``, state
+  unchanged) ``h <= 0`` and non-finite ``t``/``h`` or inputs.  Messages reach the host only
+  with ``loggingOn``.
 * FMU state (get/set/serialize): ``c0~``, the time, the inputs, the parameters and the
   initialization flag.
 """
@@ -97,10 +99,7 @@ class SteeringController(Fmi2Slave):
         try:
             law = ControlLaw(**self._values.parameters)
         except ValueError as exc:
-            message = f"invalid parameter: {exc}"
-            self._values.log_error(message)
-            # pythonfmu turns the exception into fmi2Fatal and passes its text to the logger
-            raise ValueError(f"SteeringController: {message}") from None
+            raise self._values.failure(f"invalid parameter: {exc}") from None
         self._law = law
         self._c0_tilde = law.c0
         self._values.initialized = True
@@ -108,9 +107,7 @@ class SteeringController(Fmi2Slave):
     @_guarded
     def do_step(self, current_time: float, step_size: float) -> bool:
         t, h = float(current_time), float(step_size)
-        refusal = self._values.step_refusal(t, h)
-        if refusal:
-            self._values.log_error(refusal)
+        if self._values.refuse_step(t, h):
             return False
         self._c0_tilde = _laws.advance_intercept(self._law, self._c0_tilde,
                                                  self._values.input("theta_measured"), h)

@@ -21,8 +21,9 @@ TABLE: tuple[Variable, ...] = (
              "clip(c1*theta_measured + c0~, +-steer_limit); direct feedthrough of "
              "theta_measured", unit="rad", depends_on=("theta_measured",)),
     Variable("wheel_speed_command", "output", "Rear-wheel spin rate command (= omega0)",
-             unit="rad/s"),
-    Variable("intercept", "output", "Steer intercept c0~ (= c0 for law 'linear')", unit="rad"),
+             unit="rad/s", initial_depends_on=("omega0",)),
+    Variable("intercept", "output", "Steer intercept c0~ (= c0 for law 'linear')", unit="rad",
+             initial_depends_on=("c0",)),
     Variable("law", "parameter", "Control law: 'linear' (constant intercept c0) or 'modified' "
              "(adapted intercept c0~)", type="String", start=_DEFAULTS.law,
              allowed=" or ".join(repr(law) for law in LAWS)),

@@ -5,14 +5,21 @@ file name cannot be loaded in one process): the FMI adapter of ``fmu_plant.plant
 variables of ``fmu_plant.variables``, both bundled into the FMU (``fmu_plant/build.py``).
 
 * Outputs are functions of the state and of the inputs held during the last step (no direct
-  feedthrough); ``steer_torque`` is computed when first read after a step.
-* Errors: a parameter out of range makes ``fmi2ExitInitializationMode`` fail with a message
-  naming the variable, its value and the allowed range; setting a parameter after
-  initialization or an output is refused (logged); ``fmi2DoStep`` refuses (``fmi2Discard``,
-  message logged, state unchanged) h <= 0, non-finite t/h or inputs, a call before
-  initialization or after a fall, and an integration failure; when |theta| exceeds
-  ``fall_angle`` at the end of a step, ``fallen`` becomes true, the time and lean are logged
-  and doStep returns ``fmi2Discard``.  Messages reach the host only with ``loggingOn``.
+  feedthrough); ``steer_torque`` is computed when first read after a step.  Before
+  fmi2ExitInitializationMode the outputs are those of the state the plant will start from with
+  the current parameters and inputs (:meth:`BicyclePlant._now`: the ideal wheel at
+  ``wheel_speed_command``; with invalid parameters the sensor outputs and ``steer_torque`` are
+  nan).
+* Errors (the status contract of ``fmu_controller.fmi.slave``): a parameter out of range makes
+  ``fmi2ExitInitializationMode`` fail (fmi2Error) with a message naming the variable, its
+  value and the allowed range, the instance staying in initialization mode; setting a
+  parameter after initialization or an output, an unknown value reference and a call out of
+  the FMI life cycle are refused (fmi2Error); ``fmi2DoStep`` refuses (``fmi2Discard``, message
+  logged, state unchanged) h <= 0, non-finite t/h or inputs, a call after a fall, and an
+  integration failure.  A step in which |theta| would exceed ``fall_angle`` is refused too:
+  ``fallen`` becomes true, the time and lean are logged, the state and time stay those of the
+  step's start (fmi2LastSuccessfulTime) and doStep returns ``fmi2Discard``.  Messages reach
+  the host only with ``loggingOn``.
 * FMU state (get/set/serialize, JSON): time, state, inputs and held inputs, parameters, the
   sensor's state, the steer torque (null until computed), the pitch warm start, ``fallen`` and
   the initialization flag.
@@ -22,6 +29,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +55,41 @@ def _default_physical() -> _params.BicycleParameters:
 TABLE = _variables.table(_default_physical())
 
 
+@dataclass
+class Motion:
+    """What the plant carries from one communication point to the next: the model of the
+    parameters and the sensor (both None: invalid parameters, before initialization), the state
+    z, the inputs held in the last step and the output steer_torque (None until computed)."""
+
+    plant: Plant | None
+    z: list[float]
+    held: Inputs
+    sensor: Sensor | None
+    steer_torque: float | None = None
+
+
+def initial_state(values: dict[str, Any], inputs: Inputs) -> list[float]:
+    """The initial state z of the parameter ``values``, the ideal wheel at the commanded speed."""
+    z = [float(values[f"{name}0"]) for name in _variables.STATE]
+    if values["mode"] == "servo" and values["wheel_speed_time_constant"] == 0.0:
+        z[4] = float(inputs.wheel_speed_command)
+    return z
+
+
+def starting_motion(values: dict[str, Any], inputs: Inputs) -> Motion:
+    """The motion the plant starts from with the parameter ``values`` and the current
+    ``inputs``: the initial state, the inputs held, the sensor's first draw.
+
+    Raises:
+        ValueError, TypeError: the parameters are invalid (the message names the first one).
+    """
+    _variables.validate(values)
+    plant = Plant(values)
+    sensor = Sensor(values)
+    sensor.draw(0.0)
+    return Motion(plant, initial_state(values, inputs), inputs, sensor)
+
+
 @_slave.guard_entry_points
 class BicyclePlant(Fmi2Slave):
     """Nonlinear Whipple bicycle with a steer servo (mode 'servo') or torque inputs."""
@@ -57,47 +100,65 @@ class BicyclePlant(Fmi2Slave):
         "speed; mode 'torque': full 5-D model driven by steer and drive torques. Each "
         "communication step is integrated with scipy solve_ivp DOP853 (rtol 1e-10, atol 1e-12) "
         "or, with integrator 'rk4', fixed-step RK4 (substeps <= max_substep). "
-        "Lean sensor with drift, white noise and random-walk bias. A fall (|theta| > fall_angle) "
-        "sets 'fallen' and makes doStep return fmi2Discard."
+        "Lean sensor with drift, white noise and random-walk bias. A step in which |theta| "
+        "would exceed fall_angle is refused (fmi2Discard, the state kept at the step's start) "
+        "and sets 'fallen'."
     )
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        self._held = Inputs()  # the inputs held during the last step
         self._fallen = False
         self._time = 0.0
-        self._plant: Plant | None = None
         self._values = _slave.TableValues(self, TABLE, self._output_getters())
         self._p = self._values.parameters
-        self._sensor = Sensor(self._p)
-        self._z = self._initial_state()
-        self._steer_torque: float | None = 0.0
+        self._motion: Motion | None = None  # set in fmi2ExitInitializationMode
+        self._start: tuple[tuple, Motion] | None = None  # (values, their starting motion)
+
+    # --- outputs ------------------------------------------------------------------------------
+
+    def _now(self) -> Motion:
+        """The motion the outputs show: the plant's, or before initialization the one it
+        would start from (cached while the parameters and inputs stay the same)."""
+        if self._values.initialized:
+            return self._motion
+        key = (tuple(self._p.values()), tuple(self._values.inputs))
+        if self._start is None or self._start[0] != key:
+            inputs = Inputs._make(self._values.inputs)
+            try:
+                motion = starting_motion(self._p, inputs)
+            except (ValueError, TypeError):
+                motion = Motion(None, initial_state(self._p, inputs), inputs, None)
+            self._start = (key, motion)
+        return self._start[1]
 
     def _output_getters(self) -> dict:
-        state = {name: (lambda i=i: float(self._z[i])) for i, name in enumerate(_variables.STATE)}
+        state = {name: (lambda i=i: float(self._now().z[i]))
+                 for i, name in enumerate(_variables.STATE)}
         return {**state, "theta_measured": self._get_theta_measured,
-                "delta_measured": lambda: float(self._sensor.delta_measured(self._z[1])),
+                "delta_measured": self._get_delta_measured,
                 "steer_torque": self._get_steer_torque, "fallen": lambda: bool(self._fallen)}
 
     def _get_theta_measured(self) -> float:
-        """The sensor's lean; before initialization the lean with the drift as set."""
-        if not self._values.initialized:
-            return float(self._z[0] + float(self._p["gyro_drift"]))
-        return float(self._sensor.theta_measured(self._z[0]))
+        m = self._now()
+        return math.nan if m.sensor is None else float(m.sensor.theta_measured(m.z[0]))
+
+    def _get_delta_measured(self) -> float:
+        m = self._now()
+        return math.nan if m.sensor is None else float(m.sensor.delta_measured(m.z[1]))
 
     def _get_steer_torque(self) -> float:
         """The output steer_torque, computed at the first read after a step (then cached)."""
-        if self._steer_torque is None:
+        m = self._now()
+        if m.plant is None:
+            return math.nan
+        if m.steer_torque is None:
             try:
-                self._steer_torque = self._plant.steer_torque(self._z, self._held)
+                m.steer_torque = m.plant.steer_torque(m.z, m.held)
             except (ArithmeticError, ValueError) as exc:
                 self._values.log_error(f"steer_torque at t = {self._time!r} could not be "
                                        f"evaluated ({exc}); nan returned")
                 return math.nan
-        return self._steer_torque
-
-    def _initial_state(self) -> list[float]:
-        return [float(self._p[f"{name}0"]) for name in _variables.STATE]
+        return m.steer_torque
 
     # --- FMI life cycle ----------------------------------------------------------------------
 
@@ -108,65 +169,54 @@ class BicyclePlant(Fmi2Slave):
     @_guarded
     def exit_initialization_mode(self) -> None:
         try:
-            _variables.validate(self._p)
-            plant = Plant(self._p)
+            self._motion = starting_motion(self._p, Inputs._make(self._values.inputs))
         except (ValueError, TypeError) as exc:
-            message = f"invalid parameter: {exc}"
-            self._values.log_error(message)
-            raise ValueError(f"BicyclePlant: {message}") from None
-        self._plant = plant
-        self._z = self._initial_state()
-        self._held = Inputs._make(self._values.inputs)
-        if plant.mode == "servo" and plant.tau_w == 0.0:
-            self._z[4] = self._held.wheel_speed_command
-        self._sensor = Sensor(self._p)
-        self._sensor.draw(0.0)
+            raise self._values.failure(f"invalid parameter: {exc}") from None
         self._fallen = False
-        self._steer_torque = None  # computed when read
         self._values.initialized = True
 
     @_guarded
     def do_step(self, current_time: float, step_size: float) -> bool:
         t, h = float(current_time), float(step_size)
-        refusal = self._values.step_refusal(t, h)
-        if refusal is None and self._fallen:
-            refusal = f"doStep refused at t = {t!r}: the bicycle has fallen"
-        if refusal:
-            self._values.log_error(refusal)
+        if self._fallen:
+            self._values.log_error(f"doStep refused at t = {t!r}: the bicycle has fallen")
             return False
-        plant, inputs = self._plant, Inputs._make(self._values.inputs)
+        if self._values.refuse_step(t, h):
+            return False
+        m = self._motion
+        plant, inputs = m.plant, Inputs._make(self._values.inputs)
         last_pitch = plant.bike.last_pitch
         try:
-            z = plant.advance(t, h, self._z, inputs)
+            z = plant.advance(t, h, m.z, inputs)
         except (RuntimeError, ArithmeticError, ValueError) as exc:
             plant.bike.last_pitch = last_pitch
             self._values.log_error(f"doStep refused at t = {t!r}, h = {h!r}: integration "
                                    f"failed ({exc}); state unchanged")
             return False
-        self._z = z
-        self._steer_torque = None  # computed when read
-        self._held = inputs
-        self._time = t + h
-        self._sensor.draw(h)
         if plant.fell(z):
+            plant.bike.last_pitch = last_pitch
             self._fallen = True
             self._values.log_error(f"the bicycle fell: |theta| = {abs(z[0]):.6g} rad > "
                                    f"fall_angle = {plant.fall_angle:.6g} rad at t = "
-                                   f"{t + h:.6g} s")
+                                   f"{t + h:.6g} s; the state stays at t = {t:.6g} s")
             return False
+        m.z, m.held, m.steer_torque = z, inputs, None
+        m.sensor.draw(h)
+        self._time = t + h
         return True
 
     # --- FMU state --------------------------------------------------------------------------
 
     @_guarded
     def _get_fmu_state(self) -> dict[str, Any]:
+        m = self._now()
         return {
             "time": self._time,
-            "z": list(self._z),
-            "held": self._held._asdict(),
-            "sensor": self._sensor.state(),
-            "steer_torque": self._steer_torque,  # None: not computed yet
-            "last_pitch": self._plant.bike.last_pitch if self._plant else 0.0,
+            "z": list(m.z),
+            "held": m.held._asdict(),
+            "sensor": m.sensor.state() if m.sensor is not None else None,
+            "steer_torque": m.steer_torque,  # None: not computed yet
+            "last_pitch": m.plant.bike.last_pitch if m.plant is not None else 0.0,
             "fallen": self._fallen,
             **self._values.state(),
         }
@@ -174,18 +224,19 @@ class BicyclePlant(Fmi2Slave):
     @_guarded
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
         params = dict(state["parameters"])
-        plant = Plant(params) if state["initialized"] else None
-        sensor = Sensor(params)
-        sensor.restore(state["sensor"])
-        if plant is not None:
+        motion = None
+        if state["initialized"]:
+            sensor = Sensor(params)
+            sensor.restore(state["sensor"])
+            plant = Plant(params)
             plant.bike.last_pitch = float(state["last_pitch"])
+            torque = state["steer_torque"]
+            motion = Motion(plant, [float(v) for v in state["z"]],
+                            Inputs(**{k: float(v) for k, v in state["held"].items()}), sensor,
+                            None if torque is None else float(torque))
         self._values.restore(state)
         self._p = self._values.parameters
-        self._plant = plant
-        self._sensor = sensor
+        self._motion = motion
+        self._start = None
         self._time = float(state["time"])
-        self._z = [float(v) for v in state["z"]]
-        self._held = Inputs(**{k: float(v) for k, v in state["held"].items()})
-        torque = state["steer_torque"]
-        self._steer_torque = None if torque is None else float(torque)
         self._fallen = bool(state["fallen"])

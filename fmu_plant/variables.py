@@ -58,22 +58,31 @@ _INPUTS = (
 #: the state outputs, in the order of the state vector z
 STATE = ("theta", "delta", "theta_dot", "delta_dot", "phi_r_dot", "x", "y", "psi")
 
+def _state_output(name: str, text: str, unit: str) -> Variable:
+    """An output of the state component ``name``: initially the parameter ``<name>0``."""
+    return Variable(name, "output", text, unit=unit, initial_depends_on=(f"{name}0",))
+
+
 _OUTPUTS = (
-    Variable("theta", "output", "Lean angle, positive right", unit="rad"),
-    Variable("theta_dot", "output", "Lean rate", unit="rad/s"),
-    Variable("delta", "output", "Steer angle, positive left", unit="rad"),
-    Variable("delta_dot", "output", "Steer rate", unit="rad/s"),
-    Variable("phi_r_dot", "output", "Rear-wheel spin rate", unit="rad/s"),
-    Variable("x", "output", "Rear contact point x (ground frame)", unit="m"),
-    Variable("y", "output", "Rear contact point y (ground frame)", unit="m"),
-    Variable("psi", "output", "Heading (yaw) angle", unit="rad"),
+    _state_output("theta", "Lean angle, positive right", "rad"),
+    _state_output("theta_dot", "Lean rate", "rad/s"),
+    _state_output("delta", "Steer angle, positive left", "rad"),
+    _state_output("delta_dot", "Steer rate", "rad/s"),
+    Variable("phi_r_dot", "output", "Rear-wheel spin rate (the ideal wheel of mode 'servo' "
+             "starts at wheel_speed_command)", unit="rad/s",
+             initial_depends_on=("wheel_speed_command", "mode", "wheel_speed_time_constant",
+                                 "phi_r_dot0")),
+    _state_output("x", "Rear contact point x (ground frame)", "m"),
+    _state_output("y", "Rear contact point y (ground frame)", "m"),
+    _state_output("psi", "Heading (yaw) angle", "rad"),
     Variable("theta_measured", "output", "Measured lean: theta + gyro_drift + bias + noise",
              unit="rad"),
     Variable("delta_measured", "output", "Measured steer: delta + noise", unit="rad"),
     Variable("steer_torque", "output", "Steer torque: required by the servo (mode 'servo') or "
              "the applied input held in the last step (mode 'torque')", unit="N.m"),
-    Variable("fallen", "output", "True once |theta| > fall_angle (doStep then returns "
-             "fmi2Discard)", type="Boolean"),
+    Variable("fallen", "output", "True once a step would take |theta| beyond fall_angle: that "
+             "step is refused (doStep returns fmi2Discard, the state stays at its start)",
+             type="Boolean", initial_depends_on=()),
 )
 
 _SETTINGS = (

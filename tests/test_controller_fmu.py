@@ -25,7 +25,7 @@ pytest.importorskip("pythonfmu")
 
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import fmi2Discard, fmi2Fatal
+from fmpy.fmi2 import fmi2Discard, fmi2Error
 from fmpy.validation import validate_fmu
 
 from fmu_controller.build import build_controller_fmu
@@ -78,8 +78,8 @@ def test_interface(md):
         assert v.description, v.name
         if v.type == "Real":
             assert v.unit in {"rad", "rad/s", "rad/rad"}, v.name
-        if v.causality == "output":
-            assert v.initial == "exact" and v.start is not None
+        if v.causality == "output":  # computed from the parameters and inputs
+            assert v.initial == "calculated" and v.start is None
         if v.causality == "parameter":
             assert v.variability == "fixed"
     assert by_name["law"].type == "String" and by_name["law"].start == "linear"
@@ -278,7 +278,7 @@ def test_bad_parameter_fails_initialization(make, params, field):
     inst = make()
     with pytest.raises(FMICallException) as info:
         inst.init(params)
-    assert info.value.status == fmi2Fatal
+    assert info.value.status == fmi2Error  # the instance stays usable
     text = " ".join(m for _, m in inst.messages)
     value = params[field]
     assert f"{field} = {value!r}" in text and "allowed" in text
@@ -312,9 +312,12 @@ for _ in range(5):
     try:
         f.exitInitializationMode()
     except FMICallException as exc:
-        assert exc.status == 4, exc.status  # fmi2Fatal
+        assert exc.status == 3, exc.status  # fmi2Error: the instance stays in initialization
     else:
         raise AssertionError("initialization did not fail")
+    f.setReal([vr["omega0"]], [5.0])
+    f.exitInitializationMode()
+    f.doStep(0.0, 0.1)
     f.freeInstance()
     gc.collect()
 gc.collect()
@@ -329,9 +332,11 @@ print("refcounts", before, after)
 
 
 def test_fatal_initialization_leaves_python_intact(fmu_path, tmp_path):
-    """pythonfmu's library releases the slave's references twice after a Python exception
-    (once on fmi2Fatal, once in fmi2FreeInstance); the slave balances that.  Run in a child
-    process: without the balance the interpreter crashes at a later garbage collection."""
+    """A failed initialization is fmi2Error and leaves the instance and the interpreter intact:
+    the FMU's export library keeps the slave's references until fmi2FreeInstance (pythonfmu's
+    own released them twice), and nothing leaks (the class's reference count is back where it
+    was).  Run in a child process: a double release crashes it at a later garbage
+    collection."""
     import subprocess
 
     proc = subprocess.run([sys.executable, "-c", FATAL_SCRIPT, str(fmu_path)],
@@ -344,7 +349,9 @@ def test_fatal_initialization_leaves_python_intact(fmu_path, tmp_path):
 
 def test_setting_an_output_is_refused(make):
     inst = make().init(MODIFIED)
-    inst.set(intercept=1.0)
+    with pytest.raises(FMICallException) as info:
+        inst.set(intercept=1.0)
+    assert info.value.status == fmi2Error
     assert inst.get("intercept") == [MODIFIED["c0"]]
     assert any("intercept cannot be set" in m for _, m in inst.messages)
 
@@ -391,7 +398,9 @@ def test_non_positive_step_refused(make, h):
 
 def test_fixed_parameter_not_changed_after_initialization(make):
     inst = make().init(MODIFIED)
-    inst.fmu.setReal([inst.vr["c1"]], [5.0])
+    with pytest.raises(FMICallException) as info:
+        inst.fmu.setReal([inst.vr["c1"]], [5.0])
+    assert info.value.status == fmi2Error
     assert inst.get("c1") == [MODIFIED["c1"]]
     assert any("c1 is fixed" in m for _, m in inst.messages)
 

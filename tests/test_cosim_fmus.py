@@ -24,7 +24,15 @@ def test_built_once_and_cached(tmp_path, monkeypatch):
     mtime = path.stat().st_mtime_ns
     assert project.project_fmu("SteeringController") == path
     assert path.stat().st_mtime_ns == mtime
-    assert [p.name for p in tmp_path.iterdir()] == [path.parent.name]  # no temp dirs left
+    assert _cache_entries(tmp_path) == [path.parent.name, "pythonfmu-export"]  # no temp dirs
+
+
+def _cache_entries(cache) -> list[str]:
+    """The directories of a cache after builds of the controller FMU: the FMU's, then the
+    export library's (whose one key directory holds the library alone)."""
+    (key,) = (cache / "pythonfmu-export").iterdir()
+    assert [p.name for p in key.iterdir()] == ["libpythonfmu-export.so"]
+    return sorted(p.name for p in cache.iterdir())
 
 
 def test_hash_changes_with_the_sources(monkeypatch, tmp_path):
@@ -57,4 +65,4 @@ def test_concurrent_builds(tmp_path):
     assert all(p.returncode == 0 for p in procs), outs
     paths = {o.strip() for o, _ in outs}
     assert len(paths) == 1
-    assert [p.name for p in tmp_path.iterdir()] == [paths.pop().split("/")[-2]]
+    assert _cache_entries(tmp_path) == [paths.pop().split("/")[-2], "pythonfmu-export"]

@@ -374,11 +374,12 @@ def test_non_finite_input_is_discarded(make, name, bad):
     assert inst.fmu.serializeFMUstate(inst.fmu.getFMUstate()) == state_before
 
 
-def test_step_before_initialization_is_discarded(make):
+def test_step_before_initialization_is_refused(make):
     inst = make()
     with pytest.raises(FMICallException) as info:
         inst.fmu.doStep(0.0, 0.01)
-    assert info.value.status == fmi2Discard
+    assert info.value.status == fmi2Error  # out of the life cycle
+    assert "fmi2DoStep not allowed when the instance is instantiated" in errors(inst)
 
 
 def test_fixed_parameters_and_outputs_cannot_be_set(make):

@@ -403,18 +403,18 @@ def test_dop853_is_refused_naming_rk4(make):
     inst.step(0.0, 0.01)
 
 
-def _step_refusal(inst, t, h):
+def _step_refusal(inst, t, h, status=FMI2_DISCARD):
     inst.messages.clear()
     with pytest.raises(FMICallException) as info:
         inst.step(t, h)
-    assert info.value.status == FMI2_DISCARD
+    assert info.value.status == status
     return errors(inst)
 
 
 @pytest.mark.parametrize("kind", ["native", "python"])
 def test_step_refusals_leave_the_state_unchanged(make, kind):
     inst = make(kind)
-    _step_refusal(inst, 0.0, 0.01)  # before initialization
+    _step_refusal(inst, 0.0, 0.01, FMI2_ERROR)  # before initialization: out of the life cycle
     inst.init({**RK4, "theta0": 0.01})
     closed_loop(inst, 3, 0.01)
     before = inst.get(*OUTPUTS)
@@ -432,13 +432,13 @@ def test_refusal_messages_equal_the_python_plants(make):
     found = {}
     for kind in ("native", "python"):
         inst = make(kind)
-        messages = _step_refusal(inst, 0.0, 0.01)
+        messages = _step_refusal(inst, 0.0, 0.01, FMI2_ERROR)
         inst.init({**RK4, "theta0": 0.01})
         for h in (0.0, -0.01, math.nan, math.inf):
-            messages += _step_refusal(inst, 0.03, h)
+            messages += _step_refusal(inst, 0.0, h)
         for name, bad in (("steer_command", math.nan), ("drive_torque", -math.inf)):
             inst.set(**{name: bad})
-            messages += _step_refusal(inst, 0.03, 0.01)
+            messages += _step_refusal(inst, 0.0, 0.01)
             inst.set(**{name: 0.0})
         found[kind] = messages
     assert found["native"] == found["python"]
@@ -457,7 +457,7 @@ def test_fall_and_integration_failure_as_the_python_plant(make):
         assert info.value.status == FMI2_DISCARD
         assert fall.fmu.getBoolean([fall.vr["fallen"]]) == [True]
         fell = errors(fall)
-        after = _step_refusal(fall, (k + 1) * h, h)
+        after = _step_refusal(fall, k * h, h)  # the time stays at the refused step's start
         # no pitch at the initial state: the step is refused, the state kept
         stuck = make(kind, "stuck").init({**RK4, "theta0": 1.55, "delta0": 0.2,
                                           "fall_angle": math.pi / 2})
@@ -479,7 +479,9 @@ def test_simulate_fmu_stops_at_a_fall(native_fmu, make):
     result = simulate_fmu(str(native_fmu), start_values=start, stop_time=10.0,
                           output_interval=0.02, output=["theta", "fallen"])
     assert result["fallen"][-1] and not result["fallen"][0]
-    assert abs(result["theta"][-1]) > 1.0 and result["time"][-1] < 10.0
+    # FMPy records the last successful time again: the state of the refused step's start
+    assert result["time"][-1] == result["time"][-2] < 10.0
+    assert result["theta"][-1] == result["theta"][-2] and 0.5 < abs(result["theta"][-1]) <= 1.0
     inst = make("native").init(start)
     assert inst.fmu.getBooleanStatus(fmi2Terminated) is False
 
@@ -491,10 +493,9 @@ def test_fixed_parameters_and_outputs_cannot_be_set(make):
         inst.messages.clear()
         for name, value in (("actuator_frequency", 5.0), ("theta", 1.0), ("seed", 3),
                             ("integrator", "dop853")):
-            try:
+            with pytest.raises(FMICallException) as info:
                 inst.set(**{name: value})
-            except FMICallException as exc:
-                assert kind == "native" and exc.status == FMI2_ERROR
+            assert info.value.status == FMI2_ERROR
         found[kind] = (errors(inst), inst.get("actuator_frequency", "theta"),
                        inst.fmu.getInteger([inst.vr["seed"]]),
                        inst.fmu.getString([inst.vr["integrator"]]))

@@ -20,6 +20,7 @@ pytest.importorskip("pythonfmu")
 
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import fmi2LastSuccessfulTime
 from fmpy.validation import validate_fmu
 from scipy.integrate import solve_ivp
 
@@ -52,8 +53,9 @@ def test_validate_and_interface(fmu_path):
     assert {"lambda", "w", "I_h_xz", "g", "mode", "seed", "fall_angle"} <= names
     for v in md.modelVariables:
         assert v.description, v.name
-        if v.causality == "output":
-            assert v.initial == "exact" and v.start is not None, v.name
+        if v.causality == "output":  # computed from the parameters and inputs
+            assert v.initial == "calculated" and v.start is None, v.name
+    assert [u.variable for u in md.initialUnknowns] == [u.variable for u in md.outputs]
     with zipfile.ZipFile(fmu_path) as zf:
         assert zf.read("resources/requirements.txt").decode().split() == ["numpy", "scipy"]
         assert "resources/bikefmu_plant_model/whipple.py" in zf.namelist()
@@ -144,13 +146,15 @@ def test_servo_mode_matches_in_process_servo(fmu_path):
     bike = Bicycle()
     z = [0.01, 0.0, 0.0, 0.0]
     ref = [z]
-    for k in range(len(res) - 1):  # input at the step start, held over the step
+    steps = np.rint(res["time"] / dt).astype(int)  # the bicycle falls: FMPy stops there
+    for k in range(steps[-1]):  # input at the step start, held over the step
         rhs = _servo_rhs(bike, 20.0, 0.7, 0.5, delta_cmd=cmd[k])
         z = solve_ivp(rhs, (t[k], t[k] + dt), z, method="DOP853", rtol=1e-12,
                       atol=1e-14).y[:, -1].tolist()
         ref.append(z)
     got = np.column_stack([res[k] for k in ("theta", "theta_dot", "delta", "delta_dot")])
-    err = np.max(np.abs(got - np.array(ref)))
+    assert len(got) > 50
+    err = np.max(np.abs(got - np.array(ref)[steps]))
     print(f"servo mode max error vs in-process servo: {err:.2e}")
     # the reference is integrated 100 times more tightly: err is the FMU's integration error
     assert err < 1e-9
@@ -242,7 +246,8 @@ def test_uncontrolled_slow_bicycle_falls(fmu_path, fmu_instance):
             inst.step(k * h, h)
             k += 1
     assert inst.fmu.getBoolean([inst.vr["fallen"]]) == [True]
-    assert abs(inst.get("theta")[0]) > 1.0
+    assert 0.5 < abs(inst.get("theta")[0]) <= 1.0  # the state of the refused step's start
+    assert inst.fmu.getRealStatus(fmi2LastSuccessfulTime) == pytest.approx(k * h, abs=1e-12)
     assert any("fell" in m for _, m in inst.messages)
     with pytest.raises(FMICallException):
         inst.step(k * h, h)

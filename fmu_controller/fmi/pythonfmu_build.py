@@ -5,10 +5,17 @@ runs pythonfmu's ``FmuBuilder.build_FMU`` with ``sys.path``/``sys.modules`` rest
 afterwards, and post-processes the result:
 
 * ``modelDescription.xml``: ``unit`` on every Real and the ``UnitDefinitions`` they need, output
-  dependencies in ``ModelStructure/Outputs`` (pythonfmu cannot express them), no
-  ``generationDateAndTime``, and a GUID derived from the bundled sources and the XML;
+  dependencies in ``ModelStructure/Outputs`` and the outputs (``initial = calculated``) with
+  the dependencies of their initial values in ``ModelStructure/InitialUnknowns`` (pythonfmu
+  writes neither), no ``generationDateAndTime``, and a GUID derived from the bundled sources
+  and the XML;
 * the archive is rewritten with sorted entries, fixed timestamps and permissions, and without
-  ``__pycache__``/``.pyc`` files.
+  ``__pycache__``/``.pyc`` files;
+* its ``binaries/linux64`` library is the project's build of the export library
+  (:mod:`fmu_controller.fmi.export_library`), safe in native hosts; where that cannot be
+  built (no g++ or Python.h, another platform) pythonfmu's own stays, with an
+  :class:`~fmu_controller.fmi.export_library.ExportLibraryWarning`.  The support package
+  records which library each platform's binary is (``export_library.MARKER``).
 
 The project's modules travel into an FMU as copies under names of the FMU's own
 (:func:`bundle`): their imports of the project's packages are rewritten to those names
@@ -19,10 +26,12 @@ process do not share modules.
 from __future__ import annotations
 
 import ast
+import collections
 import re
 import sys
 import tempfile
 import uuid
+import warnings
 import zipfile
 from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
@@ -30,6 +39,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from . import export_library
 from . import table as _table
 from .archive import serialize_xml, set_content_guid, write_deterministic_zip
 
@@ -78,9 +88,12 @@ def isolated_import(module_names: Iterable[str]) -> Iterator[None]:
 
 def postprocess_model_description(xml: bytes, units: Mapping[str, str],
                                   dependencies: Mapping[str, tuple],
+                                  initial_dependencies: Mapping[str, tuple | None],
                                   sources: Mapping[str, bytes],
                                   guid_namespace: uuid.UUID) -> bytes:
-    """Units, output dependencies, no generation date, content-derived GUID (module doc)."""
+    """Units, output dependencies, initial unknowns, no generation date, content-derived GUID
+    (module doc).  ``initial_dependencies``: {output: the inputs and parameters its initial
+    value depends on, None for all}."""
     root = ET.fromstring(xml)
     root.attrib.pop("generationDateAndTime", None)
     root.set("guid", "")
@@ -118,6 +131,15 @@ def postprocess_model_description(xml: bytes, units: Mapping[str, str],
         deps = [str(index_of[d]) for d in dependencies[name]]
         unknown.set("dependencies", " ".join(deps))
         unknown.set("dependenciesKind", " ".join("dependent" for _ in deps))
+    structure = root.find("ModelStructure")
+    for old in structure.findall("InitialUnknowns"):
+        structure.remove(old)
+    initial = ET.SubElement(structure, "InitialUnknowns")  # after Outputs (no Derivatives)
+    for unknown in outputs.findall("Unknown"):
+        element = ET.SubElement(initial, "Unknown", {"index": unknown.get("index")})
+        deps = initial_dependencies[name_of[int(unknown.get("index"))]]
+        if deps is not None:
+            element.set("dependencies", " ".join(str(index_of[d]) for d in deps))
 
     set_content_guid(root, sources, guid_namespace)
     return serialize_xml(root)
@@ -157,15 +179,40 @@ def _keep(name: str) -> bool:
     return "__pycache__" not in name.split("/") and not name.endswith(".pyc")
 
 
+def install_export_library(entries: dict[str, bytes], fmu_name: str) -> dict[str, str]:
+    """Replace the ``binaries/linux64`` library of the archive ``entries`` ({name: content})
+    by the project's build (or warn, module doc); return {platform: library} for the marker."""
+    from importlib.metadata import version
+
+    stock = f"pythonfmu {version('pythonfmu')}"
+    binaries = {name.split("/")[1]: name for name in entries if name.startswith("binaries/")}
+    libraries = {p: stock for p in binaries}
+    reason = export_library.unavailable()
+    if reason is None:
+        built = export_library.build_library()
+        entries[binaries[export_library.PLATFORM]] = built.read_bytes()
+        libraries[export_library.PLATFORM] = f"{export_library.PATCHED} {built.parent.name}"
+    else:
+        warnings.warn(f"{fmu_name}: {reason}: it carries pythonfmu's own export library, "
+                      "which crashes native FMI hosts at exit (use it in Python hosts only)",
+                      export_library.ExportLibraryWarning, stacklevel=3)
+    return libraries
+
+
 def build_fmu(*, slave_module: str, slave_source: bytes, sources: Mapping[str, bytes],
               fmu_name: str, out_dir: Path, guid_namespace: uuid.UUID, units: Mapping[str, str],
-              dependencies: Mapping[str, tuple[str, ...]], **options) -> Path:
+              dependencies: Mapping[str, tuple[str, ...]],
+              initial_dependencies: Mapping[str, tuple[str, ...] | None] | None = None,
+              support_package: str | None = None, **options) -> Path:
     """Build ``out_dir/fmu_name`` from the slave source and the bundled ``sources``.
 
     ``sources`` maps paths relative to ``resources/`` (e.g. ``"x.py"``, ``"pkg/y.py"``) to
     their content; ``units`` gives the unit of every Real variable and ``dependencies`` the
-    inputs each output depends on directly (see ``fmu_controller.fmi.table``); ``options`` go
-    to ``FmuBuilder.build_FMU`` (e.g. ``canGetAndSetFMUstate``).
+    inputs each output depends on directly, ``initial_dependencies`` the inputs and parameters
+    the initial value of each output depends on (None, or an output missing: all; see
+    ``fmu_controller.fmi.table``); ``support_package`` is the bundled copy of ``fmu_controller.fmi``, if any (it gets the
+    marker of the export library); ``options`` go to ``FmuBuilder.build_FMU`` (e.g.
+    ``canGetAndSetFMUstate``).
     """
     from pythonfmu import FmuBuilder
 
@@ -189,8 +236,15 @@ def build_fmu(*, slave_module: str, slave_source: bytes, sources: Mapping[str, b
         with zipfile.ZipFile(raw_fmu) as zf:
             entries = {info.filename: zf.read(info) for info in zf.infolist()
                        if not info.is_dir() and _keep(info.filename)}
+        libraries = install_export_library(entries, fmu_name)
+        if support_package is not None:
+            marker = f"{support_package}/{export_library.MARKER}"
+            all_sources[marker] = export_library.marker(libraries)
+            entries[f"resources/{marker}"] = all_sources[marker]
         entries["modelDescription.xml"] = postprocess_model_description(
-            entries["modelDescription.xml"], units, dependencies, all_sources, guid_namespace)
+            entries["modelDescription.xml"], units, dependencies,
+            collections.defaultdict(lambda: None, initial_dependencies or {}), all_sources,
+            guid_namespace)
         dest = out_dir / fmu_name
         write_deterministic_zip(entries, dest)
     return dest
@@ -249,4 +303,5 @@ class PythonFmu:
             guid_namespace=uuid.uuid5(uuid.NAMESPACE_URL,
                                       f"bikefmu:{self.source_package}:{self.model_name}"),
             units=_table.units(variables), dependencies=_table.dependencies(variables),
-            **options)
+            initial_dependencies=_table.initial_dependencies(variables),
+            support_package=self.fmi_package, **options)

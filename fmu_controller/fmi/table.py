@@ -1,7 +1,7 @@
 """Variable tables: every FMI variable of an FMU declared once (standard library only).
 
 A table is a tuple of :class:`Variable` in value-reference order.  The FMU's slave registers
-its variables from it (:func:`fmu_controller.fmi.guard.register_table`) and checks parameter
+its variables from it (:func:`fmu_controller.fmi.slave.register_table`) and checks parameter
 values with it, the build writes the units and output dependencies of ``modelDescription.xml``
 from it, and the native builds, the Modelica export and the tests read it.
 """
@@ -50,9 +50,10 @@ class Variable:
     """One FMI variable.
 
     ``unit`` is the FMI unit of a Real ("1" when dimensionless); ``start`` the start value of
-    a parameter or input (of an output, the value before the first step); ``allowed`` the
+    a parameter or input (outputs have none: ``initial = calculated``); ``allowed`` the
     allowed values in words and ``check`` their predicate (parameters); ``depends_on`` the
-    inputs an output depends on directly.
+    inputs an output depends on directly; ``initial_depends_on`` the inputs and parameters
+    its value in initialization mode depends on (None: all of them).
     """
 
     name: str
@@ -64,6 +65,7 @@ class Variable:
     allowed: str = ""
     check: Callable[[Any], bool] | None = None
     depends_on: tuple[str, ...] = ()
+    initial_depends_on: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.causality not in CAUSALITIES or self.type not in TYPES:
@@ -117,3 +119,8 @@ def units(table: Iterable[Variable]) -> dict[str, str]:
 def dependencies(table: Iterable[Variable]) -> dict[str, tuple[str, ...]]:
     """{output name: the inputs it depends on directly}."""
     return {v.name: v.depends_on for v in table if v.causality == "output"}
+
+
+def initial_dependencies(table: Iterable[Variable]) -> dict[str, tuple[str, ...] | None]:
+    """{output name: the inputs and parameters its initial value depends on (None: all)}."""
+    return {v.name: v.initial_depends_on for v in table if v.causality == "output"}

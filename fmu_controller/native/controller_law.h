@@ -2,7 +2,7 @@
  *
  * Regenerate from the repository root with: python -m fmu_controller.codegen.native_law
  * Generated from fmu_controller/laws.py, fmi/table.py and variables.py
- * (sha256 a5f92480143676dd).
+ * (sha256 11329c1512f65a4d).
  */
 
 #ifndef BIKEFMU_CONTROLLER_LAW_H

@@ -9,6 +9,8 @@
 #include "fmi2_common.h"
 
 #define MESSAGE_CAPACITY 1024
+/* fmi2DoStep(t, h) must start at the instance's time to within this fraction of |time| + |h| */
+#define TIME_TOLERANCE 1e-9
 
 typedef enum { INSTANTIATED, INITIALIZATION, STEP_MODE, TERMINATED } Phase;
 
@@ -288,10 +290,15 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h,
 {
     FmuInstance *fmu = c;
     (void)noSetFMUStatePriorToCurrentPoint;
-    if (fmu->phase == TERMINATED) return not_in_phase(fmu, "fmi2DoStep");
-    if (!fmu_model.initialized(fmu->data))
-        return fmu_report(fmu, fmi2Discard, "%s: doStep called before initialization was "
-                          "completed", fmu_model.name);
+    if (fmu->phase != STEP_MODE) return not_in_phase(fmu, "fmi2DoStep");
+    const double now = fmu_model.time(fmu->data);
+    if (isfinite(t) && isfinite(h) && fabs(t - now) > TIME_TOLERANCE * (fabs(now) + fabs(h))) {
+        char a[32], b[32];
+        fmu_format_real(a, sizeof a, t);
+        fmu_format_real(b, sizeof b, now);
+        return fmu_report(fmu, fmi2Error, "%s: doStep refused: currentCommunicationPoint = %s "
+                          "is not the time of the instance, %s", fmu_model.name, a, b);
+    }
     return fmu_model.do_step(fmu, fmu->data, t, h);
 }
 
@@ -383,6 +390,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
     FmuInstance *fmu = c;
+    if (!state) return fmu_report(fmu, fmi2Error, "fmi2GetFMUstate: no state pointer given");
     if (!*state && !(*state = malloc(fmu_model.state_size)))
         return fmu_report(fmu, fmi2Error, "fmi2GetFMUstate: out of memory");
     memcpy(*state, fmu->data, fmu_model.state_size);
@@ -403,6 +411,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
     (void)c;
+    if (!state) return fmi2OK;  /* nothing to free */
     free(*state);
     *state = NULL;
     return fmi2OK;
@@ -410,8 +419,9 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
 {
-    (void)c;
     (void)state;
+    if (!size)
+        return fmu_report(c, fmi2Error, "fmi2SerializedFMUstateSize: no size pointer given");
     *size = sizeof(StateHeader) + fmu_model.state_size;
     return fmi2OK;
 }
@@ -420,6 +430,8 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte b
                                  size_t size)
 {
     const size_t needed = sizeof(StateHeader) + fmu_model.state_size;
+    if (!state || !bytes)
+        return fmu_report(c, fmi2Error, "fmi2SerializeFMUstate: no state or no buffer given");
     if (size != needed)
         return fmu_report(c, fmi2Error, "fmi2SerializeFMUstate: %zu bytes given, %zu needed",
                           size, needed);
@@ -437,7 +449,9 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size
                                    fmi2FMUstate *state)
 {
     StateHeader header;
-    if (size != sizeof header + fmu_model.state_size ||
+    if (!state)
+        return fmu_report(c, fmi2Error, "fmi2DeSerializeFMUstate: no state pointer given");
+    if (!bytes || size != sizeof header + fmu_model.state_size ||
         memcmp(bytes, fmu_model.magic, sizeof header.magic))
         return fmu_report(c, fmi2Error, "fmi2DeSerializeFMUstate: not a state of this FMU "
                           "(%zu bytes)", size);

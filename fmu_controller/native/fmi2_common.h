@@ -12,10 +12,14 @@
  * fmi2ExitInitializationMode) step mode -> (fmi2Terminate, allowed in every phase)
  * terminated; fmi2Reset goes back to instantiated.  fmi2SetupExperiment is refused after
  * initialization mode was entered, fmi2EnterInitializationMode outside the instantiated
- * phase, fmi2ExitInitializationMode outside initialization mode and fmi2DoStep after
- * fmi2Terminate (fmi2Error); fmi2DoStep of an instance whose model is not initialized is
- * discarded.  Setting an FMU state makes the phase that of the state's model (step mode if
- * it is initialized).
+ * phase, fmi2ExitInitializationMode outside initialization mode and fmi2DoStep outside step
+ * mode or from another time than the model's (fmi2Error, with a message).  Setting an FMU
+ * state makes the phase that of the state's model (step mode if it is initialized).
+ *
+ * Status contract (that of the Python FMUs too): fmi2Error for a call that is refused and
+ * leaves the instance usable (out of the life cycle, an unknown value reference, a fixed
+ * parameter or an output set, invalid parameters, bytes that are not a state of this FMU);
+ * fmi2Discard for a step that is not taken (the model's reasons), the state unchanged.
  *
  * Messages reach the host's logger only while logging is on (loggingOn of fmi2Instantiate,
  * or fmi2SetDebugLogging); categories are not filtered.  Nothing is allocated after

@@ -9,8 +9,8 @@
  *   clip(c1*theta_measured + c0~, +-steer_limit), wheel_speed_command = omega0, intercept = c0~
  *   (c0 until initialization mode is left).
  * - fmi2DoStep(t, h) advances c0~ exactly with theta_measured held (law_advanced_intercept); it
- *   returns fmi2Discard, logs an error and changes nothing for h <= 0, non-finite t or h, a
- *   non-finite input, or a call before initialization.
+ *   returns fmi2Discard, logs an error and changes nothing for h <= 0, non-finite t or h or a
+ *   non-finite input (fmi2_common.c refuses calls out of the life cycle or from another time).
  * - Parameters are validated in fmi2ExitInitializationMode (fmi2Error naming the variable, its
  *   value and the allowed range; the instance stays in initialization mode) and are fixed after
  *   it: setting one, or an output, is refused with fmi2Error and the value kept.

@@ -13,10 +13,14 @@
  *   values (the ideal servo wheel at wheel_speed_command) and the first noise is drawn.
  * - fmi2DoStep(t, h) refuses with fmi2Discard, a logged error and the state unchanged: a step
  *   after a fall, h <= 0, non-finite t or h, a non-finite input, an integration failure (no
- *   pitch, a non-finite state).  A step that ends with |theta| > fall_angle is kept, sets
- *   fallen and returns fmi2Discard; fmi2GetBooleanStatus(fmi2Terminated) is then true.
+ *   pitch, a non-finite state), and a step that would end with |theta| > fall_angle: that one
+ *   sets fallen (fmi2GetBooleanStatus(fmi2Terminated) is then true), the state and time stay
+ *   those of its start.
  * - steer_torque is computed at its first read after a step (plant_steer_torque; it does not
- *   change the trajectory), nan with an error logged if the pitch cannot be solved.
+ *   change the trajectory), nan with an error logged if the pitch cannot be solved.  Before
+ *   initialization the outputs are those of the state the plant would start from with the
+ *   current parameters and inputs (starting_state: the ideal wheel at wheel_speed_command;
+ *   with invalid parameters the sensor outputs and steer_torque are nan).
  * - FMU state: PlantFmuState (serialized by fmi2_common.c); setting one recomputes the model
  *   from its parameters.
  *
@@ -69,11 +73,11 @@ static void initial_state(const double *p, double z[PLANT_N_STATES])
     for (int i = 0; i < PLANT_N_STATES; i++) z[i] = p[index[i]];
 }
 
-static PlantSettings settings(const PlantFmuState *s)
+static PlantSettings settings(const PlantFmuState *s, int mode)
 {
     const double *p = s->p;
     PlantSettings settings;
-    settings.mode = s->mode_index;
+    settings.mode = mode;
     settings.actuator_frequency = p[P_ACTUATOR_FREQUENCY];
     settings.actuator_damping = p[P_ACTUATOR_DAMPING];
     settings.steer_rate_limit = p[P_STEER_RATE_LIMIT];
@@ -144,24 +148,69 @@ static const char *failure_text(PlantStatus status, const PlantFailure *f, char 
     return text;
 }
 
+/* The steer torque of the model at the plant state (nan, with an error logged, if the pitch
+ * cannot be solved). */
+static double torque_at(FmuInstance *fmu, const PlantModel *model, const PlantState *state)
+{
+    PlantFailure failure;
+    double torque;
+    const PlantStatus status = plant_steer_torque(model, state->z, state->held,
+                                                  state->last_pitch, &torque, &failure);
+    if (status != PLANT_OK) {
+        char text[MESSAGE_CAPACITY], t[32];
+        fmu_format_real(t, sizeof t, state->time);
+        fmu_report(fmu, fmi2Error, NAME ": steer_torque at t = %s could not be evaluated (%s); "
+                   "nan returned", t, failure_text(status, &failure, text, sizeof text));
+        return NAN;
+    }
+    return torque;
+}
+
 /* The output steer_torque, computed at the first read after a step. */
 static double steer_torque(FmuInstance *fmu, PlantData *d)
 {
     PlantFmuState *s = &d->s;
     if (s->steer_torque_known) return s->steer_torque;
-    PlantFailure failure;
-    const PlantStatus status = plant_steer_torque(&d->model, s->plant.z, s->plant.held,
-                                                  s->plant.last_pitch, &s->steer_torque,
-                                                  &failure);
-    if (status != PLANT_OK) {
-        char text[MESSAGE_CAPACITY], t[32];
-        fmu_format_real(t, sizeof t, s->plant.time);
-        fmu_report(fmu, fmi2Error, NAME ": steer_torque at t = %s could not be evaluated (%s); "
-                   "nan returned", t, failure_text(status, &failure, text, sizeof text));
-        return NAN;
-    }
+    const double torque = torque_at(fmu, &d->model, &s->plant);
+    if (isnan(torque)) return torque;
+    s->steer_torque = torque;
     s->steer_torque_known = 1;
-    return s->steer_torque;
+    return torque;
+}
+
+/* The model and the state the plant starts from with the current parameters and inputs (what
+ * fmi2ExitInitializationMode sets up): 0, or -1 if the parameters are invalid (only
+ * start->z is set then, to the initial values). */
+static int starting_state(const PlantFmuState *s, PlantModel *model, PlantState *start)
+{
+    const PlantParameters parameters = {s->p, s->mode, s->integrator, s->seed};
+    char message[MESSAGE_CAPACITY];
+    double z0[PLANT_N_STATES];
+    int mode, integrator;
+    initial_state(s->p, z0);
+    if (plant_check_parameters(&parameters, &mode, &integrator, message, sizeof message)) {
+        memset(start, 0, sizeof *start);
+        memcpy(start->z, z0, sizeof start->z);
+        return -1;
+    }
+    const PlantSettings plant_settings = settings(s, mode);
+    plant_model_init(model, s->p, &plant_settings);
+    plant_state_init(model, start, s->plant.time, z0, s->inputs, (uint64_t)s->seed);
+    return 0;
+}
+
+/* The Real output at vr (not the cached steer torque) of the plant state of the model; valid = 0: invalid parameters, the sensor outputs and
+ * steer_torque are nan. */
+static double output_value(FmuInstance *fmu, const PlantFmuState *s, const PlantModel *model,
+                           const PlantState *state, int valid, fmi2ValueReference vr)
+{
+    const int out = output_at(vr);
+    if (real_outputs[out].index >= 0) return state->z[real_outputs[out].index];
+    if (!valid) return NAN;
+    if (vr == VR_THETA_MEASURED)
+        return state->z[0] + s->p[P_GYRO_DRIFT] + state->bias + state->noise[0];
+    if (vr == VR_DELTA_MEASURED) return state->z[1] + state->noise[1];
+    return torque_at(fmu, model, state);
 }
 
 static fmi2Status fixed(FmuInstance *fmu, const char *name, const char *value,
@@ -191,7 +240,6 @@ static void reset(void *data)
     strcpy(s->integrator, INTEGRATOR_START);
     s->seed = SEED_START;
     initial_state(s->p, s->plant.z);
-    s->steer_torque_known = 1;  /* 0 N m until initialization */
 }
 
 static void set_start_time(void *data, double start_time)
@@ -222,7 +270,7 @@ static fmi2Status exit_initialization(FmuInstance *fmu, void *data)
     double z0[PLANT_N_STATES];
     if (check(s, message, sizeof message))
         return fmu_report(fmu, fmi2Error, NAME ": invalid parameter: %s", message);
-    const PlantSettings plant_settings = settings(s);
+    const PlantSettings plant_settings = settings(s, s->mode_index);
     plant_model_init(&d->model, s->p, &plant_settings);
     initial_state(s->p, z0);
     plant_state_init(&d->model, &s->plant, s->plant.time, z0, s->inputs, (uint64_t)s->seed);
@@ -268,20 +316,21 @@ static fmi2Status do_step(FmuInstance *fmu, void *data, double t, double h)
     }
     PlantFailure failure;
     int fell = 0;
+    double fall_theta = 0.0;
     const PlantStatus status = plant_step(&d->model, &s->plant, t, h, s->inputs, &fell,
-                                          &failure);
+                                          &fall_theta, &failure);
     if (status != PLANT_OK) {
         fmu_format_real(a, sizeof a, h);
         return refuse(fmu, t, ", h = %s: integration failed (%s); state unchanged", a,
                       failure_text(status, &failure, text, sizeof text));
     }
-    s->steer_torque_known = 0;
     if (fell) {
         s->fallen = 1;
         return fmu_report(fmu, fmi2Discard, NAME ": the bicycle fell: |theta| = %.6g rad > "
-                          "fall_angle = %.6g rad at t = %.6g s", fabs(s->plant.z[0]),
-                          s->p[P_FALL_ANGLE], t + h);
+                          "fall_angle = %.6g rad at t = %.6g s; the state stays at t = %.6g s",
+                          fabs(fall_theta), s->p[P_FALL_ANGLE], t + h, t);
     }
+    s->steer_torque_known = 0;
     return fmi2OK;
 }
 
@@ -298,7 +347,7 @@ static fmi2Status restored(FmuInstance *fmu, void *data)
         return fmu_report(fmu, fmi2Error, NAME ": fmi2SetFMUstate: the state's parameters are "
                           "invalid: %s", message);
     }
-    const PlantSettings plant_settings = settings(s);
+    const PlantSettings plant_settings = settings(s, s->mode_index);
     plant_model_init(&d->model, s->p, &plant_settings);
     return fmi2OK;
 }
@@ -307,16 +356,18 @@ static fmi2Status get_real(FmuInstance *fmu, void *data, fmi2ValueReference vr, 
 {
     PlantData *d = data;
     const PlantFmuState *s = &d->s;
-    const int out = output_at(vr);
     int i;
-    if (out >= 0 && real_outputs[out].index >= 0) *v = s->plant.z[real_outputs[out].index];
-    else if (vr == VR_THETA_MEASURED)
-        *v = s->plant.z[0] + s->p[P_GYRO_DRIFT] + s->plant.bias + s->plant.noise[0];
-    else if (vr == VR_DELTA_MEASURED) *v = s->plant.z[1] + s->plant.noise[1];
-    else if (vr == VR_STEER_TORQUE) *v = steer_torque(fmu, d);
-    else if ((i = input_at(vr)) >= 0) *v = s->inputs[i];
+    if ((i = input_at(vr)) >= 0) *v = s->inputs[i];
     else if ((i = parameter_at(vr)) >= 0) *v = s->p[i];
-    else return fmu_no_variable(fmu, vr);
+    else if (output_at(vr) < 0) return fmu_no_variable(fmu, vr);
+    else if (vr == VR_STEER_TORQUE && s->initialized) *v = steer_torque(fmu, d);
+    else if (s->initialized) *v = output_value(fmu, s, &d->model, &s->plant, 1, vr);
+    else {
+        PlantModel model;
+        PlantState start;
+        const int valid = starting_state(s, &model, &start) == 0;
+        *v = output_value(fmu, s, &model, &start, valid, vr);
+    }
     return fmi2OK;
 }
 

@@ -533,14 +533,23 @@ void plant_state_init(const PlantModel *m, PlantState *s, double t0,
 }
 
 PlantStatus plant_step(const PlantModel *m, PlantState *s, double t, double h,
-                       const double u[PLANT_N_INPUTS], int *fell, PlantFailure *failure)
+                       const double u[PLANT_N_INPUTS], int *fell, double *fall_theta,
+                       PlantFailure *failure)
 {
-    const PlantStatus status = plant_advance(m, u, h, s->z, &s->last_pitch, failure);
+    double z[PLANT_N_STATES], mu = s->last_pitch;
+    memcpy(z, s->z, sizeof z);
+    const PlantStatus status = plant_advance(m, u, h, z, &mu, failure);
     if (status != PLANT_OK)
         return status;
+    *fell = fabs(z[0]) > m->settings.fall_angle;
+    if (*fell) {
+        *fall_theta = z[0];
+        return PLANT_OK;
+    }
+    memcpy(s->z, z, sizeof s->z);
+    s->last_pitch = mu;
     memcpy(s->held, u, sizeof s->held);
     s->time = t + h;
     draw_noise(m, s, h);
-    *fell = fabs(s->z[0]) > m->settings.fall_angle;
     return PLANT_OK;
 }

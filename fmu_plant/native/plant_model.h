@@ -146,8 +146,10 @@ void plant_state_init(const PlantModel *m, PlantState *s, double t0,
                       uint64_t seed);
 
 /* One communication step from t (plant_advance with u, then the sensor noise drawn for h);
- * on failure s is unchanged.  *fell is set if |theta| > fall_angle afterwards. */
+ * on failure s is unchanged.  A step that would end with |theta| > fall_angle is not taken
+ * either: *fell is set and *fall_theta is that lean. */
 PlantStatus plant_step(const PlantModel *m, PlantState *s, double t, double h,
-                       const double u[PLANT_N_INPUTS], int *fell, PlantFailure *failure);
+                       const double u[PLANT_N_INPUTS], int *fell, double *fall_theta,
+                       PlantFailure *failure);
 
 #endif
