@@ -1,11 +1,26 @@
-"""Shared test helpers: the published reference data in ../shared/reference (beside the repository)."""
+"""Shared test helpers: the material in ../shared (beside the repository): the published
+reference data, the sources of fmusim."""
 
 import json
 from pathlib import Path
 
 import pytest
 
-REFERENCE = Path(__file__).resolve().parents[1].parent / "shared" / "reference"
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _shared() -> Path:
+    """``../shared`` beside the repository; in a git worktree, beside its main checkout."""
+    candidates = [ROOT.parent / "shared"]
+    git = ROOT / ".git"
+    if git.is_file():  # a worktree: "gitdir: <main checkout>/.git/worktrees/<name>"
+        gitdir = Path(git.read_text().split(":", 1)[1].strip())
+        candidates.append(gitdir.parents[2].parent / "shared")
+    return next((c for c in candidates if c.is_dir()), candidates[0])
+
+
+SHARED = _shared()
+REFERENCE = SHARED / "reference"
 
 def toml_connections(*links: tuple[str, str]) -> str:
     """The [[connections]] tables of a scenario file (TOML) for (from, to) pairs."""
@@ -80,3 +95,23 @@ def fmu_instance():
     yield factory
     for inst in made:
         inst.free()
+
+
+@pytest.fixture(scope="session")
+def fmusim(tmp_path_factory) -> Path:
+    """fmusim (shared/tools/fmusim, built once per session); skips without shared/."""
+    from hosts import build_fmusim
+
+    script = SHARED / "tools" / "fmusim" / "build.sh"
+    if not script.is_file():
+        pytest.skip(f"fmusim sources {script} not found (shared/ beside the repository)")
+    return build_fmusim(script, tmp_path_factory.mktemp("fmusim"))
+
+
+@pytest.fixture(scope="session")
+def fmi_edge(tmp_path_factory) -> Path:
+    """The driver of hostile FMI calls (tests/hosts/fmi_edge.c), compiled once per session."""
+    from hosts import build_edge_driver
+
+    from fmu_controller.build_native import fmi2_headers
+    return build_edge_driver(tmp_path_factory.mktemp("fmi_edge"), fmi2_headers())

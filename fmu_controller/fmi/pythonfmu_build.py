@@ -190,7 +190,8 @@ def install_export_library(entries: dict[str, bytes], fmu_name: str) -> dict[str
     reason = export_library.unavailable()
     if reason is None:
         built = export_library.build_library()
-        entries[binaries[export_library.PLATFORM]] = built.read_bytes()
+        name = f"binaries/{export_library.PLATFORM}/{Path(fmu_name).stem}.so"
+        entries[binaries.get(export_library.PLATFORM, name)] = built.read_bytes()
         libraries[export_library.PLATFORM] = f"{export_library.PATCHED} {built.parent.name}"
     else:
         warnings.warn(f"{fmu_name}: {reason}: it carries pythonfmu's own export library, "

@@ -53,10 +53,14 @@ def _fmi_platform() -> str:
     return f"{system}{64 if sys.maxsize > 2**32 else 32}"
 
 
-def export_library(marker: Path = Path(__file__).with_name("export_library.txt")) -> str:
+#: the marker of the export library beside this module (``export_library.MARKER``)
+MARKER = Path(__file__).with_name("export_library.txt")
+
+
+def export_library(marker: Path = MARKER) -> str:
     """The export library of this FMU's binary for this platform, from the marker written by
-    the build (``export_library.MARKER``, lines ``<platform> <library> <version>``):
-    ``"bikefmu"`` (the project's build) or ``"pythonfmu"`` (also without a marker)."""
+    the build (lines ``<platform> <library> <version>``): ``"bikefmu"`` (the project's build)
+    or ``"pythonfmu"`` (also without a marker)."""
     if marker.is_file():
         for line in marker.read_text(encoding="ascii").splitlines():
             fields = line.split()
