@@ -15,10 +15,8 @@ Engines:
 * ``ecos-cli``: the ``ecos simulate`` binary of the ecospy wheel (copied with its run bit set if
   the wheel lacks it), with libpython preloaded (``LD_PRELOAD``) so that it can load Python
   FMUs, ``--parameterSet NAME``.  Its CSV has 6 decimals and one row per step start (t = 0 to
-  stop - h, no row at stop).  With the plant FMU (which imports scipy) the CLI segfaults at
-  exit in about half of the runs, after writing the CSV: the pythonfmu library finalizes the
-  interpreter (``Py_FinalizeEx``) and freeing scipy's ``_uarray`` functions corrupts the heap.
-  Such a run is accepted when ecos has logged that it wrote the CSV.
+  stop - h, no row at stop).  It must exit with status 0 (the FMUs' export library does not
+  finalize the interpreter at exit, as pythonfmu's own did, which crashed ecos there).
 
 Every engine runs with ``TMPDIR`` in the work directory: the FMUs they unpack (and leave
 behind when they crash) stay there.
@@ -36,7 +34,6 @@ import csv
 import json
 import os
 import shutil
-import signal
 import stat
 import subprocess
 import sys
@@ -129,7 +126,7 @@ def _ecos_cli(system: Path, variables: list[str], work: Path, stop: float, step:
     proc = _run("ecos", args, work, timeout, LD_PRELOAD=str(libpython()))
     csvs = sorted(work.glob("*.csv"))
     written = "Wrote CSV data to file" in proc.stdout + proc.stderr
-    if proc.returncode not in (0, -signal.SIGSEGV) or not (csvs and written):
+    if proc.returncode != 0 or not (csvs and written):
         raise EngineError(f"ecos exited with status {proc.returncode}: "
                           f"{(proc.stdout + proc.stderr).strip()[-2000:]}")
     return read_ecos_csv(csvs[-1], variables)

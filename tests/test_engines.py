@@ -6,9 +6,10 @@ through its Python API and its CLI; each in a subprocess (tests/engines.py).  Th
 
 Two differences of observation, both explained and checked here rather than tolerated:
 
-* Initialization: both engines pass connected values during initialization mode, when the
-  plant's ``theta_measured`` is the drift alone (the plant sets its state from ``theta0`` in
-  exitInitializationMode), so the first steer command is c1 * drift + c0; bikefmu's master
+* Initialization: both engines pass connected values during initialization mode, where the
+  FMUs' outputs are those of the state they start from (the plant's ``theta_measured`` is
+  theta0 + drift, its ideal wheel turns at the commanded speed), so the first steer command
+  is c1 (theta0 + drift) + c0, that of ``bikefmu run`` (feedthrough); bikefmu's Jacobi master
   starts the controller from its input start value (0), so its first command is c0.  The plant
   trajectory is the same anyway: the servo's reference moves at the rate limit towards any
   command more than one step's travel away.
@@ -107,11 +108,15 @@ def test_ecos_cli_with_libpython_preloaded_matches_to_its_printed_digits(run):
 @pytest.mark.parametrize("engine, system", [("libcosim", "ssp"), ("libcosim", "osp"),
                                             ("ecospy", "ssp")])
 def test_engines_pass_values_during_initialization(run, engine, system):
-    data = run_engine(engine, getattr(run, system), READ, run.work / f"init-{engine}-{system}",
-                      stop=SHORT, step=STEP, parameter_set=PARAMETER_SET)
+    data = run_engine(engine, getattr(run, system), [*READ, "plant.phi_r_dot"],
+                      run.work / f"init-{engine}-{system}", stop=SHORT, step=STEP,
+                      parameter_set=PARAMETER_SET)
     plant, law = run.scenario.components["plant"].start, run.scenario.components["controller"].start
-    assert data["plant.steer_command"][0] == pytest.approx(
-        law["c1"] * plant["gyro_drift"] + law["c0"], abs=1e-15)
+    first = law["c1"] * (plant["theta0"] + plant["gyro_drift"]) + law["c0"]
+    assert data["plant.steer_command"][0] == pytest.approx(first, abs=1e-15)
+    assert data["plant.phi_r_dot"][0] == law["omega0"]  # the ideal wheel starts at the command
+    feedthrough = simulate(_scenario(SHORT, **{"experiment.coupling": "feedthrough"}))
+    assert feedthrough["plant.steer_command"][0] == data["plant.steer_command"][0]
     assert run.reference["plant.steer_command"][0] == law["c0"]
     n = round(SHORT / STEP) + 1
     assert _max_error(data["plant.theta"], run.reference["plant.theta"][:n]) <= 1e-9
