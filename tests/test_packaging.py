@@ -1,5 +1,6 @@
-"""The wheel carries the shipped scenarios: ``pip wheel`` of a copy of the source tree, then
-``bikefmu run --list`` from the unpacked wheel (no checkout on the path) lists all of them."""
+"""The wheel carries the shipped scenarios and the sources of the export library: ``pip wheel``
+of a copy of the source tree, then ``bikefmu run --list`` from the unpacked wheel (no checkout
+on the path) lists all of them."""
 
 from __future__ import annotations
 
@@ -31,6 +32,10 @@ def test_wheel_contains_the_shipped_scenarios(tmp_path):
         assert packaged == SHIPPED
         for name in SHIPPED:
             assert zf.read(f"cosim/scenarios/{name}") == (ROOT / "scenarios" / name).read_bytes()
+        export = ROOT / "fmu_controller" / "fmi" / "pythonfmu_export"
+        vendored = sorted(str(p.relative_to(ROOT)) for p in export.rglob("*") if p.is_file())
+        assert "fmu_controller/fmi/pythonfmu_export/LICENSE" in vendored and len(vendored) > 12
+        assert sorted(n for n in names if n.startswith(str(export.relative_to(ROOT)))) == vendored
         zf.extractall(tmp_path / "site")
     out = subprocess.run(
         [sys.executable, "-c", "import sys; sys.path[0:0] = [sys.argv[1]]; "
