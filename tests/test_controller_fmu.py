@@ -289,7 +289,7 @@ import gc, sys
 from fmpy import extract, instantiate_fmu, read_model_description
 from fmpy.fmi1 import FMICallException
 
-fmu = sys.argv[1]
+fmu, status = sys.argv[1], int(sys.argv[2])  # the status of the failed initialization
 md = read_model_description(fmu)
 vr = {v.name: v.valueReference for v in md.modelVariables}
 unzipdir = extract(fmu)
@@ -312,12 +312,13 @@ for _ in range(5):
     try:
         f.exitInitializationMode()
     except FMICallException as exc:
-        assert exc.status == 3, exc.status  # fmi2Error: the instance stays in initialization
+        assert exc.status == status, exc.status
     else:
         raise AssertionError("initialization did not fail")
-    f.setReal([vr["omega0"]], [5.0])
-    f.exitInitializationMode()
-    f.doStep(0.0, 0.1)
+    if status == 3:  # fmi2Error: the instance stays in initialization mode
+        f.setReal([vr["omega0"]], [5.0])
+        f.exitInitializationMode()
+        f.doStep(0.0, 0.1)
     f.freeInstance()
     gc.collect()
 gc.collect()
@@ -331,20 +332,46 @@ print("refcounts", before, after)
 """
 
 
-def test_fatal_initialization_leaves_python_intact(fmu_path, tmp_path):
+def test_failed_initialization_leaves_python_intact(fmu_path, tmp_path):
     """A failed initialization is fmi2Error and leaves the instance and the interpreter intact:
     the FMU's export library keeps the slave's references until fmi2FreeInstance (pythonfmu's
     own released them twice), and nothing leaks (the class's reference count is back where it
     was).  Run in a child process: a double release crashes it at a later garbage
     collection."""
+    _fatal_script(fmu_path, 3, tmp_path)
+
+
+def _fatal_script(fmu: Path, status: int, work: Path) -> None:
+    """FATAL_SCRIPT on ``fmu`` in a child process: initialization fails with ``status``, the
+    other instance is intact and the class's reference count is back where it was."""
     import subprocess
 
-    proc = subprocess.run([sys.executable, "-c", FATAL_SCRIPT, str(fmu_path)],
-                          capture_output=True, text=True, timeout=120, cwd=tmp_path,
-                          check=False)
+    proc = subprocess.run([sys.executable, "-c", FATAL_SCRIPT, str(fmu), str(status)],
+                          capture_output=True, text=True, timeout=120, cwd=work, check=False)
     assert proc.returncode == 0, proc.stderr[-2000:]
     counts = proc.stdout.split("refcounts")[-1].split()
     assert counts[0] == counts[1]
+
+
+def test_without_a_compiler_pythonfmus_library_and_its_workaround(tmp_path, monkeypatch):
+    """No C++ compiler: the FMU keeps pythonfmu's library (with a warning: not for native
+    hosts), says so in its marker, and the slave balances that library's double release
+    after a Python exception (fmi2Fatal), so that Python stays intact."""
+    import pythonfmu
+
+    from fmu_controller.fmi.export_library import ExportLibraryWarning
+
+    monkeypatch.setenv("CXX", str(tmp_path / "no-compiler"))
+    with pytest.warns(ExportLibraryWarning, match="crashes native FMI hosts at exit"):
+        fmu = build_controller_fmu(tmp_path / "stock")
+    stock = Path(pythonfmu.__file__).parent / "resources" / "binaries" / "linux64"
+    with zipfile.ZipFile(fmu) as zf:
+        assert zf.read("binaries/linux64/SteeringController.so") == \
+            (stock / "libpythonfmu-export.so").read_bytes()
+        marker = zf.read("resources/bikefmu_controller_fmi/export_library.txt").decode()
+    assert marker.splitlines() == [f"linux64 pythonfmu {pythonfmu.__version__}",
+                                   f"win64 pythonfmu {pythonfmu.__version__}"]
+    _fatal_script(fmu, 4, tmp_path)
 
 
 def test_setting_an_output_is_refused(make):
