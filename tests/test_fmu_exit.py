@@ -19,13 +19,7 @@ import numpy as np
 import pytest
 from hosts import fmpy_input, fmpy_rows, read_csv, run_edge, run_fmusim, write_input
 
-from cosim.project import (
-    CONTROLLER,
-    NATIVE_CONTROLLER,
-    NATIVE_PLANT,
-    PLANT,
-    project_fmu,
-)
+from cosim.project import CONTROLLER, NATIVE_CONTROLLER, NATIVE_PLANT, PLANT, project_fmu
 
 fmpy = pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")

@@ -27,13 +27,7 @@ import numpy as np
 import pytest
 from hosts import read_csv, run_fmusim
 
-from cosim.project import (
-    CONTROLLER,
-    NATIVE_CONTROLLER,
-    NATIVE_PLANT,
-    PLANT,
-    project_fmu,
-)
+from cosim.project import CONTROLLER, NATIVE_CONTROLLER, NATIVE_PLANT, PLANT, project_fmu
 from fmu_controller.fmi.table import initial_dependencies
 from fmu_controller.variables import TABLE as CONTROLLER_TABLE
 from fmu_plant.variables import TABLE as PLANT_TABLE
