@@ -10,9 +10,10 @@ fmi2ExitInitializationMode, a call out of the FMI 2.0 life cycle, doStep from an
 the instance's) raises :class:`RefusedCall`, which the project's export library
 (``export_library.py``) reports as fmi2Error with the message; any other exception is
 fmi2Fatal.  An FMU that carries pythonfmu's own library (:data:`PATCHED_LIBRARY` false; it
-reports every exception as fmi2Fatal and ends the instance) logs the refusals of settable
-values and life-cycle calls instead (the call returns fmi2OK, doStep fmi2Discard), and its
-methods are :func:`guarded`.
+reports every exception as fmi2Fatal and ends the instance) logs the refusals of sets and of
+life-cycle calls instead (the call returns fmi2OK, doStep fmi2Discard), fails with fmi2Fatal
+on invalid parameters and unknown value references in gets, and its methods are
+:func:`guarded`.
 """
 
 from __future__ import annotations
