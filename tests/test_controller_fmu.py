@@ -23,7 +23,7 @@ import pytest
 
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import fmi2Discard, fmi2Fatal
+from fmpy.fmi2 import fmi2Discard, fmi2Error
 from fmpy.validation import validate_fmu
 
 from fmu_controller.build import build_controller_fmu
@@ -76,8 +76,8 @@ def test_interface(md):
         assert v.description, v.name
         if v.type == "Real":
             assert v.unit in {"rad", "rad/s", "rad/rad"}, v.name
-        if v.causality == "output":
-            assert v.initial == "exact" and v.start is not None
+        if v.causality == "output":  # computed from the parameters and inputs
+            assert v.initial == "calculated" and v.start is None
         if v.causality == "parameter":
             assert v.variability == "fixed"
     assert by_name["law"].type == "String" and by_name["law"].start == "linear"
@@ -276,7 +276,7 @@ def test_bad_parameter_fails_initialization(make, params, field):
     inst = make()
     with pytest.raises(FMICallException) as info:
         inst.init(params)
-    assert info.value.status == fmi2Fatal
+    assert info.value.status == fmi2Error  # the instance stays usable
     text = " ".join(m for _, m in inst.messages)
     value = params[field]
     assert f"{field} = {value!r}" in text and "allowed" in text
@@ -287,7 +287,7 @@ import gc, sys
 from fmpy import extract, instantiate_fmu, read_model_description
 from fmpy.fmi1 import FMICallException
 
-fmu = sys.argv[1]
+fmu, status = sys.argv[1], int(sys.argv[2])  # the status of the failed initialization
 md = read_model_description(fmu)
 vr = {v.name: v.valueReference for v in md.modelVariables}
 unzipdir = extract(fmu)
@@ -310,9 +310,13 @@ for _ in range(5):
     try:
         f.exitInitializationMode()
     except FMICallException as exc:
-        assert exc.status == 4, exc.status  # fmi2Fatal
+        assert exc.status == status, exc.status
     else:
         raise AssertionError("initialization did not fail")
+    if status == 3:  # fmi2Error: the instance stays in initialization mode
+        f.setReal([vr["omega0"]], [5.0])
+        f.exitInitializationMode()
+        f.doStep(0.0, 0.1)
     f.freeInstance()
     gc.collect()
 gc.collect()
@@ -326,23 +330,53 @@ print("refcounts", before, after)
 """
 
 
-def test_fatal_initialization_leaves_python_intact(fmu_path, tmp_path):
-    """pythonfmu's library releases the slave's references twice after a Python exception
-    (once on fmi2Fatal, once in fmi2FreeInstance); the slave balances that.  Run in a child
-    process: without the balance the interpreter crashes at a later garbage collection."""
+def test_failed_initialization_leaves_python_intact(fmu_path, tmp_path):
+    """A failed initialization is fmi2Error and leaves the instance and the interpreter intact:
+    the FMU's export library keeps the slave's references until fmi2FreeInstance (pythonfmu's
+    own released them twice), and nothing leaks (the class's reference count is back where it
+    was).  Run in a child process: a double release crashes it at a later garbage
+    collection."""
+    _fatal_script(fmu_path, 3, tmp_path)
+
+
+def _fatal_script(fmu: Path, status: int, work: Path) -> None:
+    """FATAL_SCRIPT on ``fmu`` in a child process: initialization fails with ``status``, the
+    other instance is intact and the class's reference count is back where it was."""
     import subprocess
 
-    proc = subprocess.run([sys.executable, "-c", FATAL_SCRIPT, str(fmu_path)],
-                          capture_output=True, text=True, timeout=120, cwd=tmp_path,
-                          check=False)
+    proc = subprocess.run([sys.executable, "-c", FATAL_SCRIPT, str(fmu), str(status)],
+                          capture_output=True, text=True, timeout=120, cwd=work, check=False)
     assert proc.returncode == 0, proc.stderr[-2000:]
     counts = proc.stdout.split("refcounts")[-1].split()
     assert counts[0] == counts[1]
 
 
+def test_without_a_compiler_pythonfmus_library_and_its_workaround(tmp_path, monkeypatch):
+    """No C++ compiler: the FMU keeps pythonfmu's library (with a warning: not for native
+    hosts), says so in its marker, and the slave balances that library's double release
+    after a Python exception (fmi2Fatal), so that Python stays intact."""
+    import pythonfmu
+
+    from fmu_controller.fmi.export_library import ExportLibraryWarning
+
+    monkeypatch.setenv("CXX", str(tmp_path / "no-compiler"))
+    with pytest.warns(ExportLibraryWarning, match="crashes native FMI hosts at exit"):
+        fmu = build_controller_fmu(tmp_path / "stock")
+    stock = Path(pythonfmu.__file__).parent / "resources" / "binaries" / "linux64"
+    with zipfile.ZipFile(fmu) as zf:
+        assert zf.read("binaries/linux64/SteeringController.so") == \
+            (stock / "libpythonfmu-export.so").read_bytes()
+        marker = zf.read("resources/bikefmu_controller_fmi/export_library.txt").decode()
+    assert marker.splitlines() == [f"linux64 pythonfmu {pythonfmu.__version__}",
+                                   f"win64 pythonfmu {pythonfmu.__version__}"]
+    _fatal_script(fmu, 4, tmp_path)
+
+
 def test_setting_an_output_is_refused(make):
     inst = make().init(MODIFIED)
-    inst.set(intercept=1.0)
+    with pytest.raises(FMICallException) as info:
+        inst.set(intercept=1.0)
+    assert info.value.status == fmi2Error
     assert inst.get("intercept") == [MODIFIED["c0"]]
     assert any("intercept cannot be set" in m for _, m in inst.messages)
 
@@ -389,7 +423,9 @@ def test_non_positive_step_refused(make, h):
 
 def test_fixed_parameter_not_changed_after_initialization(make):
     inst = make().init(MODIFIED)
-    inst.fmu.setReal([inst.vr["c1"]], [5.0])
+    with pytest.raises(FMICallException) as info:
+        inst.fmu.setReal([inst.vr["c1"]], [5.0])
+    assert info.value.status == fmi2Error
     assert inst.get("c1") == [MODIFIED["c1"]]
     assert any("c1 is fixed" in m for _, m in inst.messages)
 

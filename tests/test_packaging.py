@@ -1,6 +1,6 @@
-"""The wheel carries the shipped scenarios and studies: ``pip wheel`` of a copy of the source
-tree, then ``bikefmu run --list`` and ``bikefmu montecarlo --list`` from the unpacked wheel (no
-checkout on the path) list all of them."""
+"""The wheel carries the shipped scenarios and studies and the sources of the export library:
+``pip wheel`` of a copy of the source tree, then ``bikefmu run --list`` and ``bikefmu
+montecarlo --list`` from the unpacked wheel (no checkout on the path) list all of them."""
 
 from __future__ import annotations
 
@@ -36,6 +36,10 @@ def test_wheel_contains_the_shipped_scenarios(tmp_path):
             for name in shipped:
                 assert zf.read(f"cosim/{directory}/{name}") == \
                     (ROOT / directory / name).read_bytes()
+        export = ROOT / "fmu_controller" / "fmi" / "pythonfmu_export"
+        vendored = sorted(str(p.relative_to(ROOT)) for p in export.rglob("*") if p.is_file())
+        assert "fmu_controller/fmi/pythonfmu_export/LICENSE" in vendored and len(vendored) > 12
+        assert sorted(n for n in names if n.startswith(str(export.relative_to(ROOT)))) == vendored
         zf.extractall(tmp_path / "site")
     out = subprocess.run(
         [sys.executable, "-c", "import sys; sys.path[0:0] = [sys.argv[1]]; "
