@@ -20,6 +20,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import importlib
+import math
 import tomllib
 import zipfile
 from collections.abc import Callable
@@ -27,7 +28,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from cosim.engine.loading import load_scenario as load_with_types
-from cosim.engine.model import Scenario
+from cosim.engine.model import Scenario, ScenarioError
 from cosim.engine.unpack import cache_dir, publish
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -148,9 +149,35 @@ COMPONENT_TYPES: dict[str, Callable[[], Path]] = {
 }
 
 
+def check_plant_substeps(scenario: Scenario) -> None:
+    """ScenarioError if a plant component (type ``plant`` or ``native_plant``) with integrator
+    ``rk4`` in its start values would refuse every step: more RK4 substeps per step than
+    :data:`fmu_plant.plant.MAX_SUBSTEPS` (:func:`fmu_plant.plant.substep_refusal`)."""
+    from fmu_plant.plant import substep_refusal
+    from fmu_plant.variables import defaults
+
+    settings = defaults()
+    for name, comp in scenario.components.items():
+        if comp.type not in ("plant", "native_plant"):
+            continue
+        start = {**settings, **comp.start}
+        max_substep = start["max_substep"]
+        if start["integrator"] != "rk4" or isinstance(max_substep, bool) or not (
+                isinstance(max_substep, (int, float)) and 0.0 < max_substep < math.inf):
+            continue  # another integrator, or a value the FMU itself refuses
+        refusal = substep_refusal(scenario.experiment.step * comp.step_multiple,
+                                  float(max_substep))
+        if refusal is not None:
+            raise ScenarioError(f"{scenario.path}: components.{name}.start.max_substep: the "
+                                f"plant would refuse every step: {refusal}")
+
+
 def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
-    """:func:`cosim.engine.loading.load_scenario` with the project's :data:`COMPONENT_TYPES`."""
-    return load_with_types(path, overrides, COMPONENT_TYPES)
+    """:func:`cosim.engine.loading.load_scenario` with the project's :data:`COMPONENT_TYPES`,
+    then :func:`check_plant_substeps`."""
+    scenario = load_with_types(path, overrides, COMPONENT_TYPES)
+    check_plant_substeps(scenario)
+    return scenario
 
 
 def resolve_scenario(name: str) -> Path:

@@ -402,6 +402,17 @@ static PyObject *py_plant_advance(PyObject *self, PyObject *const *args, Py_ssiz
         return servo_result(mu, z, PLANT_N_STATES);
     case PLANT_NO_PITCH:
         return pitch_error(failure.theta, failure.delta);
+    case PLANT_TOO_MANY_SUBSTEPS: {  /* Plant.advance refuses such a step before */
+        PyObject *step = PyFloat_FromDouble(failure.h);
+        PyObject *substep = PyFloat_FromDouble(failure.max_substep);
+        if (step && substep)
+            PyErr_Format(PyExc_RuntimeError, "h = %R s with max_substep = %R s needs more than "
+                         "%d RK4 substeps, the limit per communication step (max_substep >= h "
+                         "/ %d)", step, substep, PLANT_MAX_SUBSTEPS, PLANT_MAX_SUBSTEPS);
+        Py_XDECREF(step);
+        Py_XDECREF(substep);
+        return NULL;
+    }
     case PLANT_NOT_FINITE: {
         PyObject *state = PyList_New(PLANT_N_STATES);
         if (state) {

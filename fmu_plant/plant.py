@@ -44,6 +44,8 @@ ATOL = 1e-12
 MAX_SWITCHES = 8
 #: s, bracket width at which a crossing time is accepted
 CROSSING_TOL = 1e-14
+#: the most RK4 substeps of one communication step (more: the step is refused)
+MAX_SUBSTEPS = 10**6
 
 
 class Inputs(NamedTuple):
@@ -79,6 +81,16 @@ def substeps(h: float, max_substep: float) -> int:
     max_substep = 1 ms gives 7 substeps although 0.007 / 0.001 = 7.000000000000001).
     """
     return max(1, math.ceil(h / max_substep * (1.0 - 1e-12)))
+
+
+def substep_refusal(h: float, max_substep: float) -> str | None:
+    """Why RK4 refuses a communication step h (s) with ``max_substep`` (s): more than
+    MAX_SUBSTEPS substeps; None if it does not."""
+    if h / max_substep * (1.0 - 1e-12) <= MAX_SUBSTEPS:
+        return None
+    return (f"h = {h!r} s with max_substep = {max_substep!r} s needs more than {MAX_SUBSTEPS} "
+            f"RK4 substeps, the limit per communication step (max_substep >= h / "
+            f"{MAX_SUBSTEPS})")
 
 
 def finite_state(z: list[float]) -> list[float]:
@@ -193,7 +205,12 @@ class Plant:
 
     def advance(self, t: float, h: float, z, inputs: Inputs) -> list[float]:
         """The state at t + h with the inputs held; RuntimeError (or the pitch solver's
-        ArithmeticError) if the integration fails."""
+        ArithmeticError) if the integration fails or RK4 would need more than MAX_SUBSTEPS
+        substeps (:func:`substep_refusal`)."""
+        if self.integrator == "rk4":
+            refusal = substep_refusal(h, self.max_substep)
+            if refusal is not None:
+                raise RuntimeError(refusal)
         z = [float(v) for v in z]
         if self.mode == "servo" and self.tau_w == 0.0:
             z[4] = float(inputs.wheel_speed_command)

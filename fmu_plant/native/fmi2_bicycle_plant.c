@@ -132,6 +132,13 @@ static const char *failure_text(PlantStatus status, const PlantFailure *f, char 
     if (status == PLANT_NO_PITCH) {
         snprintf(text, size, "no pitch found at theta = %.17g, delta = %.17g rad", f->theta,
                  f->delta);
+    } else if (status == PLANT_TOO_MANY_SUBSTEPS) {
+        char h[32], max_substep[32];
+        fmu_format_real(h, sizeof h, f->h);
+        fmu_format_real(max_substep, sizeof max_substep, f->max_substep);
+        snprintf(text, size, "h = %s s with max_substep = %s s needs more than %d RK4 substeps, "
+                 "the limit per communication step (max_substep >= h / %d)", h, max_substep,
+                 PLANT_MAX_SUBSTEPS, PLANT_MAX_SUBSTEPS);
     } else {
         int n = snprintf(text, size, "RK4 produced a non-finite state [");
         for (int i = 0; i < PLANT_N_STATES && n > 0 && (size_t)n < size; i++) {

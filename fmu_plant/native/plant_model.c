@@ -53,6 +53,11 @@ long plant_substeps(double h, double max_substep)
     return n < (double)LONG_MAX ? (long)n : LONG_MAX;
 }
 
+int plant_substep_refused(double h, double max_substep)
+{
+    return h / max_substep * (1.0 - 1e-12) > PLANT_MAX_SUBSTEPS;
+}
+
 /* min(max(x, -limit), limit) as Python evaluates it (the first of equal values). */
 static double clip(double x, double limit)
 {
@@ -448,6 +453,11 @@ static PlantStatus integrate(const PlantModel *m, const FieldArgs *f, long n, do
 PlantStatus plant_advance(const PlantModel *m, const double u[PLANT_N_INPUTS], double h,
                           double z[PLANT_N_STATES], double *mu, PlantFailure *failure)
 {
+    if (plant_substep_refused(h, m->settings.max_substep)) {
+        failure->h = h;
+        failure->max_substep = m->settings.max_substep;
+        return PLANT_TOO_MANY_SUBSTEPS;
+    }
     const FieldArgs f = field_args(m, u);
     const long n = plant_substeps(h, m->settings.max_substep);
     double y[PLANT_N_STATES], pitch = *mu;

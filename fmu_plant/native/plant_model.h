@@ -22,6 +22,7 @@
 #define PLANT_N_STATES 8
 #define PLANT_N_INPUTS 4
 #define PLANT_N_ARGS 11       /* trig (6) and pitch partials (5): the kernels' arguments */
+#define PLANT_MAX_SUBSTEPS 1000000 /* the most RK4 substeps of one step (MAX_SUBSTEPS of plant.py) */
 
 enum { PLANT_SERVO = 0, PLANT_TORQUE = 1 };
 
@@ -29,12 +30,14 @@ enum { PLANT_SERVO = 0, PLANT_TORQUE = 1 };
 typedef enum {
     PLANT_OK = 0,
     PLANT_NO_PITCH,  /* Newton found no pitch at (theta, delta) of PlantFailure */
-    PLANT_NOT_FINITE /* RK4 ended in the non-finite state z of PlantFailure */
+    PLANT_NOT_FINITE, /* RK4 ended in the non-finite state z of PlantFailure */
+    PLANT_TOO_MANY_SUBSTEPS /* h / max_substep > PLANT_MAX_SUBSTEPS: nothing integrated */
 } PlantStatus;
 
 typedef struct {
     double theta, delta;        /* PLANT_NO_PITCH: where */
     double z[PLANT_N_STATES];   /* PLANT_NOT_FINITE: the state */
+    double h, max_substep;      /* PLANT_TOO_MANY_SUBSTEPS: the step and the substep, s */
 } PlantFailure;
 
 /* The servo law's values over a step: delta_dot_ref = clip(ref_gain (dc - delta),
@@ -91,6 +94,9 @@ void plant_model_init(PlantModel *m, const double physical[PLANT_N_PHYSICAL],
  * most LONG_MAX. */
 long plant_substeps(double h, double max_substep);
 
+/* 1 if a step h needs more than PLANT_MAX_SUBSTEPS substeps (substep_refusal of plant.py). */
+int plant_substep_refused(double h, double max_substep);
+
 /* The servo values of the model for a steer command (clipped to +-steer_travel). */
 PlantServo plant_servo(const PlantModel *m, double steer_command);
 
@@ -129,7 +135,8 @@ long plant_servo_rk4_steps(const double *K, const PlantServo *servo, double z[PL
                            double y[PLANT_N_STATES]);
 
 /* z and *mu advanced over one communication step h with the inputs u held (Plant.advance
- * with integrator 'rk4').  On failure z and *mu are unchanged and failure says why. */
+ * with integrator 'rk4').  On failure z and *mu are unchanged and failure says why; a step
+ * of more than PLANT_MAX_SUBSTEPS substeps is refused (plant_substep_refused). */
 PlantStatus plant_advance(const PlantModel *m, const double u[PLANT_N_INPUTS], double h,
                           double z[PLANT_N_STATES], double *mu, PlantFailure *failure);
 
