@@ -1,4 +1,5 @@
-"""Build of the optional compiled accelerator (fmu_plant._whipple_ext); metadata is in pyproject.toml."""
+"""Build of the optional compiled extensions: the plant's accelerator (fmu_plant._whipple_ext)
+and the master's compiled loop (cosim.engine._loop); metadata is in pyproject.toml."""
 
 from setuptools import Extension, setup
 
@@ -14,6 +15,12 @@ setup(
                      "fmu_plant/native/noise.h"],
             extra_compile_args=["-O2", "-ffp-contract=off"],
             optional=True,  # without a C compiler the pure-Python code is used
-        )
+        ),
+        Extension(
+            "cosim.engine._loop",
+            sources=["cosim/engine/_loop.c"],
+            extra_compile_args=["-O2", "-std=c99", "-ffp-contract=off"],
+            optional=True,  # without a C compiler the master runs its Python loop
+        ),
     ]
 )

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
+from cosim.engine.files import write_atomic
 from cosim.engine.results import Result
 
 
@@ -16,13 +18,13 @@ def _column(result: Result, *suffixes: str) -> str | None:
 
 
 def plot_result(result: Result, path: str | Path) -> Path:
-    """PNG: lean, steer and intercept vs time, and the rear contact path (x, y), equal axes."""
+    """PNG: lean, steer and intercept vs time, and the rear contact path (x, y), equal axes;
+    written atomically (:func:`cosim.engine.files.write_atomic`: WriteError if it cannot be,
+    the previous file kept)."""
     import matplotlib
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig = Figure(figsize=(11, 7), layout="constrained")
     axes = fig.subplots(2, 2)
     t = result.data["time"]
@@ -55,8 +57,11 @@ def plot_result(result: Result, path: str | Path) -> Path:
     ax.set_title("rear contact path")
     ax.grid(True, alpha=0.3)
     title = f"{Path(result.scenario).stem}: {result.coupling}, h = {result.step!r} s"
+    if result.stride > 1:
+        title += f" (every {result.stride}th row)"
     if result.status != "ok":
         title += f" - {result.status}: {result.reason}"
     fig.suptitle(title[:160], fontsize=10)
-    fig.savefig(path, dpi=100)
-    return path
+    png = io.BytesIO()
+    fig.savefig(png, format="png", dpi=100)
+    return write_atomic(path, [png.getvalue()])

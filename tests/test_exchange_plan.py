@@ -82,4 +82,4 @@ def test_rows_hold_the_tables_and_the_columns_map_to_them(planned):
     assert row["plant.theta"] == 0.02 and row["plant.fallen"] == 0.0
     assert row["controller.intercept"] == -0.1 and row["controller.wheel_speed_command"] == 7.0
     assert row["plant.theta_measured"] == pytest.approx(0.02 + 0.03, abs=1e-15)
-    assert not rows.nan_now()
+    assert not rows.nonfinite_now()

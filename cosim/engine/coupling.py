@@ -24,8 +24,8 @@ Rows (:class:`~cosim.engine.recorder.Recorder`): one per communication point, re
 the exchange, i.e. each component's inputs are the values it steps with; under Gauss-Seidel
 each component's values are taken just before it steps.
 
-A failed FMI call, a failed step, a true Boolean output ``fallen`` after a step and a NaN in
-a recorded column raise :class:`~cosim.engine.model.RunFailure`.
+A failed FMI call, a failed step, a true Boolean output ``fallen`` after a step and a NaN or
+an inf in a recorded column raise :class:`~cosim.engine.model.RunFailure`.
 """
 
 from __future__ import annotations
@@ -47,28 +47,37 @@ from cosim.engine.recorder import Recorder
 def step(i: Instance, k: int, t0: float, h: float) -> None:
     """fmi2DoStep of ``i`` from t_k over its own step N h, then its ``fallen`` check.
 
-    RunFailure if the step fails (at t_k, or at t_k + N h when the component fell in it) or
-    the component fell (at t_k + N h).
+    RunFailure (:func:`step_failure`) if the step fails or the component fell.
     """
-    t, t_end = t0 + k * h, t0 + (k + i.N) * h
-    hc = h * i.N
+    t = t0 + k * h
     mark = i.n_messages
     try:
-        i.do_step(t, hc)
+        i.do_step(t, h * i.N)
     except FMICallException as exc:
-        if i.fallen():
-            raise RunFailure(f"{i.name} fell (fallen = true) in the step from t = {t!r} s: "
-                             f"{i.last_error(mark)}", t_end) from None
-        raise RunFailure(f"{i.name}: doStep from t = {t!r} s (h = {hc!r} s) failed with "
-                         f"status {exc.status}: {i.last_error(mark)}", t) from None
+        raise step_failure(i, k, t0, h, mark, exc.status, i.fallen()) from None
     if i.fallen():
-        raise RunFailure(f"{i.name} fell (fallen = true) in the step from t = {t!r} s", t_end)
+        raise step_failure(i, k, t0, h, mark, None, True)
 
 
-def call_failure(i: Instance, exc: FMICallException, t: float) -> RunFailure:
-    """The RunFailure of a failed get or set of ``i`` at time ``t`` (s)."""
-    i.fatal = i.fatal or exc.status == fmi2Fatal
-    return RunFailure(f"{i.name}: an FMI call at t = {t!r} s failed with status {exc.status}: "
+def step_failure(i: Instance, k: int, t0: float, h: float, mark: int, status: int | None,
+                 fell: bool) -> RunFailure:
+    """The RunFailure of the step of ``i`` from t_k: doStep returned ``status`` (None: it
+    succeeded) and ``fell`` is its ``fallen`` check after it; ``mark`` is the number of its
+    messages before the step.  At t_k if the step failed, at t_k + N h if it fell in it."""
+    t, t_end = t0 + k * h, t0 + (k + i.N) * h
+    if status is None:
+        return RunFailure(f"{i.name} fell (fallen = true) in the step from t = {t!r} s", t_end)
+    if fell:
+        return RunFailure(f"{i.name} fell (fallen = true) in the step from t = {t!r} s: "
+                          f"{i.last_error(mark)}", t_end)
+    return RunFailure(f"{i.name}: doStep from t = {t!r} s (h = {h * i.N!r} s) failed with "
+                      f"status {status}: {i.last_error(mark)}", t)
+
+
+def call_failure(i: Instance, status: int, t: float) -> RunFailure:
+    """The RunFailure of a get or set of ``i`` at time ``t`` (s) that returned ``status``."""
+    i.fatal = i.fatal or status == fmi2Fatal
+    return RunFailure(f"{i.name}: an FMI call at t = {t!r} s failed with status {status}: "
                       f"{i.last_error()}", t)
 
 
@@ -183,7 +192,7 @@ class _Sequenced(Scheme):
             for current, call in s.rereads:
                 call()
         except FMICallException as exc:
-            raise call_failure(self.instances[current], exc, t) from None
+            raise call_failure(self.instances[current], exc.status, t) from None
         for line, table, slot, _ in s.advancing:
             line.append(table[slot])
             line.popleft()
@@ -269,7 +278,7 @@ class GaussSeidel(Scheme):
             except RunFailure as f:
                 failure = f
             except FMICallException as exc:
-                failure = call_failure(i, exc, t)
+                failure = call_failure(i, exc.status, t)
         self.recorder.record(t)
         if failure is not None:
             raise failure

@@ -12,7 +12,8 @@ objects and no ``argtypes`` (:meth:`Instance.function`), where FMPy's ``getReal`
 both arrays and a list and converts every argument on each call.  The value array may be a
 view into a larger array (:func:`view`), so that a batch reads straight into the master's
 table of current values.  A status worse than fmi2Warning raises FMPy's
-``FMICallException``, as FMPy's own wrappers do.
+``FMICallException``, as FMPy's own wrappers do.  :meth:`Batch.call` describes the same
+call by addresses (:class:`Call`) for the compiled loop (:mod:`cosim.engine.compiled`).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import ctypes
 import logging
 import weakref
 from ctypes import byref
+from dataclasses import dataclass
 from typing import Any
 
 from fmpy import calloc, free
@@ -65,6 +67,24 @@ _TYPES = {
 }
 
 
+def address(function) -> int:
+    """The address of a ctypes function."""
+    return ctypes.cast(function, ctypes.c_void_p).value
+
+
+@dataclass(frozen=True)
+class Call:
+    """One FMI get or set call by addresses: ``function(component, vrs, n, values)``;
+    ``real``: the values are fmi2Real (else fmi2Integer or fmi2Boolean, C ints)."""
+
+    function: int
+    component: int
+    vrs: int
+    n: int
+    values: int
+    real: bool
+
+
 def value_array(kind: str, n: int) -> ctypes.Array:
     """A zeroed ctypes array for ``n`` values of FMI type ``kind`` (Real, Integer, Boolean)."""
     return (_TYPES[kind][0] * n)()
@@ -103,6 +123,12 @@ class Batch:
         if status > fmi2Warning:
             raise FMICallException(function=self._set.__name__, status=status)
 
+    def call(self, write: bool) -> Call:
+        """The :meth:`write` (``write``) or :meth:`read` call as a :class:`Call`."""
+        return Call(address(self._set if write else self._get), self._component.value,
+                    ctypes.addressof(self._vrs), self._n.value, ctypes.addressof(self.values),
+                    self.values._type_ is fmi2Real)
+
 
 def view(array: ctypes.Array, start: int, n: int) -> ctypes.Array:
     """The ``n`` elements of ``array`` from index ``start``, sharing its memory."""
@@ -118,7 +144,8 @@ class Instance:
         self.N = comp.step_multiple
         self.vars = comp.variables
         self.messages: collections.deque[tuple[int, int, str]] = collections.deque(maxlen=50)
-        self.n_messages = 0
+        #: the number of messages logged (a ctypes long: the compiled loop reads it)
+        self.message_count = ctypes.c_long(0)
         self.fatal = False
         self.fmu: FMU2Slave | None = None
         self.unzipdir = str(unpacked(comp.fmu))
@@ -151,8 +178,13 @@ class Instance:
     def _record(self, status, message):
         text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
         self.messages.append((self.n_messages, status, " ".join(text.split())))
-        self.n_messages += 1
+        self.message_count.value += 1
         log.log(_LEVELS.get(status, logging.INFO), "%s: %s", self.name, text)
+
+    @property
+    def n_messages(self) -> int:
+        """The number of messages logged so far."""
+        return self.message_count.value
 
     def last_error(self, since: int = -1) -> str:
         """The component's own error message logged since message number ``since``.
@@ -220,6 +252,16 @@ class Instance:
         if status > fmi2Warning:
             self.fatal = status == fmi2Fatal
             raise FMICallException(function="fmi2DoStep", status=status)
+
+    @property
+    def do_step_address(self) -> int:
+        """The address of the FMU's fmi2DoStep."""
+        return address(self._do_step)
+
+    @property
+    def fallen_call(self) -> Call | None:
+        """The read of :meth:`fallen` as a :class:`Call`, None for an FMU without one."""
+        return None if self._fallen is None else self._fallen.call(write=False)
 
     @property
     def checks_fallen(self) -> bool:

@@ -7,24 +7,36 @@ by :func:`~cosim.engine.exchange.plan`, in the order of the scenario's coupling 
 read once after initialization.  The communication points are ``t_k = start + k h``, k = 0
 .. n, the last at ``stop``, with one row of the result each.
 
+Two stepping loops run a scenario, with the same FMI calls in the same order and the same
+rows bit for bit: the Python loop (:func:`_run` on the scheme, the reference) and the compiled
+loop (:mod:`cosim.engine.compiled`, the C extension ``cosim.engine._loop``).  ``loop="auto"``
+(default) takes the compiled loop where it can run the scenario, else the Python loop;
+``Result.loop`` says which loop ran (and, after a fallback, why).
+
 Failures during the run (an FMU error, e.g. fmi2Discard from doStep, a true ``fallen``
-output, a NaN in a recorded value) stop it; every row up to that point is kept and the
+output, a NaN or inf in a recorded value) stop it; every row up to that point is kept and the
 Result has ``status = "failed"``, ``reason`` and ``fail_time``.  SIGINT (Ctrl-C) stops the run
 at the next communication point and raises :class:`SimulationInterrupted` carrying the partial
 Result (``status = "interrupted"``).  A component that fails to initialise (a parameter out of
-range) and a failed first read raise :class:`~cosim.engine.model.ScenarioError`.
-``Result.loops`` holds the effective loop latencies (:func:`cosim.engine.graph.loop_latencies`).
+range) and a failed first read raise :class:`~cosim.engine.model.ScenarioError`, and so does a
+run whose rows cannot fit (:func:`cosim.engine.storage.data_stride`).  With ``csv=PATH`` the
+rows are streamed to PATH as the run goes (:mod:`cosim.engine.storage`), also those of a
+failed or interrupted run.  ``Result.loops`` holds the effective loop latencies
+(:func:`cosim.engine.graph.loop_latencies`).
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import sys
 import threading
+from pathlib import Path
 
 from fmpy.fmi1 import FMICallException
 
+from cosim.engine import compiled
 from cosim.engine.coupling import SCHEMES, Scheme
 from cosim.engine.exchange import Plan, Read, plan
 from cosim.engine.graph import loop_latencies
@@ -32,6 +44,14 @@ from cosim.engine.instance import Instance
 from cosim.engine.model import Experiment, RunFailure, Scenario, ScenarioError
 from cosim.engine.recorder import Recorder
 from cosim.engine.results import Result, make_data
+from cosim.engine.storage import CsvStream, RowStore, data_stride
+
+#: the ``loop`` argument of :func:`simulate`
+LOOPS = ("auto", "python", "compiled")
+
+
+class LoopError(ValueError):
+    """``loop="compiled"`` for a scenario the compiled loop cannot run, or an unknown loop."""
 
 
 class SimulationInterrupted(KeyboardInterrupt):
@@ -63,10 +83,12 @@ def _forget_imports(dirs: list[str]) -> None:
 
 
 class _SigintFlag:
-    """Turn SIGINT into a flag checked between steps (main thread only)."""
+    """Turn SIGINT into a flag checked between steps (main thread only): ``hit``, and
+    ``raised`` (a ctypes int, 1 once hit) for the compiled loop."""
 
     def __init__(self):
         self.hit = False
+        self.raised = ctypes.c_int(0)
         self._old = None
 
     def __enter__(self):
@@ -76,6 +98,7 @@ class _SigintFlag:
 
     def _handler(self, _signum, _frame):
         self.hit = True
+        self.raised.value = 1
 
     def __exit__(self, *exc):
         if self._old is not None:
@@ -112,30 +135,62 @@ def _read_all(scenario: Scenario, instances: dict[str, Instance], exchange: Plan
             from None
 
 
-def simulate(scenario: Scenario) -> Result:
-    """Run ``scenario`` (module docstring) and return the Result."""
+def _loop_of(scenario: Scenario, loop: str) -> tuple[bool, str]:
+    """(whether the compiled loop runs ``scenario``, the Result's ``loop`` text) for the
+    ``loop`` argument; LoopError if it cannot be honoured."""
+    if loop not in LOOPS:
+        raise LoopError(f"loop {loop!r}: allowed: {', '.join(LOOPS)}")
+    why = compiled.unavailable(scenario)
+    if loop == "compiled" and why is not None:
+        raise LoopError(f"loop 'compiled': {why}")
+    if loop == "python":
+        return False, "python"
+    return (True, "compiled") if why is None else (False, f"python ({why})")
+
+
+def simulate(scenario: Scenario, *, loop: str = "auto", csv: str | Path | None = None) -> Result:
+    """Run ``scenario`` (module docstring) and return the Result.
+
+    ``loop``: one of LOOPS (module docstring).  ``csv``: the CSV file the rows are streamed
+    to (:mod:`cosim.engine.storage`; WriteError if it cannot be written).
+    """
     exp = scenario.experiment
+    use_compiled, loop_text = _loop_of(scenario, loop)
+    stride = data_stride(scenario, csv)
     result = Result(
         data=make_data(scenario.outputs.variables, []), scenario=str(scenario.path),
         overrides=scenario.overrides, coupling=exp.coupling, step=exp.step,
         delays={c.label: c.delay for c in scenario.connections},
-        loops=loop_latencies(scenario))
+        loops=loop_latencies(scenario), loop=loop_text)
     instances: dict[str, Instance] = {}
-    recorder: Recorder | None = None
+    store: RowStore | None = None
+    stream: CsvStream | None = None
     try:
         _instantiate(scenario, instances)
         exchange = plan(scenario, instances)
-        recorder = Recorder(exchange, scenario.outputs.variables)
         _read_all(scenario, instances, exchange)
+        stream = None if csv is None else CsvStream(csv, result)
+        store = RowStore(scenario.outputs.variables, exp.n_steps + 1, stride, stream)
+        recorder = Recorder(exchange, scenario.outputs.variables, store)
         scheme = SCHEMES[exp.coupling](scenario, instances, exchange, recorder)
         with _SigintFlag() as sigint:
-            _run(scheme, exp, result, sigint)
+            if use_compiled:
+                compiled.run(scheme, exp, result, sigint, store)
+            else:
+                _run(scheme, exp, result, sigint)
+        recorder.flush()
+    except BaseException:
+        if stream is not None:
+            stream.discard()
+        raise
     finally:
-        if recorder is not None and len(recorder):
-            result.data = recorder.data()
+        if store is not None:
+            result.data, result.rows, result.stride = store.data(), store.rows, store.stride
         for inst in instances.values():
             inst.close()
         _forget_imports([inst.unzipdir for inst in instances.values()])
+    if stream is not None:
+        stream.finish(result)
     if result.status == "interrupted":
         raise SimulationInterrupted(result)
     return result

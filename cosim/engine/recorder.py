@@ -3,8 +3,8 @@
 A row is ``time`` then the current contents of every table of a plan
 (:attr:`cosim.engine.exchange.Plan.tables`).  :class:`Rows` appends them as raw bytes to typed
 arrays (no Python object per row, nothing for the garbage collector); :class:`Recorder` also
-stops the run at a NaN in a recorded column and gives the recorded columns as the structured
-array of a :class:`~cosim.engine.results.Result`.
+stops the run at the first non-finite value (NaN, inf) in a recorded column, the row with it
+kept, and hands the recorded columns to a :class:`~cosim.engine.storage.RowStore` in chunks.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import numpy as np
 
 from cosim.engine.exchange import Plan
 from cosim.engine.model import RunFailure
-from cosim.engine.results import make_data
+from cosim.engine.storage import CHUNK_ROWS, RowStore
 
 
 class Rows:
@@ -38,13 +38,20 @@ class Rows:
         for buffer, raw in zip(self._buffers, self._bytes):
             buffer.frombytes(raw)
 
-    def nan_now(self) -> bool:
-        """A Real table holds a NaN now (or an inf - inf pair: check the entries)."""
-        return any(math.isnan(sum(values)) for values in self._reals)
+    def nonfinite_now(self) -> bool:
+        """A Real table may hold a NaN or an inf now (its sum is not finite: check the
+        entries, the sum of finite values may overflow)."""
+        return not all(math.isfinite(sum(values)) for values in self._reals)
 
     def current(self) -> list[float]:
         """The row as it would be appended now, without the time."""
         return [float(v) for table in self._tables for v in table]
+
+    def clear(self) -> None:
+        """Forget the rows appended so far."""
+        del self.times[:]
+        for buffer in self._buffers:
+            del buffer[:]
 
     def __len__(self) -> int:
         return len(self.times)
@@ -59,25 +66,47 @@ class Rows:
         return np.hstack(parts)
 
 
-class Recorder(Rows):
-    """The rows of a run with the plan's recorded ``columns`` ("component.variable" names)."""
+def nonfinite_failure(columns: Sequence[str], values: Sequence[float],
+                      t: float) -> RunFailure | None:
+    """The failure of a row at time ``t`` (s) whose recorded ``values`` (in the order of
+    ``columns``) are not all finite: "NaN in a, b and inf in c at t = T s"; None if they are."""
+    kinds: dict[str, list[str]] = {}
+    for name, value in zip(columns, values):
+        if not math.isfinite(value):
+            kinds.setdefault("NaN" if math.isnan(value) else repr(float(value)), []).append(name)
+    if not kinds:
+        return None
+    what = " and ".join(f"{kind} in {', '.join(names)}" for kind, names in kinds.items())
+    return RunFailure(f"{what} at t = {t!r} s", t)
 
-    def __init__(self, plan: Plan, columns: Sequence[str]):
+
+class Recorder(Rows):
+    """The rows of a run with the plan's recorded ``columns`` ("component.variable" names),
+    handed to ``store`` every CHUNK_ROWS rows and by :meth:`flush`."""
+
+    def __init__(self, plan: Plan, columns: Sequence[str], store: RowStore):
         super().__init__(plan.tables)
-        self._names = list(columns)
+        self.columns = list(columns)
         self._index = list(plan.columns)
+        self._store = store
+        self._limit = min(CHUNK_ROWS, len(store.space()))
 
     def record(self, t: float) -> None:
-        """Append the row at time ``t`` (s); RunFailure if a recorded column is NaN."""
+        """Append the row at time ``t`` (s); RunFailure if a recorded value is not finite."""
         self.append(t)
-        if self.nan_now():  # which recorded values?
+        if len(self) >= self._limit:
+            self.flush()
+        if self.nonfinite_now():  # which recorded values?
             row = [t, *self.current()]
-            bad = [name for name, j in zip(self._names, self._index) if math.isnan(row[j])]
-            if bad:
-                raise RunFailure(f"NaN in {', '.join(bad)} at t = {t!r} s", t)
+            failure = nonfinite_failure(self.columns, [row[j] for j in self._index], t)
+            if failure is not None:
+                raise failure
 
-    def data(self) -> np.ndarray:
-        """The recorded columns of every row (:func:`~cosim.engine.results.make_data`)."""
-        if not len(self):
-            return make_data(self._names, [])
-        return make_data(self._names, self.table()[:, [0, *self._index]])
+    def flush(self) -> None:
+        """Hand the rows appended so far to the store."""
+        n = len(self)
+        if n:
+            self._store.space()[:n] = self.table()[:, [0, *self._index]]
+            self._store.commit(n)
+            self.clear()
+            self._limit = min(CHUNK_ROWS, max(1, len(self._store.space())))

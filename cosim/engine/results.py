@@ -1,9 +1,12 @@
 """Results of a co-simulation run: the Result record and its CSV file.
 
 ``Result.data`` is a numpy structured array with a ``time`` field and one float64 field per
-recorded ``"component.variable"`` (Booleans as 0.0/1.0).  ``write_csv`` writes the metadata as
-commented header lines (``# key: value``), the column names, then one row per sample with
-``repr`` floats: identical inputs give identical bytes (no timestamps, no host names).
+recorded ``"component.variable"`` (Booleans as 0.0/1.0); it holds every row of the run, or,
+for a run streamed to a CSV file that does not fit in memory, every ``stride``-th row
+(:mod:`cosim.engine.storage`).  The CSV file has the metadata as commented header lines
+(``# key: value``), the column names, then one row per sample with ``repr`` floats: identical
+inputs give identical bytes (no timestamps, no host names).  ``write_csv`` writes it
+atomically (:func:`cosim.engine.files.write_atomic`).
 """
 
 from __future__ import annotations
@@ -13,6 +16,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from cosim.engine.files import write_atomic
 
 
 def versions() -> dict[str, str]:
@@ -40,9 +45,15 @@ class Result:
     delays: dict[str, float]
     #: {loop label: effective latency in s} (configured delays + the scheme's implicit step)
     loops: dict[str, float]
-    status: str = "ok"  # "ok" | "failed" | "interrupted"
+    status: str = "ok"  # "ok" | "failed" | "interrupted" ("running" in a partial CSV)
     reason: str = ""
     fail_time: float | None = None
+    #: the stepping loop that ran ("python", "compiled"; :func:`cosim.engine.master.simulate`)
+    loop: str = "python"
+    #: the number of rows of the run (None: those of ``data``)
+    rows: int | None = None
+    #: ``data`` holds the rows 0, stride, 2 stride, ... of the run
+    stride: int = 1
     versions: dict[str, str] = field(default_factory=versions)
 
     @property
@@ -58,7 +69,8 @@ class Result:
         return self.data[name]
 
     def __len__(self) -> int:
-        return len(self.data)
+        """The number of rows of the run (``data`` may hold fewer: ``stride``)."""
+        return len(self.data) if self.rows is None else self.rows
 
     def metadata(self) -> dict[str, str]:
         """The header lines of the CSV, in order ({key: value text})."""
@@ -68,6 +80,7 @@ class Result:
             meta[f"version {name}"] = ver
         meta["coupling"] = self.coupling
         meta["step"] = repr(self.step)
+        meta["loop"] = self.loop
         for label, delay in self.delays.items():
             meta[f"delay {label}"] = repr(delay)
         for label, latency in self.loops.items():
@@ -76,7 +89,7 @@ class Result:
         meta["status"] = self.status
         meta["reason"] = self.reason
         meta["fail time"] = repr(self.fail_time)
-        meta["rows"] = str(len(self.data))
+        meta["rows"] = "" if self.status == "running" else str(len(self))
         return meta
 
 
@@ -96,15 +109,29 @@ def _text(value: str) -> str:
     return " ".join(str(value).split())
 
 
-def write_csv(result: Result, path: str | Path) -> Path:
-    """Write the metadata header and the samples (module docstring); return the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+def csv_header(result: Result) -> bytes:
+    """The CSV's metadata lines and column names (module docstring)."""
     lines = [f"# {key}: {_text(value)}" for key, value in result.metadata().items()]
-    names = result.data.dtype.names
-    lines.append(",".join(names))
-    cols = [result.data[n].tolist() for n in names]
-    for row in zip(*cols):
-        lines.append(",".join(repr(float(v)) for v in row))
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return path
+    lines.append(",".join(result.data.dtype.names))
+    return ("\n".join(lines) + "\n").encode("utf-8")
+
+
+def csv_rows(values: np.ndarray) -> bytes:
+    """The CSV lines of the rows of a 2-D float array (``repr`` of each value)."""
+    return "".join(",".join(map(repr, row)) + "\n" for row in values.tolist()).encode("utf-8")
+
+
+def as_table(data: np.ndarray) -> np.ndarray:
+    """The structured array of :func:`make_data` as a 2-D float array."""
+    from numpy.lib.recfunctions import structured_to_unstructured
+    return structured_to_unstructured(data, dtype=float)
+
+
+def write_csv(result: Result, path: str | Path) -> Path:
+    """Write the metadata header and ``result.data`` (module docstring) atomically; return the
+    path.  :class:`~cosim.engine.files.WriteError` if it cannot be written (the previous file
+    is kept); ValueError if ``data`` does not hold every row (``stride`` > 1)."""
+    if result.stride != 1:
+        raise ValueError(f"result.data holds every {result.stride}-th row only; the run's "
+                         f"CSV streamed by simulate(..., csv=PATH) has them all")
+    return write_atomic(path, [csv_header(result), csv_rows(as_table(result.data))])

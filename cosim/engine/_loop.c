@@ -1,0 +1,655 @@
+/* _loop.c: the compiled stepping loop of the co-simulation master (cosim/engine/compiled.py).
+ *
+ * A Loop runs the communication points of a planned exchange (cosim/engine/exchange.py) with
+ * the coupling of cosim/engine/coupling.py, calling the FMUs' FMI functions through their
+ * addresses, on the master's own tables (ctypes arrays) and into a row buffer, for as many
+ * points as it can before Python must act: the end, a failure, a full row buffer, a SIGINT.
+ * The FMI calls, their order and arguments, the delay lines and the rows are those of the
+ * Python loop, bit for bit.
+ *
+ * loop(scheme, t0, h, n, sigint, components, ops, entries, lines, columns, visits) -> a capsule
+ * holding the Loop: the program as Python sequences of tuples of integers (addresses) and
+ * floats (compiled.py documents every field); run(loop, k, buffer) runs points k, k + 1, ...
+ * into the writable float64 buffer (rows of 1 + len(columns) values: time, the recorded
+ * columns) and returns (code, k, rows, component, status, step_status, fell, mark, exception):
+ * why it stopped (STOP_*), the point, the rows written, and the failure's details.
+ *
+ * The Python thread state (the GIL) is held throughout: Python-based FMUs and the FMUs'
+ * logger callbacks run Python code in this thread.  Nothing is allocated after the
+ * constructor; no global mutable state.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+typedef unsigned int ValueReference;              /* fmi2ValueReference */
+typedef void (*Function)(void);                   /* an FMI function, cast at the call */
+typedef int (*GetReal)(void *, const ValueReference *, size_t, double *);
+typedef int (*GetInteger)(void *, const ValueReference *, size_t, int *); /* Boolean too */
+typedef int (*SetReal)(void *, const ValueReference *, size_t, const double *);
+typedef int (*SetInteger)(void *, const ValueReference *, size_t, const int *);
+typedef int (*DoStep)(void *, double, double, int);
+
+enum { FMI2_WARNING = 1 };                        /* a status above it is a failure */
+enum { SCHEME_SEQUENCED = 0, SCHEME_GAUSS_SEIDEL = 1 };
+enum { OP_READ = 0, OP_WRITE = 1, OP_ADVANCE = 2 };
+enum { ENTRY_COPY = 0, ENTRY_PEEK = 1, ENTRY_SHIFT = 2, ENTRY_GET = 3 };
+enum {
+    STOP_DONE = 0,        /* every point run */
+    STOP_FULL = 1,        /* the row buffer is full before point k */
+    STOP_INTERRUPTED = 2, /* SIGINT after point k */
+    STOP_CALL = 3,        /* a get or set of component failed with status */
+    STOP_STEP = 4,        /* doStep of component failed with status (fell: its check) */
+    STOP_FELL = 5,        /* component's fallen check is true after its step */
+    STOP_NONFINITE = 6,   /* a recorded value of the last row is not finite */
+    STOP_FALLEN_READ = 7, /* the fallen check of component failed with status */
+    STOP_RAISED = 8       /* a Python exception (of a signal handler): exception */
+};
+
+typedef struct {
+    DoStep do_step;
+    void *component;
+    long N;                    /* step multiple */
+    Function get_fallen;       /* fmi2GetBoolean, NULL without a fallen check */
+    const ValueReference *fallen_vr;
+    int *fallen;               /* the slot the check reads into */
+    const long *messages;      /* the number of messages logged (Instance.message_count) */
+} Component;
+
+typedef struct {
+    int kind, owner, real;
+    Function call;             /* OP_READ: the getter; OP_WRITE: the setter */
+    void *component;
+    const ValueReference *vrs;
+    size_t n;
+    char *values;
+    Py_ssize_t first, count;   /* OP_WRITE: its entries */
+    Py_ssize_t line;           /* OP_ADVANCE */
+    char *source;              /* OP_ADVANCE: the value entering the line */
+} Op;
+
+typedef struct {
+    int kind;
+    Py_ssize_t index;          /* element of the write's values */
+    char *source;              /* ENTRY_COPY, ENTRY_SHIFT: the source element */
+    Py_ssize_t line;           /* ENTRY_PEEK, ENTRY_SHIFT; ENTRY_GET: -1 if undelayed */
+    Function get;              /* ENTRY_GET: the source component's getter of one value */
+    void *component;
+    const ValueReference *vr;
+} Entry;
+
+typedef struct {
+    double *values;            /* the ring buffer, oldest at head */
+    Py_ssize_t length, head;
+} Line;
+
+typedef struct {
+    char *address;
+    int real;
+} Column;
+
+typedef struct {
+    int component;             /* Gauss-Seidel: one component's writes, reads and step */
+    Py_ssize_t first, count;
+} Visit;
+
+/* Why a point stopped the run (STOP_*, the last fields of Loop.run's result). */
+typedef struct {
+    int code, component, status, step_status, fell;
+    long mark;
+} Stop;
+
+typedef struct {
+    int scheme;
+    double t0, h;
+    long n;
+    const int *sigint;         /* set once SIGINT was seen (master._SigintFlag.raised) */
+    Component *components;
+    Op *ops;
+    Entry *entries;
+    Line *lines;
+    double *line_values;
+    Column *columns;
+    Visit *visits;
+    Py_ssize_t n_components, n_ops, n_entries, n_lines, n_columns, n_visits;
+} Loop;
+
+/* --- values ------------------------------------------------------------------------------ */
+
+static size_t element_size(int real)
+{
+    return real ? sizeof(double) : sizeof(int);
+}
+
+static double load(const char *p, int real)
+{
+    if (real) {
+        double v;
+        memcpy(&v, p, sizeof v);
+        return v;
+    }
+    int i;
+    memcpy(&i, p, sizeof i);
+    return (double)i;
+}
+
+static void put(char *p, int real, double v)
+{
+    if (real) {
+        memcpy(p, &v, sizeof v);
+    } else {
+        const int i = (int)v;
+        memcpy(p, &i, sizeof i);
+    }
+}
+
+/* The oldest value of the line out, v in (deque.append(v); deque.popleft()). */
+static double shift(Line *line, double v)
+{
+    const double out = line->values[line->head];
+    line->values[line->head] = v;
+    line->head = line->head + 1 == line->length ? 0 : line->head + 1;
+    return out;
+}
+
+static int get_values(Function f, void *c, const ValueReference *vrs, size_t n, char *v,
+                      int real)
+{
+    return real ? ((GetReal)f)(c, vrs, n, (double *)(void *)v)
+                : ((GetInteger)f)(c, vrs, n, (int *)(void *)v);
+}
+
+static int set_values(Function f, void *c, const ValueReference *vrs, size_t n,
+                      const char *v, int real)
+{
+    return real ? ((SetReal)f)(c, vrs, n, (const double *)(const void *)v)
+                : ((SetInteger)f)(c, vrs, n, (const int *)(const void *)v);
+}
+
+/* --- a communication point --------------------------------------------------------------- */
+
+static int active(const Loop *L, int owner, long k)
+{
+    return k % L->components[owner].N == 0;
+}
+
+/* The entries of a write, then the set call: 0, or the failing status. */
+static int write_op(Loop *L, const Op *op)
+{
+    const size_t size = element_size(op->real);
+    for (Py_ssize_t e = op->first; e < op->first + op->count; e++) {
+        const Entry *en = &L->entries[e];
+        char *dst = op->values + (size_t)en->index * size;
+        switch (en->kind) {
+        case ENTRY_COPY:
+            memcpy(dst, en->source, size);
+            break;
+        case ENTRY_PEEK: {
+            const Line *line = &L->lines[en->line];
+            put(dst, op->real, line->values[line->head]);
+            break;
+        }
+        case ENTRY_SHIFT:
+            put(dst, op->real, shift(&L->lines[en->line], load(en->source, op->real)));
+            break;
+        default: { /* ENTRY_GET */
+            double real_value;
+            int int_value;
+            char *value = op->real ? (char *)&real_value : (char *)&int_value;
+            const int status = get_values(en->get, en->component, en->vr, 1, value, op->real);
+            if (status > FMI2_WARNING)
+                return status;
+            if (en->line >= 0)
+                put(value, op->real, shift(&L->lines[en->line], load(value, op->real)));
+            memcpy(dst, value, size);
+        }
+        }
+    }
+    const int status = set_values(op->call, op->component, op->vrs, op->n, op->values,
+                                  op->real);
+    return status > FMI2_WARNING ? status : 0;
+}
+
+/* One op: 0, or the failing status. */
+static int run_op(Loop *L, const Op *op)
+{
+    if (op->kind == OP_READ) {
+        const int status = get_values(op->call, op->component, op->vrs, op->n, op->values,
+                                      op->real);
+        return status > FMI2_WARNING ? status : 0;
+    }
+    if (op->kind == OP_WRITE)
+        return write_op(L, op);
+    shift(&L->lines[op->line], load(op->source, op->real));
+    return 0;
+}
+
+/* The fallen check of c: 0 (*fell set), or the failing status of its read. */
+static int fallen_check(const Component *c, int *fell)
+{
+    *fell = 0;
+    if (!c->get_fallen)
+        return 0;
+    const int status = ((GetInteger)c->get_fallen)(c->component, c->fallen_vr, 1, c->fallen);
+    if (status > FMI2_WARNING)
+        return status;
+    *fell = *c->fallen != 0;
+    return 0;
+}
+
+/* doStep of component j from t_k, then its fallen check (coupling.step): 0, or -1 with s. */
+static int step(const Loop *L, int j, long k, Stop *s)
+{
+    const Component *c = &L->components[j];
+    const double t = L->t0 + (double)k * L->h;
+    const long mark = *c->messages;
+    const int status = c->do_step(c->component, t, L->h * (double)c->N, 1);
+    int fell;
+    const int read = fallen_check(c, &fell);
+    const int failed = status > FMI2_WARNING;
+    if (!read && !failed && !fell)
+        return 0;
+    s->code = read ? STOP_FALLEN_READ : failed ? STOP_STEP : STOP_FELL;
+    s->component = j;
+    s->status = read ? read : failed ? status : 0;
+    s->step_status = failed ? status : 0;
+    s->fell = fell;
+    s->mark = mark;
+    return -1;
+}
+
+/* The row at t_k: time and the recorded columns; 0, or -1 if one is not finite. */
+static int record(const Loop *L, long k, double *row)
+{
+    int finite = 1;
+    row[0] = L->t0 + (double)k * L->h;
+    for (Py_ssize_t j = 0; j < L->n_columns; j++) {
+        row[1 + j] = load(L->columns[j].address, L->columns[j].real);
+        finite &= isfinite(row[1 + j]) != 0;
+    }
+    return finite ? 0 : -1;
+}
+
+/* feedthrough, jacobi (coupling._Sequenced.point): the ops in order, the row, the steps. */
+static int sequenced_point(Loop *L, long k, int last, double *row, int *recorded, Stop *s)
+{
+    for (Py_ssize_t i = 0; i < L->n_ops; i++) {
+        const Op *op = &L->ops[i];
+        if (!active(L, op->owner, k))
+            continue;
+        const int status = run_op(L, op);
+        if (status) {
+            const Stop call = {STOP_CALL, op->owner, status, 0, 0, 0};
+            *s = call;
+            return -1;
+        }
+    }
+    *recorded = 1;
+    if (record(L, k, row)) {
+        s->code = STOP_NONFINITE;
+        return -1;
+    }
+    if (last)
+        return 0;
+    for (int j = 0; j < (int)L->n_components; j++)
+        if (active(L, j, k) && step(L, j, k, s))
+            return -1;
+    return 0;
+}
+
+/* gauss-seidel (coupling.GaussSeidel.point): each visit's writes and reads and its step (none
+ * after a failure), the row, then the last failure of the point. */
+static int gauss_seidel_point(Loop *L, long k, int last, double *row, int *recorded,
+                              Stop *s)
+{
+    int failed = 0;
+    for (Py_ssize_t v = 0; v < L->n_visits; v++) {
+        const Visit *visit = &L->visits[v];
+        if (!active(L, visit->component, k))
+            continue;
+        int status = 0;
+        for (Py_ssize_t i = visit->first; i < visit->first + visit->count && !status; i++)
+            status = run_op(L, &L->ops[i]);
+        if (status) {
+            const Stop call = {STOP_CALL, visit->component, status, 0, 0, 0};
+            *s = call;
+            failed = 1;
+        } else if (!last && !failed && step(L, visit->component, k, s)) {
+            if (s->code == STOP_FALLEN_READ) /* an FMI call failure of the visit */
+                s->code = STOP_CALL;
+            failed = 1;
+        }
+    }
+    *recorded = 1;
+    if (record(L, k, row)) {
+        s->code = STOP_NONFINITE;
+        return -1;
+    }
+    return failed ? -1 : 0;
+}
+
+/* --- the Python functions ----------------------------------------------------------------- */
+
+static void *address_of(PyObject *item)
+{
+    return (void *)(uintptr_t)PyLong_AsUnsignedLongLong(item);
+}
+
+static Function function_at(PyObject *item)
+{
+    return (Function)(uintptr_t)PyLong_AsUnsignedLongLong(item);
+}
+
+/* The sequence obj as a list of tuples of `width` items each (a new reference), or NULL. */
+static PyObject *records(PyObject *obj, Py_ssize_t width, const char *what)
+{
+    PyObject *seq = PySequence_Fast(obj, what);
+    if (!seq)
+        return NULL;
+    for (Py_ssize_t i = 0; i < PySequence_Fast_GET_SIZE(seq); i++) {
+        PyObject *item = PySequence_Fast_GET_ITEM(seq, i);
+        if (!PyTuple_Check(item) || PyTuple_GET_SIZE(item) != width) {
+            PyErr_Format(PyExc_TypeError, "%s: item %zd is not a tuple of %zd", what, i, width);
+            Py_DECREF(seq);
+            return NULL;
+        }
+    }
+    return seq;
+}
+
+#define ITEM(t, i) PyTuple_GET_ITEM((t), (i))
+
+static int parse_components(Loop *L, PyObject *seq)
+{
+    L->n_components = PySequence_Fast_GET_SIZE(seq);
+    L->components = PyMem_Calloc((size_t)L->n_components + 1, sizeof *L->components);
+    if (!L->components)
+        return -1;
+    for (Py_ssize_t i = 0; i < L->n_components; i++) {
+        PyObject *t = PySequence_Fast_GET_ITEM(seq, i);
+        Component *c = &L->components[i];
+        c->do_step = (DoStep)function_at(ITEM(t, 0));
+        c->component = address_of(ITEM(t, 1));
+        c->N = PyLong_AsLong(ITEM(t, 2));
+        c->get_fallen = function_at(ITEM(t, 3));
+        c->fallen_vr = address_of(ITEM(t, 4));
+        c->fallen = address_of(ITEM(t, 5));
+        c->messages = address_of(ITEM(t, 6));
+        if (!PyErr_Occurred() && c->N < 1)
+            PyErr_SetString(PyExc_ValueError, "a step multiple is < 1");
+    }
+    return PyErr_Occurred() ? -1 : 0;
+}
+
+static int parse_ops(Loop *L, PyObject *seq)
+{
+    L->n_ops = PySequence_Fast_GET_SIZE(seq);
+    L->ops = PyMem_Calloc((size_t)L->n_ops + 1, sizeof *L->ops);
+    if (!L->ops)
+        return -1;
+    for (Py_ssize_t i = 0; i < L->n_ops && !PyErr_Occurred(); i++) {
+        PyObject *t = PySequence_Fast_GET_ITEM(seq, i);
+        Op *op = &L->ops[i];
+        op->kind = (int)PyLong_AsLong(ITEM(t, 0));
+        op->owner = (int)PyLong_AsLong(ITEM(t, 1));
+        op->real = PyObject_IsTrue(ITEM(t, 2));
+        op->call = function_at(ITEM(t, 3));
+        op->component = address_of(ITEM(t, 4));
+        op->vrs = address_of(ITEM(t, 5));
+        op->n = (size_t)PyLong_AsSsize_t(ITEM(t, 6));
+        op->values = address_of(ITEM(t, 7));
+        op->first = PyLong_AsSsize_t(ITEM(t, 8));
+        op->count = PyLong_AsSsize_t(ITEM(t, 9));
+        op->line = PyLong_AsSsize_t(ITEM(t, 10));
+        op->source = address_of(ITEM(t, 11));
+        if (PyErr_Occurred())
+            break;
+        if (op->kind < OP_READ || op->kind > OP_ADVANCE || op->owner < 0 ||
+            op->owner >= L->n_components || op->first < 0 || op->count < 0 ||
+            op->first + op->count > L->n_entries ||
+            (op->kind == OP_ADVANCE && (op->line < 0 || op->line >= L->n_lines)))
+            PyErr_Format(PyExc_ValueError, "op %zd is out of range", i);
+    }
+    return PyErr_Occurred() ? -1 : 0;
+}
+
+static int parse_entries(Loop *L, PyObject *seq)
+{
+    L->n_entries = PySequence_Fast_GET_SIZE(seq);
+    L->entries = PyMem_Calloc((size_t)L->n_entries + 1, sizeof *L->entries);
+    if (!L->entries)
+        return -1;
+    for (Py_ssize_t i = 0; i < L->n_entries && !PyErr_Occurred(); i++) {
+        PyObject *t = PySequence_Fast_GET_ITEM(seq, i);
+        Entry *e = &L->entries[i];
+        e->kind = (int)PyLong_AsLong(ITEM(t, 0));
+        e->index = PyLong_AsSsize_t(ITEM(t, 1));
+        e->source = address_of(ITEM(t, 2));
+        e->line = PyLong_AsSsize_t(ITEM(t, 3));
+        e->get = function_at(ITEM(t, 4));
+        e->component = address_of(ITEM(t, 5));
+        e->vr = address_of(ITEM(t, 6));
+        if (PyErr_Occurred())
+            break;
+        const int lined = e->kind == ENTRY_PEEK || e->kind == ENTRY_SHIFT;
+        if (e->kind < ENTRY_COPY || e->kind > ENTRY_GET || e->index < 0 ||
+            e->line >= L->n_lines || (lined && e->line < 0))
+            PyErr_Format(PyExc_ValueError, "entry %zd is out of range", i);
+    }
+    return PyErr_Occurred() ? -1 : 0;
+}
+
+/* lines: (initial values, oldest first) per delay line. */
+static int parse_lines(Loop *L, PyObject *seq)
+{
+    Py_ssize_t total = 0;
+    L->n_lines = PySequence_Fast_GET_SIZE(seq);
+    for (Py_ssize_t i = 0; i < L->n_lines; i++) {
+        const Py_ssize_t n = PySequence_Size(ITEM(PySequence_Fast_GET_ITEM(seq, i), 0));
+        if (n < 1) {
+            if (!PyErr_Occurred())
+                PyErr_Format(PyExc_ValueError, "delay line %zd is empty", i);
+            return -1;
+        }
+        total += n;
+    }
+    L->lines = PyMem_Calloc((size_t)L->n_lines + 1, sizeof *L->lines);
+    L->line_values = PyMem_Calloc((size_t)total + 1, sizeof *L->line_values);
+    if (!L->lines || !L->line_values)
+        return -1;
+    double *next = L->line_values;
+    for (Py_ssize_t i = 0; i < L->n_lines; i++) {
+        PyObject *values = PySequence_Fast(ITEM(PySequence_Fast_GET_ITEM(seq, i), 0),
+                                           "a delay line");
+        if (!values)
+            return -1;
+        L->lines[i].values = next;
+        L->lines[i].length = PySequence_Fast_GET_SIZE(values);
+        for (Py_ssize_t j = 0; j < L->lines[i].length; j++)
+            *next++ = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(values, j));
+        Py_DECREF(values);
+    }
+    return PyErr_Occurred() ? -1 : 0;
+}
+
+static int parse_columns(Loop *L, PyObject *seq)
+{
+    L->n_columns = PySequence_Fast_GET_SIZE(seq);
+    L->columns = PyMem_Calloc((size_t)L->n_columns + 1, sizeof *L->columns);
+    if (!L->columns)
+        return -1;
+    for (Py_ssize_t i = 0; i < L->n_columns; i++) {
+        PyObject *t = PySequence_Fast_GET_ITEM(seq, i);
+        L->columns[i].address = address_of(ITEM(t, 0));
+        L->columns[i].real = PyObject_IsTrue(ITEM(t, 1));
+    }
+    return PyErr_Occurred() ? -1 : 0;
+}
+
+static int parse_visits(Loop *L, PyObject *seq)
+{
+    L->n_visits = PySequence_Fast_GET_SIZE(seq);
+    L->visits = PyMem_Calloc((size_t)L->n_visits + 1, sizeof *L->visits);
+    if (!L->visits)
+        return -1;
+    for (Py_ssize_t i = 0; i < L->n_visits && !PyErr_Occurred(); i++) {
+        PyObject *t = PySequence_Fast_GET_ITEM(seq, i);
+        Visit *v = &L->visits[i];
+        v->component = (int)PyLong_AsLong(ITEM(t, 0));
+        v->first = PyLong_AsSsize_t(ITEM(t, 1));
+        v->count = PyLong_AsSsize_t(ITEM(t, 2));
+        if (!PyErr_Occurred() && (v->component < 0 || v->component >= L->n_components ||
+                                  v->first < 0 || v->count < 0 ||
+                                  v->first + v->count > L->n_ops))
+            PyErr_Format(PyExc_ValueError, "visit %zd is out of range", i);
+    }
+    return PyErr_Occurred() ? -1 : 0;
+}
+
+static const char LOOP_CAPSULE[] = "cosim.engine._loop.Loop";
+
+static void free_loop(Loop *L)
+{
+    PyMem_Free(L->components);
+    PyMem_Free(L->ops);
+    PyMem_Free(L->entries);
+    PyMem_Free(L->lines);
+    PyMem_Free(L->line_values);
+    PyMem_Free(L->columns);
+    PyMem_Free(L->visits);
+    PyMem_Free(L);
+}
+
+static void free_capsule(PyObject *capsule)
+{
+    free_loop(PyCapsule_GetPointer(capsule, LOOP_CAPSULE));
+}
+
+static PyObject *py_loop(PyObject *module, PyObject *args)
+{
+    int scheme;
+    double t0, h;
+    long n;
+    PyObject *sigint, *objs[6], *seqs[6] = {NULL, NULL, NULL, NULL, NULL, NULL};
+    static const Py_ssize_t widths[6] = {7, 12, 7, 1, 2, 3};
+    static const char *const what[6] = {"components", "ops", "entries", "lines", "columns",
+                                        "visits"};
+    (void)module;
+    if (!PyArg_ParseTuple(args, "iddlOOOOOOO", &scheme, &t0, &h, &n, &sigint, &objs[0],
+                          &objs[1], &objs[2], &objs[3], &objs[4], &objs[5]))
+        return NULL;
+    Loop *L = PyMem_Calloc(1, sizeof *L);
+    if (!L)
+        return PyErr_NoMemory();
+    int failed = 0;
+    for (int i = 0; i < 6 && !failed; i++)
+        failed = !(seqs[i] = records(objs[i], widths[i], what[i]));
+    if (!failed) {
+        L->scheme = scheme;
+        L->t0 = t0;
+        L->h = h;
+        L->n = n;
+        L->sigint = address_of(sigint);
+        /* lines and entries before the ops that refer to them */
+        failed = parse_components(L, seqs[0]) || parse_lines(L, seqs[3]) ||
+                 parse_entries(L, seqs[2]) || parse_ops(L, seqs[1]) ||
+                 parse_columns(L, seqs[4]) || parse_visits(L, seqs[5]);
+        if (!failed && scheme != SCHEME_SEQUENCED && scheme != SCHEME_GAUSS_SEIDEL) {
+            PyErr_SetString(PyExc_ValueError, "unknown scheme");
+            failed = 1;
+        }
+    }
+    for (int i = 0; i < 6; i++)
+        Py_XDECREF(seqs[i]);
+    PyObject *capsule = failed ? NULL : PyCapsule_New(L, LOOP_CAPSULE, free_capsule);
+    if (!capsule) {
+        if (!PyErr_Occurred())
+            PyErr_NoMemory();
+        free_loop(L);
+    }
+    return capsule;
+}
+
+static PyObject *stopped(const Stop *s, long k, Py_ssize_t rows, PyObject *exception)
+{
+    return Py_BuildValue("(ilniiiilN)", s->code, k, rows, s->component, s->status,
+                         s->step_status, s->fell, s->mark, exception);
+}
+
+static PyObject *py_run(PyObject *module, PyObject *args)
+{
+    PyObject *capsule;
+    long k;
+    Py_buffer buffer;
+    (void)module;
+    if (!PyArg_ParseTuple(args, "Olw*", &capsule, &k, &buffer))
+        return NULL;
+    Loop *L = PyCapsule_GetPointer(capsule, LOOP_CAPSULE);
+    if (!L) {
+        PyBuffer_Release(&buffer);
+        return NULL;
+    }
+    const Py_ssize_t width = 1 + L->n_columns;
+    const Py_ssize_t capacity = buffer.len / (Py_ssize_t)sizeof(double) / width;
+    double *rows = buffer.buf;
+    Py_ssize_t n_rows = 0;
+    Stop s;
+    memset(&s, 0, sizeof s);
+    s.code = STOP_DONE;
+    for (; k <= L->n; k++) {
+        if (n_rows == capacity) {
+            s.code = STOP_FULL;
+            break;
+        }
+        const int last = k == L->n;
+        int recorded = 0;
+        const int failed = L->scheme == SCHEME_SEQUENCED
+            ? sequenced_point(L, k, last, rows + n_rows * width, &recorded, &s)
+            : gauss_seidel_point(L, k, last, rows + n_rows * width, &recorded, &s);
+        n_rows += recorded;
+        if (failed)
+            break;
+        if (last)
+            break;
+        if (PyErr_CheckSignals() < 0) {
+            PyObject *type, *value, *traceback;
+            PyErr_Fetch(&type, &value, &traceback);
+            PyErr_NormalizeException(&type, &value, &traceback);
+            if (traceback)
+                PyException_SetTraceback(value, traceback);
+            Py_XDECREF(type);
+            Py_XDECREF(traceback);
+            s.code = STOP_RAISED;
+            PyBuffer_Release(&buffer);
+            return stopped(&s, k, n_rows, value);
+        }
+        if (*L->sigint) {
+            s.code = STOP_INTERRUPTED;
+            break;
+        }
+    }
+    PyBuffer_Release(&buffer);
+    Py_INCREF(Py_None);
+    return stopped(&s, k, n_rows, Py_None);
+}
+
+static PyMethodDef methods[] = {
+    {"loop", py_loop, METH_VARARGS,
+     "loop(scheme, t0, h, n, sigint, components, ops, entries, lines, columns, visits) -> a "
+     "capsule holding the Loop (module docstring)"},
+    {"run", py_run, METH_VARARGS,
+     "run(loop, k, buffer) -> (code, k, rows, component, status, step_status, fell, mark, "
+     "exception): the points from k into the rows of buffer (module docstring)"},
+    {NULL, NULL, 0, NULL}};
+
+static struct PyModuleDef module_def = {
+    PyModuleDef_HEAD_INIT, "_loop", "The compiled stepping loop of the co-simulation master.",
+    -1, methods, NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__loop(void)
+{
+    return PyModule_Create(&module_def);
+}
