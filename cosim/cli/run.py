@@ -1,14 +1,21 @@
-"""``bikefmu run SCENARIO [--set KEY=VALUE ...] [--output-dir DIR]`` and ``bikefmu run --list``.
+"""``bikefmu run SCENARIO [--set KEY=VALUE ...] [--output-dir DIR] [--loop auto|python|compiled]``
+and ``bikefmu run --list``.
 
 SCENARIO is a scenario file or the name of a shipped scenario (``scenarios/NAME.toml``).
 ``--set`` overrides any field by its dotted key (``experiment.stop=5``,
 ``components.controller.start.c1=-3``; :mod:`cosim.cli.common`).  The CSV and PNG go to
 ``outputs.csv``/``outputs.plot`` (default ``NAME.csv``/``NAME.png``) inside ``--output-dir``
-(default: the current directory).
+(default: the current directory).  The rows are streamed to ``NAME.csv.part`` as the run goes
+and the CSV is completed at the end (:mod:`cosim.engine.storage`); both files are written
+atomically (a previous file stays until the new one is complete).  ``--loop`` picks the
+master's stepping loop (:func:`cosim.engine.master.simulate`; the CSV's ``loop`` line says
+which ran).
 
-Exit status: 0 on success, 1 if the run failed (files still written), 2 for a bad scenario or
-argument (one line on stderr), 130 on Ctrl-C (what has been simulated so far is written
-first).
+Exit status: 0 on success, 1 if the run failed (files still written) or a file could not be
+written (one line on stderr; the previous file kept), 2 for a bad scenario or argument, a run
+too large for the disk, or ``--loop compiled`` where it is not available (one line on
+stderr), 130 on Ctrl-C (what has been simulated so far is written first).  A run of more than
+a gigabyte of rows is warned about on stderr before it starts.
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import warnings
 from pathlib import Path
 
 from cosim.cli.common import (
@@ -29,12 +37,14 @@ from cosim.cli.common import (
 PROG = "bikefmu run"
 
 
-def _write(result, scenario, out_dir: Path) -> tuple[Path, Path]:
-    from cosim.engine.results import write_csv
-    from cosim.plot import plot_result
-    csv = out_dir / (scenario.outputs.csv or f"{scenario.name}.csv")
-    png = out_dir / (scenario.outputs.plot or f"{scenario.name}.png")
-    return write_csv(result, csv), plot_result(result, png)
+def _paths(scenario, out_dir: Path) -> tuple[Path, Path]:
+    """(CSV, PNG) of ``scenario`` in ``out_dir``."""
+    return (out_dir / (scenario.outputs.csv or f"{scenario.name}.csv"),
+            out_dir / (scenario.outputs.plot or f"{scenario.name}.png"))
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    print(" ".join(f"{PROG}: warning: {message}".split()), file=sys.stderr)
 
 
 def _list() -> int:
@@ -70,29 +80,37 @@ def _run(args: argparse.Namespace) -> int:
 
 @reports_errors(PROG)
 def _simulate(args: argparse.Namespace) -> int:
-    from cosim.engine.master import SimulationInterrupted, simulate
+    from cosim.engine.files import WriteError
+    from cosim.engine.master import LoopError, SimulationInterrupted, simulate
     from cosim.engine.model import ScenarioError
+    from cosim.plot import plot_result
     from cosim.project import load_scenario, resolve_scenario
 
     overrides = parse_overrides(args.set)
     out_dir = Path(args.output_dir)
     try:
         scenario = load_scenario(resolve_scenario(args.scenario), overrides)
+        csv, png = _paths(scenario, out_dir)
         try:
-            result = simulate(scenario)
+            with warnings.catch_warnings():
+                warnings.showwarning = _one_line_warning
+                result = simulate(scenario, loop=args.loop, csv=csv)
         except SimulationInterrupted as stop:
-            csv, png = _write(stop.result, scenario, out_dir)
+            plot_result(stop.result, png)
             print(f"interrupted at t = {stop.result.fail_time!r} s: {len(stop.result)} rows "
                   f"written to {csv} and {png}", file=sys.stderr)
             return 130
-    except ScenarioError as err:
+        plot_result(result, png)
+    except (ScenarioError, LoopError) as err:
         return fail(str(err), PROG)
+    except WriteError as err:
+        fail(str(err), PROG)
+        return 1
     except KeyboardInterrupt:  # before the run started (loading, building, initializing)
         print(f"{PROG}: interrupted before the run started; nothing written", file=sys.stderr)
         return 130
-    csv, png = _write(result, scenario, out_dir)
     print(f"{scenario.name}: {result.status}, {len(result)} rows, loop latency "
-          f"{result.loop_latency!r} s")
+          f"{result.loop_latency!r} s ({result.loop} loop)")
     print(csv)
     print(png)
     if result.status != "ok":
@@ -111,6 +129,10 @@ def add_run_parser(subparsers: argparse._SubParsersAction) -> None:
     add_set_option(parser)
     parser.add_argument("--output-dir", default=".", metavar="DIR",
                         help="directory of the CSV and PNG (default: current directory)")
+    parser.add_argument("--loop", default="auto", metavar="auto|python|compiled",
+                        help="the master's stepping loop: compiled (C), python (the "
+                             "reference) or auto (compiled where it can run the scenario; "
+                             "default)")
     parser.add_argument("--verbose", action="store_true",
                         help="print the FMUs' log messages on stderr")
     parser.add_argument("--list", action="store_true",

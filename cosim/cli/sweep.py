@@ -36,6 +36,9 @@ classes as markers, the predicted boundary rho = 1 as a contour); with ``--criti
 ``.png``: the predicted critical delay against omega0 for each step.  The theory has no steer
 rate limit: set ``components.plant.start.steer_rate_limit`` large for a like-for-like map.
 
+``--loop auto|python|compiled`` (both forms) picks the master's stepping loop of every run
+(:func:`cosim.engine.master.simulate`; default auto).
+
 A run that fails is a row with status "failed"; the exit status is still 0.  Exit status 2:
 bad arguments or a bad scenario (one line on stderr).
 """
@@ -44,6 +47,7 @@ bad arguments or a bad scenario (one line on stderr).
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import sys
 from pathlib import Path
@@ -76,6 +80,16 @@ def parse_floats(option: str, text: str, minimum: float, strict: bool) -> list[f
     return values
 
 
+def _simulate(args: argparse.Namespace):
+    """The runs' simulate: :func:`cosim.engine.master.simulate` with ``--loop`` (picklable);
+    ArgError for an unknown loop."""
+    from cosim.engine.master import LOOPS, simulate
+
+    if args.loop not in LOOPS:
+        raise ArgError(f"--loop {args.loop!r}: allowed: {', '.join(LOOPS)}")
+    return functools.partial(simulate, loop=args.loop)
+
+
 def _grid(args: argparse.Namespace) -> int:
     from cosim import studies
     from cosim.engine.model import ScenarioError
@@ -102,7 +116,8 @@ def _grid(args: argparse.Namespace) -> int:
                 load_scenario(path, {**first, key: v})
     except ScenarioError as err:
         return fail(str(err), PROG)
-    rows = studies.run_grid(path, grid, args.workers, progress=not args.quiet)
+    rows = studies.run_grid(path, grid, args.workers, progress=not args.quiet,
+                            simulate=_simulate(args))
     out = Path(args.output_dir)
     name = path.stem
     print(f"wrote {studies.write_rows_csv(rows, out / f'{name}_sweep.csv')}")
@@ -189,9 +204,10 @@ def _latency(args: argparse.Namespace) -> int:
     if params["rate_limit"] < 1e3:
         print(f"note: the plant's steer_rate_limit is {params['rate_limit']:g} rad/s; the "
               "prediction assumes none", file=sys.stderr)
-    rows, info = studies.latency_sweep(path, steps, delays, args.workers, fixed,
-                                       progress=not args.quiet,
-                                       perturbation=args.start_at_equilibrium)
+    rows, info = studies.latency_sweep(
+        path, steps, delays, fixed=fixed, perturbation=args.start_at_equilibrium,
+        executor=studies.ProcessPool(args.workers, not args.quiet, f"latency {path.name}",
+                                     _simulate(args)))
     out = Path(args.output_dir)
     name = path.stem
     print(f"wrote {studies.write_rows_csv(rows, out / f'{name}_latency.csv')}")
@@ -266,6 +282,8 @@ def add_sweep_parser(subparsers: argparse._SubParsersAction) -> None:
                         help="latency form: start each run at the equilibrium the theory "
                              "linearises about, lean perturbed by PERTURBATION rad (default: "
                              "the scenario's start values)")
+    parser.add_argument("--loop", default="auto", metavar="auto|python|compiled",
+                        help="the master's stepping loop of every run (bikefmu run --loop)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=_run)
 
