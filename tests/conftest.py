@@ -1,6 +1,7 @@
 """Shared test helpers: the published reference data in ../shared/reference (beside the repository)."""
 
 import json
+import uuid
 from pathlib import Path
 
 import pytest
@@ -80,3 +81,19 @@ def fmu_instance():
     yield factory
     for inst in made:
         inst.free()
+
+
+@pytest.fixture(scope="session")
+def probe_fmu(tmp_path_factory):
+    """Probe.fmu (tests/fmus/bikefmu_probe.py): Real, Integer and Boolean variables, faults
+    on demand."""
+    from fmu_controller.fmi import pythonfmu_build
+
+    source = Path(__file__).with_name("fmus") / "bikefmu_probe.py"
+    return pythonfmu_build.build_fmu(
+        slave_module=source.stem, slave_source=source.read_bytes(), sources={},
+        fmu_name="Probe.fmu", out_dir=tmp_path_factory.mktemp("probe"),
+        guid_namespace=uuid.uuid5(uuid.NAMESPACE_URL, "bikefmu:tests:Probe"),
+        units={name: "s" for name in ("fault_time", "error_time", "step_error_time")}
+        | {"u": "rad", "y": "rad", "fault_value": "rad", "echo": "1"},
+        dependencies={"y": ("u",), "steps": (), "broken": (), "echo": ("ticks", "flag")})

@@ -14,9 +14,10 @@
  * columns) and returns (code, k, rows, component, status, step_status, fell, mark, exception):
  * why it stopped (STOP_*), the point, the rows written, and the failure's details.
  *
- * The Python thread state (the GIL) is held throughout: Python-based FMUs and the FMUs'
- * logger callbacks run Python code in this thread.  Nothing is allocated after the
- * constructor; no global mutable state.
+ * The Python thread state (the GIL) is held, as Python-based FMUs and the FMUs' logger
+ * callbacks run Python code in this thread, and given up for a moment every YIELD_POINTS
+ * points so that other Python threads run.  Nothing is allocated after the constructor; no
+ * global mutable state.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -34,6 +35,7 @@ typedef int (*SetInteger)(void *, const ValueReference *, size_t, const int *);
 typedef int (*DoStep)(void *, double, double, int);
 
 enum { FMI2_WARNING = 1 };                        /* a status above it is a failure */
+enum { YIELD_POINTS = 256 };                      /* points between two yields of the GIL */
 enum { SCHEME_SEQUENCED = 0, SCHEME_GAUSS_SEIDEL = 1 };
 enum { OP_READ = 0, OP_WRITE = 1, OP_ADVANCE = 2 };
 enum { ENTRY_COPY = 0, ENTRY_PEEK = 1, ENTRY_SHIFT = 2, ENTRY_GET = 3 };
@@ -629,6 +631,10 @@ static PyObject *py_run(PyObject *module, PyObject *args)
         if (*L->sigint) {
             s.code = STOP_INTERRUPTED;
             break;
+        }
+        if (k % YIELD_POINTS == YIELD_POINTS - 1) {
+            Py_BEGIN_ALLOW_THREADS
+            Py_END_ALLOW_THREADS
         }
     }
     PyBuffer_Release(&buffer);

@@ -1,0 +1,278 @@
+"""The compiled loop (cosim.engine._loop) against the Python loop, with the real FMUs: the same
+rows bit for bit, the same status, reason and failure time.
+
+The matrix: every shipped scenario; every coupling scheme, with and without delays and step
+multiples, with the Python FMUs, the native FMUs and a mix; Integer and Boolean variables
+exchanged, delayed and recorded (tests/fmus/bikefmu_probe.py); every way a run fails (a fall, a
+refused doStep, a failed read, a NaN or inf) and Ctrl-C.  Also ``--loop`` and the loop named
+in the metadata, and the fallback to the Python loop.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import threading
+
+import numpy as np
+import pytest
+from conftest import FALLING_BICYCLE, toml_connections
+
+pytest.importorskip("fmpy")
+pytest.importorskip("pythonfmu")
+
+from cosim import load_scenario, resolve_scenario, shipped_scenarios, simulate
+from cosim.cli import main
+from cosim.engine import compiled, master
+from cosim.engine.master import LoopError, SimulationInterrupted
+
+pytestmark = [pytest.mark.usefixtures("project_fmu_cache"),
+              pytest.mark.skipif(compiled._loop is None,
+                                 reason="the compiled loop is not built")]
+
+#: FMU kinds: (plant type, controller type)
+KINDS = {"python": ("plant", "controller"), "native": ("native_plant", "native_controller"),
+         "mixed": ("native_plant", "controller")}
+COUPLINGS = ("feedthrough", "jacobi", "gauss-seidel")
+
+LOOP = """
+description = "closed loop of the bit-identity matrix"
+
+[components.plant]
+type = "{plant}"
+start = {{ theta0 = 0.02, gyro_drift = 0.03, integrator = "rk4", max_substep = 0.0025, noise_std = 0.001, seed = 7 }}
+
+[components.controller]
+type = "{controller}"
+step_multiple = {multiple}
+start = {{ law = "modified", c1 = -4.0, c0 = -0.1, omega0 = 7.0, eps = 0.01, delta1 = 0.05, delta_star = 0.0 }}
+
+{connections}
+[experiment]
+stop = 1.0
+step = 0.01
+coupling = "{coupling}"
+"""
+
+CONNECTIONS = [("plant.theta_measured", "controller.theta_measured"),
+               ("plant.delta_measured", "controller.delta_measured"),
+               ("controller.steer_command", "plant.steer_command"),
+               ("controller.wheel_speed_command", "plant.wheel_speed_command")]
+
+
+def _same(a, b) -> None:
+    """Two Results of the same scenario: the same rows (bytes) and the same outcome."""
+    assert (a.status, a.reason, a.fail_time, len(a)) == (b.status, b.reason, b.fail_time, len(b))
+    assert a.data.dtype == b.data.dtype
+    assert a.data.tobytes() == b.data.tobytes()
+
+
+def _both(scenario):
+    """(Python loop's Result, compiled loop's Result) of ``scenario``."""
+    a, b = simulate(scenario, loop="python"), simulate(scenario, loop="compiled")
+    assert (a.loop, b.loop) == ("python", "compiled")
+    return a, b
+
+
+@pytest.mark.parametrize("name", sorted(shipped_scenarios()))
+def test_every_shipped_scenario(name):
+    scenario = load_scenario(resolve_scenario(name), {"experiment.stop": 3.0})
+    a, b = _both(scenario)
+    assert a.status == "ok" and len(a) == 301
+    _same(a, b)
+
+
+@pytest.mark.parametrize("variant", ["plain", "delays", "multi-rate", "delays+multi-rate"])
+@pytest.mark.parametrize("coupling", COUPLINGS)
+@pytest.mark.parametrize("kind", sorted(KINDS))
+def test_couplings_delays_multi_rate_and_fmu_kinds(tmp_path, kind, coupling, variant):
+    plant, controller = KINDS[kind]
+    multiple = 2 if "multi-rate" in variant else 1
+    path = tmp_path / "loop.toml"
+    path.write_text(LOOP.format(plant=plant, controller=controller, multiple=multiple,
+                                coupling=coupling, connections=toml_connections(*CONNECTIONS)))
+    overrides = {}
+    if "delays" in variant:  # in steps of the receiver
+        overrides = {"connections.0.delay": 0.01 * multiple, "connections.1.delay": 0.02 * multiple}
+    a, b = _both(load_scenario(path, overrides))
+    assert a.status == "ok" and len(a) == 101
+    _same(a, b)
+
+
+PROBES = """
+description = "Integer and Boolean values exchanged and delayed"
+
+[components.plant]
+type = "plant"
+start = {{ theta0 = 0.02, gyro_drift = 0.03, integrator = "rk4" }}
+
+[components.probe]
+fmu = "{fmu}"
+start = {{ fault_time = 0.5, fault_value = 0.25 }}
+
+[components.counter]
+fmu = "{fmu}"
+step_multiple = 3
+
+[components.controller]
+type = "controller"
+start = {{ law = "linear", c1 = -4.0, c0 = 0.0, omega0 = 7.0 }}
+
+{connections}
+[[connections]]
+from = "probe.steps"
+to = "counter.ticks"
+delay = {delay}
+
+[[connections]]
+from = "probe.broken"
+to = "counter.flag"
+delay = {delay}
+
+[experiment]
+stop = 0.99
+step = 0.01
+coupling = "{coupling}"
+{order}
+"""
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.06])
+@pytest.mark.parametrize("coupling", COUPLINGS)
+def test_integer_and_boolean_values(tmp_path, probe_fmu, coupling, delay):
+    path = tmp_path / "probes.toml"
+    order = 'order = ["controller", "probe", "counter", "plant"]'
+    path.write_text(PROBES.format(fmu=probe_fmu.as_posix(), coupling=coupling, delay=delay,
+                                  order=order if coupling == "gauss-seidel" else "",
+                                  connections=toml_connections(
+                                      ("plant.theta_measured", "probe.u"),
+                                      ("probe.y", "controller.theta_measured"),
+                                      *CONNECTIONS[2:])))
+    a, b = _both(load_scenario(path))
+    assert a.status == "ok"
+    assert a["counter.ticks"][-1] > 10 and a["counter.flag"][-1] == 1.0
+    assert np.unique(a["counter.echo"]).size > 5
+    _same(a, b)
+
+
+def _probe_loop(tmp_path, probe_fmu, coupling, **start):
+    path = tmp_path / f"probe_{coupling}.toml"
+    values = ", ".join(f"{k} = {v!r}" for k, v in start.items())
+    path.write_text(f"""
+[components.plant]
+type = "plant"
+start = {{ theta0 = 0.02, gyro_drift = 0.02, integrator = "rk4" }}
+[components.probe]
+fmu = "{probe_fmu.as_posix()}"
+start = {{ {values} }}
+[components.controller]
+type = "controller"
+start = {{ law = "linear", c1 = -4.0, c0 = 0.0, omega0 = 7.0 }}
+""" + toml_connections(("plant.theta_measured", "probe.u"), ("probe.y", "controller.theta_measured"),
+                       *CONNECTIONS[2:]) + f"""
+[experiment]
+stop = 1.0
+step = 0.01
+coupling = "{coupling}"
+{'order = ["probe", "controller", "plant"]' if coupling == "gauss-seidel" else ""}
+""")
+    return load_scenario(path)
+
+
+@pytest.mark.parametrize("coupling", COUPLINGS)
+@pytest.mark.parametrize("fault, pattern", [
+    # gauss-seidel: the controller reads the probe's fresh output, one step earlier
+    ({"fault_time": 0.3, "fault": 1}, r"NaN in \S.* at t = 0\.(29|3) s$"),
+    ({"fault_time": 0.3, "fault": 2}, r"inf in \S.* at t = 0\.(29|3) s$"),
+    ({"error_time": 0.42}, r"(probe: an FMI call at t = 0\.42|controller: an FMI call at "
+                           r"t = 0\.41\d*) s failed with status 4: "),
+    ({"step_error_time": 0.37}, r"probe: doStep from t = 0\.37 s \(h = 0\.01 s\) failed with "
+                                r"status 2: doStep refused at t = 0\.37$"),
+])
+def test_failures(tmp_path, probe_fmu, coupling, fault, pattern):
+    a, b = _both(_probe_loop(tmp_path, probe_fmu, coupling, **fault))
+    assert a.status == "failed" and re.match(pattern, a.reason), a.reason
+    _same(a, b)
+
+
+@pytest.mark.parametrize("coupling", COUPLINGS)
+def test_fall(tmp_path, coupling):
+    path = tmp_path / "fall.toml"
+    path.write_text(FALLING_BICYCLE)
+    a, b = _both(load_scenario(path, {"experiment.coupling": coupling}))
+    assert a.status == "failed" and "fell" in a.reason
+    _same(a, b)
+
+
+def test_refused_step_of_the_native_plant():
+    from cosim.engine import load_scenario as load_generic
+    from cosim.project import COMPONENT_TYPES
+
+    scenario = load_generic(resolve_scenario("modified_straight_native"),
+                            {"components.plant.start.max_substep": 1e-9}, COMPONENT_TYPES)
+    a, b = _both(scenario)
+    assert a.status == "failed" and a.fail_time == 0.0 and "1000000 RK4 substeps" in a.reason
+    _same(a, b)
+
+
+def _interrupted(scenario, after: float):
+    """The Result of ``simulate(scenario)`` interrupted by SIGINT ``after`` s into its loop."""
+    timers = []
+
+    class Flag(master._SigintFlag):
+        def __enter__(self):
+            flag = super().__enter__()
+            timers.append(threading.Timer(after, os.kill, (os.getpid(), signal.SIGINT)))
+            timers[-1].start()
+            return flag
+
+    original = master._SigintFlag
+    master._SigintFlag = Flag
+    try:
+        with pytest.raises(SimulationInterrupted) as stop:
+            simulate(scenario, loop="compiled")
+    finally:
+        master._SigintFlag = original
+        for timer in timers:
+            timer.cancel()
+    return stop.value.result
+
+
+def test_ctrl_c_stops_the_compiled_loop_with_the_rows_so_far():
+    outputs = {"outputs.variables": ["plant.theta", "plant.delta", "controller.steer_command"]}
+    scenario = load_scenario(resolve_scenario("modified_straight_native"),
+                             {"experiment.stop": 1e5, **outputs})
+    res = _interrupted(scenario, 0.3)  # the timer thread runs: the loop yields the GIL
+    assert res.status == "interrupted" and res.loop == "compiled"
+    n = len(res)
+    assert 100 < n < 1e7 + 1 and res["time"][-1] == res.fail_time
+    assert res.reason == f"interrupted (SIGINT) at t = {res.fail_time!r} s"
+    # the rows so far are those of an uninterrupted run
+    ref = simulate(load_scenario(resolve_scenario("modified_straight_native"),
+                                 {"experiment.stop": res.fail_time, **outputs}), loop="python")
+    assert ref.data.tobytes() == res.data.tobytes()
+
+
+def test_auto_falls_back_to_the_python_loop_and_says_so(monkeypatch):
+    scenario = load_scenario(resolve_scenario("straight"), {"experiment.stop": 0.1})
+    assert simulate(scenario).loop == "compiled"
+    monkeypatch.setattr(compiled, "_loop", None)  # as built without a C compiler
+    res = simulate(scenario)
+    assert res.loop == "python (the compiled loop is not built (no C compiler at install))"
+    assert res.metadata()["loop"] == res.loop
+    with pytest.raises(LoopError, match="not built"):
+        simulate(scenario, loop="compiled")
+
+
+def test_run_loop_option(tmp_path, capsys):
+    for loop in ("python", "compiled"):
+        out = tmp_path / loop
+        assert main(["run", "straight", "--set", "experiment.stop=0.3", "--loop", loop,
+                     "--output-dir", str(out)]) == 0
+        assert f"# loop: {loop}\n" in (out / "straight.csv").read_text()
+    body = [(tmp_path / loop / "straight.csv").read_text().split("# loop: ")[1].split("\n", 1)[1]
+            for loop in ("python", "compiled")]
+    assert body[0] == body[1]
+    assert main(["run", "straight", "--loop", "fast", "--output-dir", str(tmp_path)]) == 2
+    assert "loop 'fast': allowed: auto, python, compiled" in capsys.readouterr().err
