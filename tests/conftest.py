@@ -1,6 +1,9 @@
 """Shared test helpers: the published reference data in ../shared/reference (beside the repository)."""
 
 import json
+import os
+import signal
+import threading
 import uuid
 from pathlib import Path
 
@@ -97,3 +100,61 @@ def probe_fmu(tmp_path_factory):
         units={name: "s" for name in ("fault_time", "error_time", "step_error_time")}
         | {"u": "rad", "y": "rad", "fault_value": "rad", "echo": "1"},
         dependencies={"y": ("u",), "steps": (), "broken": (), "echo": ("ticks", "flag")})
+
+
+@pytest.fixture
+def sigint_after(monkeypatch):
+    """arm(seconds): SIGINT to this process that long after the next stepping loop of the
+    master set up its SIGINT flag (the FMUs may have needed a build before); later runs are
+    not interrupted; the timer is cancelled at teardown."""
+    from cosim.engine import master
+
+    timers = []
+
+    def arm(seconds: float) -> None:
+        class Flag(master._SigintFlag):
+            def __enter__(self):
+                flag = super().__enter__()
+                if not timers:
+                    timers.append(threading.Timer(seconds, os.kill,
+                                                  (os.getpid(), signal.SIGINT)))
+                    timers[-1].start()
+                return flag
+        monkeypatch.setattr(master, "_SigintFlag", Flag)
+
+    yield arm
+    for timer in timers:
+        timer.cancel()
+
+
+def probe_loop(probe_fmu: Path, start: dict, *, in_loop: bool = True,
+               coupling: str = "feedthrough", outputs: list[str] | None = None,
+               stop: float = 1.0, extra: str = "",
+               order: tuple[str, ...] = ("probe", "controller", "plant")) -> str:
+    """A scenario (TOML) of the plant under the linear law with the probe FMU reading the
+    lean: between the plant and the controller (``in_loop``) or only watching it.  ``start``:
+    the probe's start values; ``outputs``: the recorded variables (default: every one);
+    ``extra``: more components and connections (TOML); ``order``: the gauss-seidel order."""
+    values = ", ".join(f"{k} = {v!r}" for k, v in start.items())
+    lean = ("probe.y" if in_loop else "plant.theta_measured", "controller.theta_measured")
+    visits = f"\norder = {json.dumps(list(order))}" if coupling == "gauss-seidel" else ""
+    recorded = f"\n[outputs]\nvariables = {json.dumps(outputs)}" if outputs else ""
+    return (f"""
+[components.plant]
+type = "plant"
+start = {{ theta0 = 0.02, gyro_drift = 0.02, integrator = "rk4" }}
+[components.probe]
+fmu = "{probe_fmu.as_posix()}"
+start = {{ {values} }}
+[components.controller]
+type = "controller"
+start = {{ law = "linear", c1 = -4.0, c0 = 0.0, omega0 = 7.0 }}
+""" + toml_connections(("plant.theta_measured", "probe.u"), lean,
+                       ("controller.steer_command", "plant.steer_command"),
+                       ("controller.wheel_speed_command", "plant.wheel_speed_command")) + f"""
+{extra}
+[experiment]
+stop = {stop!r}
+step = 0.01
+coupling = "{coupling}"{visits}{recorded}
+""")

@@ -10,21 +10,18 @@ in the metadata, and the fallback to the Python loop.
 
 from __future__ import annotations
 
-import os
 import re
-import signal
-import threading
 
 import numpy as np
 import pytest
-from conftest import FALLING_BICYCLE, toml_connections
+from conftest import FALLING_BICYCLE, probe_loop, toml_connections
 
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
 from cosim import load_scenario, resolve_scenario, shipped_scenarios, simulate
 from cosim.cli import main
-from cosim.engine import compiled, master
+from cosim.engine import compiled
 from cosim.engine.master import LoopError, SimulationInterrupted
 
 pytestmark = [pytest.mark.usefixtures("project_fmu_cache"),
@@ -100,26 +97,12 @@ def test_couplings_delays_multi_rate_and_fmu_kinds(tmp_path, kind, coupling, var
     _same(a, b)
 
 
-PROBES = """
-description = "Integer and Boolean values exchanged and delayed"
-
-[components.plant]
-type = "plant"
-start = {{ theta0 = 0.02, gyro_drift = 0.03, integrator = "rk4" }}
-
-[components.probe]
-fmu = "{fmu}"
-start = {{ fault_time = 0.5, fault_value = 0.25 }}
-
+#: a second probe, every 3 steps, fed with the first one's Integer and Boolean outputs
+COUNTER = """
 [components.counter]
 fmu = "{fmu}"
 step_multiple = 3
 
-[components.controller]
-type = "controller"
-start = {{ law = "linear", c1 = -4.0, c0 = 0.0, omega0 = 7.0 }}
-
-{connections}
 [[connections]]
 from = "probe.steps"
 to = "counter.ticks"
@@ -129,12 +112,6 @@ delay = {delay}
 from = "probe.broken"
 to = "counter.flag"
 delay = {delay}
-
-[experiment]
-stop = 0.99
-step = 0.01
-coupling = "{coupling}"
-{order}
 """
 
 
@@ -142,13 +119,10 @@ coupling = "{coupling}"
 @pytest.mark.parametrize("coupling", COUPLINGS)
 def test_integer_and_boolean_values(tmp_path, probe_fmu, coupling, delay):
     path = tmp_path / "probes.toml"
-    order = 'order = ["controller", "probe", "counter", "plant"]'
-    path.write_text(PROBES.format(fmu=probe_fmu.as_posix(), coupling=coupling, delay=delay,
-                                  order=order if coupling == "gauss-seidel" else "",
-                                  connections=toml_connections(
-                                      ("plant.theta_measured", "probe.u"),
-                                      ("probe.y", "controller.theta_measured"),
-                                      *CONNECTIONS[2:])))
+    path.write_text(probe_loop(probe_fmu, {"fault_time": 0.5, "fault_value": 0.25},
+                               coupling=coupling, stop=0.99,
+                               extra=COUNTER.format(fmu=probe_fmu.as_posix(), delay=delay),
+                               order=("controller", "probe", "counter", "plant")))
     a, b = _both(load_scenario(path))
     assert a.status == "ok"
     assert a["counter.ticks"][-1] > 10 and a["counter.flag"][-1] == 1.0
@@ -158,37 +132,20 @@ def test_integer_and_boolean_values(tmp_path, probe_fmu, coupling, delay):
 
 def _probe_loop(tmp_path, probe_fmu, coupling, **start):
     path = tmp_path / f"probe_{coupling}.toml"
-    values = ", ".join(f"{k} = {v!r}" for k, v in start.items())
-    path.write_text(f"""
-[components.plant]
-type = "plant"
-start = {{ theta0 = 0.02, gyro_drift = 0.02, integrator = "rk4" }}
-[components.probe]
-fmu = "{probe_fmu.as_posix()}"
-start = {{ {values} }}
-[components.controller]
-type = "controller"
-start = {{ law = "linear", c1 = -4.0, c0 = 0.0, omega0 = 7.0 }}
-""" + toml_connections(("plant.theta_measured", "probe.u"), ("probe.y", "controller.theta_measured"),
-                       *CONNECTIONS[2:]) + f"""
-[experiment]
-stop = 1.0
-step = 0.01
-coupling = "{coupling}"
-{'order = ["probe", "controller", "plant"]' if coupling == "gauss-seidel" else ""}
-""")
+    path.write_text(probe_loop(probe_fmu, start, coupling=coupling))
     return load_scenario(path)
 
 
 @pytest.mark.parametrize("coupling", COUPLINGS)
 @pytest.mark.parametrize("fault, pattern", [
-    # gauss-seidel: the controller reads the probe's fresh output, one step earlier
+    # gauss-seidel: the controller gets the probe's output after the probe's step, one
+    # step earlier, and a failed get of it fails the controller's visit
     ({"fault_time": 0.3, "fault": 1}, r"NaN in \S.* at t = 0\.(29|3) s$"),
     ({"fault_time": 0.3, "fault": 2}, r"inf in \S.* at t = 0\.(29|3) s$"),
-    ({"error_time": 0.42}, r"(probe: an FMI call at t = 0\.42|controller: an FMI call at "
-                           r"t = 0\.41\d*) s failed with status 4: "),
-    ({"step_error_time": 0.37}, r"probe: doStep from t = 0\.37 s \(h = 0\.01 s\) failed with "
-                                r"status 2: doStep refused at t = 0\.37$"),
+    ({"error_time": 0.42}, (r"(probe: an FMI call at t = 0\.42|controller: an FMI call at "
+                            r"t = 0\.41\d*) s failed with status 4: ")),
+    ({"step_error_time": 0.37}, (r"probe: doStep from t = 0\.37 s \(h = 0\.01 s\) failed "
+                                 r"with status 2: doStep refused at t = 0\.37$")),
 ])
 def test_failures(tmp_path, probe_fmu, coupling, fault, pattern):
     a, b = _both(_probe_loop(tmp_path, probe_fmu, coupling, **fault))
@@ -216,34 +173,14 @@ def test_refused_step_of_the_native_plant():
     _same(a, b)
 
 
-def _interrupted(scenario, after: float):
-    """The Result of ``simulate(scenario)`` interrupted by SIGINT ``after`` s into its loop."""
-    timers = []
-
-    class Flag(master._SigintFlag):
-        def __enter__(self):
-            flag = super().__enter__()
-            timers.append(threading.Timer(after, os.kill, (os.getpid(), signal.SIGINT)))
-            timers[-1].start()
-            return flag
-
-    original = master._SigintFlag
-    master._SigintFlag = Flag
-    try:
-        with pytest.raises(SimulationInterrupted) as stop:
-            simulate(scenario, loop="compiled")
-    finally:
-        master._SigintFlag = original
-        for timer in timers:
-            timer.cancel()
-    return stop.value.result
-
-
-def test_ctrl_c_stops_the_compiled_loop_with_the_rows_so_far():
+def test_ctrl_c_stops_the_compiled_loop_with_the_rows_so_far(sigint_after):
     outputs = {"outputs.variables": ["plant.theta", "plant.delta", "controller.steer_command"]}
     scenario = load_scenario(resolve_scenario("modified_straight_native"),
                              {"experiment.stop": 1e5, **outputs})
-    res = _interrupted(scenario, 0.3)  # the timer thread runs: the loop yields the GIL
+    sigint_after(0.3)  # the timer thread runs: the compiled loop yields the GIL
+    with pytest.raises(SimulationInterrupted) as stop:
+        simulate(scenario, loop="compiled")
+    res = stop.value.result
     assert res.status == "interrupted" and res.loop == "compiled"
     n = len(res)
     assert 100 < n < 1e7 + 1 and res["time"][-1] == res.fail_time

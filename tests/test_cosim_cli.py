@@ -2,10 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import signal
-import threading
-
 import numpy as np
 import pytest
 from conftest import FALLING_BICYCLE
@@ -16,7 +12,6 @@ pytest.importorskip("pythonfmu")
 from cosim import shipped_scenarios
 from cosim.cli import main
 from cosim.cli.common import parse_value
-from cosim.engine import master
 
 pytestmark = pytest.mark.usefixtures("project_fmu_cache")
 
@@ -96,25 +91,11 @@ def test_parse_value():
     assert parse_value("true") is True and parse_value('["a", "b"]') == ["a", "b"]
 
 
-def test_ctrl_c_writes_partial_results_and_exits_130(tmp_path, capsys, monkeypatch):
-    # Ctrl-C 0.5 s after the master installed its SIGINT handler (the stepping loop runs;
-    # the FMUs may have needed a build before), long before the 2e6-step run could end
-    timers = []
-
-    class Flag(master._SigintFlag):
-        def __enter__(self):
-            flag = super().__enter__()
-            timers.append(threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT)))
-            timers[-1].start()
-            return flag
-
-    monkeypatch.setattr(master, "_SigintFlag", Flag)
-    try:
-        code = main(["run", "straight", "--set", "experiment.stop=20000",
-                     "--output-dir", str(tmp_path)])
-    finally:
-        for timer in timers:
-            timer.cancel()
+def test_ctrl_c_writes_partial_results_and_exits_130(tmp_path, capsys, sigint_after):
+    # Ctrl-C 0.5 s into the stepping loop, long before the 2e6-step run could end
+    sigint_after(0.5)
+    code = main(["run", "straight", "--set", "experiment.stop=20000",
+                 "--output-dir", str(tmp_path)])
     assert code == 130
     assert "interrupted" in capsys.readouterr().err
     header, data = _rows(tmp_path / "straight.csv")

@@ -18,21 +18,20 @@ import signal
 import subprocess
 import sys
 import textwrap
-import threading
 import time
 import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import FALLING_BICYCLE, toml_connections
+from conftest import FALLING_BICYCLE, probe_loop
 
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
 from cosim import load_scenario, project_fmu, resolve_scenario, simulate, write_csv
 from cosim.cli import main
-from cosim.engine import master, storage
+from cosim.engine import storage
 from cosim.engine.model import ScenarioError
 
 pytestmark = pytest.mark.usefixtures("project_fmu_cache")
@@ -55,7 +54,7 @@ def _python(code: str, *, timeout: float = 120, fsize: int | None = None,
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get(
         "PYTHONPATH", "")]))
     return subprocess.run([sys.executable, "-c", prelude + textwrap.dedent(code)], env=env,
-                          capture_output=True, text=True, timeout=timeout)
+                          capture_output=True, text=True, timeout=timeout, check=False)
 
 
 def _header(path: Path) -> dict[str, str]:
@@ -72,33 +71,12 @@ def _rows(path: Path) -> np.ndarray:
 
 # --- inf ---------------------------------------------------------------------------------
 
-INF_SCENARIO = """
-[components.plant]
-type = "plant"
-start = {{ theta0 = 0.02, gyro_drift = 0.02, integrator = "rk4" }}
-[components.probe]
-fmu = "{fmu}"
-start = {{ fault_time = 0.25, fault = 2 }}
-[components.controller]
-type = "controller"
-start = {{ law = "linear", c1 = -4.0, c0 = 0.0, omega0 = 7.0 }}
-{connections}
-[experiment]
-stop = 1.0
-step = 0.01
-[outputs]
-variables = ["plant.theta", "probe.y", "controller.steer_command"]
-"""
-
-
 @pytest.fixture
 def inf_scenario(tmp_path, probe_fmu):
+    """The probe only watches the lean and turns inf at 0.25 s: no FMU refuses the value."""
     path = tmp_path / "inf_sensor.toml"
-    # the probe only watches the lean: no FMU refuses its inf, the master must
-    path.write_text(INF_SCENARIO.format(fmu=probe_fmu.as_posix(), connections=toml_connections(
-        ("plant.theta_measured", "probe.u"), ("plant.theta_measured", "controller.theta_measured"),
-        ("controller.steer_command", "plant.steer_command"),
-        ("controller.wheel_speed_command", "plant.wheel_speed_command"))))
+    path.write_text(probe_loop(probe_fmu, {"fault_time": 0.25, "fault": 2}, in_loop=False,
+                               outputs=["plant.theta", "probe.y", "controller.steer_command"]))
     return path
 
 
@@ -333,23 +311,10 @@ def test_run_refuses_a_plant_of_too_many_substeps_up_front(tmp_path):
 # --- Ctrl-C ------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("loop", LOOPS)
-def test_ctrl_c_ends_the_run_with_complete_files(tmp_path, capsys, monkeypatch, loop):
-    timers = []
-
-    class Flag(master._SigintFlag):
-        def __enter__(self):
-            flag = super().__enter__()
-            timers.append(threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT)))
-            timers[-1].start()
-            return flag
-
-    monkeypatch.setattr(master, "_SigintFlag", Flag)
-    try:
-        code = main(["run", "modified_straight_native", "--set", "experiment.stop=20000",
-                     "--loop", loop, "--output-dir", str(tmp_path)])
-    finally:
-        for timer in timers:
-            timer.cancel()
+def test_ctrl_c_ends_the_run_with_complete_files(tmp_path, capsys, sigint_after, loop):
+    sigint_after(0.5)
+    code = main(["run", "modified_straight_native", "--set", "experiment.stop=20000",
+                 "--loop", loop, "--output-dir", str(tmp_path)])
     assert code == 130 and "interrupted" in capsys.readouterr().err
     csv = tmp_path / "modified_straight_native.csv"
     header, rows = _header(csv), _rows(csv)

@@ -364,11 +364,17 @@ static PyObject *records(PyObject *obj, Py_ssize_t width, const char *what)
 
 #define ITEM(t, i) PyTuple_GET_ITEM((t), (i))
 
+/* A zeroed array of an element of `size` bytes per item of seq (one more: never empty); *n
+ * is set to the number of items. */
+static void *array_for(PyObject *seq, Py_ssize_t *n, size_t size)
+{
+    *n = PySequence_Fast_GET_SIZE(seq);
+    return PyMem_Calloc((size_t)*n + 1, size);
+}
+
 static int parse_components(Loop *L, PyObject *seq)
 {
-    L->n_components = PySequence_Fast_GET_SIZE(seq);
-    L->components = PyMem_Calloc((size_t)L->n_components + 1, sizeof *L->components);
-    if (!L->components)
+    if (!(L->components = array_for(seq, &L->n_components, sizeof *L->components)))
         return -1;
     for (Py_ssize_t i = 0; i < L->n_components; i++) {
         PyObject *t = PySequence_Fast_GET_ITEM(seq, i);
@@ -388,9 +394,7 @@ static int parse_components(Loop *L, PyObject *seq)
 
 static int parse_ops(Loop *L, PyObject *seq)
 {
-    L->n_ops = PySequence_Fast_GET_SIZE(seq);
-    L->ops = PyMem_Calloc((size_t)L->n_ops + 1, sizeof *L->ops);
-    if (!L->ops)
+    if (!(L->ops = array_for(seq, &L->n_ops, sizeof *L->ops)))
         return -1;
     for (Py_ssize_t i = 0; i < L->n_ops && !PyErr_Occurred(); i++) {
         PyObject *t = PySequence_Fast_GET_ITEM(seq, i);
@@ -420,9 +424,7 @@ static int parse_ops(Loop *L, PyObject *seq)
 
 static int parse_entries(Loop *L, PyObject *seq)
 {
-    L->n_entries = PySequence_Fast_GET_SIZE(seq);
-    L->entries = PyMem_Calloc((size_t)L->n_entries + 1, sizeof *L->entries);
-    if (!L->entries)
+    if (!(L->entries = array_for(seq, &L->n_entries, sizeof *L->entries)))
         return -1;
     for (Py_ssize_t i = 0; i < L->n_entries && !PyErr_Occurred(); i++) {
         PyObject *t = PySequence_Fast_GET_ITEM(seq, i);
@@ -479,9 +481,7 @@ static int parse_lines(Loop *L, PyObject *seq)
 
 static int parse_columns(Loop *L, PyObject *seq)
 {
-    L->n_columns = PySequence_Fast_GET_SIZE(seq);
-    L->columns = PyMem_Calloc((size_t)L->n_columns + 1, sizeof *L->columns);
-    if (!L->columns)
+    if (!(L->columns = array_for(seq, &L->n_columns, sizeof *L->columns)))
         return -1;
     for (Py_ssize_t i = 0; i < L->n_columns; i++) {
         PyObject *t = PySequence_Fast_GET_ITEM(seq, i);
@@ -493,9 +493,7 @@ static int parse_columns(Loop *L, PyObject *seq)
 
 static int parse_visits(Loop *L, PyObject *seq)
 {
-    L->n_visits = PySequence_Fast_GET_SIZE(seq);
-    L->visits = PyMem_Calloc((size_t)L->n_visits + 1, sizeof *L->visits);
-    if (!L->visits)
+    if (!(L->visits = array_for(seq, &L->n_visits, sizeof *L->visits)))
         return -1;
     for (Py_ssize_t i = 0; i < L->n_visits && !PyErr_Occurred(); i++) {
         PyObject *t = PySequence_Fast_GET_ITEM(seq, i);

@@ -107,29 +107,23 @@ def data_stride(scenario: Scenario, csv: str | Path | None) -> int:
     ScenarioError if it cannot fit."""
     size = run_size(scenario)
     if csv is None:
-        total = _physical_memory()
-        if size.memory_bytes > total:
-            raise ScenarioError(
-                f"{scenario.path}: experiment: the run's {size} need "
-                f"{_bytes(size.memory_bytes)} of memory, this machine has {_bytes(total)}; "
-                f"stream them to a CSV file (simulate(..., csv=PATH), bikefmu run), {_ADVICE}")
-        if size.memory_bytes > WARN_BYTES:
-            warnings.warn(f"{scenario.path}: the run's {size} take "
-                          f"{_bytes(size.memory_bytes)} of memory", LargeRunWarning,
-                          stacklevel=3)
-        return 1
-    directory = _existing(Path(csv).parent)
-    free, need = shutil.disk_usage(directory).free, 2 * size.csv_bytes
-    if need > free:
-        raise ScenarioError(
-            f"{scenario.path}: experiment: the run's {size} need up to {_bytes(need)} on "
-            f"disk (the CSV twice while it is completed), {directory} has {_bytes(free)} "
-            f"free; {_ADVICE}")
-    if size.csv_bytes > WARN_BYTES:
-        warnings.warn(f"{scenario.path}: the run's {size} take up to "
-                      f"{_bytes(size.csv_bytes)} of CSV in {Path(csv)}", LargeRunWarning,
+        need, have = size.memory_bytes, _physical_memory()
+        refusal = (f"need {_bytes(need)} of memory, this machine has {_bytes(have)}; stream "
+                   f"them to a CSV file (simulate(..., csv=PATH), bikefmu run), {_ADVICE}")
+        large, warning = need, f"take {_bytes(need)} of memory"
+    else:
+        directory = _existing(Path(csv).parent)
+        need, have = 2 * size.csv_bytes, shutil.disk_usage(directory).free
+        refusal = (f"need up to {_bytes(need)} on disk (the CSV twice while it is completed), "
+                   f"{directory} has {_bytes(have)} free; {_ADVICE}")
+        large = size.csv_bytes
+        warning = f"take up to {_bytes(large)} of CSV in {Path(csv)}"
+    if need > have:
+        raise ScenarioError(f"{scenario.path}: experiment: the run's {size} {refusal}")
+    if large > WARN_BYTES:
+        warnings.warn(f"{scenario.path}: the run's {size} {warning}", LargeRunWarning,
                       stacklevel=3)
-    return max(1, -(-size.memory_bytes // MEMORY_LIMIT))
+    return 1 if csv is None else max(1, -(-size.memory_bytes // MEMORY_LIMIT))
 
 
 class CsvStream:
@@ -144,7 +138,7 @@ class CsvStream:
         self._fh: BinaryIO | None = None
         try:
             self.part.parent.mkdir(parents=True, exist_ok=True)
-            self._fh = open(self.part, "wb")
+            self._fh = open(self.part, "wb")  # noqa: SIM115 - closed by finish or discard
             self._fh.write(header)
             self._fh.flush()
         except OSError as exc:
