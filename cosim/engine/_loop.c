@@ -7,12 +7,14 @@
  * The FMI calls, their order and arguments, the delay lines and the rows are those of the
  * Python loop, bit for bit.
  *
- * loop(scheme, t0, h, n, sigint, components, ops, entries, lines, columns, visits) -> a capsule
- * holding the Loop: the program as Python sequences of tuples of integers (addresses) and
- * floats (compiled.py documents every field); run(loop, k, buffer) runs points k, k + 1, ...
- * into the writable float64 buffer (rows of 1 + len(columns) values: time, the recorded
- * columns) and returns (code, k, rows, component, status, step_status, fell, mark, exception):
- * why it stopped (STOP_*), the point, the rows written, and the failure's details.
+ * loop(scheme, t0, h, n, sigint, fatal, components, ops, entries, lines, columns, visits) -> a
+ * capsule holding the Loop: the program as Python sequences of tuples of integers (addresses)
+ * and floats (compiled.py documents every field); run(loop, k, buffer) runs points k, k + 1,
+ * ... into the writable float64 buffer (rows of 1 + len(columns) values: time, the recorded
+ * columns) and returns (code, k, rows, component, status, fell, mark, exception): why it
+ * stopped (STOP_*), the point, the rows written, and the failure's details.  fatal[j] (the
+ * address of C ints) is set when component j is left in fmi2Fatal as Instance.fatal would be:
+ * by its doStep, or by a failed call of its ops.
  *
  * The Python thread state (the GIL) is held, as Python-based FMUs and the FMUs' logger
  * callbacks run Python code in this thread, and given up for a moment every YIELD_POINTS
@@ -34,7 +36,7 @@ typedef int (*SetReal)(void *, const ValueReference *, size_t, const double *);
 typedef int (*SetInteger)(void *, const ValueReference *, size_t, const int *);
 typedef int (*DoStep)(void *, double, double, int);
 
-enum { FMI2_WARNING = 1 };                        /* a status above it is a failure */
+enum { FMI2_WARNING = 1, FMI2_FATAL = 4 };        /* a status above warning is a failure */
 enum { YIELD_POINTS = 256 };                      /* points between two yields of the GIL */
 enum { SCHEME_SEQUENCED = 0, SCHEME_GAUSS_SEIDEL = 1 };
 enum { OP_READ = 0, OP_WRITE = 1, OP_ADVANCE = 2 };
@@ -100,7 +102,7 @@ typedef struct {
 
 /* Why a point stopped the run (STOP_*, the last fields of Loop.run's result). */
 typedef struct {
-    int code, component, status, step_status, fell;
+    int code, component, status, fell;
     long mark;
 } Stop;
 
@@ -109,6 +111,7 @@ typedef struct {
     double t0, h;
     long n;
     const int *sigint;         /* set once SIGINT was seen (master._SigintFlag.raised) */
+    int *fatal;                /* per component: left in fmi2Fatal */
     Component *components;
     Op *ops;
     Entry *entries;
@@ -242,6 +245,16 @@ static int fallen_check(const Component *c, int *fell)
     return 0;
 }
 
+/* A failed get or set of component j's ops (coupling.call_failure): -1 with s. */
+static int call_failed(const Loop *L, int j, int status, Stop *s)
+{
+    const Stop call = {STOP_CALL, j, status, 0, 0};
+    *s = call;
+    if (status == FMI2_FATAL)
+        L->fatal[j] = 1;
+    return -1;
+}
+
 /* doStep of component j from t_k, then its fallen check (coupling.step): 0, or -1 with s. */
 static int step(const Loop *L, int j, long k, Stop *s)
 {
@@ -257,9 +270,10 @@ static int step(const Loop *L, int j, long k, Stop *s)
     s->code = read ? STOP_FALLEN_READ : failed ? STOP_STEP : STOP_FELL;
     s->component = j;
     s->status = read ? read : failed ? status : 0;
-    s->step_status = failed ? status : 0;
     s->fell = fell;
     s->mark = mark;
+    if (failed && status == FMI2_FATAL)
+        L->fatal[j] = 1;
     return -1;
 }
 
@@ -283,11 +297,8 @@ static int sequenced_point(Loop *L, long k, int last, double *row, int *recorded
         if (!active(L, op->owner, k))
             continue;
         const int status = run_op(L, op);
-        if (status) {
-            const Stop call = {STOP_CALL, op->owner, status, 0, 0, 0};
-            *s = call;
-            return -1;
-        }
+        if (status)
+            return call_failed(L, op->owner, status, s);
     }
     *recorded = 1;
     if (record(L, k, row)) {
@@ -316,12 +327,10 @@ static int gauss_seidel_point(Loop *L, long k, int last, double *row, int *recor
         for (Py_ssize_t i = visit->first; i < visit->first + visit->count && !status; i++)
             status = run_op(L, &L->ops[i]);
         if (status) {
-            const Stop call = {STOP_CALL, visit->component, status, 0, 0, 0};
-            *s = call;
-            failed = 1;
+            failed = call_failed(L, visit->component, status, s);
         } else if (!last && !failed && step(L, visit->component, k, s)) {
             if (s->code == STOP_FALLEN_READ) /* an FMI call failure of the visit */
-                s->code = STOP_CALL;
+                call_failed(L, visit->component, s->status, s);
             failed = 1;
         }
     }
@@ -533,13 +542,13 @@ static PyObject *py_loop(PyObject *module, PyObject *args)
     int scheme;
     double t0, h;
     long n;
-    PyObject *sigint, *objs[6], *seqs[6] = {NULL, NULL, NULL, NULL, NULL, NULL};
+    PyObject *sigint, *fatal, *objs[6], *seqs[6] = {NULL, NULL, NULL, NULL, NULL, NULL};
     static const Py_ssize_t widths[6] = {7, 12, 7, 1, 2, 3};
     static const char *const what[6] = {"components", "ops", "entries", "lines", "columns",
                                         "visits"};
     (void)module;
-    if (!PyArg_ParseTuple(args, "iddlOOOOOOO", &scheme, &t0, &h, &n, &sigint, &objs[0],
-                          &objs[1], &objs[2], &objs[3], &objs[4], &objs[5]))
+    if (!PyArg_ParseTuple(args, "iddlOOOOOOOO", &scheme, &t0, &h, &n, &sigint, &fatal,
+                          &objs[0], &objs[1], &objs[2], &objs[3], &objs[4], &objs[5]))
         return NULL;
     Loop *L = PyMem_Calloc(1, sizeof *L);
     if (!L)
@@ -553,6 +562,7 @@ static PyObject *py_loop(PyObject *module, PyObject *args)
         L->h = h;
         L->n = n;
         L->sigint = address_of(sigint);
+        L->fatal = address_of(fatal);
         /* lines and entries before the ops that refer to them */
         failed = parse_components(L, seqs[0]) || parse_lines(L, seqs[3]) ||
                  parse_entries(L, seqs[2]) || parse_ops(L, seqs[1]) ||
@@ -575,8 +585,8 @@ static PyObject *py_loop(PyObject *module, PyObject *args)
 
 static PyObject *stopped(const Stop *s, long k, Py_ssize_t rows, PyObject *exception)
 {
-    return Py_BuildValue("(ilniiiilN)", s->code, k, rows, s->component, s->status,
-                         s->step_status, s->fell, s->mark, exception);
+    return Py_BuildValue("(ilniiilN)", s->code, k, rows, s->component, s->status, s->fell,
+                         s->mark, exception);
 }
 
 static PyObject *py_run(PyObject *module, PyObject *args)
@@ -642,10 +652,11 @@ static PyObject *py_run(PyObject *module, PyObject *args)
 
 static PyMethodDef methods[] = {
     {"loop", py_loop, METH_VARARGS,
-     "loop(scheme, t0, h, n, sigint, components, ops, entries, lines, columns, visits) -> a "
+     "loop(scheme, t0, h, n, sigint, fatal, components, ops, entries, lines, columns, "
+     "visits) -> a "
      "capsule holding the Loop (module docstring)"},
     {"run", py_run, METH_VARARGS,
-     "run(loop, k, buffer) -> (code, k, rows, component, status, step_status, fell, mark, "
+     "run(loop, k, buffer) -> (code, k, rows, component, status, fell, mark, "
      "exception): the points from k into the rows of buffer (module docstring)"},
     {NULL, NULL, 0, NULL}};
 

@@ -13,7 +13,8 @@ messages from the FMUs' logs exactly as the Python loop does.
 The program handed to the extension (``_loop.loop``), tuples of addresses and numbers:
 
 * components ``(doStep, component, step multiple, fmi2GetBoolean or 0, fallen value
-  reference or 0, fallen slot or 0, message count)``, in the scenario's order;
+  reference or 0, fallen slot or 0, message count)``, in the scenario's order; the extension
+  marks a component left in fmi2Fatal in an array of C ints (``Instance.fatal``);
 * ops ``(kind, owner, real, function, component, value references, n, values, first entry,
   entries, delay line, source)``: OP_READ and OP_WRITE a batch's call (its entries first),
   OP_ADVANCE a feedthrough delay line taking its source's value; an op runs at t_k when
@@ -32,11 +33,10 @@ import ctypes
 from dataclasses import dataclass
 
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import fmi2Fatal
 
 from cosim.engine.coupling import Feedthrough, GaussSeidel, Scheme, call_failure, step_failure
 from cosim.engine.exchange import Read, Write
-from cosim.engine.instance import Batch, Instance, address
+from cosim.engine.instance import Batch, Instance, address, element
 from cosim.engine.model import Experiment, RunFailure, Scenario
 from cosim.engine.recorder import nonfinite_failure
 from cosim.engine.results import Result
@@ -76,15 +76,9 @@ class Stop:
     rows: int
     component: int
     status: int
-    step_status: int
     fell: int
     mark: int
     exception: BaseException | None
-
-
-def _element(table: ctypes.Array, slot: int) -> int:
-    """The address of ``table[slot]``."""
-    return ctypes.addressof(table) + slot * ctypes.sizeof(table._type_)
 
 
 def _real(table: ctypes.Array) -> bool:
@@ -123,7 +117,7 @@ class _Program:
                 if c.delay_steps:
                     table, slot = plan.source_of[j]
                     self.ops.append((OP_ADVANCE, self.index[c.dst], _real(table), 0, 0, 0, 0,
-                                     0, 0, 0, self.line[j], _element(table, slot)))
+                                     0, 0, 0, self.line[j], element(table, slot)))
 
     def _op(self, kind: int, owner: str, batch: Batch, entries: list[tuple]) -> None:
         call = batch.call(write=kind == OP_WRITE)
@@ -140,14 +134,14 @@ class _Program:
 
     def _sequenced_write(self, item: Write) -> None:
         """The entries of Feedthrough's or Jacobi's write: the pairs, then the lines."""
-        entries = [(ENTRY_COPY, i, _element(item.source, s), -1, 0, 0, 0)
+        entries = [(ENTRY_COPY, i, element(item.source, s), -1, 0, 0, 0)
                    for i, s in item.pairs]
         for i, j in item.buffered:
             if isinstance(self.scheme, Feedthrough):
                 entries.append((ENTRY_PEEK, i, 0, self.line[j], 0, 0, 0))
             else:
                 table, slot = self.scheme.plan.source_of[j]
-                entries.append((ENTRY_SHIFT, i, _element(table, slot), self.line[j], 0, 0, 0))
+                entries.append((ENTRY_SHIFT, i, element(table, slot), self.line[j], 0, 0, 0))
         self._write(item, entries)
 
     def _get(self, slot: int, j: int) -> tuple:
@@ -174,7 +168,7 @@ class _Program:
         at, row = {}, 1
         for table in self.scheme.plan.tables:
             for slot in range(len(table)):
-                at[row] = (_element(table, slot), _real(table))
+                at[row] = (element(table, slot), _real(table))
                 row += 1
         return [at[r] for r in self.scheme.plan.columns]
 
@@ -184,9 +178,12 @@ def run(scheme: Scheme, exp: Experiment, result: Result, sigint, store: RowStore
     ``scheme``, the rows into ``store``; a failure or SIGINT ends it and is written into
     ``result``.  ``sigint``: the master's flag (its ``raised`` is set by SIGINT)."""
     program = _Program(scheme, exp)
+    instances = list(scheme.instances.values())
+    fatal = (ctypes.c_int * len(instances))()
     loop = _loop.loop(SCHEMES[exp.coupling], exp.start, exp.step, exp.n_steps,
-                      ctypes.addressof(sigint.raised), program.components(), program.ops,
-                      program.entries, program.lines, program.columns(), program.visits)
+                      ctypes.addressof(sigint.raised), ctypes.addressof(fatal),
+                      program.components(), program.ops, program.entries, program.lines,
+                      program.columns(), program.visits)
     k = 0
     while True:
         space = store.space()
@@ -195,6 +192,8 @@ def run(scheme: Scheme, exp: Experiment, result: Result, sigint, store: RowStore
         if stop.code != STOP_FULL:
             break
         k = stop.k
+    for i, left_fatal in zip(instances, fatal):
+        i.fatal = i.fatal or bool(left_fatal)
     t = exp.start + stop.k * exp.step
     if stop.code == STOP_INTERRUPTED:
         result.status = "interrupted"
@@ -212,8 +211,6 @@ def _failure(scheme: Scheme, stop: Stop, t: float, space) -> RunFailure:
     if stop.code == STOP_NONFINITE:
         return nonfinite_failure(scheme.recorder.columns, space[stop.rows - 1, 1:].tolist(), t)
     i = list(scheme.instances.values())[stop.component]
-    if stop.code in (STOP_STEP, STOP_FALLEN_READ, STOP_CALL) and stop.step_status:
-        i.fatal = stop.step_status == fmi2Fatal  # Instance.do_step
     if stop.code == STOP_CALL:
         return call_failure(i, stop.status, t)
     if stop.code == STOP_FALLEN_READ:

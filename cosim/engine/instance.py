@@ -130,6 +130,11 @@ class Batch:
                     self.values._type_ is fmi2Real)
 
 
+def element(array: ctypes.Array, index: int) -> int:
+    """The address of ``array[index]``."""
+    return ctypes.addressof(array) + index * ctypes.sizeof(array._type_)
+
+
 def view(array: ctypes.Array, start: int, n: int) -> ctypes.Array:
     """The ``n`` elements of ``array`` from index ``start``, sharing its memory."""
     return (array._type_ * n).from_buffer(array, start * ctypes.sizeof(array._type_))
