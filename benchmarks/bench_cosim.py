@@ -243,8 +243,8 @@ def per_step_section() -> None:
               f"{mc * 1e6:>7.1f}us  {b * 1e6:>7.1f}us  {c * 1e6:>9.1f}us  {(m - b) / b:>8.1%}  "
               f"{(m - c) / c:>8.1%}  {'<=' + format(OVERHEAD_TARGET, '.0%'):>6}")
     print(f"   master loop: the Python loop cosim.engine.master._run / steps with the scenario's "
-          f"outputs; compiled: the compiled loop (cosim.engine.compiled.run) / steps; "
-          f"\n   ({len(sc.outputs.variables)} variables); master all: every input and output "
+          f"outputs ({len(sc.outputs.variables)} variables);\n   compiled: the compiled loop "
+          f"(cosim.engine.compiled.run) / steps; master all: every input and output "
           f"({len(sc_all.outputs.variables)});\n   master whole: simulate() / steps; bare "
           "FMPy / bare ctypes: the master's FMI call sequence with FMU2Slave methods / with its "
           "Batch objects")
@@ -298,6 +298,7 @@ def sweep_section() -> None:
         print(f"{workers:>7}  {wall:>7.3f}  {len(rows) / wall:>7.2f}  {ok:>2}/{len(rows)}")
     print("   1 worker runs in this process; 2 workers are spawned processes (start-up "
           "included)")
+    print()
 
 
 # -- the compiled loop against the engines and a bare C loop ----------------------------------

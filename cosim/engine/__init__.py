@@ -7,13 +7,16 @@ FMPy, numpy and the standard library.
 
 from cosim.engine.graph import loop_latencies
 from cosim.engine.loading import ComponentTypes, load_scenario, read_variables
-from cosim.engine.master import SimulationInterrupted, simulate
+from cosim.engine.files import WriteError
+from cosim.engine.master import LOOPS, LoopError, SimulationInterrupted, simulate
 from cosim.engine.model import COUPLINGS, Component, Connection, Scenario, ScenarioError
 from cosim.engine.results import Result, make_data, write_csv
+from cosim.engine.storage import LargeRunWarning
 from cosim.engine.unpack import cache_dir, unpacked
 
 __all__ = [
-    "COUPLINGS", "Component", "ComponentTypes", "Connection", "Result", "Scenario",
-    "ScenarioError", "SimulationInterrupted", "cache_dir", "load_scenario", "loop_latencies",
-    "make_data", "read_variables", "simulate", "unpacked", "write_csv",
+    "COUPLINGS", "LOOPS", "Component", "ComponentTypes", "Connection", "LargeRunWarning",
+    "LoopError", "Result", "Scenario", "ScenarioError", "SimulationInterrupted", "WriteError",
+    "cache_dir", "load_scenario", "loop_latencies", "make_data", "read_variables", "simulate",
+    "unpacked", "write_csv",
 ]
