@@ -5,9 +5,9 @@ or component types resolved by the mapping given to :func:`load_scenario`.  It i
 FMPy, numpy and the standard library.
 """
 
+from cosim.engine.files import WriteError
 from cosim.engine.graph import loop_latencies
 from cosim.engine.loading import ComponentTypes, load_scenario, read_variables
-from cosim.engine.files import WriteError
 from cosim.engine.master import LOOPS, LoopError, SimulationInterrupted, simulate
 from cosim.engine.model import COUPLINGS, Component, Connection, Scenario, ScenarioError
 from cosim.engine.results import Result, make_data, write_csv
