@@ -100,7 +100,7 @@ typedef struct {
     Py_ssize_t first, count;
 } Visit;
 
-/* Why a point stopped the run (STOP_*, the last fields of Loop.run's result). */
+/* Why a point stopped the run (STOP_*; the fields of the result of run()). */
 typedef struct {
     int code, component, status, fell;
     long mark;
