@@ -41,6 +41,9 @@ classes as markers, the predicted boundary rho = 1 as a contour); with ``--criti
 ``.png``: the predicted critical delay against omega0 for each step.  The theory has no steer
 rate limit: set ``components.plant.start.steer_rate_limit`` large for a like-for-like map.
 
+``--loop auto|python|compiled`` (both forms) picks the master's stepping loop of every run
+(:func:`cosim.engine.master.simulate`; default auto).
+
 A run that fails is a row with status "failed"; the exit status is still 0 (never with a
 row missing).  Ctrl-C: exit status 130, the CSV holds every finished row.  Exit status 2: bad
 arguments or a bad scenario (one line on stderr).
@@ -50,6 +53,7 @@ arguments or a bad scenario (one line on stderr).
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import sys
 from pathlib import Path
@@ -84,6 +88,16 @@ def parse_floats(option: str, text: str, minimum: float, strict: bool) -> list[f
     return values
 
 
+def _simulate(args: argparse.Namespace):
+    """The runs' simulate: :func:`cosim.engine.master.simulate` with ``--loop`` (picklable);
+    ArgError for an unknown loop."""
+    from cosim.engine.master import LOOPS, simulate
+
+    if args.loop not in LOOPS:
+        raise ArgError(f"--loop {args.loop!r}: allowed: {', '.join(LOOPS)}")
+    return functools.partial(simulate, loop=args.loop)
+
+
 def _grid(args: argparse.Namespace) -> int:
     from cosim import studies
     from cosim.engine.model import ScenarioError
@@ -115,7 +129,7 @@ def _grid(args: argparse.Namespace) -> int:
     csv = out / f"{name}_sweep.csv"
     with studies.connect(args.scheduler, args.workers) as client:
         rows = studies.run_grid(path, grid, progress=not args.quiet, client=client,
-                                batch_size=args.batch_size, csv=csv)
+                                batch_size=args.batch_size, csv=csv, simulate=_simulate(args))
     print(f"wrote {csv}")
     varying = [k for k, v in grid.items() if len(v) > 1]
     if len(varying) == 2:
@@ -217,7 +231,8 @@ def _latency(args: argparse.Namespace) -> int:
             rows, info = studies.latency_sweep(path, steps, delays, fixed=fixed,
                                                progress=not args.quiet,
                                                perturbation=args.start_at_equilibrium,
-                                               client=client, batch_size=args.batch_size)
+                                               client=client, batch_size=args.batch_size,
+                                               simulate=_simulate(args))
     except studies.SweepInterrupted as exc:
         studies.write_rows_csv(exc.rows, csv)
         raise
@@ -293,6 +308,8 @@ def add_sweep_parser(subparsers: argparse._SubParsersAction) -> None:
                         help="latency form: start each run at the equilibrium the theory "
                              "linearises about, lean perturbed by PERTURBATION rad (default: "
                              "the scenario's start values)")
+    parser.add_argument("--loop", default="auto", metavar="auto|python|compiled",
+                        help="the master's stepping loop of every run (bikefmu run --loop)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=_run)
 

@@ -6,16 +6,19 @@ FMPy, numpy and the standard library.
 """
 
 from cosim.engine.components import ComponentTypes, FmuResolver, read_variables
+from cosim.engine.files import WriteError
 from cosim.engine.graph import loop_latencies
 from cosim.engine.loading import load_scenario, load_scenario_text
-from cosim.engine.master import SimulationInterrupted, simulate
+from cosim.engine.master import LOOPS, LoopError, SimulationInterrupted, simulate
 from cosim.engine.model import COUPLINGS, Component, Connection, Scenario, ScenarioError
 from cosim.engine.results import Result, make_data, write_csv
+from cosim.engine.storage import LargeRunWarning
 from cosim.engine.unpack import cache_dir, unpacked
 
 __all__ = [
-    "COUPLINGS", "Component", "ComponentTypes", "Connection", "FmuResolver", "Result",
-    "Scenario", "ScenarioError", "SimulationInterrupted", "cache_dir", "load_scenario",
-    "load_scenario_text", "loop_latencies", "make_data", "read_variables", "simulate",
+    "COUPLINGS", "LOOPS", "Component", "ComponentTypes", "Connection", "FmuResolver",
+    "LargeRunWarning", "LoopError", "Result", "Scenario", "ScenarioError",
+    "SimulationInterrupted", "WriteError", "cache_dir", "load_scenario", "load_scenario_text",
+    "loop_latencies", "make_data", "read_variables", "simulate",
     "unpacked", "write_csv",
 ]

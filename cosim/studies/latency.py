@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import os
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -219,14 +219,14 @@ def latency_sweep(scenario_path: str | os.PathLike, steps: Sequence[float],
                   delays: Sequence[float], workers: int | None = None,
                   fixed: Mapping[str, Any] | None = None, progress: bool | None = None,
                   perturbation: float | None = None, executor: Executor | None = None,
-                  client=None, batch_size: int | None = None):
+                  client=None, batch_size: int | None = None, simulate: Callable | None = None):
     """Co-simulate every (communication step h, delay tau of the plant -> controller
     theta_measured connection) and compare with the sampled-data prediction.
 
     perturbation (rad): start every run at the equilibrium the theory linearises about, lean
     perturbed by this much (:func:`equilibrium_start`); None keeps the scenario's start values.
-    workers, progress, client, batch_size: as for :func:`~cosim.studies.runner.run_grid`
-    (ignored with an ``executor``).
+    workers, progress, client, batch_size, simulate: as for
+    :func:`~cosim.studies.runner.run_grid` (ignored with an ``executor``).
 
     Returns (rows, info): one row per (h, tau) in product order with ``step``, ``delay``, the
     metrics (envelope about the equilibrium lean), ``final_abs_dev`` / ``initial_abs_dev``
@@ -255,7 +255,7 @@ def latency_sweep(scenario_path: str | os.PathLike, steps: Sequence[float],
     cells = [(float(h), float(tau)) for h in steps for tau in delays]
     jobs = [Job(i, {**fixed, "experiment.step": h, key: delay_value(h, tau)}, theta_eq,
                 {"step": h, "delay": tau}) for i, (h, tau) in enumerate(cells)]
-    executor = executor or DaskEngine(client, workers, batch_size, None, None, progress,
+    executor = executor or DaskEngine(client, workers, batch_size, simulate, None, progress,
                                       f"latency {Path(path).name}")
     results = executor.run(path, jobs)
     rho = np.empty((len(steps), len(delays)))
