@@ -8,7 +8,9 @@
   ``NAME.csv.part``, a finished one a CSV with the same bytes as ``write_csv``;
 * the plant FMUs refuse a doStep of more than 10^6 RK4 substeps, and ``bikefmu run`` refuses
   such a scenario up front;
-* Ctrl-C ends a run at the next communication point, files complete.
+* Ctrl-C ends a run at the next communication point, files complete;
+* an FMU that cannot be instantiated or refuses its start values is a one-line ScenarioError
+  with the FMU's own message.
 """
 
 from __future__ import annotations
@@ -322,3 +324,54 @@ def test_ctrl_c_ends_the_run_with_complete_files(tmp_path, capsys, sigint_after,
     assert int(header["rows"]) == len(rows) == round(float(header["fail time"]) / H) + 1
     assert (tmp_path / "modified_straight_native.png").exists()
     assert not (tmp_path / "modified_straight_native.csv.part").exists()
+
+
+def _with_failing_import(fmu: Path, out: Path) -> Path:
+    """A copy of the probe FMU whose slave module imports a module that is not installed
+    (an FMU built where a package is installed, run where it is not)."""
+    import zipfile
+
+    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            data = zin.read(item)
+            if item.filename == "resources/bikefmu_probe.py":
+                data = b"import bikefmu_missing_dependency\n" + data
+            zout.writestr(item, data)
+    return out
+
+
+@pytest.mark.parametrize("loop", LOOPS)
+def test_an_fmu_that_cannot_be_instantiated_is_named_with_its_own_message(
+        tmp_path, probe_fmu, loop, capsys):
+    broken = _with_failing_import(probe_fmu, tmp_path / "Broken.fmu")
+    path = tmp_path / "broken.toml"
+    path.write_text(probe_loop(broken, {}))
+    path_before = list(sys.path)
+    with pytest.raises(ScenarioError) as err:
+        simulate(load_scenario(path), loop=loop)
+    assert str(err.value) == (
+        f"{path}: components.probe.fmu: probe failed to instantiate: Fatal py exception "
+        "encountered: [ctor] findClass ModuleNotFoundError(\"No module named "
+        "'bikefmu_missing_dependency'\")")
+    assert sys.path == path_before  # the FMU's resources/ is not left on the path
+    assert main(["run", str(path), "--output-dir", str(tmp_path / "out")]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"bikefmu run: error: {err.value}"]
+
+
+def test_an_fmu_that_refuses_its_start_values_is_named_with_its_own_message(tmp_path):
+    path = tmp_path / "refused.toml"
+    path.write_text(f"""
+[components.plant]
+fmu = "{project_fmu('BicyclePlantNative').as_posix()}"
+start = {{ theta0 = 2.0 }}
+[experiment]
+stop = 1.0
+step = 0.01
+""")
+    with pytest.raises(ScenarioError) as err:
+        simulate(load_scenario(path))
+    assert str(err.value) == (
+        f"{path}: components.plant.start: plant failed to initialize: BicyclePlantNative: "
+        "invalid parameter: theta0 = 2.0 rad is out of range: must satisfy |theta0| < "
+        "fall_angle = 1.0 rad")

@@ -140,8 +140,19 @@ def view(array: ctypes.Array, start: int, n: int) -> ctypes.Array:
     return (array._type_ * n).from_buffer(array, start * ctypes.sizeof(array._type_))
 
 
+class InstantiationError(RuntimeError):
+    """fmi2Instantiate returned NULL: ``message`` is the FMU's own last log message (e.g. the
+    exception of a Python FMU's slave module), ``unzipdir`` the FMU's extracted files."""
+
+    def __init__(self, message: str, unzipdir: str):
+        super().__init__(message)
+        self.message = message
+        self.unzipdir = unzipdir
+
+
 class Instance:
-    """One running FMU (instantiated on construction; :meth:`close` frees it)."""
+    """One running FMU (instantiated on construction, InstantiationError if the FMU refuses;
+    :meth:`close` frees it)."""
 
     def __init__(self, comp: Component):
         self.comp = comp
@@ -162,7 +173,14 @@ class Instance:
         _INSTANCES[comp.name] = self
         self.fmu = FMU2Slave(guid=comp.guid, unzipDirectory=self.unzipdir,
                              modelIdentifier=comp.model_identifier, instanceName=comp.name)
-        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        try:
+            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        except Exception:  # FMPy raises a bare Exception for a NULL fmi2Component
+            if self.fmu.component:
+                raise
+            self.fmu.freeLibrary()
+            self.fmu = None
+            raise InstantiationError(self.last_error(), self.unzipdir) from None
         # the FMU's shared library once more, for functions without argtypes (Instance.function)
         self._library = type(self.fmu.dll)(self.fmu.dll._name)
         self.component = ctypes.c_void_p(self.fmu.component)

@@ -17,8 +17,10 @@ Failures during the run (an FMU error, e.g. fmi2Discard from doStep, a true ``fa
 output, a NaN or inf in a recorded value) stop it; every row up to that point is kept and the
 Result has ``status = "failed"``, ``reason`` and ``fail_time``.  SIGINT (Ctrl-C) stops the run
 at the next communication point and raises :class:`SimulationInterrupted` carrying the partial
-Result (``status = "interrupted"``).  A component that fails to initialise (a parameter out of
-range) and a failed first read raise :class:`~cosim.engine.model.ScenarioError`, and so does a
+Result (``status = "interrupted"``).  A component that cannot be instantiated (e.g. a Python
+FMU whose slave module does not import) or fails to initialise (a parameter out of range) and a
+failed first read raise :class:`~cosim.engine.model.ScenarioError` with the FMU's own last
+message, and so does a
 run whose rows cannot fit (:func:`cosim.engine.storage.data_stride`).  With ``csv=PATH`` the
 rows are streamed to PATH as the run goes (:mod:`cosim.engine.storage`), also those of a
 failed or interrupted run.  ``Result.loops`` holds the effective loop latencies
@@ -40,7 +42,7 @@ from cosim.engine import compiled
 from cosim.engine.coupling import SCHEMES, Scheme
 from cosim.engine.exchange import Plan, Read, plan
 from cosim.engine.graph import loop_latencies
-from cosim.engine.instance import Instance
+from cosim.engine.instance import Instance, InstantiationError
 from cosim.engine.model import Experiment, RunFailure, Scenario, ScenarioError
 from cosim.engine.recorder import Recorder
 from cosim.engine.results import Result, make_data
@@ -110,7 +112,12 @@ def _instantiate(scenario: Scenario, instances: dict[str, Instance]) -> None:
     """Instantiate and initialize every component into ``instances`` (freed by the caller)."""
     exp = scenario.experiment
     for name, comp in scenario.components.items():
-        instances[name] = inst = Instance(comp)
+        try:
+            instances[name] = inst = Instance(comp)
+        except InstantiationError as exc:
+            _forget_imports([exc.unzipdir])
+            raise ScenarioError(f"{scenario.path}: components.{name}.fmu: {name} failed to "
+                                f"instantiate: {exc.message}") from None
         mark = inst.n_messages
         try:
             inst.initialize(exp.start, exp.stop)
