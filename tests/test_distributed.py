@@ -118,12 +118,24 @@ def test_a_worker_that_has_the_archives_does_not_receive_them_again(cluster, sce
     jobs = [Job(i, {C1: c1, "experiment.stop": 0.5}, 0.0, {C1: c1})
             for i, c1 in enumerate([-4.0, -3.5, -3.0, -2.5])]
     with distributed.Client(cluster.address, timeout=30) as client:
+        names = {a: w["name"] for a, w in client.scheduler_info()["workers"].items()}
         first = run_jobs(scenario_dir / "short.toml", jobs, client=client, batch_size=1,
                          progress=False)
-        second = run_jobs(scenario_dir / "short.toml", jobs, client=client, batch_size=1,
-                          progress=False)
-    assert first.stats.archive_fetches <= 3 * 2  # at most once per worker and FMU
-    assert second.stats.archive_fetches == 0
+        holding = {names[a] for a in first.stats.workers_used}  # each has every archive now
+        assert first.stats.archive_fetches == 3 * len(holding)  # once per worker and FMU
+        # the scheduler may give a later run to a worker that ran nothing yet: that one
+        # fetches; a run on workers that hold the archives fetches none
+        checked = False
+        for _ in range(5):
+            second = run_jobs(scenario_dir / "short.toml", jobs, client=client, batch_size=1,
+                              progress=False)
+            used = {names[a] for a in second.stats.workers_used}
+            assert second.stats.archive_fetches == 3 * len(used - holding)
+            if used <= holding:
+                checked = True
+                break
+            holding |= used
+    assert checked
     assert same(first.rows, second.rows) and all(r["status"] == "ok" for r in first.rows)
     assert second.stats.tasks == 4 and 0.0 <= second.stats.overhead_fraction <= 1.0
 

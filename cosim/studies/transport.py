@@ -14,8 +14,10 @@ worker.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import hashlib
+import threading
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -77,21 +79,53 @@ def _fetch(archive: Archive) -> bytes:
         return client.get_dataset(archive.name).result(timeout=FETCH_TIMEOUT)
 
 
+#: SHA-256 -> the lock a process's threads take to fetch that archive (one fetch at a time)
+_FETCHING: collections.defaultdict[str, threading.Lock] = collections.defaultdict(
+    threading.Lock)
+
+
+@contextlib.contextmanager
+def _fetching(digest: str):
+    """Hold the process's lock of the archive ``digest``.  In a Dask task the thread secedes
+    from the worker's thread pool while it waits and fetches, and rejoins after the lock is
+    released: a waiting task then holds no thread that the fetching one needs to rejoin."""
+    import distributed
+
+    try:
+        distributed.get_worker()
+    except ValueError:  # not in a Dask task
+        seceded = False
+    else:
+        distributed.secede()
+        seceded = True
+    try:
+        with _FETCHING[digest]:
+            yield
+    finally:
+        if seceded:
+            distributed.rejoin()
+
+
 def materialise(archive: Archive,
                 fetch: Callable[[Archive], bytes] = _fetch) -> tuple[Path, bool]:
     """(local path, fetched?) of the archive: the cached copy, else ``fetch``ed, checked
-    against its digest and written atomically.  TransportError if that fails."""
+    against its digest and written atomically; the threads of a process fetch an archive
+    once (the others wait for it).  TransportError if that fails."""
     path = archive_path(archive.digest)
     if path.is_file():
         return path, False
-    try:
-        data = fetch(archive)
-    except Exception as exc:
-        raise TransportError(f"archive {archive.name}: {type(exc).__name__}: {exc}") from exc
-    if hashlib.sha256(data).hexdigest() != archive.digest:
-        raise TransportError(f"archive {archive.name}: the bytes received do not match the "
-                             "hash")
-    write_atomic(path, data)
+    with _fetching(archive.digest):
+        if path.is_file():  # fetched by another thread meanwhile
+            return path, False
+        try:
+            data = fetch(archive)
+        except Exception as exc:
+            raise TransportError(f"archive {archive.name}: {type(exc).__name__}: {exc}") \
+                from exc
+        if hashlib.sha256(data).hexdigest() != archive.digest:
+            raise TransportError(f"archive {archive.name}: the bytes received do not match "
+                                 "the hash")
+        write_atomic(path, data)
     return path, True
 
 
