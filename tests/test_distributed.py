@@ -117,25 +117,29 @@ def test_sweep_on_a_cluster_without_the_project_files_matches_the_local_cluster(
 def test_a_worker_that_has_the_archives_does_not_receive_them_again(cluster, scenario_dir):
     jobs = [Job(i, {C1: c1, "experiment.stop": 0.5}, 0.0, {C1: c1})
             for i, c1 in enumerate([-4.0, -3.5, -3.0, -2.5])]
+    digests = {sha256(project.project_fmu(project.PLANT)),
+               sha256(project.project_fmu(project.CONTROLLER)),
+               sha256(scenario_dir / "user" / "FaultySensor.fmu")}
+
+    def held(worker: str) -> set[str]:
+        return digests & {p.stem for p in (cluster.worker_cache(worker) / "archives").glob("*")}
+
     with distributed.Client(cluster.address, timeout=30) as client:
         names = {a: w["name"] for a, w in client.scheduler_info()["workers"].items()}
-        first = run_jobs(scenario_dir / "short.toml", jobs, client=client, batch_size=1,
-                         progress=False)
-        holding = {names[a] for a in first.stats.workers_used}  # each has every archive now
-        assert first.stats.archive_fetches == 3 * len(holding)  # once per worker and FMU
-        # the scheduler may give a later run to a worker that ran nothing yet: that one
-        # fetches; a run on workers that hold the archives fetches none
-        checked = False
+        runs = []
+        # the scheduler may give a run to a worker that lacks archives (then it fetches
+        # each one once) until a run lands on workers that hold them all (it fetches none)
         for _ in range(5):
-            second = run_jobs(scenario_dir / "short.toml", jobs, client=client, batch_size=1,
-                              progress=False)
-            used = {names[a] for a in second.stats.workers_used}
-            assert second.stats.archive_fetches == 3 * len(used - holding)
-            if used <= holding:
-                checked = True
+            before = {w: held(w) for w in names.values()}
+            runs.append(run_jobs(scenario_dir / "short.toml", jobs, client=client,
+                                 batch_size=1, progress=False))
+            used = {names[a] for a in runs[-1].stats.workers_used}
+            assert runs[-1].stats.archive_fetches == sum(len(digests - before[w]) for w in used)
+            assert all(held(w) == digests for w in used)
+            if all(before[w] == digests for w in used):
                 break
-            holding |= used
-    assert checked
+    first, second = runs[0], runs[-1]
+    assert second.stats.archive_fetches == 0
     assert same(first.rows, second.rows) and all(r["status"] == "ok" for r in first.rows)
     assert second.stats.tasks == 4 and 0.0 <= second.stats.overhead_fraction <= 1.0
 
