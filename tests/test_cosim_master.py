@@ -6,7 +6,7 @@ import shutil
 
 import numpy as np
 import pytest
-from conftest import FALLING_BICYCLE, toml_connections
+from conftest import FALLING_BICYCLE, probe_loop, toml_connections
 
 
 from fmpy import extract, instantiate_fmu, read_model_description
@@ -133,6 +133,25 @@ def test_gauss_seidel_controller_first_has_no_extra_latency(loop):
     u, y = slow["controller.theta_measured"], slow["plant.theta_measured"]
     np.testing.assert_array_equal(u[0:100:2], u[1:100:2])
     np.testing.assert_array_equal(u[0:100:2], y[2::2])
+
+
+@pytest.mark.parametrize("engine_loop", ["python", "compiled"])
+@pytest.mark.parametrize("coupling", ["feedthrough", "jacobi", "gauss-seidel"])
+@pytest.mark.parametrize("delay", [0.0, 0.03])
+def test_every_coupling_starts_from_the_values_passed_during_initialization(
+        tmp_path, probe_fmu, engine_loop, coupling, delay):
+    # plant -> probe (y = u) -> controller -> plant: two hops of direct feedthrough, visited
+    # in that order whatever the scenario's order; with a delay on the second hop too
+    path = tmp_path / "chain.toml"
+    path.write_text(probe_loop(probe_fmu, {}, coupling=coupling,
+                               order=("controller", "probe", "plant")))
+    res = simulate(load_scenario(path, {"connections.1.delay": delay}), loop=engine_loop)
+    lean = 0.02 + 0.02  # theta0 + gyro drift: the measured lean the plant starts from
+    assert res["plant.theta_measured"][0] == lean
+    assert res["probe.y"][0] == lean
+    assert res["controller.theta_measured"][0] == lean
+    assert res["plant.steer_command"][0] == -4.0 * lean  # c1 theta_measured + c0 (c0 = 0)
+    assert res["plant.phi_r_dot"][0] == 7.0  # the ideal wheel at the commanded speed
 
 
 @pytest.mark.parametrize("spec", [{"connections__0__delay_steps": 3},

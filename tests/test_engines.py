@@ -4,20 +4,19 @@ libcosim (libcosimpy) runs the SSP package and the OspSystemStructure.xml, ecos 
 through its Python API and its CLI; each in a subprocess (tests/engines.py).  The reference is
 ``cosim.simulate`` with coupling "jacobi" and the same step, 2 s (200 steps).
 
-Two differences of observation, both explained and checked here rather than tolerated:
+Both engines and the master pass connected values during initialization mode, where the
+FMUs' outputs are those of the state they start from (the plant's ``theta_measured`` is
+theta0 + drift, its ideal wheel turns at the commanded speed), so every run's first steer
+command is c1 (theta0 + drift) + c0, as under feedthrough coupling.
 
-* Initialization: both engines pass connected values during initialization mode, where the
-  FMUs' outputs are those of the state they start from (the plant's ``theta_measured`` is
-  theta0 + drift, its ideal wheel turns at the commanded speed), so the first steer command
-  is c1 (theta0 + drift) + c0, that of ``bikefmu run`` (feedthrough); bikefmu's Jacobi master
-  starts the controller from its input start value (0), so its first command is c0.  The plant
-  trajectory is the same anyway: the servo's reference moves at the rate limit towards any
-  command more than one step's travel away.
-* libcosim's time-series observer samples after doStep, before the transfer, so the
-  controller's direct-feedthrough output ``steer_command`` at t_k is the value computed from
-  the lean measured at t_(k-1), i.e. the value transferred to the plant at t_k, which the
-  master records as ``plant.steer_command``.  ecos's ``get_real`` reads after the transfer,
-  like the master.
+One difference of observation, explained and checked here rather than tolerated: libcosim's
+time-series observer samples after doStep, before the transfer, so the controller's
+direct-feedthrough output ``steer_command`` at t_k is the value computed from the lean
+measured at t_(k-1), i.e. the value transferred to the plant at t_k, which the master records
+as ``plant.steer_command``.  ecos's ``get_real`` reads after the transfer, like the master.
+
+Tolerances are those the README states: libcosim within 1e-15 rad (a few ulps), ecos's Python
+API bit for bit, the ecos CLI to its 6 printed decimals.
 """
 
 import warnings
@@ -40,6 +39,8 @@ COMPARED = ["plant.theta", "plant.delta", "controller.steer_command", "controlle
 READ = COMPARED + ["plant.steer_command"]
 #: the ecos CLI prints 6 decimals
 CSV_ATOL = 5e-7 + 1e-12
+#: libcosim (rad): a few ulps of values of order 0.1 rad
+LIBCOSIM_ATOL = 1e-15
 
 
 def _scenario(stop: float, **overrides):
@@ -72,10 +73,11 @@ def _check_libcosim(run, data):
     assert np.array_equal(data["step_number"], np.arange(N + 1))
     assert np.array_equal(np.round(data["time"] * 1e9), np.arange(N + 1) * round(STEP * 1e9))
     for v in ["plant.theta", "plant.delta", "controller.intercept"]:
-        assert _max_error(data[v], ref[v]) <= 1e-9, v
+        assert _max_error(data[v], ref[v]) <= LIBCOSIM_ATOL, v
     # sampled before the transfer: the value the plant steps with (module docstring)
-    assert _max_error(data["controller.steer_command"][1:], ref["plant.steer_command"][1:]) <= 1e-9
-    assert _max_error(data["controller.steer_command"][1:], ref["controller.steer_command"][1:]) > 1e-4
+    assert _max_error(data["controller.steer_command"], ref["plant.steer_command"]) \
+        <= LIBCOSIM_ATOL
+    assert _max_error(data["controller.steer_command"], ref["controller.steer_command"]) > 1e-4
 
 
 def test_libcosim_runs_the_ssp_like_the_jacobi_master(run):
@@ -92,8 +94,8 @@ def test_ecospy_runs_the_ssp_like_the_jacobi_master(run):
     data = run_engine("ecospy", run.ssp, READ, run.work / "ecospy", stop=STOP, step=STEP,
                       parameter_set=PARAMETER_SET)
     assert _max_error(data["time"], run.reference["time"]) <= 1e-12
-    for v in COMPARED:
-        assert _max_error(data[v], run.reference[v]) <= 1e-9, v
+    for v in READ:
+        np.testing.assert_array_equal(data[v], run.reference[v], err_msg=v)
 
 
 def test_ecos_cli_with_libpython_preloaded_matches_to_its_printed_digits(run):
@@ -107,7 +109,7 @@ def test_ecos_cli_with_libpython_preloaded_matches_to_its_printed_digits(run):
 
 @pytest.mark.parametrize("engine, system", [("libcosim", "ssp"), ("libcosim", "osp"),
                                             ("ecospy", "ssp")])
-def test_engines_pass_values_during_initialization(run, engine, system):
+def test_engines_and_the_master_pass_values_during_initialization(run, engine, system):
     data = run_engine(engine, getattr(run, system), [*READ, "plant.phi_r_dot"],
                       run.work / f"init-{engine}-{system}", stop=SHORT, step=STEP,
                       parameter_set=PARAMETER_SET)
@@ -115,11 +117,13 @@ def test_engines_pass_values_during_initialization(run, engine, system):
     first = law["c1"] * (plant["theta0"] + plant["gyro_drift"]) + law["c0"]
     assert data["plant.steer_command"][0] == pytest.approx(first, abs=1e-15)
     assert data["plant.phi_r_dot"][0] == law["omega0"]  # the ideal wheel starts at the command
+    assert run.reference["plant.steer_command"][0] == data["plant.steer_command"][0]
+    jacobi = simulate(_scenario(SHORT))
+    assert jacobi["plant.phi_r_dot"][0] == law["omega0"]
     feedthrough = simulate(_scenario(SHORT, **{"experiment.coupling": "feedthrough"}))
     assert feedthrough["plant.steer_command"][0] == data["plant.steer_command"][0]
-    assert run.reference["plant.steer_command"][0] == law["c0"]
     n = round(SHORT / STEP) + 1
-    assert _max_error(data["plant.theta"], run.reference["plant.theta"][:n]) <= 1e-9
+    assert _max_error(data["plant.theta"], run.reference["plant.theta"][:n]) <= LIBCOSIM_ATOL
 
 
 def _renamed_sets(ssp, dest, name: str):
@@ -138,7 +142,7 @@ def test_libcosim_applies_the_first_parameter_set_whatever_its_name(run):
     n = round(SHORT / STEP) + 1
     assert data["plant.theta"][0] == 0.02
     for v in ["plant.theta", "controller.intercept"]:
-        assert _max_error(data[v], run.reference[v][:n]) <= 1e-9
+        assert _max_error(data[v], run.reference[v][:n]) <= LIBCOSIM_ATOL
 
 
 @pytest.mark.parametrize("engine", ["libcosim", "ecospy"])
@@ -149,9 +153,9 @@ def test_engines_accept_and_ignore_the_delay_annotation(run, engine):
     data = run_engine(engine, ssp, READ, run.work / f"delayed-{engine}", stop=SHORT, step=STEP,
                       parameter_set=PARAMETER_SET)
     n = round(SHORT / STEP) + 1  # as without the delay
-    assert _max_error(data["plant.theta"], run.reference["plant.theta"][:n]) <= 1e-9
+    assert _max_error(data["plant.theta"], run.reference["plant.theta"][:n]) <= LIBCOSIM_ATOL
     assert _max_error(data["controller.intercept"], run.reference["controller.intercept"][:n]) \
-        <= 1e-9
+        <= LIBCOSIM_ATOL
     delayed = simulate(scenario)  # what the delay would do
     command = "controller.steer_command"
     assert _max_error(delayed[command], run.reference[command][:n]) > 1e-4

@@ -249,12 +249,20 @@ class Instance:
             return self.fmu.getBoolean(vr)[0]
         return self.fmu.getString(vr)[0]
 
-    def initialize(self, start: float, stop: float) -> None:
-        """setupExperiment, the start values in initialization mode, exitInitializationMode."""
+    def enter_initialization(self, start: float, stop: float) -> None:
+        """setupExperiment, enterInitializationMode, the start values."""
         self.fmu.setupExperiment(startTime=start, stopTime=stop)
         self.fmu.enterInitializationMode()
         for name, value in self.comp.start.items():
             self.set(name, value)
+
+    def initialize(self, start: float, stop: float) -> None:
+        """:meth:`enter_initialization` then :meth:`exit_initialization` (no values passed)."""
+        self.enter_initialization(start, stop)
+        self.exit_initialization()
+
+    def exit_initialization(self) -> None:
+        """exitInitializationMode (``fatal`` set if it returns fmi2Fatal)."""
         try:
             self.fmu.exitInitializationMode()
         except FMICallException as exc:

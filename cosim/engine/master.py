@@ -3,8 +3,9 @@
 Every component is an FMI 2.0 co-simulation FMU run with ``fmpy.fmi2.FMU2Slave``
 (:class:`~cosim.engine.instance.Instance`); the values are exchanged in the batches planned
 by :func:`~cosim.engine.exchange.plan`, in the order of the scenario's coupling scheme
-(:mod:`cosim.engine.coupling`).  Start values are set in initialization mode; every value is
-read once after initialization.  The communication points are ``t_k = start + k h``, k = 0
+(:mod:`cosim.engine.coupling`).  Start values are set in initialization mode, then every
+connected input gets its source's value (:func:`_initial_exchange`); every value is read once
+after initialization.  The communication points are ``t_k = start + k h``, k = 0
 .. n, the last at ``stop``, with one row of the result each.
 
 Two stepping loops run a scenario, with the same FMI calls in the same order and the same
@@ -30,6 +31,8 @@ failed or interrupted run.  ``Result.loops`` holds the effective loop latencies
 from __future__ import annotations
 
 import ctypes
+import dataclasses
+import functools
 import os
 import signal
 import sys
@@ -41,7 +44,7 @@ from fmpy.fmi1 import FMICallException
 from cosim.engine import compiled
 from cosim.engine.coupling import SCHEMES, Scheme
 from cosim.engine.exchange import Plan, Read, plan
-from cosim.engine.graph import loop_latencies
+from cosim.engine.graph import loop_latencies, topological_connections
 from cosim.engine.instance import Instance, InstantiationError
 from cosim.engine.model import Experiment, RunFailure, Scenario, ScenarioError
 from cosim.engine.recorder import Recorder
@@ -50,6 +53,7 @@ from cosim.engine.storage import CsvStream, RowStore, data_stride
 
 #: the ``loop`` argument of :func:`simulate`
 LOOPS = ("auto", "python", "compiled")
+_UNSET = object()
 
 
 class LoopError(ValueError):
@@ -109,7 +113,8 @@ class _SigintFlag:
 
 
 def _instantiate(scenario: Scenario, instances: dict[str, Instance]) -> None:
-    """Instantiate and initialize every component into ``instances`` (freed by the caller)."""
+    """Instantiate every component into ``instances`` (freed by the caller), set its start
+    values, pass the connected values (:func:`_initial_exchange`) and leave initialization."""
     exp = scenario.experiment
     for name, comp in scenario.components.items():
         try:
@@ -118,12 +123,47 @@ def _instantiate(scenario: Scenario, instances: dict[str, Instance]) -> None:
             _forget_imports([exc.unzipdir])
             raise ScenarioError(f"{scenario.path}: components.{name}.fmu: {name} failed to "
                                 f"instantiate: {exc.message}") from None
-        mark = inst.n_messages
-        try:
-            inst.initialize(exp.start, exp.stop)
-        except FMICallException:
-            raise ScenarioError(f"{scenario.path}: components.{name}.start: {name} failed "
-                                f"to initialize: {inst.last_error(mark)}") from None
+        _initializing(scenario, inst, "start", "set its start values",
+                      functools.partial(inst.enter_initialization, exp.start, exp.stop))
+    _initial_exchange(scenario, instances)
+    for name, inst in instances.items():
+        _initializing(scenario, inst, "start", "initialize", inst.exit_initialization)
+
+
+def _initializing(scenario: Scenario, inst: Instance, field: str, what: str, call):
+    """``call()`` (its result); a failed FMI call is a ScenarioError naming
+    ``components.NAME.field``, that NAME failed to ``what``, and the component's own message."""
+    mark = inst.n_messages
+    try:
+        return call()
+    except FMICallException:
+        raise ScenarioError(f"{scenario.path}: components.{inst.name}.{field}: {inst.name} "
+                            f"failed to {what}: {inst.last_error(mark)}") from None
+
+
+def _initial_exchange(scenario: Scenario, instances: dict[str, Instance]) -> None:
+    """In initialization mode, set every connected input to its source's value.
+
+    The connections are visited in the order of direct feedthrough (a delay does not matter
+    here: a delay line starts from its source's initial value), in passes until no input
+    changes, at most one pass per component (a loop of direct feedthrough need not settle).
+    So the first communication point starts from the same values under every coupling.
+    """
+    undelayed = [dataclasses.replace(c, delay_steps=0) for c in scenario.connections]
+    given: dict[tuple[str, str], object] = {}
+    for _ in scenario.components:
+        changed = False
+        for c in topological_connections(scenario.components, undelayed):
+            src, dst = instances[c.src], instances[c.dst]
+            value = _initializing(scenario, src, "fmu", f"give {c.src_var} in initialization "
+                                  "mode", functools.partial(src.get, c.src_var))
+            if given.get((c.dst, c.dst_var), _UNSET) != value:
+                _initializing(scenario, dst, "fmu", f"take {c.dst_var} in initialization mode",
+                              functools.partial(dst.set, c.dst_var, value))
+                given[(c.dst, c.dst_var)] = value
+                changed = True
+        if not changed:
+            return
 
 
 def _read_all(scenario: Scenario, instances: dict[str, Instance], exchange: Plan) -> None:
