@@ -1,5 +1,5 @@
-"""``bikefmu run SCENARIO [--set KEY=VALUE ...] [--output-dir DIR] [--loop auto|python|compiled]``
-and ``bikefmu run --list``.
+"""``bikefmu run SCENARIO [--set KEY=VALUE ...] [--output-dir DIR] [--loop auto|python|compiled]
+[--quiet]`` and ``bikefmu run --list``.
 
 SCENARIO is a scenario file or the name of a shipped scenario (``scenarios/NAME.toml``).
 ``--set`` overrides any field by its dotted key (``experiment.stop=5``,
@@ -9,7 +9,8 @@ SCENARIO is a scenario file or the name of a shipped scenario (``scenarios/NAME.
 and the CSV is completed at the end (:mod:`cosim.engine.storage`); both files are written
 atomically (a previous file stays until the new one is complete).  ``--loop`` picks the
 master's stepping loop (:func:`cosim.engine.master.simulate`; the CSV's ``loop`` line says
-which ran).
+which ran).  On a terminal, a run that takes more than PROGRESS_DELAY seconds shows a
+progress bar of its rows on stderr (``--quiet``: none).
 
 Exit status: 0 on success, 1 if the run failed (files still written) or a file could not be
 written (one line on stderr; the previous file kept), 2 for a bad scenario or argument, a run
@@ -36,6 +37,8 @@ from cosim.cli.common import (
 )
 
 PROG = "bikefmu run"
+#: seconds a run goes before its progress bar shows
+PROGRESS_DELAY = 1.0
 
 
 def _paths(scenario, out_dir: Path) -> tuple[Path, Path]:
@@ -95,6 +98,16 @@ def _run(args: argparse.Namespace) -> int:
         logger.propagate = True
 
 
+def _progress_bar(scenario, quiet: bool):
+    """A tqdm bar of the run's rows on stderr, shown only on a terminal, once the run has
+    taken PROGRESS_DELAY seconds, and not with ``--quiet``; erased at the end."""
+    from tqdm import tqdm
+
+    return tqdm(total=scenario.experiment.n_steps + 1, desc=scenario.name, unit="row",
+                unit_scale=True, delay=PROGRESS_DELAY, leave=False, file=sys.stderr,
+                disable=True if quiet else None)
+
+
 @reports_errors(PROG)
 def _simulate(args: argparse.Namespace) -> int:
     from cosim.engine.files import WriteError
@@ -112,9 +125,9 @@ def _simulate(args: argparse.Namespace) -> int:
             return fail(problem, PROG)
         csv, png = _paths(scenario, out_dir)
         try:
-            with warnings.catch_warnings():
+            with warnings.catch_warnings(), _progress_bar(scenario, args.quiet) as bar:
                 warnings.showwarning = _one_line_warning
-                result = simulate(scenario, loop=args.loop, csv=csv)
+                result = simulate(scenario, loop=args.loop, csv=csv, progress=bar.update)
         except SimulationInterrupted as stop:
             plot_result(stop.result, png)
             print(f"interrupted at t = {stop.result.fail_time!r} s: {len(stop.result)} rows "
@@ -155,6 +168,9 @@ def add_run_parser(subparsers: argparse._SubParsersAction) -> None:
                              "default)")
     parser.add_argument("--verbose", action="store_true",
                         help="print the FMUs' log messages on stderr")
+    parser.add_argument("--quiet", action="store_true",
+                        help="no progress bar (shown on a terminal for runs longer than "
+                             f"{PROGRESS_DELAY:g} s)")
     parser.add_argument("--list", action="store_true",
                         help="list the shipped scenarios with their descriptions")
     parser.set_defaults(func=_run)

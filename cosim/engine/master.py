@@ -37,6 +37,7 @@ import os
 import signal
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 from fmpy.fmi1 import FMICallException
@@ -195,11 +196,15 @@ def _loop_of(scenario: Scenario, loop: str) -> tuple[bool, str]:
     return (True, "compiled") if why is None else (False, f"python ({why})")
 
 
-def simulate(scenario: Scenario, *, loop: str = "auto", csv: str | Path | None = None) -> Result:
+def simulate(scenario: Scenario, *, loop: str = "auto", csv: str | Path | None = None,
+             progress: Callable[[int], None] | None = None) -> Result:
     """Run ``scenario`` (module docstring) and return the Result.
 
     ``loop``: one of LOOPS (module docstring).  ``csv``: the CSV file the rows are streamed
-    to (:mod:`cosim.engine.storage`; WriteError if it cannot be written).
+    to (:mod:`cosim.engine.storage`; WriteError if it cannot be written).  ``progress``:
+    called with the number of new rows after each chunk of rows is stored (at most
+    :data:`~cosim.engine.storage.CHUNK_ROWS`; the rows of a run add up to ``n_steps + 1``
+    unless it stops early), e.g. a progress bar's ``update``.
     """
     exp = scenario.experiment
     use_compiled, loop_text = _loop_of(scenario, loop)
@@ -217,7 +222,7 @@ def simulate(scenario: Scenario, *, loop: str = "auto", csv: str | Path | None =
         exchange = plan(scenario, instances)
         _read_all(scenario, instances, exchange)
         stream = None if csv is None else CsvStream(csv, result)
-        store = RowStore(scenario.outputs.variables, exp.n_steps + 1, stride, stream)
+        store = RowStore(scenario.outputs.variables, exp.n_steps + 1, stride, stream, progress)
         recorder = Recorder(exchange, scenario.outputs.variables, store)
         scheme = SCHEMES[exp.coupling](scenario, instances, exchange, recorder)
         with _SigintFlag() as sigint:

@@ -11,7 +11,8 @@ the recorded columns).  :func:`data_stride` checks that size up front:
   LargeRunWarning above WARN_BYTES of CSV.
 
 :class:`RowStore` receives the rows in chunks: the loop fills :meth:`RowStore.space` and
-commits them (:meth:`RowStore.commit`).  In memory every row goes straight into
+commits them (:meth:`RowStore.commit`), at most CHUNK_ROWS rows at a time when the rows are
+streamed or a ``progress`` callback wants the number of rows of each chunk.  In memory every row goes straight into
 ``Result.data``.  A streamed run also appends each chunk (at most CHUNK_ROWS rows) to
 ``PATH.part`` (:class:`CsvStream`), flushed to the operating system after each chunk: a
 killed run leaves ``PATH.part`` (header ``status: running``) with every row up to the last
@@ -29,6 +30,7 @@ import os
 import shutil
 import warnings
 from dataclasses import dataclass
+from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
@@ -183,8 +185,9 @@ class CsvStream:
 class RowStore:
     """The rows of a run: ``rows`` rows of time and ``columns`` (module docstring)."""
 
-    def __init__(self, columns, rows: int, stride: int = 1, stream: CsvStream | None = None):
-        self.total, self.stride, self.stream = rows, stride, stream
+    def __init__(self, columns, rows: int, stride: int = 1, stream: CsvStream | None = None,
+                 progress: Callable[[int], None] | None = None):
+        self.total, self.stride, self.stream, self.progress = rows, stride, stream, progress
         self.rows = 0
         dtype = make_data(columns, []).dtype
         self._data = np.zeros(-(-rows // stride), dtype=dtype)
@@ -198,7 +201,7 @@ class RowStore:
         left = self.total - self.rows
         if self._chunk is not None:
             return self._chunk[:left]
-        n = left if self.stream is None else min(left, CHUNK_ROWS)
+        n = left if self.stream is None and self.progress is None else min(left, CHUNK_ROWS)
         return self._values[self.rows:self.rows + n]
 
     def commit(self, n: int) -> None:
@@ -214,6 +217,8 @@ class RowStore:
         if self.stream is not None:
             self.stream.write(chunk)
         self.rows += n
+        if self.progress is not None:
+            self.progress(n)
 
     def data(self) -> np.ndarray:
         """The rows kept so far (``Result.data``)."""
