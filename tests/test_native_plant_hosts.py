@@ -3,7 +3,8 @@
 The SSP export of the scenario runs in the ecos CLI with no libpython in the process (no
 LD_PRELOAD: nothing of Python is needed) and in libcosim, each in a subprocess
 (tests/engines.py), against ``cosim.simulate`` with coupling "jacobi", 2 s at 10 ms
-(the comparisons of tests/test_engines.py: 1e-9 for libcosim, the CSV's 6 decimals for ecos).
+(the comparisons of tests/test_engines.py: 1e-15 rad for libcosim, which samples the
+controller's output in another rounding order (1.1e-16 measured), the CSV's 6 decimals for ecos).
 """
 
 import os
@@ -23,6 +24,7 @@ STOP, STEP = 2.0, 0.01
 N = round(STOP / STEP)
 COMPARED = ["plant.theta", "plant.delta", "plant.theta_measured", "controller.intercept"]
 CSV_ATOL = 5e-7 + 1e-12  # the ecos CLI prints 6 decimals
+LIBCOSIM_ATOL = 1e-15  # as README's "What differs"
 
 
 @pytest.fixture(scope="module")
@@ -71,4 +73,4 @@ def test_libcosim_runs_the_native_fmus_like_the_jacobi_master(run):
         data = run_engine("libcosim", run.ssp, COMPARED, run.work / f"libcosim-{k}", stop=STOP,
                           step=STEP)
         for v in COMPARED:
-            assert np.max(np.abs(data[v] - run.reference[v])) <= 1e-9, (k, v)
+            assert np.max(np.abs(data[v] - run.reference[v])) <= LIBCOSIM_ATOL, (k, v)
