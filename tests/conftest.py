@@ -1,5 +1,5 @@
-"""Shared test helpers: the published reference data (tests/data), the sources of fmusim in
-../shared (beside the repository), scenario snippets, fixtures."""
+"""Shared test helpers: the published reference data (tests/data), the third-party hosts built
+from the sources in tests/hosts, scenario snippets, fixtures."""
 
 import json
 import os
@@ -10,23 +10,10 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-
 #: published reference data, in this project's sign convention (each file names its source)
 REFERENCE = Path(__file__).resolve().parent / "data"
 
 
-def _shared() -> Path:
-    """``../shared`` beside the repository; in a git worktree, beside its main checkout."""
-    candidates = [ROOT.parent / "shared"]
-    git = ROOT / ".git"
-    if git.is_file():  # a worktree: "gitdir: <main checkout>/.git/worktrees/<name>"
-        gitdir = Path(git.read_text().split(":", 1)[1].strip())
-        candidates.append(gitdir.parents[2].parent / "shared")
-    return next((c for c in candidates if c.is_dir()), candidates[0])
-
-
-SHARED = _shared()
 
 def toml_connections(*links: tuple[str, str]) -> str:
     """The [[connections]] tables of a scenario file (TOML) for (from, to) pairs."""
@@ -125,13 +112,10 @@ def fmu_instance():
 
 @pytest.fixture(scope="session")
 def fmusim(tmp_path_factory) -> Path:
-    """fmusim (shared/tools/fmusim, built once per session); skips without shared/."""
-    from hosts import build_fmusim
+    """fmusim (the Reference FMUs' simulator, tests/hosts/fmusim), built once per session."""
+    from hosts import HOSTS, build_fmusim
 
-    script = SHARED / "tools" / "fmusim" / "build.sh"
-    if not script.is_file():
-        pytest.skip(f"fmusim sources {script} not found (shared/ beside the repository)")
-    return build_fmusim(script, tmp_path_factory.mktemp("fmusim"))
+    return build_fmusim(HOSTS / "fmusim" / "build.sh", tmp_path_factory.mktemp("fmusim"))
 
 
 @pytest.fixture(scope="session")

@@ -23,7 +23,7 @@ TIMEOUT = 120  # s
 
 
 def build_fmusim(script: Path, out: Path) -> Path:
-    """fmusim built by ``script`` (shared/tools/fmusim/build.sh) into ``out``."""
+    """fmusim built by ``script`` (tests/hosts/fmusim/build.sh) into ``out``."""
     proc = subprocess.run(["bash", str(script), str(out)], capture_output=True, text=True,
                           timeout=900, check=True)
     return Path(proc.stdout.strip().splitlines()[-1])

@@ -1,6 +1,6 @@
 """Every FMU in native (non-Python) hosts: a clean exit, FMPy's numbers, hostile calls.
 
-* fmusim (the Reference FMUs' simulator, ../shared/tools/fmusim) runs each FMU 20 times: every
+* fmusim (the Reference FMUs' simulator, tests/hosts/fmusim) runs each FMU 20 times: every
   run exits 0 and writes FMPy's result digit for digit (fmusim prints 16 significant digits).
   The Python FMUs run with libpython preloaded; the native FMUs with nothing of Python in the
   process, also driven by an input file (``--input-file``).
