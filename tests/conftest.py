@@ -3,6 +3,7 @@ from the sources in tests/hosts, scenario snippets, fixtures."""
 
 import json
 import os
+import shutil
 import signal
 import threading
 import uuid
@@ -13,6 +14,16 @@ import pytest
 #: published reference data, in this project's sign convention (each file names its source)
 REFERENCE = Path(__file__).resolve().parent / "data"
 
+
+
+def require_built(extension, what: str) -> None:
+    """Skip when ``extension`` (a C extension module or None) is missing for want of a C
+    compiler, the one reason it may be; fail when a compiler is there and it is not built."""
+    if extension is not None:
+        return
+    if shutil.which("cc") is None and shutil.which("gcc") is None:
+        pytest.skip(f"no C compiler: {what} is not built")
+    pytest.fail(f"{what} is not built although a C compiler is installed")
 
 
 def toml_connections(*links: tuple[str, str]) -> str:

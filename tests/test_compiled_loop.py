@@ -14,19 +14,19 @@ import re
 
 import numpy as np
 import pytest
-from conftest import FALLING_BICYCLE, probe_loop, toml_connections
-
-pytest.importorskip("fmpy")
-pytest.importorskip("pythonfmu")
+from conftest import FALLING_BICYCLE, probe_loop, require_built, toml_connections
 
 from cosim import load_scenario, resolve_scenario, shipped_scenarios, simulate
 from cosim.cli import main
 from cosim.engine import compiled
 from cosim.engine.master import LoopError, SimulationInterrupted
 
-pytestmark = [pytest.mark.usefixtures("project_fmu_cache"),
-              pytest.mark.skipif(compiled._loop is None,
-                                 reason="the compiled loop is not built")]
+pytestmark = pytest.mark.usefixtures("project_fmu_cache")
+
+
+@pytest.fixture(autouse=True)
+def _compiled_loop_built():
+    require_built(compiled._loop, "the compiled loop (cosim.engine._loop)")
 
 #: FMU kinds: (plant type, controller type)
 KINDS = {"python": ("plant", "controller"), "native": ("native_plant", "native_controller"),

@@ -13,12 +13,11 @@ import sys
 import time
 from pathlib import Path
 
+import distributed
 import pytest
 from conftest import SENSOR_LOOP_CONNECTIONS, build_faulty_sensor
 from dask_cluster import DaskCluster, client_env
 from fault_injection import KillWorker
-
-distributed = pytest.importorskip("distributed")
 
 from cosim import project, studies
 from cosim.studies import Job, run_jobs

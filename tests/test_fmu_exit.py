@@ -15,15 +15,13 @@ from __future__ import annotations
 
 import zipfile
 
+import fmpy
 import numpy as np
 import pytest
+from fmpy import simulate_fmu
 from hosts import fmpy_input, fmpy_rows, read_csv, run_edge, run_fmusim, write_input
 
 from cosim.project import CONTROLLER, NATIVE_CONTROLLER, NATIVE_PLANT, PLANT, project_fmu
-
-fmpy = pytest.importorskip("fmpy")
-pytest.importorskip("pythonfmu")
-from fmpy import simulate_fmu
 
 pytestmark = pytest.mark.usefixtures("project_fmu_cache")
 

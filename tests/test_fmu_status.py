@@ -23,20 +23,18 @@ import itertools
 import math
 import zipfile
 
+import fmpy
 import numpy as np
 import pytest
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import fmi2LastSuccessfulTime
+from fmpy.validation import validate_fmu
 from hosts import read_csv, run_fmusim
 
 from cosim.project import CONTROLLER, NATIVE_CONTROLLER, NATIVE_PLANT, PLANT, project_fmu
 from fmu_controller.fmi.table import initial_dependencies
 from fmu_controller.variables import TABLE as CONTROLLER_TABLE
 from fmu_plant.variables import TABLE as PLANT_TABLE
-
-fmpy = pytest.importorskip("fmpy")
-pytest.importorskip("pythonfmu")
-from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import fmi2LastSuccessfulTime
-from fmpy.validation import validate_fmu
 
 pytestmark = pytest.mark.usefixtures("project_fmu_cache")
 

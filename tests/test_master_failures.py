@@ -28,9 +28,6 @@ import numpy as np
 import pytest
 from conftest import FALLING_BICYCLE, probe_loop
 
-pytest.importorskip("fmpy")
-pytest.importorskip("pythonfmu")
-
 from cosim import load_scenario, project_fmu, resolve_scenario, simulate, write_csv
 from cosim.cli import main
 from cosim.engine import storage

@@ -22,7 +22,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-
 from cosim import load_scenario, simulate
 from cosim.project import NATIVE_CONTROLLER, project_fmu
 from fmu_controller.laws import ControlLaw, advance_intercept, steer_command
@@ -169,7 +168,7 @@ def ssd(fmu_name: str) -> str:
 
 def ecos_cli(work: Path) -> Path:
     """The ecos binary of the ecospy wheel with its run bit (a copy beside its libraries)."""
-    ecospy = pytest.importorskip("ecospy")
+    ecospy = pytest.importorskip("ecospy", reason="ecospy (the interop extra) runs the SSP")
     binaries = Path(ecospy.__file__).parent / "binaries"
     if os.access(binaries / "ecos", os.X_OK):
         return binaries / "ecos"

@@ -19,7 +19,6 @@ from engines import EngineCrashWarning, ecos_binary, read_ecos_csv, run_engine
 from cosim import ExportWarning, load_scenario, resolve_scenario, simulate, write_ssp
 from cosim.export.ssp import PARAMETER_SET
 
-
 STOP, STEP = 2.0, 0.01
 N = round(STOP / STEP)
 COMPARED = ["plant.theta", "plant.delta", "plant.theta_measured", "controller.intercept"]

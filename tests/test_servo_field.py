@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import require_built
 
 from fmu_plant.plant import Inputs, Plant, split_substep, substeps
 from fmu_plant.variables import defaults
@@ -88,8 +89,7 @@ def test_compiled_servo_field_matches_generated_python(dc, z):
 
 def _compiled_rk4_plant():
     plant = _plant(integrator="rk4")
-    if plant.bike.ext is None:
-        pytest.skip("the compiled accelerator is not built")
+    require_built(plant.bike.ext, "the compiled accelerator (fmu_plant._whipple_ext)")
     return plant
 
 
