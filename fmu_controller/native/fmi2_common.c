@@ -11,6 +11,8 @@
 #define MESSAGE_CAPACITY 1024
 /* fmi2DoStep(t, h) must start at the instance's time to within this fraction of |time| + |h| */
 #define TIME_TOLERANCE 1e-9
+/* room for a String value quoted in a message (longer values are cut) */
+#define STRING_TEXT_CAPACITY 128
 
 typedef enum { INSTANTIATED, INITIALIZATION, STEP_MODE, TERMINATED } Phase;
 
@@ -20,7 +22,7 @@ struct FmuInstance {
     fmi2ComponentEnvironment environment;
     fmi2Boolean logging_on;
     Phase phase;
-    const char *function;  /* the FMI function being called, for messages */
+    const char *function_name;  /* the FMI function being called, for messages */
     const char *type;      /* its variable type (get/set) */
     void *data;            /* the model's data (fmu_model.data_size bytes) */
 };
@@ -51,7 +53,7 @@ fmi2Status fmu_report(FmuInstance *fmu, fmi2Status status, const char *format, .
 fmi2Status fmu_no_variable(FmuInstance *fmu, fmi2ValueReference vr)
 {
     return fmu_report(fmu, fmi2Error, "%s: no %s variable has value reference %u",
-                      fmu->function, fmu->type, vr);
+                      fmu->function_name, fmu->type, vr);
 }
 
 void fmu_format_real(char *text, size_t size, double v)
@@ -74,6 +76,49 @@ void fmu_format_real(char *text, size_t size, double v)
         const int decimals = digits - 1 - exponent;
         snprintf(text, size, "%.*f", decimals > 1 ? decimals : 1, v);
     }
+}
+
+fmi2Status fmu_fixed(FmuInstance *fmu, const char *name, const char *value, const char *kept)
+{
+    return fmu_report(fmu, fmi2Error, "Parameter %s is fixed: setting it to %s after "
+                      "initialization is refused (value kept: %s).", name, value, kept);
+}
+
+fmi2Status fmu_fixed_real(FmuInstance *fmu, const char *name, double value, double kept)
+{
+    char v[32], k[32];
+    fmu_format_real(v, sizeof v, value);
+    fmu_format_real(k, sizeof k, kept);
+    return fmu_fixed(fmu, name, v, k);
+}
+
+fmi2Status fmu_not_settable(FmuInstance *fmu, const char *name, const char *value)
+{
+    return fmu_report(fmu, fmi2Error, "Output %s cannot be set (value %s ignored).", name,
+                      value);
+}
+
+fmi2Status fmu_not_settable_real(FmuInstance *fmu, const char *name, double value)
+{
+    char v[32];
+    fmu_format_real(v, sizeof v, value);
+    return fmu_not_settable(fmu, name, v);
+}
+
+fmi2Status fmu_set_string(FmuInstance *fmu, const char *name, char *text, size_t capacity,
+                          int initialized, fmi2String v)
+{
+    if (initialized) {
+        char value[STRING_TEXT_CAPACITY], kept[STRING_TEXT_CAPACITY];
+        snprintf(value, sizeof value, "'%s'", v ? v : "");
+        snprintf(kept, sizeof kept, "'%s'", text);
+        return fmu_fixed(fmu, name, value, kept);
+    }
+    if (!v || strlen(v) >= capacity)
+        return fmu_report(fmu, fmi2Error, "%s: a value of at most %zu characters is allowed",
+                          name, capacity - 1);
+    strcpy(text, v);
+    return fmi2OK;
 }
 
 static uint64_t fnv1a(uint64_t hash, const void *bytes, size_t n)
@@ -209,79 +254,37 @@ static fmi2Status no_variables(FmuInstance *fmu, const char *function, size_t nv
     return fmu_report(fmu, fmi2Error, "%s: the FMU has no variable of this type", function);
 }
 
-/* The loops of the get and set functions: a get stops at the first error, a set tries every
- * value and returns the worst status. */
-#define GET_VALUES(callback, function_name, type_name)                                    \
-    FmuInstance *fmu = c;                                                                 \
-    if (!fmu_model.callback) return no_variables(fmu, function_name, nvr);                \
-    fmu->function = function_name;                                                        \
-    fmu->type = type_name;                                                                \
-    fmi2Status status = fmi2OK;                                                           \
-    for (size_t i = 0; i < nvr && status <= fmi2Warning; i++) {                           \
-        fmi2Status s = fmu_model.callback(fmu, fmu->data, vr[i], &value[i]);              \
-        if (s > status) status = s;                                                       \
-    }                                                                                     \
-    return status
+/* fmi2Get<type> / fmi2Set<type> (`function`, values of `value_type`): the model's `callback`
+ * for each value reference; `more` decides whether to go on after a status (a get stops at the
+ * first error, a set tries every value) and `value_arg` is what the callback is given of
+ * value[i]; the worst status is returned. */
+#define VALUE_FUNCTION(function, value_type, callback, type_name, more, value_arg)         \
+    fmi2Status function(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,       \
+                        value_type value[])                                               \
+    {                                                                                     \
+        FmuInstance *fmu = c;                                                             \
+        if (!fmu_model.callback) return no_variables(fmu, #function, nvr);                \
+        fmu->function_name = #function;                                                   \
+        fmu->type = type_name;                                                            \
+        fmi2Status status = fmi2OK;                                                       \
+        for (size_t i = 0; i < nvr && (more); i++) {                                      \
+            fmi2Status s = fmu_model.callback(fmu, fmu->data, vr[i], value_arg);          \
+            if (s > status) status = s;                                                   \
+        }                                                                                 \
+        return status;                                                                    \
+    }
 
-#define SET_VALUES(callback, function_name, type_name)                                    \
-    FmuInstance *fmu = c;                                                                 \
-    if (!fmu_model.callback) return no_variables(fmu, function_name, nvr);                \
-    fmu->function = function_name;                                                        \
-    fmu->type = type_name;                                                                \
-    fmi2Status status = fmi2OK;                                                           \
-    for (size_t i = 0; i < nvr; i++) {                                                    \
-        fmi2Status s = fmu_model.callback(fmu, fmu->data, vr[i], value[i]);               \
-        if (s > status) status = s;                                                       \
-    }                                                                                     \
-    return status
-
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                       fmi2Real value[])
-{
-    GET_VALUES(get_real, "fmi2GetReal", "Real");
-}
-
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Integer value[])
-{
-    GET_VALUES(get_integer, "fmi2GetInteger", "Integer");
-}
-
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Boolean value[])
-{
-    GET_VALUES(get_boolean, "fmi2GetBoolean", "Boolean");
-}
-
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         fmi2String value[])
-{
-    GET_VALUES(get_string, "fmi2GetString", "String");
-}
-
-fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                       const fmi2Real value[])
-{
-    SET_VALUES(set_real, "fmi2SetReal", "Real");
-}
-
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Integer value[])
-{
-    SET_VALUES(set_integer, "fmi2SetInteger", "Integer");
-}
-
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Boolean value[])
-{
-    SET_VALUES(set_boolean, "fmi2SetBoolean", "Boolean");
-}
-
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         const fmi2String value[])
-{
-    SET_VALUES(set_string, "fmi2SetString", "String");
-}
+VALUE_FUNCTION(fmi2GetReal, fmi2Real, get_real, "Real", status <= fmi2Warning, &value[i])
+VALUE_FUNCTION(fmi2GetInteger, fmi2Integer, get_integer, "Integer", status <= fmi2Warning,
+               &value[i])
+VALUE_FUNCTION(fmi2GetBoolean, fmi2Boolean, get_boolean, "Boolean", status <= fmi2Warning,
+               &value[i])
+VALUE_FUNCTION(fmi2GetString, fmi2String, get_string, "String", status <= fmi2Warning,
+               &value[i])
+VALUE_FUNCTION(fmi2SetReal, const fmi2Real, set_real, "Real", 1, value[i])
+VALUE_FUNCTION(fmi2SetInteger, const fmi2Integer, set_integer, "Integer", 1, value[i])
+VALUE_FUNCTION(fmi2SetBoolean, const fmi2Boolean, set_boolean, "Boolean", 1, value[i])
+VALUE_FUNCTION(fmi2SetString, const fmi2String, set_string, "String", 1, value[i])
 
 /* --- stepping --------------------------------------------------------------------------- */
 
@@ -307,12 +310,18 @@ fmi2Status fmi2CancelStep(fmi2Component c)
     return fmu_report(c, fmi2Error, "fmi2CancelStep: doStep never runs asynchronously");
 }
 
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
-{
-    (void)s;
-    (void)value;
-    return fmu_report(c, fmi2Discard, "fmi2GetStatus: doStep never runs asynchronously");
-}
+/* A status query of a kind this FMU has no status of (fmi2Discard). */
+#define NO_STATUS(function, value_type, message)                                          \
+    fmi2Status function(fmi2Component c, const fmi2StatusKind s, value_type *value)        \
+    {                                                                                     \
+        (void)s;                                                                          \
+        (void)value;                                                                      \
+        return fmu_report(c, fmi2Discard, #function ": " message);                        \
+    }
+
+NO_STATUS(fmi2GetStatus, fmi2Status, "doStep never runs asynchronously")
+NO_STATUS(fmi2GetIntegerStatus, fmi2Integer, "no status of this type")
+NO_STATUS(fmi2GetStringStatus, fmi2String, "no status of this type")
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
 {
@@ -321,13 +330,6 @@ fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *
         return fmu_report(fmu, fmi2Discard, "fmi2GetRealStatus: only fmi2LastSuccessfulTime");
     *value = fmu_model.time(fmu->data);
     return fmi2OK;
-}
-
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
-{
-    (void)s;
-    (void)value;
-    return fmu_report(c, fmi2Discard, "fmi2GetIntegerStatus: no status of this type");
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
@@ -339,36 +341,20 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boo
     return fmi2OK;
 }
 
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
-{
-    (void)s;
-    (void)value;
-    return fmu_report(c, fmi2Discard, "fmi2GetStringStatus: no status of this type");
-}
+/* Input or output derivatives, which this FMU does not provide (fmi2Error). */
+#define NO_DERIVATIVES(function, value_type, message)                                     \
+    fmi2Status function(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,       \
+                        const fmi2Integer order[], value_type value[])                    \
+    {                                                                                     \
+        (void)vr;                                                                         \
+        (void)nvr;                                                                        \
+        (void)order;                                                                      \
+        (void)value;                                                                      \
+        return fmu_report(c, fmi2Error, #function ": " message);                          \
+    }
 
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
-                                       size_t nvr, const fmi2Integer order[],
-                                       const fmi2Real value[])
-{
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
-    return fmu_report(c, fmi2Error, "fmi2SetRealInputDerivatives: canInterpolateInputs is "
-                      "false");
-}
-
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
-                                        size_t nvr, const fmi2Integer order[],
-                                        fmi2Real value[])
-{
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
-    return fmu_report(c, fmi2Error, "fmi2GetRealOutputDerivatives: maxOutputDerivativeOrder "
-                      "is 0");
-}
+NO_DERIVATIVES(fmi2SetRealInputDerivatives, const fmi2Real, "canInterpolateInputs is false")
+NO_DERIVATIVES(fmi2GetRealOutputDerivatives, fmi2Real, "maxOutputDerivativeOrder is 0")
 
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown[],
                                         size_t nUnknown, const fmi2ValueReference vKnown[],

@@ -88,6 +88,20 @@ fmi2Status fmu_report(FmuInstance *fmu, fmi2Status status, const char *format, .
 /* Report that vr is not a variable of the type of the FMI function being called (fmi2Error). */
 fmi2Status fmu_no_variable(FmuInstance *fmu, fmi2ValueReference vr);
 
+/* Refuse setting the parameter `name` after initialization (fmi2Error); value and kept as
+ * text (fmu_fixed) or as numbers written by fmu_format_real (fmu_fixed_real). */
+fmi2Status fmu_fixed(FmuInstance *fmu, const char *name, const char *value, const char *kept);
+fmi2Status fmu_fixed_real(FmuInstance *fmu, const char *name, double value, double kept);
+
+/* Refuse setting the output `name` (fmi2Error); the value as text or as a number. */
+fmi2Status fmu_not_settable(FmuInstance *fmu, const char *name, const char *value);
+fmi2Status fmu_not_settable_real(FmuInstance *fmu, const char *name, double value);
+
+/* Set the String parameter `name`, held in text[capacity], to v: refused (fmi2Error, text
+ * kept) after initialization, or if v is NULL or has capacity characters or more. */
+fmi2Status fmu_set_string(FmuInstance *fmu, const char *name, char *text, size_t capacity,
+                          int initialized, fmi2String v);
+
 /* The shortest text that reads back as v, like Python's repr (0.1, -0.5, 0.0, nan, inf). */
 void fmu_format_real(char *text, size_t size, double v);
 

@@ -179,13 +179,8 @@ static fmi2Status set_real(FmuInstance *fmu, void *data, fmi2ValueReference vr, 
     if (vr == VR_THETA_MEASURED) s->theta_measured = v;
     else if (vr == VR_DELTA_MEASURED) s->delta_measured = v;
     else if (p >= 0 && !s->initialized) s->p[p] = v;
-    else if (p >= 0)
-        return fmu_report(fmu, fmi2Error, "Parameter %s is fixed: setting it to %g after "
-                          "initialization is refused (value kept: %g).",
-                          real_parameters[p].name, v, s->p[p]);
-    else if (output_name(vr))
-        return fmu_report(fmu, fmi2Error, "Output %s cannot be set (value %g ignored).",
-                          output_name(vr), v);
+    else if (p >= 0) return fmu_fixed_real(fmu, real_parameters[p].name, v, s->p[p]);
+    else if (output_name(vr)) return fmu_not_settable_real(fmu, output_name(vr), v);
     else return fmu_no_variable(fmu, vr);
     return fmi2OK;
 }
@@ -203,14 +198,7 @@ static fmi2Status set_string(FmuInstance *fmu, void *data, fmi2ValueReference vr
 {
     ControllerState *s = data;
     if (vr != VR_LAW) return fmu_no_variable(fmu, vr);
-    if (s->initialized)
-        return fmu_report(fmu, fmi2Error, "Parameter law is fixed: setting it to '%s' after "
-                          "initialization is refused (value kept: '%s').", v, s->law);
-    if (!v || strlen(v) >= LAW_CAPACITY)
-        return fmu_report(fmu, fmi2Error, "law: a value of at most %d characters is allowed",
-                          LAW_CAPACITY - 1);
-    strcpy(s->law, v);
-    return fmi2OK;
+    return fmu_set_string(fmu, "law", s->law, sizeof s->law, s->initialized, v);
 }
 
 const FmuModel fmu_model = {

@@ -220,19 +220,6 @@ static double output_value(FmuInstance *fmu, const PlantFmuState *s, const Plant
     return torque_at(fmu, model, state);
 }
 
-static fmi2Status fixed(FmuInstance *fmu, const char *name, const char *value,
-                        const char *kept)
-{
-    return fmu_report(fmu, fmi2Error, "Parameter %s is fixed: setting it to %s after "
-                      "initialization is refused (value kept: %s).", name, value, kept);
-}
-
-static fmi2Status not_settable(FmuInstance *fmu, const char *name, const char *value)
-{
-    return fmu_report(fmu, fmi2Error, "Output %s cannot be set (value %s ignored).", name,
-                      value);
-}
-
 /* --- the callbacks of fmi2_common.c -------------------------------------------------------- */
 
 static void reset(void *data)
@@ -381,7 +368,6 @@ static fmi2Status get_real(FmuInstance *fmu, void *data, fmi2ValueReference vr, 
 static fmi2Status set_real(FmuInstance *fmu, void *data, fmi2ValueReference vr, fmi2Real v)
 {
     PlantFmuState *s = &((PlantData *)data)->s;
-    char value[32], kept[32];
     int i;
     if ((i = input_at(vr)) >= 0) {
         s->inputs[i] = v;
@@ -391,12 +377,8 @@ static fmi2Status set_real(FmuInstance *fmu, void *data, fmi2ValueReference vr, 
         s->p[i] = v;
         return fmi2OK;
     }
-    fmu_format_real(value, sizeof value, v);
-    if (i >= 0) {
-        fmu_format_real(kept, sizeof kept, s->p[i]);
-        return fixed(fmu, real_parameters[i].name, value, kept);
-    }
-    if ((i = output_at(vr)) >= 0) return not_settable(fmu, real_outputs[i].name, value);
+    if (i >= 0) return fmu_fixed_real(fmu, real_parameters[i].name, v, s->p[i]);
+    if ((i = output_at(vr)) >= 0) return fmu_not_settable_real(fmu, real_outputs[i].name, v);
     return fmu_no_variable(fmu, vr);
 }
 
@@ -417,7 +399,7 @@ static fmi2Status set_integer(FmuInstance *fmu, void *data, fmi2ValueReference v
         char value[16], kept[16];
         snprintf(value, sizeof value, "%ld", (long)v);
         snprintf(kept, sizeof kept, "%ld", (long)s->seed);
-        return fixed(fmu, "seed", value, kept);
+        return fmu_fixed(fmu, "seed", value, kept);
     }
     s->seed = v;
     return fmi2OK;
@@ -436,7 +418,7 @@ static fmi2Status set_boolean(FmuInstance *fmu, void *data, fmi2ValueReference v
 {
     (void)data;
     if (vr != VR_FALLEN) return fmu_no_variable(fmu, vr);
-    return not_settable(fmu, "fallen", v ? "True" : "False");
+    return fmu_not_settable(fmu, "fallen", v ? "True" : "False");
 }
 
 /* The String parameter at vr (mode or integrator), or NULL. */
@@ -470,17 +452,7 @@ static fmi2Status set_string(FmuInstance *fmu, void *data, fmi2ValueReference vr
     const char *name;
     char *text = string_at(s, vr, &name);
     if (!text) return fmu_no_variable(fmu, vr);
-    if (!v || strlen(v) >= STRING_CAPACITY)
-        return fmu_report(fmu, fmi2Error, "%s: a value of at most %d characters is allowed",
-                          name, STRING_CAPACITY - 1);
-    if (s->initialized) {
-        char value[STRING_CAPACITY + 2], kept[STRING_CAPACITY + 2];
-        snprintf(value, sizeof value, "'%s'", v);
-        snprintf(kept, sizeof kept, "'%s'", text);
-        return fixed(fmu, name, value, kept);
-    }
-    strcpy(text, v);
-    return fmi2OK;
+    return fmu_set_string(fmu, name, text, STRING_CAPACITY, s->initialized, v);
 }
 
 const FmuModel fmu_model = {
