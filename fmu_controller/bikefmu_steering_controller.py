@@ -58,7 +58,6 @@ class SteeringController(Fmi2Slave):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        self._time = 0.0
         self._law: ControlLaw | None = None
         self._values = _slave.TableValues(self, TABLE, {
             "steer_command": self._get_steer_command, "intercept": self._intercept_value,
@@ -91,18 +90,9 @@ class SteeringController(Fmi2Slave):
     # --- FMI life cycle --------------------------------------------------------------------------
 
     @_guarded
-    def setup_experiment(self, start_time: float, stop_time=None, tolerance=None) -> None:
-        self._time = float(start_time)
-
-    @_guarded
     def exit_initialization_mode(self) -> None:
-        try:
-            law = ControlLaw(**self._values.parameters)
-        except ValueError as exc:
-            raise self._values.failure(f"invalid parameter: {exc}") from None
-        self._law = law
-        self._c0_tilde = law.c0
-        self._values.initialized = True
+        self._law = self._values.start(lambda: ControlLaw(**self._values.parameters))
+        self._c0_tilde = self._law.c0
 
     @_guarded
     def do_step(self, current_time: float, step_size: float) -> bool:

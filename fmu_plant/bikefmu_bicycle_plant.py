@@ -108,7 +108,6 @@ class BicyclePlant(Fmi2Slave):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._fallen = False
-        self._time = 0.0
         self._values = _slave.TableValues(self, TABLE, self._output_getters())
         self._p = self._values.parameters
         self._motion: Motion | None = None  # set in fmi2ExitInitializationMode
@@ -163,17 +162,10 @@ class BicyclePlant(Fmi2Slave):
     # --- FMI life cycle ----------------------------------------------------------------------
 
     @_guarded
-    def setup_experiment(self, start_time: float, stop_time=None, tolerance=None) -> None:
-        self._time = float(start_time)
-
-    @_guarded
     def exit_initialization_mode(self) -> None:
-        try:
-            self._motion = starting_motion(self._p, Inputs._make(self._values.inputs))
-        except (ValueError, TypeError) as exc:
-            raise self._values.failure(f"invalid parameter: {exc}") from None
+        self._motion = self._values.start(
+            lambda: starting_motion(self._p, Inputs._make(self._values.inputs)))
         self._fallen = False
-        self._values.initialized = True
 
     @_guarded
     def do_step(self, current_time: float, step_size: float) -> bool:

@@ -117,13 +117,11 @@ TIME_TOLERANCE = 1e-9
 
 def register_table(slave, table: Iterable[Variable], getter: Callable[[Variable], Callable],
                    setter: Callable[[Variable], Callable]) -> None:
-    """Register every variable of ``table`` with the pythonfmu ``slave``, in table order (so
-    that the value references are the table positions); ``getter(v)`` and ``setter(v)`` give
-    the accessors of variable ``v``.  Outputs are declared ``initial = calculated``: their
-    values in initialization mode are those of the initial state (the slave's getters compute
-    them); the model description gets no start value for them and lists them in
-    ``ModelStructure/InitialUnknowns`` (``pythonfmu_build``).
-    """
+    """Register every variable of ``table`` with the pythonfmu ``slave``, in table order (the
+    value references are the table positions), with the accessors ``getter(v)``, ``setter(v)``.
+    Outputs are ``initial = calculated``: in initialization mode the slave's getters give those
+    of the initial state; the model description gets no start value for them and lists them in
+    ``ModelStructure/InitialUnknowns`` (``pythonfmu_build``)."""
     for v in table:
         extra = {"initial": Fmi2Initial.calculated} if v.causality == "output" else {}
         slave.register_variable(_CLASSES[v.type](
@@ -183,6 +181,16 @@ class TableValues:
             self.log_error(message)
         if PATCHED_LIBRARY:
             raise RefusedCall(self._text(messages[-1]))
+
+    def start(self, model: Callable[[], Any]) -> Any:
+        """fmi2ExitInitializationMode: ``model()`` (the parameters' model), then initialized;
+        its ValueError or TypeError is a :meth:`failure` naming the parameter."""
+        try:
+            started = model()
+        except (ValueError, TypeError) as exc:
+            raise self.failure(f"invalid parameter: {exc}") from None
+        self.initialized = True
+        return started
 
     def refuse_step(self, t: float, h: float) -> bool:
         """Whether fmi2DoStep(t, h) must return fmi2Discard with the state unchanged (the reason
@@ -353,6 +361,11 @@ def set_values(kind: str) -> Callable:
     return set_
 
 
+def setup_experiment(self, start_time: float, stop_time=None, tolerance=None) -> None:
+    """fmi2SetupExperiment: the slave's time ``_time`` (s) starts at ``start_time``."""
+    self._time = float(start_time)
+
+
 #: the generic Fmi2Slave entry points, which take no part in a slave's own logic
 ENTRY_POINTS = ("enter_initialization_mode", "terminate", "get_real", "get_integer",
                 "get_boolean", "get_string", "set_real", "set_integer", "set_boolean",
@@ -366,13 +379,15 @@ def guard_entry_points(cls: type) -> type:
     :func:`guarded`, get and set being :func:`get_values` and :func:`set_values`; every method
     of :data:`LIFE_CYCLE` is :func:`in_life_cycle`; the class gets the project's ``AUTHOR`` and
     ``DEFAULT_EXPERIMENT``.  The slave keeps its :class:`TableValues` in ``_values`` and its
-    time (the last communication point, s) in ``_time``.
+    time (the last communication point, s; 0, then :func:`setup_experiment`'s) in ``_time``.
 
     pythonfmu finds the slave class by its ``class Name(Fmi2Slave):`` line, which a decorator
     leaves as it is.
     """
     base = cls.__bases__[0]
-    cls.author, cls.default_experiment = AUTHOR, DEFAULT_EXPERIMENT
+    cls.author, cls.default_experiment, cls._time = AUTHOR, DEFAULT_EXPERIMENT, 0.0
+    if "setup_experiment" not in vars(cls):
+        cls.setup_experiment = guarded(setup_experiment)
     accessors = {"get": get_values, "set": set_values}
     for name in ENTRY_POINTS:
         if name not in vars(cls):
