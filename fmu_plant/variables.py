@@ -97,44 +97,52 @@ _SETTINGS = (
 )
 
 
-def _setting(name, start, unit, allowed, check, text) -> Variable:
-    return Variable(name, "parameter", text, unit=unit, start=start, allowed=allowed, check=check)
+#: the check of each allowed range written in words
+_CHECK = {"finite": is_finite, "finite and > 0": is_finite_positive,
+          "finite and >= 0": is_finite_nonnegative, "> 0 (inf allowed)": is_positive,
+          "0 < fall_angle <= pi/2": is_fall_angle}
+
+
+def _setting(name, start, unit, allowed, text, check=None) -> Variable:
+    """A Real parameter, checked by ``check`` or else by the check of ``allowed``."""
+    return Variable(name, "parameter", text, unit=unit, start=start, allowed=allowed,
+                    check=check or _CHECK[allowed])
 
 
 _OTHER_PARAMETERS = (
-    _setting("theta0", 0.0, "rad", "finite and |theta0| < fall_angle", is_finite,
-             "Initial lean angle"),
-    _setting("theta_dot0", 0.0, "rad/s", "finite", is_finite, "Initial lean rate"),
+    _setting("theta0", 0.0, "rad", "finite and |theta0| < fall_angle", "Initial lean angle",
+             is_finite),
+    _setting("theta_dot0", 0.0, "rad/s", "finite", "Initial lean rate"),
     _setting("delta0", 0.0, "rad", "finite (|delta0| <= steer_travel in mode 'servo')",
-             is_finite, "Initial steer angle"),
-    _setting("delta_dot0", 0.0, "rad/s", "finite", is_finite, "Initial steer rate"),
-    _setting("phi_r_dot0", 15.0, "rad/s", "finite", is_finite,
+             "Initial steer angle", is_finite),
+    _setting("delta_dot0", 0.0, "rad/s", "finite", "Initial steer rate"),
+    _setting("phi_r_dot0", 15.0, "rad/s", "finite",
              "Initial rear-wheel spin rate (mode 'torque', or servo with a wheel lag; the ideal "
              "servo sets it to wheel_speed_command at each step start)"),
-    _setting("psi0", 0.0, "rad", "finite", is_finite, "Initial heading (yaw) angle"),
-    _setting("x0", 0.0, "m", "finite", is_finite, "Initial rear contact x (ground frame)"),
-    _setting("y0", 0.0, "m", "finite", is_finite, "Initial rear contact y (ground frame)"),
-    _setting("actuator_frequency", 50.0, "rad/s", "finite and > 0", is_finite_positive,
+    _setting("psi0", 0.0, "rad", "finite", "Initial heading (yaw) angle"),
+    _setting("x0", 0.0, "m", "finite", "Initial rear contact x (ground frame)"),
+    _setting("y0", 0.0, "m", "finite", "Initial rear contact y (ground frame)"),
+    _setting("actuator_frequency", 50.0, "rad/s", "finite and > 0",
              "Natural frequency wn of the steer servo (mode 'servo')"),
-    _setting("actuator_damping", 1.0, "1", "finite and > 0", is_finite_positive,
+    _setting("actuator_damping", 1.0, "1", "finite and > 0",
              "Damping ratio zeta of the steer servo (mode 'servo')"),
-    _setting("steer_rate_limit", 1.047, "rad/s", "> 0 (inf allowed)", is_positive,
+    _setting("steer_rate_limit", 1.047, "rad/s", "> 0 (inf allowed)",
              "Steer rate limit of the servo (mode 'servo'); inf: none"),
-    _setting("steer_travel", 1.5, "rad", "> 0 (inf allowed)", is_positive,
+    _setting("steer_travel", 1.5, "rad", "> 0 (inf allowed)",
              "Steer travel: the servo command is clipped to +-steer_travel"),
-    _setting("max_substep", DEFAULT_MAX_SUBSTEP, "s", "finite and > 0", is_finite_positive,
+    _setting("max_substep", DEFAULT_MAX_SUBSTEP, "s", "finite and > 0",
              "Largest RK4 substep (integrator 'rk4'): each communication step h is split into "
              "ceil(h / max_substep) equal substeps"),
-    _setting("wheel_speed_time_constant", 0.0, "s", "finite and >= 0", is_finite_nonnegative,
+    _setting("wheel_speed_time_constant", 0.0, "s", "finite and >= 0",
              "Time constant of the rear-wheel speed lag (0: ideal)"),
-    _setting("gyro_drift", 0.0, "rad", "finite", is_finite, "Constant offset of theta_measured"),
-    _setting("noise_std", 0.0, "rad", "finite and >= 0", is_finite_nonnegative,
+    _setting("gyro_drift", 0.0, "rad", "finite", "Constant offset of theta_measured"),
+    _setting("noise_std", 0.0, "rad", "finite and >= 0",
              "Standard deviation of the white noise on theta_measured (per doStep)"),
-    _setting("bias_walk_std", 0.0, "rad/sqrt(s)", "finite and >= 0", is_finite_nonnegative,
+    _setting("bias_walk_std", 0.0, "rad/sqrt(s)", "finite and >= 0",
              "Intensity of the random-walk bias on theta_measured"),
-    _setting("steer_noise_std", 0.0, "rad", "finite and >= 0", is_finite_nonnegative,
+    _setting("steer_noise_std", 0.0, "rad", "finite and >= 0",
              "Standard deviation of the white noise on delta_measured (per doStep)"),
-    _setting("fall_angle", 1.0, "rad", "0 < fall_angle <= pi/2", is_fall_angle,
+    _setting("fall_angle", 1.0, "rad", "0 < fall_angle <= pi/2",
              "The bicycle has fallen when |theta| > fall_angle"),
 )
 
