@@ -6,25 +6,17 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from fmu_controller.laws import (
-    LAWS,
-    ControlLaw,
-    advance_intercept,
-    intercept_rate,
-    linear_steer,
-    sat,
-    steer_command,
-)
+from fmu_controller import laws
 
-MODIFIED = ControlLaw(law="modified", c1=-2.0, c0=0.05, omega0=15.0, eps=0.3, delta1=0.1,
-                      delta_star=0.02, steer_limit=1.5)
+MODIFIED = laws.ControlLaw(law="modified", c1=-2.0, c0=0.05, omega0=15.0, eps=0.3,
+                           delta1=0.1, delta_star=0.02, steer_limit=1.5)
 
 
 # --- ControlLaw validation -------------------------------------------------------------------
 
 def test_defaults_are_valid():
-    law = ControlLaw()
-    assert law.law in LAWS
+    law = laws.ControlLaw()
+    assert law.law in laws.LAWS
     assert law.steer_limit == 1.5
     assert set(law.as_dict()) == {"law", "c1", "c0", "omega0", "eps", "delta1", "delta_star",
                                   "steer_limit"}
@@ -32,7 +24,7 @@ def test_defaults_are_valid():
 
 def test_frozen():
     with pytest.raises(AttributeError):
-        ControlLaw().c1 = 3.0  # type: ignore[misc]
+        laws.ControlLaw().c1 = 3.0  # type: ignore[misc]
 
 
 @pytest.mark.parametrize(
@@ -61,7 +53,7 @@ def test_frozen():
 )
 def test_validation_names_field_value_and_range(kwargs, field):
     with pytest.raises(ValueError) as info:
-        ControlLaw(**kwargs)
+        laws.ControlLaw(**kwargs)
     msg = str(info.value)
     assert msg.startswith(f"{field} = ")
     assert "allowed" in msg
@@ -72,57 +64,59 @@ def test_validation_names_field_value_and_range(kwargs, field):
 
 def test_modified_eps_zero_message_suggests_linear():
     with pytest.raises(ValueError, match="use law 'linear'"):
-        ControlLaw(law="modified", eps=0.0)
+        laws.ControlLaw(law="modified", eps=0.0)
 
 
 def test_linear_accepts_eps_zero_and_inf_limit():
-    law = ControlLaw(law="linear", eps=0.0, steer_limit=math.inf)
+    law = laws.ControlLaw(law="linear", eps=0.0, steer_limit=math.inf)
     assert law.eps == 0.0
-    assert steer_command(law, 100.0, 0.0) == law.c1 * 100.0
+    assert laws.steer_command(law, 100.0, 0.0) == law.c1 * 100.0
 
 
 def test_integers_are_coerced_to_float():
-    law = ControlLaw(c1=-2, omega0=10)
+    law = laws.ControlLaw(c1=-2, omega0=10)
     assert isinstance(law.c1, float) and isinstance(law.omega0, float)
 
 
 # --- plain functions -------------------------------------------------------------------------
 
 def test_sat():
-    assert sat(0.3) == 0.3
-    assert sat(2.0) == 1.0
-    assert sat(-7.0) == -1.0
-    assert math.isnan(sat(math.nan))
-    np.testing.assert_array_equal(sat(np.array([-2.0, 0.5, 3.0])), [-1.0, 0.5, 1.0])
-    assert isinstance(sat(0.1), float)
+    assert laws.sat(0.3) == 0.3
+    assert laws.sat(2.0) == 1.0
+    assert laws.sat(-7.0) == -1.0
+    assert math.isnan(laws.sat(math.nan))
+    np.testing.assert_array_equal(laws.sat(np.array([-2.0, 0.5, 3.0])), [-1.0, 0.5, 1.0])
+    assert isinstance(laws.sat(0.1), float)
 
 
 def test_steer_command_clip_and_sign():
-    law = ControlLaw(c1=-2.0, c0=0.1, steer_limit=0.5)
+    law = laws.ControlLaw(c1=-2.0, c0=0.1, steer_limit=0.5)
     # leaning right (theta > 0) with c1 < 0 steers right (delta < 0): toward the fall
-    assert steer_command(law, 0.1, law.c0) == pytest.approx(-0.1)
-    assert steer_command(law, 1.0, law.c0) == -0.5
-    assert steer_command(law, -1.0, law.c0) == 0.5
-    assert linear_steer(law, 1.0, law.c0) == pytest.approx(-1.9)
-    np.testing.assert_allclose(steer_command(law, np.array([0.0, 1.0]), 0.1), [0.1, -0.5])
+    assert laws.steer_command(law, 0.1, law.c0) == pytest.approx(-0.1)
+    assert laws.steer_command(law, 1.0, law.c0) == -0.5
+    assert laws.steer_command(law, -1.0, law.c0) == 0.5
+    assert laws.linear_steer(law, 1.0, law.c0) == pytest.approx(-1.9)
+    np.testing.assert_allclose(laws.steer_command(law, np.array([0.0, 1.0]), 0.1), [0.1, -0.5])
 
 
 def test_intercept_rate():
-    lin = ControlLaw(law="linear", eps=0.5)
-    assert intercept_rate(lin, 10.0) == 0.0
+    lin = laws.ControlLaw(law="linear", eps=0.5)
+    assert laws.intercept_rate(lin, 10.0) == 0.0
     law = MODIFIED
-    assert intercept_rate(law, law.delta_star) == 0.0
-    assert intercept_rate(law, law.delta_star + 0.5 * law.delta1) == pytest.approx(0.5 * law.eps)
-    assert intercept_rate(law, law.delta_star + 5 * law.delta1) == law.eps
-    assert intercept_rate(law, law.delta_star - 5 * law.delta1) == -law.eps
-    np.testing.assert_allclose(intercept_rate(law, np.array([-1.0, 1.0])), [-law.eps, law.eps])
+    assert laws.intercept_rate(law, law.delta_star) == 0.0
+    assert laws.intercept_rate(law, law.delta_star + 0.5 * law.delta1) == pytest.approx(
+        0.5 * law.eps)
+    assert laws.intercept_rate(law, law.delta_star + 5 * law.delta1) == law.eps
+    assert laws.intercept_rate(law, law.delta_star - 5 * law.delta1) == -law.eps
+    np.testing.assert_allclose(laws.intercept_rate(law, np.array([-1.0, 1.0])),
+                               [-law.eps, law.eps])
 
 
 # --- exact held-input step -------------------------------------------------------------------
 
 def _reference(law, c0, theta, h):
     def rhs(_t, y):
-        return [intercept_rate(law, linear_steer(law, theta, y[0]))]
+        return [laws.intercept_rate(law, laws.linear_steer(law, theta, y[0]))]
 
     sol = solve_ivp(rhs, (0.0, h), [c0], method="DOP853", rtol=1e-12, atol=1e-14)
     assert sol.success
@@ -157,7 +151,7 @@ def _branch(law, c0, theta, h):
 def test_advance_intercept_matches_solve_ivp(branch, c0, theta, h):
     law = MODIFIED
     assert _branch(law, c0, theta, h) == branch
-    exact = advance_intercept(law, c0, theta, h)
+    exact = laws.advance_intercept(law, c0, theta, h)
     ref = _reference(law, c0, theta, h)
     assert exact == pytest.approx(ref, rel=1e-10, abs=1e-12)
     assert abs(exact - c0) <= law.eps * h * (1 + 1e-12)
@@ -170,26 +164,28 @@ def test_advance_intercept_branches_are_exercised():
     c0, h = 0.03, 0.1
     u0 = _u0(law, c0, 0.0)
     assert abs(u0) * math.exp(k * h) < 1
-    assert advance_intercept(law, c0, 0.0, h) == pytest.approx(c0 + law.delta1 * u0
-                                                               * math.expm1(k * h), rel=1e-15)
+    assert laws.advance_intercept(law, c0, 0.0, h) == pytest.approx(
+        c0 + law.delta1 * u0 * math.expm1(k * h), rel=1e-15)
     # crossing: exact ramp after t*
     c0, h = 0.06, 3.0
     u0 = _u0(law, c0, 0.0)
     t_star = math.log(1 / u0) / k
     assert 0 < t_star < h
     expected = c0 + law.delta1 * (1 - u0) + law.eps * (h - t_star)
-    assert advance_intercept(law, c0, 0.0, h) == pytest.approx(expected, rel=1e-14)
+    assert laws.advance_intercept(law, c0, 0.0, h) == pytest.approx(expected, rel=1e-14)
     # saturated
     c0 = 1.0
-    assert advance_intercept(law, c0, 0.0, 2.0) == pytest.approx(c0 + 2.0 * law.eps, rel=1e-15)
+    assert laws.advance_intercept(law, c0, 0.0, 2.0) == pytest.approx(c0 + 2.0 * law.eps,
+                                                                        rel=1e-15)
 
 
 def test_advance_intercept_is_a_flow():
     """Two half steps equal one full step (semigroup property), across the kink too."""
     law = MODIFIED
     for c0, theta, h in [(0.05, 0.0, 0.5), (0.06, 0.0, 3.0), (-0.3, 0.01, 1.0), (0.0, 0.03, 2.0)]:
-        one = advance_intercept(law, c0, theta, h)
-        half = advance_intercept(law, advance_intercept(law, c0, theta, h / 2), theta, h / 2)
+        one = laws.advance_intercept(law, c0, theta, h)
+        half = laws.advance_intercept(law, laws.advance_intercept(law, c0, theta, h / 2),
+                                      theta, h / 2)
         assert one == pytest.approx(half, rel=1e-13, abs=1e-15)
 
 
@@ -197,19 +193,19 @@ def test_advance_intercept_equilibrium_and_linear_law():
     law = MODIFIED
     theta = 0.01
     c0_eq = law.delta_star - law.c1 * theta
-    assert advance_intercept(law, c0_eq, theta, 10.0) == c0_eq
-    lin = ControlLaw(law="linear", eps=0.7)
-    assert advance_intercept(lin, 0.3, 0.2, 5.0) == 0.3
-    assert advance_intercept(law, 0.3, 0.2, 0.0) == 0.3
+    assert laws.advance_intercept(law, c0_eq, theta, 10.0) == c0_eq
+    lin = laws.ControlLaw(law="linear", eps=0.7)
+    assert laws.advance_intercept(lin, 0.3, 0.2, 5.0) == 0.3
+    assert laws.advance_intercept(law, 0.3, 0.2, 0.0) == 0.3
 
 
 @pytest.mark.parametrize("h", [-0.1, math.nan, math.inf])
 def test_advance_intercept_rejects_bad_step(h):
     with pytest.raises(ValueError, match="h = "):
-        advance_intercept(MODIFIED, 0.0, 0.0, h)
+        laws.advance_intercept(MODIFIED, 0.0, 0.0, h)
 
 
 @pytest.mark.parametrize("theta, c0", [(math.nan, 0.0), (math.inf, 0.0), (0.0, math.nan)])
 def test_advance_intercept_rejects_non_finite(theta, c0):
     with pytest.raises(ValueError, match="not finite"):
-        advance_intercept(MODIFIED, c0, theta, 0.1)
+        laws.advance_intercept(MODIFIED, c0, theta, 0.1)
