@@ -32,6 +32,15 @@ static int get_constants(PyObject *obj, Py_buffer *view)
     return 0;
 }
 
+/* 0 if nargs is `expected`, else -1 with a TypeError "expected <signature>". */
+static int check_nargs(Py_ssize_t nargs, Py_ssize_t expected, const char *signature)
+{
+    if (nargs == expected)
+        return 0;
+    PyErr_Format(PyExc_TypeError, "expected %s", signature);
+    return -1;
+}
+
 /* The PitchError class of the whipple module that imported this copy (set_pitch_error): the
  * bundled copy inside the plant FMU is the package bikefmu_plant_model, not fmu_plant. */
 static PyObject *pitch_error_type = NULL;
@@ -79,10 +88,8 @@ typedef void (*kernel)(const double *K, const double *a, double *out);
 static int evaluate_kernels(PyObject *const *args, Py_ssize_t nargs, kernel f, double *mu,
                             double *a, double *out, double *kin)
 {
-    if (nargs != 4) {
-        PyErr_SetString(PyExc_TypeError, "expected (theta, delta, mu_guess, K)");
+    if (check_nargs(nargs, 4, "(theta, delta, mu_guess, K)") < 0)
         return -1;
-    }
     double theta = PyFloat_AsDouble(args[0]), delta = PyFloat_AsDouble(args[1]);
     *mu = PyFloat_AsDouble(args[2]);
     if (PyErr_Occurred())
@@ -199,14 +206,12 @@ static int servo_arguments(PyObject *state, PyObject *const *args, int n, double
 }
 
 /* The arguments (z, x[0..n-1], K) of a servo entry point: 0 with the constants' buffer held
- * in view (release it), or -1 with a Python error set (usage: the TypeError's text). */
-static int servo_call(PyObject *const *args, Py_ssize_t nargs, int n, const char *usage,
+ * in view (release it), or -1 with a Python error set (signature: that of the entry point). */
+static int servo_call(PyObject *const *args, Py_ssize_t nargs, int n, const char *signature,
                       double *z, double *x, Py_buffer *view)
 {
-    if (nargs != n + 2) {
-        PyErr_SetString(PyExc_TypeError, usage);
+    if (check_nargs(nargs, n + 2, signature) < 0)
         return -1;
-    }
     if (servo_arguments(args[0], args + 1, n, z, x) < 0)
         return -1;
     return get_constants(args[n + 1], view);
@@ -229,7 +234,7 @@ static PyObject *py_servo_field(PyObject *Py_UNUSED(self), PyObject *const *args
 {
     double z[PLANT_N_STATES], x[5], z_dot[PLANT_N_STATES];  /* x = (servo (4), mu) */
     Py_buffer view;
-    if (servo_call(args, nargs, 5, "expected (z, dc, ref_gain, rate_gain, rate_limit, mu_guess, "
+    if (servo_call(args, nargs, 5, "(z, dc, ref_gain, rate_gain, rate_limit, mu_guess, "
                    "K)", z, x, &view) < 0)
         return NULL;
     const PlantServo servo = servo_values(x);
@@ -246,7 +251,7 @@ static PyObject *py_servo_torque(PyObject *Py_UNUSED(self), PyObject *const *arg
 {
     double z[PLANT_N_STATES], x[6], torque;  /* x = (phi_r_ddot, servo (4), mu) */
     Py_buffer view;
-    if (servo_call(args, nargs, 6, "expected (z, phi_r_ddot, dc, ref_gain, rate_gain, "
+    if (servo_call(args, nargs, 6, "(z, phi_r_ddot, dc, ref_gain, rate_gain, "
                    "rate_limit, mu_guess, K)", z, x, &view) < 0)
         return NULL;
     const PlantServo servo = servo_values(x + 1);
@@ -263,7 +268,7 @@ static PyObject *py_servo_rk4(PyObject *Py_UNUSED(self), PyObject *const *args, 
 {
     double z[PLANT_N_STATES], x[6], y[PLANT_N_STATES];  /* x = (dt, servo (4), mu) */
     Py_buffer view;
-    if (servo_call(args, nargs, 6, "expected (z, dt, dc, ref_gain, rate_gain, rate_limit, "
+    if (servo_call(args, nargs, 6, "(z, dt, dc, ref_gain, rate_gain, rate_limit, "
                    "mu_guess, K)", z, x, &view) < 0)
         return NULL;
     const PlantServo servo = servo_values(x + 1);
@@ -284,7 +289,7 @@ static PyObject *py_servo_rk4_steps(PyObject *Py_UNUSED(self),
 {
     double z[PLANT_N_STATES], x[7], y[PLANT_N_STATES];  /* x = (dt, n, servo (4), mu) */
     Py_buffer view;
-    if (servo_call(args, nargs, 7, "expected (z, dt, n, dc, ref_gain, rate_gain, "
+    if (servo_call(args, nargs, 7, "(z, dt, n, dc, ref_gain, rate_gain, "
                    "rate_limit, mu_guess, K)", z, x, &view) < 0)
         return NULL;
     const PlantServo servo = servo_values(x + 2);
@@ -330,11 +335,9 @@ static void free_model(PyObject *capsule)
  * torque; the parameters validated by the caller). */
 static PyObject *py_plant_model(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 8) {
-        PyErr_SetString(PyExc_TypeError, "expected (physical, mode, wn, zeta, rate_limit, "
-                                         "travel, wheel_time_constant, max_substep)");
+    if (check_nargs(nargs, 8, "(physical, mode, wn, zeta, rate_limit, travel, "
+                    "wheel_time_constant, max_substep)") < 0)
         return NULL;
-    }
     double p[PLANT_N_PHYSICAL], x[6];
     if (parse_floats(args[0], PLANT_N_PHYSICAL, p, "expected the 26 physical parameters") < 0)
         return NULL;
@@ -371,10 +374,8 @@ static PyObject *py_plant_model(PyObject *Py_UNUSED(self), PyObject *const *args
 static PyObject *py_plant_advance(PyObject *Py_UNUSED(self),
                                   PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 5) {
-        PyErr_SetString(PyExc_TypeError, "expected (model, z, h, inputs, mu_guess)");
+    if (check_nargs(nargs, 5, "(model, z, h, inputs, mu_guess)") < 0)
         return NULL;
-    }
     const PlantModel *model = PyCapsule_GetPointer(args[0], MODEL_CAPSULE);
     if (!model)
         return NULL;
@@ -419,10 +420,8 @@ static PyObject *py_plant_advance(PyObject *Py_UNUSED(self),
 static PyObject *py_lean_row_batch(PyObject *Py_UNUSED(self),
                                    PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 4) {
-        PyErr_SetString(PyExc_TypeError, "expected (theta, delta, K, out)");
+    if (check_nargs(nargs, 4, "(theta, delta, K, out)") < 0)
         return NULL;
-    }
     Py_buffer bt, bd, bk, bo;
     if (get_constants(args[0], &bt) < 0)
         return NULL;
