@@ -203,7 +203,8 @@ def check_engine_options(args: argparse.Namespace) -> None:
 
 
 def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
-    """--scheduler, --workers and --batch-size (checked by :func:`check_engine_options`)."""
+    """--scheduler, --workers and --batch-size (checked by :func:`check_engine_options`),
+    --output-dir (default: .) and --quiet (no progress bar)."""
     parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
                         help="Dask scheduler of an existing cluster, e.g. tcp://host:8786 "
                              "(default: $BIKEFMU_SCHEDULER; without it an embedded local "
@@ -214,3 +215,6 @@ def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch-size", type=int, default=None, metavar="N",
                         help="runs per task (default: decreasing batches, the remaining runs "
                              "over 8 tasks per worker thread, at most 16)")
+    parser.add_argument("--output-dir", default=".", metavar="DIR",
+                        help="where the CSV and PNG files go (default: .)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -176,7 +176,4 @@ def add_montecarlo_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=int, default=None, metavar="S",
                         help="study seed instead of the file's")
     add_engine_arguments(parser)
-    parser.add_argument("--output-dir", default=".", metavar="DIR",
-                        help="where the CSV and PNG files go (default: .)")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=_run)

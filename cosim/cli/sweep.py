@@ -291,8 +291,6 @@ def add_sweep_parser(subparsers: argparse._SubParsersAction) -> None:
                         "once); the grid form sweeps the comma-separated values, the latency "
                         "form takes one")
     add_engine_arguments(parser)
-    parser.add_argument("--output-dir", default=".", metavar="DIR",
-                        help="where the CSV and PNG files go (default: .)")
     parser.add_argument("--metric", default=None, metavar="NAME",
                         help="heat-map metric of the grid form (default final_abs_theta; one "
                              "of " + ", ".join(_numeric_metrics()) + ")")
@@ -310,7 +308,6 @@ def add_sweep_parser(subparsers: argparse._SubParsersAction) -> None:
                              "the scenario's start values)")
     parser.add_argument("--loop", default="auto", metavar="auto|python|compiled",
                         help="the master's stepping loop of every run (bikefmu run --loop)")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=_run)
 
 
