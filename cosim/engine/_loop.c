@@ -381,78 +381,83 @@ static void *array_for(PyObject *seq, Py_ssize_t *n, size_t size)
     return PyMem_Calloc((size_t)*n + 1, size);
 }
 
-static int parse_components(Loop *L, PyObject *seq)
+/* Fills one element (`item`) from tuple t, the i-th of its table; sets a Python error if the
+ * row is invalid. */
+typedef void (*RowParser)(const Loop *L, PyObject *t, void *item, Py_ssize_t i);
+
+/* The array of a table seq (array_for), its elements filled by `row` until the first error:
+ * NULL if out of memory; a Python error is set if a row was invalid. */
+static void *parse_rows(const Loop *L, PyObject *seq, Py_ssize_t *n, size_t size,
+                        RowParser row)
 {
-    if (!(L->components = array_for(seq, &L->n_components, sizeof *L->components)))
-        return -1;
-    for (Py_ssize_t i = 0; i < L->n_components; i++) {
-        PyObject *t = PySequence_Fast_GET_ITEM(seq, i);
-        Component *c = &L->components[i];
-        c->do_step = (DoStep)function_at(ITEM(t, 0));
-        c->component = address_of(ITEM(t, 1));
-        c->N = PyLong_AsLong(ITEM(t, 2));
-        c->get_fallen = function_at(ITEM(t, 3));
-        c->fallen_vr = address_of(ITEM(t, 4));
-        c->fallen = address_of(ITEM(t, 5));
-        c->messages = address_of(ITEM(t, 6));
-        if (!PyErr_Occurred() && c->N < 1)
-            PyErr_SetString(PyExc_ValueError, "a step multiple is < 1");
-    }
-    return PyErr_Occurred() ? -1 : 0;
+    char *array = array_for(seq, n, size);
+    for (Py_ssize_t i = 0; array && i < *n && !PyErr_Occurred(); i++)
+        row(L, PySequence_Fast_GET_ITEM(seq, i), array + (size_t)i * size, i);
+    return array;
 }
 
-static int parse_ops(Loop *L, PyObject *seq)
+/* Parse table seq into L->field (L->count elements) with `row`: 0, or -1 (out of memory or
+ * an invalid row). */
+#define PARSE_TABLE(L, field, count, seq, row)                                           \
+    (((L)->field = parse_rows((L), (seq), &(L)->count, sizeof *(L)->field, (row))) &&    \
+     !PyErr_Occurred() ? 0 : -1)
+
+static void parse_component(const Loop *L, PyObject *t, void *item, Py_ssize_t i)
 {
-    if (!(L->ops = array_for(seq, &L->n_ops, sizeof *L->ops)))
-        return -1;
-    for (Py_ssize_t i = 0; i < L->n_ops && !PyErr_Occurred(); i++) {
-        PyObject *t = PySequence_Fast_GET_ITEM(seq, i);
-        Op *op = &L->ops[i];
-        op->kind = (int)PyLong_AsLong(ITEM(t, 0));
-        op->owner = (int)PyLong_AsLong(ITEM(t, 1));
-        op->real = PyObject_IsTrue(ITEM(t, 2));
-        op->call = function_at(ITEM(t, 3));
-        op->component = address_of(ITEM(t, 4));
-        op->vrs = address_of(ITEM(t, 5));
-        op->n = (size_t)PyLong_AsSsize_t(ITEM(t, 6));
-        op->values = address_of(ITEM(t, 7));
-        op->first = PyLong_AsSsize_t(ITEM(t, 8));
-        op->count = PyLong_AsSsize_t(ITEM(t, 9));
-        op->line = PyLong_AsSsize_t(ITEM(t, 10));
-        op->source = address_of(ITEM(t, 11));
-        if (PyErr_Occurred())
-            break;
-        if (op->kind < OP_READ || op->kind > OP_ADVANCE || op->owner < 0 ||
-            op->owner >= L->n_components || op->first < 0 || op->count < 0 ||
-            op->first + op->count > L->n_entries ||
-            (op->kind == OP_ADVANCE && (op->line < 0 || op->line >= L->n_lines)))
-            PyErr_Format(PyExc_ValueError, "op %zd is out of range", i);
-    }
-    return PyErr_Occurred() ? -1 : 0;
+    Component *c = item;
+    (void)L;
+    (void)i;
+    c->do_step = (DoStep)function_at(ITEM(t, 0));
+    c->component = address_of(ITEM(t, 1));
+    c->N = PyLong_AsLong(ITEM(t, 2));
+    c->get_fallen = function_at(ITEM(t, 3));
+    c->fallen_vr = address_of(ITEM(t, 4));
+    c->fallen = address_of(ITEM(t, 5));
+    c->messages = address_of(ITEM(t, 6));
+    if (!PyErr_Occurred() && c->N < 1)
+        PyErr_SetString(PyExc_ValueError, "a step multiple is < 1");
 }
 
-static int parse_entries(Loop *L, PyObject *seq)
+static void parse_op(const Loop *L, PyObject *t, void *item, Py_ssize_t i)
 {
-    if (!(L->entries = array_for(seq, &L->n_entries, sizeof *L->entries)))
-        return -1;
-    for (Py_ssize_t i = 0; i < L->n_entries && !PyErr_Occurred(); i++) {
-        PyObject *t = PySequence_Fast_GET_ITEM(seq, i);
-        Entry *e = &L->entries[i];
-        e->kind = (int)PyLong_AsLong(ITEM(t, 0));
-        e->index = PyLong_AsSsize_t(ITEM(t, 1));
-        e->source = address_of(ITEM(t, 2));
-        e->line = PyLong_AsSsize_t(ITEM(t, 3));
-        e->get = function_at(ITEM(t, 4));
-        e->component = address_of(ITEM(t, 5));
-        e->vr = address_of(ITEM(t, 6));
-        if (PyErr_Occurred())
-            break;
-        const int lined = e->kind == ENTRY_PEEK || e->kind == ENTRY_SHIFT;
-        if (e->kind < ENTRY_COPY || e->kind > ENTRY_GET || e->index < 0 ||
-            e->line >= L->n_lines || (lined && e->line < 0))
-            PyErr_Format(PyExc_ValueError, "entry %zd is out of range", i);
-    }
-    return PyErr_Occurred() ? -1 : 0;
+    Op *op = item;
+    op->kind = (int)PyLong_AsLong(ITEM(t, 0));
+    op->owner = (int)PyLong_AsLong(ITEM(t, 1));
+    op->real = PyObject_IsTrue(ITEM(t, 2));
+    op->call = function_at(ITEM(t, 3));
+    op->component = address_of(ITEM(t, 4));
+    op->vrs = address_of(ITEM(t, 5));
+    op->n = (size_t)PyLong_AsSsize_t(ITEM(t, 6));
+    op->values = address_of(ITEM(t, 7));
+    op->first = PyLong_AsSsize_t(ITEM(t, 8));
+    op->count = PyLong_AsSsize_t(ITEM(t, 9));
+    op->line = PyLong_AsSsize_t(ITEM(t, 10));
+    op->source = address_of(ITEM(t, 11));
+    if (PyErr_Occurred())
+        return;
+    if (op->kind < OP_READ || op->kind > OP_ADVANCE || op->owner < 0 ||
+        op->owner >= L->n_components || op->first < 0 || op->count < 0 ||
+        op->first + op->count > L->n_entries ||
+        (op->kind == OP_ADVANCE && (op->line < 0 || op->line >= L->n_lines)))
+        PyErr_Format(PyExc_ValueError, "op %zd is out of range", i);
+}
+
+static void parse_entry(const Loop *L, PyObject *t, void *item, Py_ssize_t i)
+{
+    Entry *e = item;
+    e->kind = (int)PyLong_AsLong(ITEM(t, 0));
+    e->index = PyLong_AsSsize_t(ITEM(t, 1));
+    e->source = address_of(ITEM(t, 2));
+    e->line = PyLong_AsSsize_t(ITEM(t, 3));
+    e->get = function_at(ITEM(t, 4));
+    e->component = address_of(ITEM(t, 5));
+    e->vr = address_of(ITEM(t, 6));
+    if (PyErr_Occurred())
+        return;
+    const int lined = e->kind == ENTRY_PEEK || e->kind == ENTRY_SHIFT;
+    if (e->kind < ENTRY_COPY || e->kind > ENTRY_GET || e->index < 0 ||
+        e->line >= L->n_lines || (lined && e->line < 0))
+        PyErr_Format(PyExc_ValueError, "entry %zd is out of range", i);
 }
 
 /* lines: (initial values, oldest first) per delay line. */
@@ -488,34 +493,25 @@ static int parse_lines(Loop *L, PyObject *seq)
     return PyErr_Occurred() ? -1 : 0;
 }
 
-static int parse_columns(Loop *L, PyObject *seq)
+static void parse_column(const Loop *L, PyObject *t, void *item, Py_ssize_t i)
 {
-    if (!(L->columns = array_for(seq, &L->n_columns, sizeof *L->columns)))
-        return -1;
-    for (Py_ssize_t i = 0; i < L->n_columns; i++) {
-        PyObject *t = PySequence_Fast_GET_ITEM(seq, i);
-        L->columns[i].address = address_of(ITEM(t, 0));
-        L->columns[i].real = PyObject_IsTrue(ITEM(t, 1));
-    }
-    return PyErr_Occurred() ? -1 : 0;
+    Column *column = item;
+    (void)L;
+    (void)i;
+    column->address = address_of(ITEM(t, 0));
+    column->real = PyObject_IsTrue(ITEM(t, 1));
 }
 
-static int parse_visits(Loop *L, PyObject *seq)
+static void parse_visit(const Loop *L, PyObject *t, void *item, Py_ssize_t i)
 {
-    if (!(L->visits = array_for(seq, &L->n_visits, sizeof *L->visits)))
-        return -1;
-    for (Py_ssize_t i = 0; i < L->n_visits && !PyErr_Occurred(); i++) {
-        PyObject *t = PySequence_Fast_GET_ITEM(seq, i);
-        Visit *v = &L->visits[i];
-        v->component = (int)PyLong_AsLong(ITEM(t, 0));
-        v->first = PyLong_AsSsize_t(ITEM(t, 1));
-        v->count = PyLong_AsSsize_t(ITEM(t, 2));
-        if (!PyErr_Occurred() && (v->component < 0 || v->component >= L->n_components ||
-                                  v->first < 0 || v->count < 0 ||
-                                  v->first + v->count > L->n_ops))
-            PyErr_Format(PyExc_ValueError, "visit %zd is out of range", i);
-    }
-    return PyErr_Occurred() ? -1 : 0;
+    Visit *v = item;
+    v->component = (int)PyLong_AsLong(ITEM(t, 0));
+    v->first = PyLong_AsSsize_t(ITEM(t, 1));
+    v->count = PyLong_AsSsize_t(ITEM(t, 2));
+    if (!PyErr_Occurred() && (v->component < 0 || v->component >= L->n_components ||
+                              v->first < 0 || v->count < 0 ||
+                              v->first + v->count > L->n_ops))
+        PyErr_Format(PyExc_ValueError, "visit %zd is out of range", i);
 }
 
 static const char LOOP_CAPSULE[] = "cosim.engine._loop.Loop";
@@ -564,9 +560,12 @@ static PyObject *py_loop(PyObject *module, PyObject *args)
         L->sigint = address_of(sigint);
         L->fatal = address_of(fatal);
         /* lines and entries before the ops that refer to them */
-        failed = parse_components(L, seqs[0]) || parse_lines(L, seqs[3]) ||
-                 parse_entries(L, seqs[2]) || parse_ops(L, seqs[1]) ||
-                 parse_columns(L, seqs[4]) || parse_visits(L, seqs[5]);
+        failed = PARSE_TABLE(L, components, n_components, seqs[0], parse_component) ||
+                 parse_lines(L, seqs[3]) ||
+                 PARSE_TABLE(L, entries, n_entries, seqs[2], parse_entry) ||
+                 PARSE_TABLE(L, ops, n_ops, seqs[1], parse_op) ||
+                 PARSE_TABLE(L, columns, n_columns, seqs[4], parse_column) ||
+                 PARSE_TABLE(L, visits, n_visits, seqs[5], parse_visit);
         if (!failed && scheme != SCHEME_SEQUENCED && scheme != SCHEME_GAUSS_SEIDEL) {
             PyErr_SetString(PyExc_ValueError, "unknown scheme");
             failed = 1;
