@@ -105,22 +105,6 @@ fmi2Status fmu_not_settable_real(FmuInstance *fmu, const char *name, double valu
     return fmu_not_settable(fmu, name, v);
 }
 
-fmi2Status fmu_set_string(FmuInstance *fmu, const char *name, char *text, size_t capacity,
-                          int initialized, fmi2String v)
-{
-    if (initialized) {
-        char value[STRING_TEXT_CAPACITY], kept[STRING_TEXT_CAPACITY];
-        snprintf(value, sizeof value, "'%s'", v ? v : "");
-        snprintf(kept, sizeof kept, "'%s'", text);
-        return fmu_fixed(fmu, name, value, kept);
-    }
-    if (!v || strlen(v) >= capacity)
-        return fmu_report(fmu, fmi2Error, "%s: a value of at most %zu characters is allowed",
-                          name, capacity - 1);
-    strcpy(text, v);
-    return fmi2OK;
-}
-
 static uint64_t fnv1a(uint64_t hash, const void *bytes, size_t n)
 {
     const unsigned char *b = bytes;
@@ -248,40 +232,130 @@ fmi2Status fmi2Reset(fmi2Component c)
 
 /* --- variables -------------------------------------------------------------------------- */
 
-static fmi2Status no_variables(FmuInstance *fmu, const char *function, size_t nvr)
+/* The field of `type` at vr, or NULL. */
+static const FmuField *field_at(FmuFieldType type, fmi2ValueReference vr)
 {
-    if (nvr == 0) return fmi2OK;
-    return fmu_report(fmu, fmi2Error, "%s: the FMU has no variable of this type", function);
+    for (size_t i = 0; i < fmu_model.n_fields; i++)
+        if (fmu_model.fields[i].type == type && fmu_model.fields[i].vr == vr)
+            return &fmu_model.fields[i];
+    return NULL;
 }
 
-/* fmi2Get<type> / fmi2Set<type> (`function`, values of `value_type`): the model's `callback`
- * for each value reference; `more` decides whether to go on after a status (a get stops at the
- * first error, a set tries every value) and `value_arg` is what the callback is given of
- * value[i]; the worst status is returned. */
+static int32_t *int_field(void *data, const FmuField *f)
+{
+    return (int32_t *)((char *)data + f->offset);
+}
+
+static char *text_field(void *data, const FmuField *f)
+{
+    return (char *)data + f->offset;
+}
+
+/* Whether f may be set to the value `value` (kept: its value, both as text): fmi2OK, or the
+ * refusal (fmi2Error) of setting an output or a parameter after initialization. */
+static fmi2Status settable(FmuInstance *fmu, const FmuField *f, const char *value,
+                           const char *kept)
+{
+    if (f->output) return fmu_not_settable(fmu, f->name, value);
+    if (fmu_model.initialized(fmu->data)) return fmu_fixed(fmu, f->name, value, kept);
+    return fmi2OK;
+}
+
+static fmi2Status get_integer(FmuInstance *fmu, void *data, fmi2ValueReference vr,
+                              fmi2Integer *v)
+{
+    const FmuField *f = field_at(FMU_INTEGER, vr);
+    if (!f) return fmu_no_variable(fmu, vr);
+    *v = *int_field(data, f);
+    return fmi2OK;
+}
+
+static fmi2Status set_integer(FmuInstance *fmu, void *data, fmi2ValueReference vr,
+                              fmi2Integer v)
+{
+    const FmuField *f = field_at(FMU_INTEGER, vr);
+    if (!f) return fmu_no_variable(fmu, vr);
+    char value[24], kept[24];
+    snprintf(value, sizeof value, "%ld", (long)v);
+    snprintf(kept, sizeof kept, "%ld", (long)*int_field(data, f));
+    const fmi2Status status = settable(fmu, f, value, kept);
+    if (status == fmi2OK) *int_field(data, f) = v;
+    return status;
+}
+
+static fmi2Status get_boolean(FmuInstance *fmu, void *data, fmi2ValueReference vr,
+                              fmi2Boolean *v)
+{
+    const FmuField *f = field_at(FMU_BOOLEAN, vr);
+    if (!f) return fmu_no_variable(fmu, vr);
+    *v = *int_field(data, f) ? fmi2True : fmi2False;
+    return fmi2OK;
+}
+
+static fmi2Status set_boolean(FmuInstance *fmu, void *data, fmi2ValueReference vr,
+                              fmi2Boolean v)
+{
+    const FmuField *f = field_at(FMU_BOOLEAN, vr);
+    if (!f) return fmu_no_variable(fmu, vr);
+    const fmi2Status status = settable(fmu, f, v ? "True" : "False",
+                                       *int_field(data, f) ? "True" : "False");
+    if (status == fmi2OK) *int_field(data, f) = v != fmi2False;
+    return status;
+}
+
+static fmi2Status get_string(FmuInstance *fmu, void *data, fmi2ValueReference vr,
+                             fmi2String *v)
+{
+    const FmuField *f = field_at(FMU_STRING, vr);
+    if (!f) return fmu_no_variable(fmu, vr);
+    *v = text_field(data, f);
+    return fmi2OK;
+}
+
+/* A String is refused (fmi2Error, kept) also if v is NULL or has capacity characters or more. */
+static fmi2Status set_string(FmuInstance *fmu, void *data, fmi2ValueReference vr,
+                             fmi2String v)
+{
+    const FmuField *f = field_at(FMU_STRING, vr);
+    if (!f) return fmu_no_variable(fmu, vr);
+    char *text = text_field(data, f);
+    char value[STRING_TEXT_CAPACITY], kept[STRING_TEXT_CAPACITY];
+    snprintf(value, sizeof value, "'%s'", v ? v : "");
+    snprintf(kept, sizeof kept, "'%s'", text);
+    const fmi2Status status = settable(fmu, f, value, kept);
+    if (status != fmi2OK) return status;
+    if (!v || strlen(v) >= f->capacity)
+        return fmu_report(fmu, fmi2Error, "%s: a value of at most %zu characters is allowed",
+                          f->name, f->capacity - 1);
+    strcpy(text, v);
+    return fmi2OK;
+}
+
+/* fmi2Get<type> / fmi2Set<type> (`function`, values of `value_type`): `callback` for each
+ * value reference; `more` decides whether to go on after a status (a get stops at the first
+ * error, a set tries every value) and `value_arg` is what the callback is given of value[i];
+ * the worst status is returned. */
 #define VALUE_FUNCTION(function, value_type, callback, type_name, more, value_arg)         \
     fmi2Status function(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,       \
                         value_type value[])                                               \
     {                                                                                     \
         FmuInstance *fmu = c;                                                             \
-        if (!fmu_model.callback) return no_variables(fmu, #function, nvr);                \
         fmu->function_name = #function;                                                   \
         fmu->type = type_name;                                                            \
         fmi2Status status = fmi2OK;                                                       \
         for (size_t i = 0; i < nvr && (more); i++) {                                      \
-            fmi2Status s = fmu_model.callback(fmu, fmu->data, vr[i], value_arg);          \
+            fmi2Status s = callback(fmu, fmu->data, vr[i], value_arg);                    \
             if (s > status) status = s;                                                   \
         }                                                                                 \
         return status;                                                                    \
     }
 
-VALUE_FUNCTION(fmi2GetReal, fmi2Real, get_real, "Real", status <= fmi2Warning, &value[i])
-VALUE_FUNCTION(fmi2GetInteger, fmi2Integer, get_integer, "Integer", status <= fmi2Warning,
-               &value[i])
-VALUE_FUNCTION(fmi2GetBoolean, fmi2Boolean, get_boolean, "Boolean", status <= fmi2Warning,
-               &value[i])
-VALUE_FUNCTION(fmi2GetString, fmi2String, get_string, "String", status <= fmi2Warning,
-               &value[i])
-VALUE_FUNCTION(fmi2SetReal, const fmi2Real, set_real, "Real", 1, value[i])
+#define UNTIL_ERROR status <= fmi2Warning
+VALUE_FUNCTION(fmi2GetReal, fmi2Real, fmu_model.get_real, "Real", UNTIL_ERROR, &value[i])
+VALUE_FUNCTION(fmi2GetInteger, fmi2Integer, get_integer, "Integer", UNTIL_ERROR, &value[i])
+VALUE_FUNCTION(fmi2GetBoolean, fmi2Boolean, get_boolean, "Boolean", UNTIL_ERROR, &value[i])
+VALUE_FUNCTION(fmi2GetString, fmi2String, get_string, "String", UNTIL_ERROR, &value[i])
+VALUE_FUNCTION(fmi2SetReal, const fmi2Real, fmu_model.set_real, "Real", 1, value[i])
 VALUE_FUNCTION(fmi2SetInteger, const fmi2Integer, set_integer, "Integer", 1, value[i])
 VALUE_FUNCTION(fmi2SetBoolean, const fmi2Boolean, set_boolean, "Boolean", 1, value[i])
 VALUE_FUNCTION(fmi2SetString, const fmi2String, set_string, "String", 1, value[i])

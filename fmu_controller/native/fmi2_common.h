@@ -34,11 +34,25 @@
 
 typedef struct FmuInstance FmuInstance;
 
+/* The type of a variable held as a plain field of the model's data. */
+typedef enum { FMU_INTEGER, FMU_BOOLEAN, FMU_STRING } FmuFieldType;
+
+/* An Integer, Boolean or String variable held in the model's data at `offset`: an int32_t
+ * (Integer, Boolean) or a char array of `capacity` bytes (String).  An output is never set; a
+ * parameter is set until the model is initialized. */
+typedef struct {
+    fmi2ValueReference vr;
+    FmuFieldType type;
+    const char *name;
+    int output;
+    size_t offset;
+    size_t capacity;
+} FmuField;
+
 /* What a model supplies.  `data` is the model's instance data: its state (the first
  * state_size bytes: plain data, copied for FMU states) followed by anything derived from it.
- * A get/set callback handles one value reference and returns fmu_no_variable(...) for one
- * that is not a variable of its type; a NULL callback means the FMU has no variable of that
- * type. */
+ * The Real get/set callbacks handle one value reference and return fmu_no_variable(...) for
+ * one that is not a Real variable; the Integer, Boolean and String variables are `fields`. */
 typedef struct {
     const char *name;           /* the model identifier, prefix of its messages */
     char magic[8];              /* the first bytes of a serialized FMU state */
@@ -58,18 +72,8 @@ typedef struct {
     fmi2Status (*restored)(FmuInstance *fmu, void *data);
     fmi2Status (*get_real)(FmuInstance *fmu, void *data, fmi2ValueReference vr, fmi2Real *v);
     fmi2Status (*set_real)(FmuInstance *fmu, void *data, fmi2ValueReference vr, fmi2Real v);
-    fmi2Status (*get_integer)(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                              fmi2Integer *v);
-    fmi2Status (*set_integer)(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                              fmi2Integer v);
-    fmi2Status (*get_boolean)(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                              fmi2Boolean *v);
-    fmi2Status (*set_boolean)(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                              fmi2Boolean v);
-    fmi2Status (*get_string)(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                             fmi2String *v);
-    fmi2Status (*set_string)(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                             fmi2String v);
+    const FmuField *fields;
+    size_t n_fields;
 } FmuModel;
 
 /* The model of this FMU, defined by its model file. */
@@ -96,11 +100,6 @@ fmi2Status fmu_fixed_real(FmuInstance *fmu, const char *name, double value, doub
 /* Refuse setting the output `name` (fmi2Error); the value as text or as a number. */
 fmi2Status fmu_not_settable(FmuInstance *fmu, const char *name, const char *value);
 fmi2Status fmu_not_settable_real(FmuInstance *fmu, const char *name, double value);
-
-/* Set the String parameter `name`, held in text[capacity], to v: refused (fmi2Error, text
- * kept) after initialization, or if v is NULL or has capacity characters or more. */
-fmi2Status fmu_set_string(FmuInstance *fmu, const char *name, char *text, size_t capacity,
-                          int initialized, fmi2String v);
 
 /* The shortest text that reads back as v, like Python's repr (0.1, -0.5, 0.0, nan, inf). */
 void fmu_format_real(char *text, size_t size, double v);

@@ -185,42 +185,24 @@ static fmi2Status set_real(FmuInstance *fmu, void *data, fmi2ValueReference vr, 
     return fmi2OK;
 }
 
-static fmi2Status get_string(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                             fmi2String *v)
-{
-    if (vr != VR_LAW) return fmu_no_variable(fmu, vr);
-    *v = ((ControllerState *)data)->law;
-    return fmi2OK;
-}
-
-static fmi2Status set_string(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                             fmi2String v)
-{
-    ControllerState *s = data;
-    if (vr != VR_LAW) return fmu_no_variable(fmu, vr);
-    return fmu_set_string(fmu, "law", s->law, sizeof s->law, s->initialized, v);
-}
+static const FmuField fields[] = {
+    {VR_LAW, FMU_STRING, "law", 0, offsetof(ControllerState, law), LAW_CAPACITY},
+};
 
 const FmuModel fmu_model = {
-    "SteeringControllerNative",
-    {'B', 'I', 'K', 'E', 'C', 'T', 'L', '1'},
-    1,
-    sizeof(ControllerState),
-    sizeof(ControllerState),
-    reset,
-    set_start_time,
-    last_time,
-    initialized,
-    NULL,
-    exit_initialization,
-    do_step,
-    NULL,
-    get_real,
-    set_real,
-    NULL,
-    NULL,
-    NULL,
-    NULL,
-    get_string,
-    set_string,
+    .name = "SteeringControllerNative",
+    .magic = {'B', 'I', 'K', 'E', 'C', 'T', 'L', '1'},
+    .version = 1,
+    .state_size = sizeof(ControllerState),
+    .data_size = sizeof(ControllerState),
+    .reset = reset,
+    .set_start_time = set_start_time,
+    .time = last_time,
+    .initialized = initialized,
+    .exit_initialization = exit_initialization,
+    .do_step = do_step,
+    .get_real = get_real,
+    .set_real = set_real,
+    .fields = fields,
+    .n_fields = sizeof fields / sizeof fields[0],
 };

@@ -382,99 +382,30 @@ static fmi2Status set_real(FmuInstance *fmu, void *data, fmi2ValueReference vr, 
     return fmu_no_variable(fmu, vr);
 }
 
-static fmi2Status get_integer(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                              fmi2Integer *v)
-{
-    if (vr != VR_SEED) return fmu_no_variable(fmu, vr);
-    *v = ((PlantData *)data)->s.seed;
-    return fmi2OK;
-}
-
-static fmi2Status set_integer(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                              fmi2Integer v)
-{
-    PlantFmuState *s = &((PlantData *)data)->s;
-    if (vr != VR_SEED) return fmu_no_variable(fmu, vr);
-    if (s->initialized) {
-        char value[16], kept[16];
-        snprintf(value, sizeof value, "%ld", (long)v);
-        snprintf(kept, sizeof kept, "%ld", (long)s->seed);
-        return fmu_fixed(fmu, "seed", value, kept);
-    }
-    s->seed = v;
-    return fmi2OK;
-}
-
-static fmi2Status get_boolean(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                              fmi2Boolean *v)
-{
-    if (vr != VR_FALLEN) return fmu_no_variable(fmu, vr);
-    *v = ((PlantData *)data)->s.fallen ? fmi2True : fmi2False;
-    return fmi2OK;
-}
-
-static fmi2Status set_boolean(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                              fmi2Boolean v)
-{
-    (void)data;
-    if (vr != VR_FALLEN) return fmu_no_variable(fmu, vr);
-    return fmu_not_settable(fmu, "fallen", v ? "True" : "False");
-}
-
-/* The String parameter at vr (mode or integrator), or NULL. */
-static char *string_at(PlantFmuState *s, fmi2ValueReference vr, const char **name)
-{
-    if (vr == VR_MODE) {
-        *name = "mode";
-        return s->mode;
-    }
-    if (vr == VR_INTEGRATOR) {
-        *name = "integrator";
-        return s->integrator;
-    }
-    return NULL;
-}
-
-static fmi2Status get_string(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                             fmi2String *v)
-{
-    const char *name;
-    const char *text = string_at(&((PlantData *)data)->s, vr, &name);
-    if (!text) return fmu_no_variable(fmu, vr);
-    *v = text;
-    return fmi2OK;
-}
-
-static fmi2Status set_string(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                             fmi2String v)
-{
-    PlantFmuState *s = &((PlantData *)data)->s;
-    const char *name;
-    char *text = string_at(s, vr, &name);
-    if (!text) return fmu_no_variable(fmu, vr);
-    return fmu_set_string(fmu, name, text, STRING_CAPACITY, s->initialized, v);
-}
+static const FmuField fields[] = {
+    {VR_SEED, FMU_INTEGER, "seed", 0, offsetof(PlantData, s.seed), 0},
+    {VR_FALLEN, FMU_BOOLEAN, "fallen", 1, offsetof(PlantData, s.fallen), 0},
+    {VR_MODE, FMU_STRING, "mode", 0, offsetof(PlantData, s.mode), STRING_CAPACITY},
+    {VR_INTEGRATOR, FMU_STRING, "integrator", 0, offsetof(PlantData, s.integrator),
+     STRING_CAPACITY},
+};
 
 const FmuModel fmu_model = {
-    NAME,
-    {'B', 'I', 'K', 'E', 'P', 'L', 'N', 'T'},
-    1,
-    sizeof(PlantFmuState),
-    sizeof(PlantData),
-    reset,
-    set_start_time,
-    last_time,
-    initialized,
-    fallen,
-    exit_initialization,
-    do_step,
-    restored,
-    get_real,
-    set_real,
-    get_integer,
-    set_integer,
-    get_boolean,
-    set_boolean,
-    get_string,
-    set_string,
+    .name = NAME,
+    .magic = {'B', 'I', 'K', 'E', 'P', 'L', 'N', 'T'},
+    .version = 1,
+    .state_size = sizeof(PlantFmuState),
+    .data_size = sizeof(PlantData),
+    .reset = reset,
+    .set_start_time = set_start_time,
+    .time = last_time,
+    .initialized = initialized,
+    .terminated = fallen,
+    .exit_initialization = exit_initialization,
+    .do_step = do_step,
+    .restored = restored,
+    .get_real = get_real,
+    .set_real = set_real,
+    .fields = fields,
+    .n_fields = sizeof fields / sizeof fields[0],
 };
