@@ -28,8 +28,9 @@ def _state(v):
 
 def lean_acceleration(bike: Bicycle, theta, theta_dot, delta, c1, omega0):
     """theta_ddot (rad/s^2) of the lean equation under the servo constraints (module docstring)."""
-    m11, m12, P1, *c = bike.lean_row(theta, delta)
-    return (P1 - quadratic_form(*c, theta_dot, c1 * theta_dot, omega0)) / (m11 + c1 * m12)
+    m11, m12, P1, c11, c12, c13, c22, c23, c33 = bike.lean_row(theta, delta)
+    q = quadratic_form(c11, c12, c13, c22, c23, c33, theta_dot, c1 * theta_dot, omega0)
+    return (P1 - q) / (m11 + c1 * m12)
 
 
 def lean_acceleration_gradient(bike: Bicycle, theta, theta_dot, delta, c1, omega0):
@@ -39,8 +40,8 @@ def lean_acceleration_gradient(bike: Bicycle, theta, theta_dot, delta, c1, omega
     s1, s2, s3 = theta_dot, c1 * theta_dot, omega0
 
     def numerator(row):
-        _, _, p1, *k = row
-        return p1 - quadratic_form(*k, s1, s2, s3)
+        _, _, p1, k11, k12, k13, k22, k23, k33 = row
+        return p1 - quadratic_form(k11, k12, k13, k22, k23, k33, s1, s2, s3)
 
     N = numerator((m11, m12, P1, c11, c12, c13, c22, c23, c33))
     D = m11 + c1 * m12
