@@ -2,7 +2,8 @@
 
 An FMI 2.0 co-simulation source FMU:
 
-* ``sources/``: the FMI layer of the native FMUs ``native/fmi2_common.{c,h}``, the controller's
+* ``sources/``: the FMI layer of the native FMUs ``native/fmi2_common.{c,h}``,
+  ``fmi2_instance.h`` and ``fmi2_variables.c``, the controller's
   model on it ``native/fmi2_steering_controller.c`` and the law ``native/controller_law.{c,h}``
   generated from ``laws.py`` by ``python -m fmu_controller.codegen.native_law``,
   listed in ``<SourceFiles>`` so that users compile them for their platform or HIL target
@@ -41,8 +42,9 @@ NATIVE = Path(__file__).resolve().parent / "native"
 MODEL_IDENTIFIER = "SteeringControllerNative"
 FMU_NAME = f"{MODEL_IDENTIFIER}.fmu"
 #: compiled C files (the <SourceFiles> list), then the headers they include
-SOURCE_FILES = ("fmi2_common.c", "fmi2_steering_controller.c", "controller_law.c")
-HEADERS = ("fmi2_common.h", "controller_law.h")
+SOURCE_FILES = ("fmi2_common.c", "fmi2_variables.c", "fmi2_steering_controller.c",
+                "controller_law.c")
+HEADERS = ("fmi2_common.h", "fmi2_instance.h", "controller_law.h")
 CFLAGS = ("-shared", "-fPIC", "-O2", "-std=c99", "-ffp-contract=off", "-fvisibility=hidden")
 #: the CoSimulation capabilities of the native FMUs (besides the model identifier)
 CAPABILITIES = {

@@ -3,8 +3,9 @@
 An FMI 2.0 co-simulation source FMU (``fmu_controller.build_native.write_source_fmu``):
 
 * ``sources/``, listed in ``<SourceFiles>``: the FMI layer shared with the native controller
-  (``fmu_controller/native/fmi2_common.{c,h}``), the plant's model on it
-  (``native/fmi2_bicycle_plant.c``), its parameter checks (``native/plant_checks.{c,h}``), the
+  (``fmu_controller/native/fmi2_common.{c,h}``, ``fmi2_instance.h``, ``fmi2_variables.c``), the
+  plant's model on it (``native/fmi2_bicycle_plant.c``), its parameter checks
+  (``native/plant_checks.{c,h}``), the
   stepping (``native/plant_model.{c,h}``, which the Python plant's accelerator compiles too)
   on the generated equations (``generated/whipple.h``), the sensor-noise generator
   (``native/noise.{c,h}``) and the variable table ``plant_variables.{c,h}``, generated here
@@ -38,12 +39,14 @@ NATIVE = HERE / "native"
 MODEL_IDENTIFIER = "BicyclePlantNative"
 FMU_NAME = f"{MODEL_IDENTIFIER}.fmu"
 #: compiled C files (the <SourceFiles> list); plant_variables.c is generated
-SOURCE_FILES = ("fmi2_common.c", "fmi2_bicycle_plant.c", "plant_checks.c", "plant_model.c",
-                "noise.c", "plant_variables.c")
+SOURCE_FILES = ("fmi2_common.c", "fmi2_variables.c", "fmi2_bicycle_plant.c", "plant_checks.c",
+                "plant_model.c", "noise.c", "plant_variables.c")
 #: the source files kept in the repository: sources/ name -> path
 FIXED_SOURCES = {
     "fmi2_common.c": CONTROLLER_NATIVE / "fmi2_common.c",
     "fmi2_common.h": CONTROLLER_NATIVE / "fmi2_common.h",
+    "fmi2_instance.h": CONTROLLER_NATIVE / "fmi2_instance.h",
+    "fmi2_variables.c": CONTROLLER_NATIVE / "fmi2_variables.c",
     "fmi2_bicycle_plant.c": NATIVE / "fmi2_bicycle_plant.c",
     "plant_checks.c": NATIVE / "plant_checks.c",
     "plant_checks.h": NATIVE / "plant_checks.h",

@@ -1,4 +1,5 @@
-/* fmi2_common.c: the FMI 2.0 co-simulation functions of a native FMU (see fmi2_common.h). */
+/* fmi2_common.c: the FMI 2.0 co-simulation functions of a native FMU but the get and set
+ * ones (fmi2_variables.c): see fmi2_common.h. */
 #include <math.h>
 #include <stdarg.h>
 #include <stdint.h>
@@ -6,26 +7,11 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "fmi2_common.h"
+#include "fmi2_instance.h"
 
 #define MESSAGE_CAPACITY 1024
 /* fmi2DoStep(t, h) must start at the instance's time to within this fraction of |time| + |h| */
 #define TIME_TOLERANCE 1e-9
-/* room for a String value quoted in a message (longer values are cut) */
-#define STRING_TEXT_CAPACITY 128
-
-typedef enum { INSTANTIATED, INITIALIZATION, STEP_MODE, TERMINATED } Phase;
-
-struct FmuInstance {
-    char *name;
-    fmi2CallbackLogger logger;
-    fmi2ComponentEnvironment environment;
-    fmi2Boolean logging_on;
-    Phase phase;
-    const char *function_name;  /* the FMI function being called, for messages */
-    const char *type;      /* its variable type (get/set) */
-    void *data;            /* the model's data (fmu_model.data_size bytes) */
-};
 
 /* The header of a serialized FMU state, followed by the state's bytes. */
 typedef struct {
@@ -50,12 +36,6 @@ fmi2Status fmu_report(FmuInstance *fmu, fmi2Status status, const char *format, .
     return status;
 }
 
-fmi2Status fmu_no_variable(FmuInstance *fmu, fmi2ValueReference vr)
-{
-    return fmu_report(fmu, fmi2Error, "%s: no %s variable has value reference %u",
-                      fmu->function_name, fmu->type, vr);
-}
-
 void fmu_format_real(char *text, size_t size, double v)
 {
     char e[32];
@@ -76,33 +56,6 @@ void fmu_format_real(char *text, size_t size, double v)
         const int decimals = digits - 1 - exponent;
         snprintf(text, size, "%.*f", decimals > 1 ? decimals : 1, v);
     }
-}
-
-fmi2Status fmu_fixed(FmuInstance *fmu, const char *name, const char *value, const char *kept)
-{
-    return fmu_report(fmu, fmi2Error, "Parameter %s is fixed: setting it to %s after "
-                      "initialization is refused (value kept: %s).", name, value, kept);
-}
-
-fmi2Status fmu_fixed_real(FmuInstance *fmu, const char *name, double value, double kept)
-{
-    char v[32], k[32];
-    fmu_format_real(v, sizeof v, value);
-    fmu_format_real(k, sizeof k, kept);
-    return fmu_fixed(fmu, name, v, k);
-}
-
-fmi2Status fmu_not_settable(FmuInstance *fmu, const char *name, const char *value)
-{
-    return fmu_report(fmu, fmi2Error, "Output %s cannot be set (value %s ignored).", name,
-                      value);
-}
-
-fmi2Status fmu_not_settable_real(FmuInstance *fmu, const char *name, double value)
-{
-    char v[32];
-    fmu_format_real(v, sizeof v, value);
-    return fmu_not_settable(fmu, name, v);
 }
 
 static uint64_t fnv1a(uint64_t hash, const void *bytes, size_t n)
@@ -229,136 +182,6 @@ fmi2Status fmi2Reset(fmi2Component c)
     fmu->phase = INSTANTIATED;
     return fmi2OK;
 }
-
-/* --- variables -------------------------------------------------------------------------- */
-
-/* The field of `type` at vr, or NULL. */
-static const FmuField *field_at(FmuFieldType type, fmi2ValueReference vr)
-{
-    for (size_t i = 0; i < fmu_model.n_fields; i++)
-        if (fmu_model.fields[i].type == type && fmu_model.fields[i].vr == vr)
-            return &fmu_model.fields[i];
-    return NULL;
-}
-
-static int32_t *int_field(void *data, const FmuField *f)
-{
-    return (int32_t *)((char *)data + f->offset);
-}
-
-static char *text_field(void *data, const FmuField *f)
-{
-    return (char *)data + f->offset;
-}
-
-/* Whether f may be set to the value `value` (kept: its value, both as text): fmi2OK, or the
- * refusal (fmi2Error) of setting an output or a parameter after initialization. */
-static fmi2Status settable(FmuInstance *fmu, const FmuField *f, const char *value,
-                           const char *kept)
-{
-    if (f->output) return fmu_not_settable(fmu, f->name, value);
-    if (fmu_model.initialized(fmu->data)) return fmu_fixed(fmu, f->name, value, kept);
-    return fmi2OK;
-}
-
-static fmi2Status get_integer(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                              fmi2Integer *v)
-{
-    const FmuField *f = field_at(FMU_INTEGER, vr);
-    if (!f) return fmu_no_variable(fmu, vr);
-    *v = *int_field(data, f);
-    return fmi2OK;
-}
-
-static fmi2Status set_integer(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                              fmi2Integer v)
-{
-    const FmuField *f = field_at(FMU_INTEGER, vr);
-    if (!f) return fmu_no_variable(fmu, vr);
-    char value[24], kept[24];
-    snprintf(value, sizeof value, "%ld", (long)v);
-    snprintf(kept, sizeof kept, "%ld", (long)*int_field(data, f));
-    const fmi2Status status = settable(fmu, f, value, kept);
-    if (status == fmi2OK) *int_field(data, f) = v;
-    return status;
-}
-
-static fmi2Status get_boolean(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                              fmi2Boolean *v)
-{
-    const FmuField *f = field_at(FMU_BOOLEAN, vr);
-    if (!f) return fmu_no_variable(fmu, vr);
-    *v = *int_field(data, f) ? fmi2True : fmi2False;
-    return fmi2OK;
-}
-
-static fmi2Status set_boolean(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                              fmi2Boolean v)
-{
-    const FmuField *f = field_at(FMU_BOOLEAN, vr);
-    if (!f) return fmu_no_variable(fmu, vr);
-    const fmi2Status status = settable(fmu, f, v ? "True" : "False",
-                                       *int_field(data, f) ? "True" : "False");
-    if (status == fmi2OK) *int_field(data, f) = v != fmi2False;
-    return status;
-}
-
-static fmi2Status get_string(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                             fmi2String *v)
-{
-    const FmuField *f = field_at(FMU_STRING, vr);
-    if (!f) return fmu_no_variable(fmu, vr);
-    *v = text_field(data, f);
-    return fmi2OK;
-}
-
-/* A String is refused (fmi2Error, kept) also if v is NULL or has capacity characters or more. */
-static fmi2Status set_string(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                             fmi2String v)
-{
-    const FmuField *f = field_at(FMU_STRING, vr);
-    if (!f) return fmu_no_variable(fmu, vr);
-    char *text = text_field(data, f);
-    char value[STRING_TEXT_CAPACITY], kept[STRING_TEXT_CAPACITY];
-    snprintf(value, sizeof value, "'%s'", v ? v : "");
-    snprintf(kept, sizeof kept, "'%s'", text);
-    const fmi2Status status = settable(fmu, f, value, kept);
-    if (status != fmi2OK) return status;
-    if (!v || strlen(v) >= f->capacity)
-        return fmu_report(fmu, fmi2Error, "%s: a value of at most %zu characters is allowed",
-                          f->name, f->capacity - 1);
-    strcpy(text, v);
-    return fmi2OK;
-}
-
-/* fmi2Get<type> / fmi2Set<type> (`function`, values of `value_type`): `callback` for each
- * value reference; `more` decides whether to go on after a status (a get stops at the first
- * error, a set tries every value) and `value_arg` is what the callback is given of value[i];
- * the worst status is returned. */
-#define VALUE_FUNCTION(function, value_type, callback, type_name, more, value_arg)         \
-    fmi2Status function(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,       \
-                        value_type value[])                                               \
-    {                                                                                     \
-        FmuInstance *fmu = c;                                                             \
-        fmu->function_name = #function;                                                   \
-        fmu->type = type_name;                                                            \
-        fmi2Status status = fmi2OK;                                                       \
-        for (size_t i = 0; i < nvr && (more); i++) {                                      \
-            fmi2Status s = callback(fmu, fmu->data, vr[i], value_arg);                    \
-            if (s > status) status = s;                                                   \
-        }                                                                                 \
-        return status;                                                                    \
-    }
-
-#define UNTIL_ERROR status <= fmi2Warning
-VALUE_FUNCTION(fmi2GetReal, fmi2Real, fmu_model.get_real, "Real", UNTIL_ERROR, &value[i])
-VALUE_FUNCTION(fmi2GetInteger, fmi2Integer, get_integer, "Integer", UNTIL_ERROR, &value[i])
-VALUE_FUNCTION(fmi2GetBoolean, fmi2Boolean, get_boolean, "Boolean", UNTIL_ERROR, &value[i])
-VALUE_FUNCTION(fmi2GetString, fmi2String, get_string, "String", UNTIL_ERROR, &value[i])
-VALUE_FUNCTION(fmi2SetReal, const fmi2Real, fmu_model.set_real, "Real", 1, value[i])
-VALUE_FUNCTION(fmi2SetInteger, const fmi2Integer, set_integer, "Integer", 1, value[i])
-VALUE_FUNCTION(fmi2SetBoolean, const fmi2Boolean, set_boolean, "Boolean", 1, value[i])
-VALUE_FUNCTION(fmi2SetString, const fmi2String, set_string, "String", 1, value[i])
 
 /* --- stepping --------------------------------------------------------------------------- */
 

@@ -1,12 +1,13 @@
 /* fmi2_common.h: the FMI 2.0 co-simulation layer shared by the project's native FMUs.
  *
- * fmi2_common.c defines every function of the FMI 2.0 co-simulation interface once: the
- * instance (name, logger, logging flag, life-cycle phase), the calls allowed in each phase,
- * the loops over value references, the status queries and the FMU state (copies of the
- * model's state; serialized with a header: magic, layout version, size and a checksum, so
- * that a state of another FMU, of another version or with corrupted bytes is refused).  An
- * FMU's model file supplies what is its own through `fmu_model` (the split of the Reference
- * FMUs' fmi2Functions.c and model.c).
+ * fmi2_common.c and fmi2_variables.c define every function of the FMI 2.0 co-simulation
+ * interface once: the instance (name, logger, logging flag, life-cycle phase; fmi2_instance.h),
+ * the calls allowed in each phase, the loops over value references and the refusals of sets
+ * (fmi2_variables.c), the status queries and the FMU state (copies of the model's state;
+ * serialized with a header: magic, layout version, size and a checksum, so that a state of
+ * another FMU, of another version or with corrupted bytes is refused).  An FMU's model file
+ * supplies what is its own through `fmu_model` (the split of the Reference FMUs'
+ * fmi2Functions.c and model.c).
  *
  * Life cycle: instantiated -> (fmi2EnterInitializationMode) initialization -> (a successful
  * fmi2ExitInitializationMode) step mode -> (fmi2Terminate, allowed in every phase)
