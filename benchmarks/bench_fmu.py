@@ -22,21 +22,19 @@ Each figure is the median over REPEATS runs of the mean wall time per step.  The
 from __future__ import annotations
 
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from _common import print_header
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
 
-from fmpy import extract, read_model_description  # noqa: E402
-from fmpy.fmi2 import FMU2Slave  # noqa: E402
-
-from fmu_controller.build import build_controller_fmu  # noqa: E402
-from fmu_plant.build import build_plant_fmu  # noqa: E402
-from fmu_plant.plant import Inputs, Plant  # noqa: E402
-from fmu_plant.variables import defaults  # noqa: E402
-from fmu_plant.whipple import Bicycle  # noqa: E402
+from fmu_controller.build import build_controller_fmu
+from fmu_plant.build import build_plant_fmu
+from fmu_plant.plant import Inputs, Plant
+from fmu_plant.variables import defaults
+from fmu_plant.whipple import Bicycle
 
 STOP = 2.0
 THETA0 = 0.05
@@ -146,8 +144,7 @@ def main() -> int:
         header = (f"{'integrator':>10}  {'h':>6}  {'steps':>5}  {'(a) FMU':>10}  "
                   f"{'(a1) FMU 3 out':>14}  {'(b) advance':>12}  {'(b) +torque':>12}  "
                   f"{'(a-b)/b +tq':>12}")
-        print(header)
-        print("-" * len(header))
+        print_header(header)
         for integrator in ("dop853", "rk4"):
             for h in (0.001, 0.01):
                 a = median(plant_fmu_per_step, plant_path, plant_dir, integrator, h)

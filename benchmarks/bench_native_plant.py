@@ -33,7 +33,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
-from bench_cosim import run_master  # noqa: E402
+from _cosim_timing import run_master  # noqa: E402
 from bench_fmu import GAIN, OMEGA, THETA0, plant_fmu_per_step  # noqa: E402
 from bench_native_controller import (  # noqa: E402
     DRIVER_FRAME,
