@@ -2,7 +2,8 @@
 (run: python benchmarks/bench_distributed.py [engine|critical-speed]).
 
 1. engine: RUNS runs of scenarios/modified_straight.toml (60 s at h = 10 ms, the Python plant
-   and controller FMUs, c1 varied) through ``cosim.studies.distributed.run_jobs`` on an embedded
+   and controller FMUs, c1 varied), and the same of scenarios/modified_straight_native.toml
+   (both native FMUs), through ``cosim.studies.distributed.run_jobs`` on an embedded
    LocalCluster of 1 and of 2 worker processes.  Both clusters are started (their start-up
    time printed) and warmed by a first sweep of one run per worker (imports, FMU archives
    fetched and unpacked); then the sweep runs REPEATS times on each, alternating (the machine
@@ -28,7 +29,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "modified_straight.toml"
+SCENARIOS = {"Python FMUs": "modified_straight.toml", "native FMUs": "modified_straight_native.toml"}
 RUNS = 24
 REPEATS = 3
 NOOP = 200
@@ -58,10 +59,17 @@ def _scheduler_cost(client) -> float:
 
 
 def engine_section() -> None:
+    folder = Path(__file__).resolve().parents[1] / "scenarios"
+    for label, name in SCENARIOS.items():
+        _engine(folder / name, label)
+
+
+def _engine(scenario: Path, label: str) -> None:
+    """Section 1 for one scenario (``label`` names its FMUs)."""
     from cosim.studies.cluster import local_client
     from cosim.studies.distributed import run_jobs
 
-    print(f"1. engine: {RUNS} runs of {SCENARIO.name}, 60 s at h = 10 ms, embedded "
+    print(f"1. engine, {label}: {RUNS} runs of {scenario.name}, 60 s at h = 10 ms, embedded "
           f"LocalClusters of 1 and 2 workers, warm, sweeps alternated, best of {REPEATS}")
     header = (f"{'workers':>7}  {'start s':>7}  {'wall s':>7}  {'runs/s':>7}  {'batch':>5}  "
               f"{'overhead':>8}  {'per run ms':>10}  {'per task ms':>11}  {'ok':>5}")
@@ -71,12 +79,12 @@ def engine_section() -> None:
             t0 = time.perf_counter()
             clients[workers] = stack.enter_context(local_client(workers))
             start[workers] = time.perf_counter() - t0
-            run_jobs(SCENARIO, _jobs(workers), client=clients[workers], batch_size=1,
+            run_jobs(scenario, _jobs(workers), client=clients[workers], batch_size=1,
                      progress=False)
         best = {}
         for _ in range(REPEATS):
             for workers, client in clients.items():
-                run = run_jobs(SCENARIO, _jobs(RUNS), client=client, progress=False)
+                run = run_jobs(scenario, _jobs(RUNS), client=client, progress=False)
                 if workers not in best or run.stats.wall_time < best[workers].stats.wall_time:
                     best[workers] = run
         per_task = {w: _scheduler_cost(c) for w, c in clients.items()}

@@ -17,8 +17,6 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
-
-
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2Discard, fmi2Error
@@ -31,6 +29,7 @@ from fmu_controller.build_native import (
     build_native_controller_fmu,
     compile_shared_object,
 )
+from fmu_controller.fmi.export_library import ExportLibraryWarning
 from fmu_controller.laws import ControlLaw, advance_intercept, steer_command
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -163,8 +162,9 @@ def test_reproducible_build(native_fmu, tmp_path):
 
 
 def test_missing_gcc_is_a_clear_error(tmp_path, monkeypatch):
-    monkeypatch.setenv("PATH", str(tmp_path))  # an empty folder: no gcc on PATH
-    with pytest.raises(NativeBuildError, match="gcc not found on PATH"):
+    monkeypatch.setenv("PATH", str(tmp_path))  # an empty folder: no gcc (nor g++) on PATH
+    with pytest.warns(ExportLibraryWarning, match=r"no C\+\+ compiler \(g\+\+\) on PATH"), \
+            pytest.raises(NativeBuildError, match="gcc not found on PATH"):
         build_native_controller_fmu(tmp_path / "out")
     assert not (tmp_path / "out" / "SteeringControllerNative.fmu").exists()
 
