@@ -205,79 +205,85 @@ static int servo_arguments(PyObject *state, PyObject *const *args, int n, double
     return parse_floats(state, PLANT_N_STATES, z, "z must be a sequence of 8 floats");
 }
 
-/* The arguments (z, x[0..n-1], K) of a servo entry point: 0 with the constants' buffer held
- * in view (release it), or -1 with a Python error set (signature: that of the entry point). */
-static int servo_call(PyObject *const *args, Py_ssize_t nargs, int n, const char *signature,
-                      double *z, double *x, Py_buffer *view)
+/* The arguments of a servo entry point (z, lead..., dc, ref_gain, rate_gain, rate_limit,
+ * mu_guess, K): the state, up to 2 leading numbers, the servo, the pitch guess and the
+ * constants' buffer (held: release it). */
+typedef struct {
+    double z[PLANT_N_STATES];
+    double lead[2];
+    PlantServo servo;
+    double mu;
+    Py_buffer view;
+} ServoCall;
+
+/* Parse a servo entry point's arguments with n_lead leading numbers into call: 0, or -1 with a
+ * Python error set (signature: that of the entry point). */
+static int servo_call(PyObject *const *args, Py_ssize_t nargs, int n_lead,
+                      const char *signature, ServoCall *call)
 {
-    if (check_nargs(nargs, n + 2, signature) < 0)
+    double x[7];
+    const int n = n_lead + 5;
+    if (check_nargs(nargs, n + 2, signature) < 0 ||
+        servo_arguments(args[0], args + 1, n, call->z, x) < 0)
         return -1;
-    if (servo_arguments(args[0], args + 1, n, z, x) < 0)
-        return -1;
-    return get_constants(args[n + 1], view);
+    for (int i = 0; i < n_lead; i++)
+        call->lead[i] = x[i];
+    call->servo.dc = x[n_lead];
+    call->servo.ref_gain = x[n_lead + 1];
+    call->servo.rate_gain = x[n_lead + 2];
+    call->servo.rate_limit = x[n_lead + 3];
+    call->mu = x[n_lead + 4];
+    return get_constants(args[n + 1], &call->view);
 }
 
-/* The servo values (dc, ref_gain, rate_gain, rate_limit) from x[0..3]. */
-static PlantServo servo_values(const double *x)
+/* (mu, values[0..n-1]) of a servo call, the constants released; if failed, the PitchError at
+ * (theta, delta) = at[0], at[1]. */
+static PyObject *servo_result(ServoCall *call, int failed, const double *at,
+                              const double *values, int n)
 {
-    PlantServo servo;
-    servo.dc = x[0];
-    servo.ref_gain = x[1];
-    servo.rate_gain = x[2];
-    servo.rate_limit = x[3];
-    return servo;
+    PyBuffer_Release(&call->view);
+    if (failed)
+        return pitch_error(at[0], at[1]);
+    return pitch_and_values(call->mu, values, n);
 }
 
 /* servo_field(z, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, z_dot (8)): the
  * servo-mode vector field with the ideal wheel. */
 static PyObject *py_servo_field(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ssize_t nargs)
 {
-    double z[PLANT_N_STATES], x[5], z_dot[PLANT_N_STATES];  /* x = (servo (4), mu) */
-    Py_buffer view;
-    if (servo_call(args, nargs, 5, "(z, dc, ref_gain, rate_gain, rate_limit, mu_guess, "
-                   "K)", z, x, &view) < 0)
+    ServoCall c;
+    double z_dot[PLANT_N_STATES];
+    if (servo_call(args, nargs, 0, "(z, dc, ref_gain, rate_gain, rate_limit, mu_guess, K)",
+                   &c) < 0)
         return NULL;
-    const PlantServo servo = servo_values(x);
-    int failed = plant_servo_derivative(view.buf, &servo, z, &x[4], z_dot);
-    PyBuffer_Release(&view);
-    if (failed)
-        return pitch_error(z[0], z[1]);
-    return pitch_and_values(x[4], z_dot, PLANT_N_STATES);
+    const int failed = plant_servo_derivative(c.view.buf, &c.servo, c.z, &c.mu, z_dot);
+    return servo_result(&c, failed, c.z, z_dot, PLANT_N_STATES);
 }
 
 /* servo_torque(z, phi_r_ddot, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu,
  * steer torque): the generated servo_torque kernel on the equations at (theta, delta). */
 static PyObject *py_servo_torque(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ssize_t nargs)
 {
-    double z[PLANT_N_STATES], x[6], torque;  /* x = (phi_r_ddot, servo (4), mu) */
-    Py_buffer view;
-    if (servo_call(args, nargs, 6, "(z, phi_r_ddot, dc, ref_gain, rate_gain, "
-                   "rate_limit, mu_guess, K)", z, x, &view) < 0)
+    ServoCall c;
+    double torque;
+    if (servo_call(args, nargs, 1, "(z, phi_r_ddot, dc, ref_gain, rate_gain, rate_limit, "
+                   "mu_guess, K)", &c) < 0)
         return NULL;
-    const PlantServo servo = servo_values(x + 1);
-    int failed = plant_servo_torque(view.buf, &servo, z, x[0], &x[5], &torque);
-    PyBuffer_Release(&view);
-    if (failed)
-        return pitch_error(z[0], z[1]);
-    return pitch_and_values(x[5], &torque, 1);
+    const int failed = plant_servo_torque(c.view.buf, &c.servo, c.z, c.lead[0], &c.mu, &torque);
+    return servo_result(&c, failed, c.z, &torque, 1);
 }
 
 /* servo_rk4(z, dt, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, z(dt) (8)):
  * one RK4 step of the servo mode with the ideal wheel. */
 static PyObject *py_servo_rk4(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ssize_t nargs)
 {
-    double z[PLANT_N_STATES], x[6], y[PLANT_N_STATES];  /* x = (dt, servo (4), mu) */
-    Py_buffer view;
-    if (servo_call(args, nargs, 6, "(z, dt, dc, ref_gain, rate_gain, rate_limit, "
-                   "mu_guess, K)", z, x, &view) < 0)
+    ServoCall c;
+    double y[PLANT_N_STATES];
+    if (servo_call(args, nargs, 1, "(z, dt, dc, ref_gain, rate_gain, rate_limit, mu_guess, K)",
+                   &c) < 0)
         return NULL;
-    const PlantServo servo = servo_values(x + 1);
-    double mu = x[5];
-    int failed = plant_servo_rk4(view.buf, &servo, z, x[0], &mu, y);
-    PyBuffer_Release(&view);
-    if (failed)
-        return pitch_error(y[0], y[1]);
-    return pitch_and_values(mu, y, PLANT_N_STATES);
+    const int failed = plant_servo_rk4(c.view.buf, &c.servo, c.z, c.lead[0], &c.mu, y);
+    return servo_result(&c, failed, y, y, PLANT_N_STATES);
 }
 
 /* servo_rk4_steps(z, dt, n, dc, ref_gain, rate_gain, rate_limit, mu_guess, K)
@@ -287,24 +293,23 @@ static PyObject *py_servo_rk4(PyObject *Py_UNUSED(self), PyObject *const *args, 
 static PyObject *py_servo_rk4_steps(PyObject *Py_UNUSED(self),
                                     PyObject *const *args, Py_ssize_t nargs)
 {
-    double z[PLANT_N_STATES], x[7], y[PLANT_N_STATES];  /* x = (dt, n, servo (4), mu) */
-    Py_buffer view;
-    if (servo_call(args, nargs, 7, "(z, dt, n, dc, ref_gain, rate_gain, "
-                   "rate_limit, mu_guess, K)", z, x, &view) < 0)
-        return NULL;
-    const PlantServo servo = servo_values(x + 2);
-    double mu = x[6];
+    ServoCall c;
+    double y[PLANT_N_STATES];
     int failed;
-    long k = plant_servo_rk4_steps(view.buf, &servo, z, x[0], (long)x[1], &mu, &failed, y);
-    PyBuffer_Release(&view);
+    if (servo_call(args, nargs, 2, "(z, dt, n, dc, ref_gain, rate_gain, rate_limit, "
+                   "mu_guess, K)", &c) < 0)
+        return NULL;
+    long k = plant_servo_rk4_steps(c.view.buf, &c.servo, c.z, c.lead[0], (long)c.lead[1],
+                                   &c.mu, &failed, y);
+    PyBuffer_Release(&c.view);
     if (failed)
         return pitch_error(y[0], y[1]);
     PyObject *result = PyTuple_New(10);
     if (!result)
         return NULL;
-    set_floats(result, 0, &mu, 1);
+    set_floats(result, 0, &c.mu, 1);
     PyTuple_SET_ITEM(result, 1, PyLong_FromLong(k));
-    set_floats(result, 2, z, PLANT_N_STATES);
+    set_floats(result, 2, c.z, PLANT_N_STATES);
     return result;
 }
 

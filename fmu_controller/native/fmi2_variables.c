@@ -71,55 +71,59 @@ static fmi2Status settable(FmuInstance *fmu, const FmuField *f, const char *valu
     return fmi2OK;
 }
 
-static fmi2Status get_integer(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                              fmi2Integer *v)
-{
-    const FmuField *f = field_at(FMU_INTEGER, vr);
-    if (!f) return fmu_no_variable(fmu, vr);
-    *v = *int_field(data, f);
-    return fmi2OK;
-}
+/* The get function of the fields of `field_type`: *v = `value` (of the field f in data). */
+#define FIELD_GETTER(name, value_type, field_type, value)                                 \
+    static fmi2Status name(FmuInstance *fmu, void *data, fmi2ValueReference vr,           \
+                           value_type *v)                                                 \
+    {                                                                                     \
+        const FmuField *f = field_at(field_type, vr);                                     \
+        if (!f) return fmu_no_variable(fmu, vr);                                          \
+        *v = value;                                                                       \
+        return fmi2OK;                                                                    \
+    }
 
-static fmi2Status set_integer(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                              fmi2Integer v)
+FIELD_GETTER(get_integer, fmi2Integer, FMU_INTEGER, *int_field(data, f))
+FIELD_GETTER(get_boolean, fmi2Boolean, FMU_BOOLEAN, *int_field(data, f) ? fmi2True : fmi2False)
+FIELD_GETTER(get_string, fmi2String, FMU_STRING, text_field(data, f))
+
+#define INT_TEXT_CAPACITY 24
+
+/* Set the Integer or Boolean field at vr (of `type`) to v; `text` writes a value for the
+ * messages. */
+static fmi2Status set_int(FmuInstance *fmu, void *data, FmuFieldType type,
+                          fmi2ValueReference vr, int32_t v,
+                          void (*text)(char out[INT_TEXT_CAPACITY], int32_t v))
 {
-    const FmuField *f = field_at(FMU_INTEGER, vr);
+    const FmuField *f = field_at(type, vr);
     if (!f) return fmu_no_variable(fmu, vr);
-    char value[24], kept[24];
-    snprintf(value, sizeof value, "%ld", (long)v);
-    snprintf(kept, sizeof kept, "%ld", (long)*int_field(data, f));
+    char value[INT_TEXT_CAPACITY], kept[INT_TEXT_CAPACITY];
+    text(value, v);
+    text(kept, *int_field(data, f));
     const fmi2Status status = settable(fmu, f, value, kept);
     if (status == fmi2OK) *int_field(data, f) = v;
     return status;
 }
 
-static fmi2Status get_boolean(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                              fmi2Boolean *v)
+static void integer_text(char out[INT_TEXT_CAPACITY], int32_t v)
 {
-    const FmuField *f = field_at(FMU_BOOLEAN, vr);
-    if (!f) return fmu_no_variable(fmu, vr);
-    *v = *int_field(data, f) ? fmi2True : fmi2False;
-    return fmi2OK;
+    snprintf(out, INT_TEXT_CAPACITY, "%ld", (long)v);
+}
+
+static void boolean_text(char out[INT_TEXT_CAPACITY], int32_t v)
+{
+    strcpy(out, v ? "True" : "False");
+}
+
+static fmi2Status set_integer(FmuInstance *fmu, void *data, fmi2ValueReference vr,
+                              fmi2Integer v)
+{
+    return set_int(fmu, data, FMU_INTEGER, vr, v, integer_text);
 }
 
 static fmi2Status set_boolean(FmuInstance *fmu, void *data, fmi2ValueReference vr,
                               fmi2Boolean v)
 {
-    const FmuField *f = field_at(FMU_BOOLEAN, vr);
-    if (!f) return fmu_no_variable(fmu, vr);
-    const fmi2Status status = settable(fmu, f, v ? "True" : "False",
-                                       *int_field(data, f) ? "True" : "False");
-    if (status == fmi2OK) *int_field(data, f) = v != fmi2False;
-    return status;
-}
-
-static fmi2Status get_string(FmuInstance *fmu, void *data, fmi2ValueReference vr,
-                             fmi2String *v)
-{
-    const FmuField *f = field_at(FMU_STRING, vr);
-    if (!f) return fmu_no_variable(fmu, vr);
-    *v = text_field(data, f);
-    return fmi2OK;
+    return set_int(fmu, data, FMU_BOOLEAN, vr, v != fmi2False, boolean_text);
 }
 
 /* A String is refused (fmi2Error, kept) also if v is NULL or has capacity characters or more. */
