@@ -120,9 +120,9 @@ def run(old: Path, new: Path, repeats: int) -> dict[str, dict[str, list[float]]]
 
 def table(series: dict[str, dict[str, list[float]]]) -> str:
     """The Markdown table of the module docstring."""
-    lines = ["| benchmark | old (median) | new (median) | new / old: median of pairs | "
-             "pairs: min - max | spread old | spread new |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    header = ("| benchmark | old (median) | new (median) | new / old: median of pairs | "
+              "pairs: min - max | spread old | spread new |")
+    lines = [header, "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for figure, old in series["old"].items():
         new = series["new"][figure]
         pairs = sorted(n / o for o, n in zip(old, new))
