@@ -216,8 +216,9 @@ class Plant:
             z[4] = float(inputs.wheel_speed_command)
         if self.integrator == "rk4":
             return finite_state(self._rk4(z, h, inputs))
-        sol = solve_ivp(self.rhs, (t, t + h), z, method="DOP853", rtol=RTOL, atol=ATOL,
-                        args=(inputs,))
+        field = self.field(inputs)  # the servo of the held command, once per step
+        sol = solve_ivp(lambda _, y: list(field(y.tolist())), (t, t + h), z, method="DOP853",
+                        rtol=RTOL, atol=ATOL)
         if not sol.success:
             raise RuntimeError(sol.message)
         return sol.y[:, -1].tolist()
