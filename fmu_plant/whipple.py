@@ -242,7 +242,8 @@ def solve_flat(values, u1, u2, u3, tau1, tau2, tau3):
     m11, m12, m13, m22, m23, m33 = values[:6]
     rhs = []
     for a, tau in enumerate((tau1, tau2, tau3)):
-        q = quadratic_form(*values[6 + 6 * a: 12 + 6 * a], u1, u2, u3)
+        c11, c12, c13, c22, c23, c33 = values[6 + 6 * a: 12 + 6 * a]
+        q = quadratic_form(c11, c12, c13, c22, c23, c33, u1, u2, u3)
         rhs.append(values[24 + a] + tau - q)
     b1, b2, b3 = rhs
     A11 = m22 * m33 - m23 * m23
