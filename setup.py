@@ -18,7 +18,8 @@ setup(
         ),
         Extension(
             "cosim.engine._loop",
-            sources=["cosim/engine/_loop.c"],
+            sources=["cosim/engine/_loop.c", "cosim/engine/_loop_point.c"],
+            depends=["cosim/engine/_loop.h"],
             extra_compile_args=["-O2", "-std=c99", "-ffp-contract=off"],
             optional=True,  # without a C compiler the master runs its Python loop
         ),
