@@ -7,6 +7,8 @@
  * servo_rk4_steps: the servo-mode vector field, steer torque and RK4 steps; plant_model and
  * plant_advance: a whole communication step of Plant.advance with integrator 'rk4'.
  * K is a contiguous float64 buffer holding generated.whipple.constants(*parameters).
+ * Over 400 lines as one module: its method table and the thin wrappers it lists, each entry
+ * point parsing its arguments and calling plant_model.h or the kernels.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>

@@ -1,5 +1,9 @@
 /* plant_model.c: the plant's stepping (see plant_model.h), the arithmetic of Plant in
- * fmu_plant/bikefmu_bicycle_plant.py with the compiled kernels, in the same order. */
+ * fmu_plant/plant.py with the compiled kernels, in the same order.
+ *
+ * One file of some 560 lines on purpose: the whole stepping is one translation unit with
+ * plant_model.h as its only interface (its vector fields, RK4 and crossing search are static),
+ * compiled alike into BicyclePlantNative.fmu (sources/) and the accelerator _whipple_ext. */
 #include <limits.h>
 #include <math.h>
 #include <string.h>
