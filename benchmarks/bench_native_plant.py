@@ -16,7 +16,8 @@ this run, mode 'servo', integrator 'rk4' (1 ms substeps), closed loop steer_comm
 (b) real-time factor (simulated s / wall s of ``cosim.simulate``, instantiation
     included) of scenarios/modified_straight.toml (60 s) with both Python FMUs against
     scenarios/modified_straight_native.toml with both native FMUs, at h = 1 ms and 10 ms
-    (best of RTF_REPEATS runs, ``bench_cosim.run_master``).
+    (best of RTF_REPEATS runs, ``_cosim_timing.run_master``), with the Python loop and with
+    the compiled loop (``--loop``) of the master.
 
 Prints microseconds per step, real-time factors and the ratios Python / native.  Targets:
 native step <= 3 us in the C driver, real-time factor ratio >= 3.  Nothing is asserted.
@@ -94,12 +95,12 @@ def driver_per_step(driver: Path, path: Path, unzipdir: str, outputs) -> float:
     return run_driver(driver, path, unzipdir, N_C, [str(vr[n]) for n in names], False)
 
 
-def rtf(path: Path, h: float) -> float:
-    """(b): best real-time factor of the scenario at step h."""
+def rtf(path: Path, h: float, loop: str) -> float:
+    """(b): best real-time factor of the scenario at step h with the master's ``loop``."""
     scenario = load_scenario(path, {"experiment.step": h})
     stop = scenario.experiment.stop - scenario.experiment.start
-    run_master(scenario)  # warm-up
-    return max(stop / run_master(scenario)[1] for _ in range(RTF_REPEATS))
+    run_master(scenario, loop)  # warm-up
+    return max(stop / run_master(scenario, loop)[1] for _ in range(RTF_REPEATS))
 
 
 def main() -> int:
@@ -122,9 +123,9 @@ def main() -> int:
                 plant_fmu_per_step(fmus[k], dirs[k], "rk4", H, every) for _ in range(REPEATS))
                 for k in fmus}
             rows.append((label, host, in_fmpy))
-        rtfs = {h: {"python": rtf(SCENARIOS / "modified_straight.toml", h),
-                    "native": rtf(SCENARIOS / "modified_straight_native.toml", h)}
-                for h in (0.001, 0.01)}
+        rtfs = {(loop, h): {"python": rtf(SCENARIOS / "modified_straight.toml", h, loop),
+                            "native": rtf(SCENARIOS / "modified_straight_native.toml", h, loop)}
+                for loop in ("python", "compiled") for h in (0.001, 0.01)}
     print(f"plant FMU, mode 'servo', integrator 'rk4', h = {H * 1e3:g} ms, closed loop "
           f"steer_command = {GAIN:g} theta: setReal(2) + doStep + getReal per step")
     print(f"{'read':<12}{'native, C driver':>18}{'native, FMPy':>14}{'Python, FMPy':>14}"
@@ -137,9 +138,9 @@ def main() -> int:
     print()
     print(f"(b) cosim.simulate, modified_straight (60 s), real-time factor, best of "
           f"{RTF_REPEATS} (instantiation included)")
-    print(f"{'h':>6}{'Python FMUs':>14}{'native FMUs':>14}{'native/Python':>15}")
-    for h, r in rtfs.items():
-        print(f"{h * 1e3:>4g}ms{r['python']:>14.1f}{r['native']:>14.1f}"
+    print(f"{'loop':<10}{'h':>6}{'Python FMUs':>14}{'native FMUs':>14}{'native/Python':>15}")
+    for (loop, h), r in rtfs.items():
+        print(f"{loop:<10}{h * 1e3:>4g}ms{r['python']:>14.1f}{r['native']:>14.1f}"
               f"{r['native'] / r['python']:>14.1f}x")
     print(f"   target: ratio >= {RTF_RATIO_TARGET:g}")
     return 0

@@ -48,7 +48,7 @@ def test_fmpy_compile_rebuilds_the_binary_from_the_sources(tmp_path, name):
     shipped = project_fmu(name)
     fmu = _with_unloadable_binary(shipped, tmp_path / shipped.name)
     run = {"stop_time": 1.0, "output_interval": 0.01, **RUNS[name]}
-    with pytest.raises(Exception):  # the copy cannot run as it is
+    with pytest.raises(Exception, match="Failed to load shared library"):  # as it is, it cannot run
         simulate_fmu(str(fmu), **run)
     proc = subprocess.run([sys.executable, "-m", "fmpy.cli", "compile", str(fmu)],
                           capture_output=True, text=True, timeout=300, check=False)
