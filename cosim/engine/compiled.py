@@ -1,7 +1,7 @@
 """The compiled stepping loop: a scheme's communication points run by the C extension
 ``cosim.engine._loop`` (``cosim/engine/_loop.c``).
 
-:func:`run` is :func:`cosim.engine.master._run` in C: the same FMI calls in the same order
+:func:`run` is :func:`cosim.engine.coupling.run` in C: the same FMI calls in the same order
 with the same arguments (the plan's batches of :mod:`cosim.engine.exchange`, the coupling of
 :mod:`cosim.engine.coupling`), the same delay lines, the same rows and the same failures
 (reason, time, rows up to the failure), on the master's own tables.  The extension calls the
@@ -174,7 +174,7 @@ class _Program:
 
 
 def run(scheme: Scheme, exp: Experiment, result: Result, sigint, store: RowStore) -> None:
-    """:func:`cosim.engine.master._run` in C: every communication point of ``exp`` by
+    """:func:`cosim.engine.coupling.run` in C: every communication point of ``exp`` by
     ``scheme``, the rows into ``store``; a failure or SIGINT ends it and is written into
     ``result``.  ``sigint``: the master's flag (its ``raised`` is set by SIGINT)."""
     program = _Program(scheme, exp)

@@ -1,4 +1,5 @@
-"""Coupling schemes: what the master does at a communication point t_k = start + k h.
+"""Coupling schemes: what the master does at a communication point t_k = start + k h, and
+the Python stepping loop over the points (:func:`run`).
 
 A component with ``step_multiple = N`` steps from t_k to t_k + N h at every k that is a
 multiple of N and is idle otherwise: its inputs are only sampled at its own steps (zero-order
@@ -33,15 +34,16 @@ from __future__ import annotations
 import collections
 import ctypes
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2Fatal
 
 from cosim.engine.exchange import Plan, Read, Write
 from cosim.engine.instance import Instance
-from cosim.engine.model import RunFailure, Scenario
+from cosim.engine.model import Experiment, RunFailure, Scenario
 from cosim.engine.recorder import Recorder
+from cosim.engine.results import Result
 
 
 def step(i: Instance, k: int, t0: float, h: float) -> None:
@@ -205,15 +207,14 @@ class _Sequenced(Scheme):
 
 class Feedthrough(_Sequenced):
     """``feedthrough``: a delayed input gets the oldest value of its line; the lines advance
-    after the reads of the point."""
+    after the reads of the point.  The delayed inputs are set first, in batches of their own
+    (level -1 of :func:`cosim.engine.exchange.plan`)."""
 
     def _buffered_write(self, item: Write) -> Callable[[], None]:
-        dst, src, pairs, write = item.batch.values, item.source, item.pairs, item.batch.write
+        dst, write = item.batch.values, item.batch.write
         lines = [(i, self.lines[j]) for i, j in item.buffered]
 
         def set_buffered_inputs():
-            for i, s in pairs:
-                dst[i] = src[s]
             for i, line in lines:
                 dst[i] = line[0]
             write()
@@ -287,3 +288,23 @@ class GaussSeidel(Scheme):
 #: experiment.coupling -> its scheme
 SCHEMES: dict[str, type[Scheme]] = {"feedthrough": Feedthrough, "jacobi": Jacobi,
                                     "gauss-seidel": GaussSeidel}
+
+
+def run(scheme: Scheme, exp: Experiment, result: Result, sigint: Any) -> None:
+    """The Python stepping loop: every communication point of ``exp`` by ``scheme``; a failure,
+    or a SIGINT (``sigint.hit`` true, checked after every point but the last), ends it and is
+    written into ``result`` (``status``, ``reason``, ``fail_time``)."""
+    h, n, t0 = exp.step, exp.n_steps, exp.start
+    point = scheme.point
+    try:
+        for k in range(n + 1):
+            last = k == n
+            t = t0 + k * h
+            point(k, t, last)
+            if sigint.hit and not last:
+                result.status = "interrupted"
+                result.reason = f"interrupted (SIGINT) at t = {t!r} s"
+                result.fail_time = t
+                return
+    except RunFailure as f:
+        result.status, result.reason, result.fail_time = "failed", f.reason, f.time

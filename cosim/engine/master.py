@@ -9,10 +9,11 @@ after initialization.  The communication points are ``t_k = start + k h``, k = 0
 .. n, the last at ``stop``, with one row of the result each.
 
 Two stepping loops run a scenario, with the same FMI calls in the same order and the same
-rows bit for bit: the Python loop (:func:`_run` on the scheme, the reference) and the compiled
-loop (:mod:`cosim.engine.compiled`, the C extension ``cosim.engine._loop``).  ``loop="auto"``
-(default) takes the compiled loop where it can run the scenario, else the Python loop;
-``Result.loop`` says which loop ran (and, after a fallback, why).
+rows bit for bit: the Python loop (:func:`cosim.engine.coupling.run` on the scheme, the
+reference) and the compiled loop (:mod:`cosim.engine.compiled`, the C extension
+``cosim.engine._loop``).  ``loop="auto"`` (default) takes the compiled loop where it can run
+the scenario, else the Python loop; ``Result.loop`` says which loop ran (and, after a
+fallback, why).
 
 Failures during the run (an FMU error, e.g. fmi2Discard from doStep, a true ``fallen``
 output, a NaN or inf in a recorded value) stop it; every row up to that point is kept and the
@@ -42,12 +43,12 @@ from pathlib import Path
 
 from fmpy.fmi1 import FMICallException
 
-from cosim.engine import compiled
-from cosim.engine.coupling import SCHEMES, Scheme
+from cosim.engine import compiled, coupling
+from cosim.engine.coupling import SCHEMES
 from cosim.engine.exchange import Plan, Read, plan
 from cosim.engine.graph import loop_latencies, topological_connections
 from cosim.engine.instance import Instance, InstantiationError
-from cosim.engine.model import Experiment, RunFailure, Scenario, ScenarioError
+from cosim.engine.model import Scenario, ScenarioError
 from cosim.engine.recorder import Recorder
 from cosim.engine.results import Result, make_data
 from cosim.engine.storage import CsvStream, RowStore, data_stride
@@ -229,7 +230,7 @@ def simulate(scenario: Scenario, *, loop: str = "auto", csv: str | Path | None =
             if use_compiled:
                 compiled.run(scheme, exp, result, sigint, store)
             else:
-                _run(scheme, exp, result, sigint)
+                coupling.run(scheme, exp, result, sigint)
         recorder.flush()
     except BaseException:
         if stream is not None:
@@ -246,22 +247,3 @@ def simulate(scenario: Scenario, *, loop: str = "auto", csv: str | Path | None =
     if result.status == "interrupted":
         raise SimulationInterrupted(result)
     return result
-
-
-def _run(scheme: Scheme, exp: Experiment, result: Result, sigint: _SigintFlag) -> None:
-    """The stepping loop: every communication point of ``exp`` by ``scheme``; a failure or
-    SIGINT ends it and is written into ``result``."""
-    h, n, t0 = exp.step, exp.n_steps, exp.start
-    point = scheme.point
-    try:
-        for k in range(n + 1):
-            last = k == n
-            t = t0 + k * h
-            point(k, t, last)
-            if sigint.hit and not last:
-                result.status = "interrupted"
-                result.reason = f"interrupted (SIGINT) at t = {t!r} s"
-                result.fail_time = t
-                return
-    except RunFailure as f:
-        result.status, result.reason, result.fail_time = "failed", f.reason, f.time
