@@ -99,9 +99,12 @@ def basu_mandal_reference() -> dict:
 
 @pytest.fixture(scope="session")
 def project_fmu_cache(tmp_path_factory):
-    """Build the project FMUs once per session into a fresh cache (BIKEFMU_CACHE)."""
+    """Build the project FMUs once per session into a fresh cache (BIKEFMU_CACHE), or into
+    ``$BIKEFMU_TEST_CACHE`` if set: a cache kept across sessions (the mutation runs,
+    tools/mutation.sh, start one session per mutant)."""
+    kept = os.environ.get("BIKEFMU_TEST_CACHE")
     with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("BIKEFMU_CACHE", str(tmp_path_factory.getbasetemp() / "bikefmu-cache"))
+        mp.setenv("BIKEFMU_CACHE", kept or str(tmp_path_factory.getbasetemp() / "bikefmu-cache"))
         yield
 
 
