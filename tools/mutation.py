@@ -3,11 +3,11 @@
 Runs ``mutmut run`` (its configuration: ``[tool.mutmut]`` of pyproject.toml, the modules and
 the tests that exercise them in process) on two workers, every test session with the project
 FMUs of one cache kept across the sessions (``$BIKEFMU_TEST_CACHE``, default
-``.cache-bikefmu/mutation``), so no mutant rebuilds them; then prints, per mutated module, the
-mutants, the killed ones (a test failed, timed out or crashed), the survivors and the score
-killed / mutants.  ``NAME ...`` (mutant names or patterns, as ``mutmut run`` takes them) runs
-only those; ``--score`` prints the table of the last run without running.  mutmut keeps its
-results in ``mutants/`` and runs again only what changed.
+``.cache-bikefmu/mutation``), so no mutant rebuilds them; then prints, per mutated module,
+the mutants, the killed ones (:data:`KILLED`), the survivors and the score killed / mutants.
+``NAME ...`` (mutant names or patterns, as ``mutmut run`` takes them) runs only those;
+``--score`` prints the table of the last run without running.  mutmut keeps its results in
+``mutants/`` and runs again only what changed.
 """
 
 from __future__ import annotations
@@ -19,9 +19,11 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-#: mutmut's exit codes of a mutant that a test detected: failure, pytest internal error,
-#: timeout, crash
-KILLED = {1, 3, 24, -24, 36, 152, 255, -9, -11}
+#: the exit codes of a mutant's test session that count as detected: a test failed (1), the
+#: session was interrupted (2: a collection error, or a KeyboardInterrupt raised by the mutated
+#: code, e.g. SimulationInterrupted; no one presses Ctrl-C in these runs), pytest's internal
+#: error (3), a timeout (24, 36, 152, 255) or a crash (-9, -11)
+KILLED = {1, 2, 3, 24, -24, 36, 152, 255, -9, -11}
 
 
 def scores(mutants: Path = ROOT / "mutants") -> list[tuple[str, int, int, int]]:
