@@ -213,3 +213,91 @@ def test_advance_intercept_rejects_bad_step(h):
 def test_advance_intercept_rejects_non_finite(theta, c0):
     with pytest.raises(ValueError, match="not finite"):
         advance_intercept(MODIFIED, c0, theta, 0.1)
+
+
+# --- exact values: messages, types, precision, edge branches ---------------------------------
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"c1": "1"}, "c1 = '1' is not a real number; allowed: a finite real number"),
+        ({"c1": math.nan}, "c1 = nan is out of range; allowed: a finite real number"),
+        ({"c0": math.inf}, "c0 = inf is out of range; allowed: a finite real number"),
+        ({"omega0": 0.0}, "omega0 = 0.0 is out of range; allowed: finite and > 0"),
+        ({"eps": -0.1}, "eps = -0.1 is out of range; allowed: finite and >= 0"),
+        ({"law": "modified", "eps": -0.1},
+         "eps = -0.1 is out of range; allowed: finite and > 0 for law 'modified'"),
+        ({"law": "modified", "eps": 0.0},
+         ("eps = 0.0 is out of range; allowed: finite and > 0 for law 'modified' (use law "
+          "'linear' for a constant intercept)")),
+        ({"delta1": 0.0}, "delta1 = 0.0 is out of range; allowed: finite and > 0"),
+        ({"delta_star": math.inf},
+         "delta_star = inf is out of range; allowed: a finite real number"),
+        ({"steer_limit": 0.0}, "steer_limit = 0.0 is out of range; allowed: > 0 (inf allowed)"),
+        ({"law": "pid"}, "law = 'pid' is not allowed; allowed: one of ['linear', 'modified']"),
+    ],
+)
+def test_validation_message_in_full(kwargs, message):
+    with pytest.raises(ValueError) as info:
+        ControlLaw(**kwargs)
+    assert str(info.value) == message
+
+
+def test_scalar_results_are_python_floats():
+    law = MODIFIED
+    for value in (sat(np.float32(0.5)), linear_steer(law, 0.1, 0.0),
+                  steer_command(law, np.float64(0.1), 0.0), intercept_rate(law, 0.1),
+                  intercept_rate(ControlLaw(), 0.1)):
+        assert type(value) is float
+    assert sat(np.float32(0.5)) == 0.5
+
+
+def test_array_results_are_double_arrays_of_the_input_shape():
+    law = MODIFIED
+    ints = np.array([2, -3, 0])
+    assert sat(ints).dtype == np.float64
+    np.testing.assert_array_equal(sat(ints), [1.0, -1.0, 0.0])
+    zeros = intercept_rate(ControlLaw(), np.array([0.1, 0.2]))
+    assert zeros.shape == (2,) and zeros.dtype == np.float64 and not zeros.any()
+    assert steer_command(law, ints, 0.0).dtype == np.float64
+
+
+def test_single_precision_inputs_are_computed_in_double():
+    """float32 inputs give the double-precision results of their (exact) double values."""
+    law = ControlLaw(law="modified", c1=-1.3, c0=0.0, eps=0.3, delta1=0.7, delta_star=0.011)
+    theta, c0 = np.float32(0.1), np.float32(0.05)
+    t, c = float(theta), float(c0)
+    assert linear_steer(law, theta, c0) == law.c1 * t + c
+    assert linear_steer(law, np.array([theta]), np.array([c0]))[0] == law.c1 * t + c
+    assert steer_command(law, np.array([theta]), np.array([c0]))[0] == law.c1 * t + c
+    d = np.float32(0.3)
+    assert intercept_rate(law, d) == law.eps * ((float(d) - law.delta_star) / law.delta1)
+    assert intercept_rate(law, np.array([d]))[0] == law.eps * ((float(d) - law.delta_star)
+                                                               / law.delta1)
+
+
+def test_sat_just_beyond_the_unit_band():
+    assert sat(-1.5) == -1.0 and sat(1.5) == 1.0
+    assert sat(-1.0) == -1.0 and sat(1.0) == 1.0 and sat(-0.999) == -0.999
+
+
+def test_advance_intercept_hand_values():
+    """The three branches by hand, with eps = 1 rad/s and with delta1 > 1 rad."""
+    law = ControlLaw(law="modified", c1=-1.0, eps=1.0, delta1=0.5, delta_star=0.0)
+    # saturated: e0 = 0.6 >= delta1, c0~ ramps by eps*h
+    assert advance_intercept(law, 0.6, 0.0, 0.25) == 0.6 + 0.25
+    # linear: e0 = 0.1, k = 2, e0 * exp(2 * 0.1) < 0.5
+    assert advance_intercept(law, 0.1, 0.0, 0.1) == 0.1 + 0.1 * math.expm1(0.2)
+    # crossing: e0 = -0.25, |e| reaches 0.5 at t* = ln(2) / 2, then the ramp
+    t_star = math.log(2.0) / 2.0
+    assert advance_intercept(law, -0.25, 0.0, 1.0) == pytest.approx(
+        -0.25 - (0.25 + (1.0 - t_star)), rel=1e-15)
+    wide = ControlLaw(law="modified", c1=-1.0, c0=0.0, eps=0.4, delta1=2.0, delta_star=0.0)
+    # e0 = c1 * theta = 1.0 exactly, inside |e| < delta1: the linear branch, k = 0.2
+    assert advance_intercept(wide, 0.0, -1.0, 0.5) == math.expm1(0.1)
+
+
+def test_a_zero_step_leaves_the_intercept_bit_for_bit():
+    for theta in (-0.3, 0.0, -0.01):  # e0 = 0.58 (saturated), -0.02 (linear), 0 (equilibrium)
+        out = advance_intercept(MODIFIED, -0.0, theta, 0.0)
+        assert out == 0.0 and math.copysign(1.0, out) == -1.0
