@@ -4,11 +4,14 @@ respects the declared direct feedthrough."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
+from conftest import probe_loop, toml_connections
 
-
-from cosim.engine.exchange import Read, Write, plan
+from cosim import simulate
+from cosim.engine.exchange import Read, Write, _kind, plan
 from cosim.engine.instance import Instance
+from cosim.engine.model import ScenarioError
 from cosim.engine.recorder import Rows
 from cosim.project import SCENARIO_DIR, load_scenario
 
@@ -81,3 +84,58 @@ def test_rows_hold_the_tables_and_the_columns_map_to_them(planned):
     assert row["controller.intercept"] == -0.1 and row["controller.wheel_speed_command"] == 7.0
     assert row["plant.theta_measured"] == pytest.approx(0.02 + 0.03, abs=1e-15)
     assert not rows.nonfinite_now()
+
+
+def _chain(tmp_path, probe_fmu, coupling="feedthrough"):
+    """plant -> probe (y = u) -> controller -> plant, and probe.steps -> probe2.ticks (probe2's
+    echo = ticks: a feedthrough output fed from probe's lowest level)."""
+    extra = f"""
+[components.probe2]
+fmu = "{probe_fmu.as_posix()}"
+""" + toml_connections(("probe.steps", "probe2.ticks"))
+    path = tmp_path / "chain.toml"
+    path.write_text(probe_loop(probe_fmu, {}, coupling=coupling, extra=extra, stop=0.1))
+    return load_scenario(path)
+
+
+def test_feedthrough_levels_follow_the_chain(tmp_path, probe_fmu):
+    """Each value reaches its receivers within the point, through two hops (probe, then the
+    controller) and from a variable of probe's level 0 while its y is read at level 1."""
+    sc = _chain(tmp_path, probe_fmu)
+    inst = {name: Instance(comp) for name, comp in sc.components.items()}
+    try:
+        for i in inst.values():
+            i.initialize(0.0, 0.1)
+        calls = [(type(x).__name__, x.component, x.batch.names) for x in plan(sc, inst).sequence]
+    finally:
+        for i in inst.values():
+            i.close()
+    assert [c[:2] for c in calls] == [
+        ("Read", "plant"), ("Read", "probe"),  # level 0: probe.steps feeds probe2.ticks
+        ("Write", "probe"), ("Write", "probe2"),
+        ("Read", "probe"), ("Read", "probe"), ("Read", "probe"),  # level 1 (y, echo)
+        ("Read", "probe2"), ("Read", "probe2"), ("Read", "probe2"),
+        ("Write", "controller"),
+        ("Read", "controller"),  # level 2
+        ("Write", "plant"),
+    ]
+    assert calls[1][2] == ["steps"] and calls[3][2] == ["ticks"]
+    assert calls[6][2] == ["y", "echo"] and calls[9][2] == ["u", "y", "echo"]
+    res = simulate(sc, loop="python")
+    assert res.status == "ok" and len(res) == 11
+    np.testing.assert_array_equal(res["controller.theta_measured"], res["plant.theta_measured"])
+    np.testing.assert_array_equal(res["plant.steer_command"],
+                                  -4.0 * res["controller.theta_measured"])  # c1 theta + c0
+    np.testing.assert_array_equal(res["probe2.echo"], res["probe.steps"])
+    np.testing.assert_array_equal(res["probe.steps"], np.arange(11))
+
+
+def test_the_plan_refuses_a_variable_of_an_unexchangeable_type():
+    """The loader refuses such a recorded column first; the plan's own check, directly."""
+    sc = load_scenario(SCENARIO_DIR / "modified_straight.toml")
+    assert _kind(sc, "controller", "steer_command") == "Real"
+    with pytest.raises(ScenarioError) as info:
+        _kind(sc, "controller", "law")
+    assert str(info.value) == (f"{sc.path}: controller.law is a String variable; the master "
+                               "exchanges and records only Real, Integer, Enumeration, "
+                               "Boolean variables")
