@@ -40,16 +40,11 @@ KINDS = ("Real", "Integer", "Enumeration", "Boolean")
 
 @dataclass
 class Read:
-    """A batch read of variables of one component into their slots.
-
-    ``batch.values`` is the view of ``table`` (the kind's table of current values) from slot
-    ``start``.
-    """
+    """A batch read of variables of one component into their slots: ``batch.values`` is a
+    view of the kind's table of current values."""
 
     component: str
     batch: Batch
-    table: ctypes.Array
-    start: int
 
 
 @dataclass
@@ -224,7 +219,7 @@ def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
     def read(g: tuple, cvs: list[tuple[str, str]]) -> Read:
         comp, start = cvs[0][0], slot[cvs[0]]
         return Read(comp, Batch(instances[comp], [v for _, v in cvs],
-                                view(values[g[0]], start, len(cvs))), values[g[0]], start)
+                                view(values[g[0]], start, len(cvs))))
 
     def write(g: tuple, js: list[int]) -> Write:
         comp, kind, start = conns[js[0]].dst, g[0], in_slot[js[0]]
