@@ -8,10 +8,19 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 
 from fmu_plant.noise import NoiseGenerator
-from fmu_plant.plant import MAX_SWITCHES, Inputs, Plant, Sensor, _crossing, split_substep
+from fmu_plant.plant import (
+    CROSSING_TOL,
+    MAX_SWITCHES,
+    Inputs,
+    Plant,
+    Sensor,
+    _crossing,
+    split_substep,
+)
 from fmu_plant.variables import defaults
 
 
@@ -122,6 +131,23 @@ def test_the_crossing_of_a_convex_path_is_found_in_few_steps():
     assert len(log) <= 10
 
 
+def test_a_jump_across_the_edge_is_bracketed_to_crossing_tol():
+    """delta jumps from -0.1 to +0.1 at t0 = 0.3 s (no root): the bracket closes on t0 from
+    both sides to CROSSING_TOL, well before the 60 iterations."""
+    log: list[float] = []
+
+    def step(z, dt):
+        log.append(dt)
+        t = z[0] + dt
+        return [t, 0.1 if t >= 0.3 else -0.1]
+    z0, dt = [0.0, -0.1], 0.5
+    z1 = step(z0, dt)
+    log.clear()
+    tau, z = _crossing(step, z0, dt, -0.1, z1, 0.1, 0.0)
+    assert 0.3 <= tau <= 0.3 + CROSSING_TOL and z == [tau, 0.1]
+    assert len(log) < 60
+
+
 @pytest.mark.parametrize("rate, curvature", [(0.2, 3.0), (2.0, -3.0)])
 def test_the_crossing_of_convex_and_concave_paths(rate, curvature):
     log: list[float] = []
@@ -135,7 +161,8 @@ def test_the_crossing_of_convex_and_concave_paths(rate, curvature):
     t_star = min(t for t in ((-rate + disc) / (2 * curvature), (-rate - disc) / (2 * curvature))
                  if 0.0 < t < dt)
     assert tau == pytest.approx(t_star, abs=1e-14) and abs(z[1]) < 1e-14
-    assert len(log) <= 10
+    # the Illinois iteration's own count of evaluations on these two paths
+    assert len(log) == (9 if curvature > 0 else 8)
 
 
 def test_a_crossing_at_the_start_of_the_piece_is_bracketed_onto_the_start():
@@ -155,7 +182,26 @@ def test_a_crossing_at_the_end_of_the_piece_is_the_end():
     assert _crossing(step, z0, 0.5, -0.5, z1, 0.0, 0.0) == (0.5, z1) and log == []
 
 
-# --- the torque-mode steer torque and the pitch warm start -----------------------------------
+# --- vector fields, the torque-mode steer torque and the pitch warm start --------------------
+
+def test_the_compiled_servo_field_with_a_wheel_lag():
+    """The compiled kernel holds the ideal wheel only: with a lag (T = 1 s) the field is the
+    generated one, phi_r_ddot = (command - phi_r_dot) / T."""
+    settings = defaults() | {"wheel_speed_time_constant": 1.0}
+    compiled, python = Plant(settings), Plant(settings, compiled=False)
+    z = [0.05, 0.02, 0.1, -0.2, 7.0, 0.0, 0.0, 0.3]
+    z_dot = compiled.servo_field(z, compiled.servo(0.1), 8.0)
+    assert z_dot[4] == (8.0 - 7.0) / 1.0
+    assert list(z_dot) == list(python.servo_field(z, python.servo(0.1), 8.0))
+
+
+def test_rhs_takes_a_list_or_an_array():
+    plant = Plant(defaults(), compiled=False)
+    z = [0.05, 0.02, 0.1, -0.2, 7.0, 0.0, 0.0, 0.3]
+    inputs = Inputs(steer_command=0.1, wheel_speed_command=7.0)
+    assert plant.rhs(0.0, z, inputs) == plant.rhs(0.0, np.array(z), inputs)
+
+
 
 def test_torque_mode_steer_torque_is_the_applied_input():
     plant = Plant(defaults() | {"mode": "torque"}, compiled=False)
@@ -178,6 +224,12 @@ def test_servo_steer_torque_leaves_the_pitch_warm_start(tau_w):
 
 
 # --- the sensor ------------------------------------------------------------------------------
+
+def test_before_the_first_draw_the_sensors_read_the_truth_and_the_drift():
+    sensor = Sensor(defaults() | {"gyro_drift": 0.03, "noise_std": 0.01,
+                                  "steer_noise_std": 0.004, "bias_walk_std": 0.02})
+    assert sensor.theta_measured(0.2) == 0.2 + 0.03 and sensor.delta_measured(-0.1) == -0.1
+
 
 def test_sensor_samples_are_the_generators_draws():
     """theta_m = theta + drift + b + std n1, delta_m = delta + steer_std n2,
