@@ -1,7 +1,8 @@
 """The plant's Python stepping pieces against hand computations: the fall check, the split of
 an RK4 substep at the rate-limit switches and the crossing search (on steps whose crossing
-times are known in closed form), the torque-mode steer torque, and the sensor's samples and
-state from the generator's own draws."""
+times are known in closed form), a communication step by RK4 and by DOP853 written out, the
+fields and the torque-mode steer torque, and the sensor's samples and state from the
+generator's own draws."""
 
 from __future__ import annotations
 
@@ -10,16 +11,22 @@ import math
 
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 
 from fmu_plant.noise import NoiseGenerator
 from fmu_plant.plant import (
+    ATOL,
     CROSSING_TOL,
     MAX_SWITCHES,
+    RTOL,
     Inputs,
     Plant,
     Sensor,
     _crossing,
+    finite_state,
+    rk4_step,
     split_substep,
+    substep_refusal,
 )
 from fmu_plant.variables import defaults
 
@@ -180,6 +187,58 @@ def test_a_crossing_at_the_end_of_the_piece_is_the_end():
     step = _ramp(1.0, log)
     z0, z1 = [0.0, -0.5], [0.5, 0.0]
     assert _crossing(step, z0, 0.5, -0.5, z1, 0.0, 0.0) == (0.5, z1) and log == []
+
+
+# --- advance: the integrators of a communication step ---------------------------------------
+
+Z0 = [0.05, 0.02, 0.1, -0.2, 6.0, 0.0, 0.0, 0.3]
+
+
+@pytest.mark.parametrize("mode", ["servo", "torque"])
+def test_an_rk4_step_of_one_substep_is_rk4_step_by_hand(mode):
+    """h = max_substep, the servo away from its rate limit: one RK4 step of the field, the
+    ideal wheel set to its command first (mode 'servo' only)."""
+    plant = Plant(defaults() | {"mode": mode, "integrator": "rk4", "max_substep": 0.01},
+                  compiled=False)
+    inputs = Inputs(steer_command=0.03, wheel_speed_command=7.0, steer_torque_input=0.2,
+                    drive_torque=0.1)
+    z = list(Z0)
+    if mode == "servo":
+        z[4] = 7.0
+    assert plant.advance(0.0, 0.01, Z0, inputs) == rk4_step(plant.field(inputs), z, 0.01)
+    two = plant.advance(0.0, 0.02, Z0, inputs)  # two substeps of 0.01 s
+    f = plant.field(inputs)
+    assert two == rk4_step(f, rk4_step(f, z, 0.01), 0.01)
+
+
+def test_a_dop853_step_is_solve_ivp_by_hand():
+    """(Each with a fresh plant: the pitch solve's warm start is the plant's state.)"""
+    settings = defaults() | {"integrator": "dop853"}
+    inputs = Inputs(steer_command=0.03, wheel_speed_command=7.0)
+    z = list(Z0)
+    z[4] = 7.0
+    sol = solve_ivp(Plant(settings, compiled=False).rhs, (0.5, 0.52), z, method="DOP853",
+                    rtol=RTOL, atol=ATOL, args=(inputs,))
+    assert Plant(settings, compiled=False).advance(0.5, 0.02, Z0, inputs) == \
+        sol.y[:, -1].tolist()
+
+
+def test_rk4_refuses_more_than_max_substeps():
+    plant = Plant(defaults() | {"integrator": "rk4", "max_substep": 1e-9}, compiled=False)
+    with pytest.raises(RuntimeError) as info:
+        plant.advance(0.0, 0.01, Z0, Inputs())
+    assert str(info.value) == substep_refusal(0.01, 1e-9)
+
+
+def test_a_non_finite_state_is_refused_with_the_state():
+    with pytest.raises(RuntimeError) as info:
+        finite_state([0.0, math.nan])
+    assert str(info.value) == "RK4 produced a non-finite state [0.0, nan]"
+
+
+def test_the_plant_has_the_given_physical_parameters():
+    plant = Plant(defaults() | {"m_r": 3.5, "w": 1.1}, compiled=False)
+    assert plant.bike.params.m_r == 3.5 and plant.bike.params.w == 1.1
 
 
 # --- vector fields, the torque-mode steer torque and the pitch warm start --------------------
