@@ -86,13 +86,13 @@ def test_rows_hold_the_tables_and_the_columns_map_to_them(planned):
     assert not rows.nonfinite_now()
 
 
-def _chain(tmp_path, probe_fmu, coupling="feedthrough"):
+def _chain(tmp_path, probe_fmu, coupling="feedthrough", *links):
     """plant -> probe (y = u) -> controller -> plant, and probe.steps -> probe2.ticks (probe2's
-    echo = ticks: a feedthrough output fed from probe's lowest level)."""
+    echo = ticks: a feedthrough output fed from probe's lowest level), and ``links``."""
     extra = f"""
 [components.probe2]
 fmu = "{probe_fmu.as_posix()}"
-""" + toml_connections(("probe.steps", "probe2.ticks"))
+""" + toml_connections(("probe.steps", "probe2.ticks"), *links)
     path = tmp_path / "chain.toml"
     path.write_text(probe_loop(probe_fmu, {}, coupling=coupling, extra=extra, stop=0.1))
     return load_scenario(path)
@@ -139,3 +139,14 @@ def test_the_plan_refuses_a_variable_of_an_unexchangeable_type():
     assert str(info.value) == (f"{sc.path}: controller.law is a String variable; the master "
                                "exchanges and records only Real, Integer, Enumeration, "
                                "Boolean variables")
+
+
+def test_jacobi_rereads_two_feedthrough_outputs_into_their_slots(tmp_path, probe_fmu):
+    """probe2's y (from u) and echo (from ticks) are both re-read after the inputs are set,
+    in one batch: each lands in its own column."""
+    sc = _chain(tmp_path, probe_fmu, "jacobi", ("plant.theta_measured", "probe2.u"))
+    res = simulate(sc, loop="python")
+    assert res.status == "ok"
+    np.testing.assert_array_equal(res["probe2.y"], res["plant.theta_measured"])
+    np.testing.assert_array_equal(res["probe2.echo"], res["probe.steps"])
+    assert np.ptp(res["probe2.y"]) > 0.0 and np.ptp(res["probe2.echo"]) == 10.0
