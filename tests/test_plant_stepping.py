@@ -223,6 +223,15 @@ def test_a_dop853_step_is_solve_ivp_by_hand():
         sol.y[:, -1].tolist()
 
 
+def test_the_substep_limit_is_a_million_substeps():
+    """A quotient h / max_substep within 1e-12 above 10^6 counts as 10^6 (allowed)."""
+    assert substep_refusal(1.0, 1e-6) is None and substep_refusal(1.0 + 5e-13, 1e-6) is None
+    assert substep_refusal(1.0, 1e-7) == (
+        "h = 1.0 s with max_substep = 1e-07 s needs more than 1000000 RK4 substeps, the limit "
+        "per communication step (max_substep >= h / 1000000)")
+    assert substep_refusal(1.0 + 1e-9, 1e-6) is not None
+
+
 def test_rk4_refuses_more_than_max_substeps():
     plant = Plant(defaults() | {"integrator": "rk4", "max_substep": 1e-9}, compiled=False)
     with pytest.raises(RuntimeError) as info:
