@@ -178,3 +178,20 @@ def test_gauss_seidel_with_a_component_that_nothing_reads(tmp_path, probe_fmu):
     assert res.status == "ok" and len(res) == 11
     np.testing.assert_array_equal(res["probe.u"], res["plant.theta_measured"])
     assert len(np.unique(res["probe.u"])) == 11
+
+
+@pytest.mark.parametrize("coupling", ["feedthrough", "jacobi"])
+def test_every_component_at_twice_the_step(tmp_path, coupling):
+    """Both components step every second point (2 h): the rows hold in pairs, the same rows
+    as the compiled loop's."""
+    path = tmp_path / "slow.toml"
+    path.write_text(LOOP)
+    overrides = {"experiment.coupling": coupling, "components.plant.step_multiple": 2,
+                 "components.controller.step_multiple": 2}
+    res = simulate(load_scenario(path, overrides), loop="python")
+    assert res.status == "ok" and len(res) == 21
+    theta = res["plant.theta"]
+    np.testing.assert_array_equal(theta[0:20:2], theta[1:20:2])
+    assert len(np.unique(theta)) == 11
+    compiled = simulate(load_scenario(path, overrides), loop="compiled")
+    np.testing.assert_array_equal(res.data, compiled.data)
