@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -336,3 +337,13 @@ def test_sensor_state_restores_the_draws_that_follow():
         b.draw(0.01)
         assert (b.theta_measured(0.1), b.delta_measured(0.1)) == (a.theta_measured(0.1),
                                                                   a.delta_measured(0.1))
+
+
+def test_a_failed_dop853_step_raises_scipys_reason():
+    """A steer torque of 1e200 N m drives the steer rate beyond any step DOP853 can take."""
+    plant = Plant(defaults() | {"integrator": "dop853", "mode": "torque"}, compiled=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the overflow that makes it fail
+        with pytest.raises(RuntimeError) as info:
+            plant.advance(0.0, 0.01, Z0, Inputs(steer_torque_input=1e200))
+    assert str(info.value) == "Required step size is less than spacing between numbers."
