@@ -18,9 +18,9 @@ from _cosim_timing import LOOPS, NATIVE, SCENARIO, run_bikefmu, run_master
 
 sys.path.insert(0, str(ROOT / "tests"))
 
-from engines import ecos_binary  # noqa: E402
+from engines import ecos_binary
 
-from cosim import load_scenario, write_ssp  # noqa: E402
+from cosim import load_scenario, write_ssp
 
 #: the variables every engine records at every step (section 4)
 RECORDED = ["plant.theta", "plant.delta", "controller.steer_command"]

@@ -9,7 +9,7 @@ import time
 from _common import ROOT
 
 from cosim import load_scenario
-from cosim.engine import compiled, master
+from cosim.engine import compiled, coupling, master
 from cosim.engine.exchange import plan
 from cosim.engine.instance import Instance
 
@@ -34,7 +34,7 @@ class _LoopTimer:
             self.last = time.perf_counter() - t0
 
 
-LOOPS = {"python": _LoopTimer(master, "_run"), "compiled": _LoopTimer(compiled, "run")}
+LOOPS = {"python": _LoopTimer(coupling, "run"), "compiled": _LoopTimer(compiled, "run")}
 
 
 def run_master(scenario, loop: str = "python") -> tuple[float, float]:

@@ -5,9 +5,9 @@ coupling) with the project's FMUs from ``cosim.project_fmu``:
 
 1. cost per communication step at h = 1 ms, STOP_STEP s simulated, for each plant integrator:
    * master: ``cosim.simulate`` with the scenario's outputs and the Python loop; the stepping
-     loop (``cosim.engine.master._run``, wrapped with a timer) divided by the number of steps, and the
-     whole ``simulate`` call (instantiation, initialisation and teardown included) divided by
-     the same number; also the loop with every input and output recorded ("master all") and
+     loop (``cosim.engine.coupling.run``, wrapped with a timer) divided by the number of steps,
+     and the whole ``simulate`` call (instantiation, initialisation and teardown included)
+     divided by the same number; also the loop with every input and output recorded ("master all") and
      the compiled loop ("compiled", ``cosim.engine.compiled.run``);
    * bare FMPy: a plain loop on the same two FMU instances making the master's FMI calls in
      the master's order (the batches of ``cosim.engine.exchange.plan``: one getReal/getBoolean per
@@ -101,7 +101,7 @@ def per_step_section() -> None:
         print(f"{integrator:>10}  {m * 1e6:>9.1f}us  {ma * 1e6:>8.1f}us  {mw * 1e6:>10.1f}us  "
               f"{mc * 1e6:>7.1f}us  {b * 1e6:>7.1f}us  {c * 1e6:>9.1f}us  {(m - b) / b:>8.1%}  "
               f"{(m - c) / c:>8.1%}  {'<=' + format(OVERHEAD_TARGET, '.0%'):>6}")
-    print(f"   master loop: the Python loop cosim.engine.master._run / steps with the scenario's "
+    print(f"   master loop: the Python loop cosim.engine.coupling.run / steps with the scenario's "
           f"outputs ({len(sc.outputs.variables)} variables);\n   compiled: the compiled loop "
           f"(cosim.engine.compiled.run) / steps; master all: every input and output "
           f"({len(sc_all.outputs.variables)});\n   master whole: simulate() / steps; bare "

@@ -118,7 +118,7 @@ def controller_fmu_per_step(path: Path, unzipdir: str, h: float, n: int = 20000,
     for k in range(n):
         s.setReal(inputs, [theta, 0.0])
         s.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
-        steer, _ = s.getReal(outputs)
+        _steer, _ = s.getReal(outputs)
         theta = 0.999 * theta
     per_step = (time.perf_counter() - t0) / n
     fmu.free()

@@ -32,7 +32,7 @@ def main():
     bike = Bicycle(paper())
     compiled = bike.ext is not None
     A = linearise(bike).state_matrix(7.0 * bike.params.R_r)
-    linear_rhs = lambda t, x: A @ x  # noqa: E731
+    linear_rhs = lambda t, x: A @ x
     x4 = np.array([0.1, 0.05, 0.0, 0.0])
     floor = median_us(linear_rhs, x4)
     three = ModifiedLawSystem(bike, c1=-4.0, omega0=7.0, eps=0.01, delta1=0.05)

@@ -29,12 +29,12 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
-from bench_fmu import controller_fmu_per_step  # noqa: E402
-from fmpy import extract, read_model_description  # noqa: E402
+from bench_fmu import controller_fmu_per_step
+from fmpy import extract, read_model_description
 
-from fmu_controller.build import build_controller_fmu  # noqa: E402
-from fmu_controller.build_native import build_native_controller_fmu, fmi2_headers  # noqa: E402
-from fmu_controller.laws import ControlLaw, advance_intercept, steer_command  # noqa: E402
+from fmu_controller.build import build_controller_fmu
+from fmu_controller.build_native import build_native_controller_fmu, fmi2_headers
+from fmu_controller.laws import ControlLaw, advance_intercept, steer_command
 
 H = 1e-3
 N_FMPY = 20_000

@@ -34,19 +34,19 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
-from _cosim_timing import run_master  # noqa: E402
-from bench_fmu import GAIN, OMEGA, THETA0, plant_fmu_per_step  # noqa: E402
-from bench_native_controller import (  # noqa: E402
+from _cosim_timing import run_master
+from bench_fmu import GAIN, OMEGA, THETA0, plant_fmu_per_step
+from bench_native_controller import (
     DRIVER_FRAME,
     DRIVER_FUNCTIONS,
     compile_driver,
     run_driver,
 )
-from fmpy import extract, read_model_description  # noqa: E402
+from fmpy import extract, read_model_description
 
-from cosim import load_scenario  # noqa: E402
-from fmu_plant.build import build_plant_fmu  # noqa: E402
-from fmu_plant.build_native import build_native_plant_fmu  # noqa: E402
+from cosim import load_scenario
+from fmu_plant.build import build_plant_fmu
+from fmu_plant.build_native import build_native_plant_fmu
 
 H = 1e-3
 N_C = 100_000

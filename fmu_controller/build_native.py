@@ -34,8 +34,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from fmu_controller.fmi import archive
 from fmu_controller.build import build_controller_fmu
+from fmu_controller.fmi import archive
 
 NATIVE = Path(__file__).resolve().parent / "native"
 

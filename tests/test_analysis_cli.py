@@ -141,7 +141,7 @@ def test_negative_numbers_in_any_notation_are_values(capsys):
 
 def test_backward_speeds_are_accepted(capsys):
     eq = run_json(capsys, "equilibria", "--c0", "0", "--c1", "21", "--omega0", "-0.5")
-    upright = [e for e in eq["equilibria"] if e["theta"] == 0.0][0]
+    upright = next(e for e in eq["equilibria"] if e["theta"] == 0.0)
     assert upright["stable"] is True
     assert len(run_json(capsys, "eigenvalues", "--omega", "-3")["eigenvalues"]) == 4
 

@@ -5,8 +5,6 @@ from __future__ import annotations
 import zipfile
 
 import pytest
-
-
 from fmpy import read_model_description
 
 from cosim.cli import main

@@ -19,8 +19,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2Discard, fmi2Error

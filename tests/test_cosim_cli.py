@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from conftest import FALLING_BICYCLE
 
-
 from cosim import shipped_scenarios
 from cosim.cli import main
 from cosim.cli.common import parse_value

@@ -9,7 +9,6 @@ import zipfile
 
 import pytest
 
-
 from cosim import project
 
 

@@ -7,8 +7,6 @@ import shutil
 import numpy as np
 import pytest
 from conftest import FALLING_BICYCLE, probe_loop, toml_connections
-
-
 from fmpy import extract, instantiate_fmu, read_model_description
 
 from cosim import load_scenario, loop_latencies, project_fmu, simulate, write_csv

@@ -15,7 +15,6 @@ import pytest
 from conftest import SENSOR_LOOP_CONNECTIONS as CONNECTIONS
 from conftest import build_faulty_sensor
 
-
 from cosim import load_scenario, simulate, studies
 from cosim.cli import main
 

@@ -8,7 +8,6 @@ import shutil
 import pytest
 from conftest import CLOSED_LOOP_CONNECTIONS
 
-
 from cosim import ScenarioError, load_scenario, project_fmu
 
 BASE = """

@@ -57,8 +57,8 @@ def _run_error(capsys, path: Path, tmp_path: Path) -> str:
 
 @pytest.mark.parametrize("drop, fragment", [
     ("resources/slavemodule.txt", "a Python FMU without resources/slavemodule.txt"),
-    ("resources/bikefmu_bicycle_plant.py", "slave module resources/bikefmu_bicycle_plant.py is "
-                                           "missing"),
+    ("resources/bikefmu_bicycle_plant.py", ("slave module resources/bikefmu_bicycle_plant.py is "
+                                           "missing")),
     ("binaries/linux64/BicyclePlant.so", "no binary binaries/linux64/BicyclePlant.so"),
 ])
 def test_incomplete_python_fmus_are_refused(tmp_path, capsys, drop, fragment):

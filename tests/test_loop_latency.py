@@ -20,7 +20,6 @@ from __future__ import annotations
 import pytest
 from conftest import CLOSED_LOOP_CONNECTIONS
 
-
 from cosim import load_scenario, loop_latencies, simulate
 
 H, N, DELAY, C1 = 0.01, 4, 0.02, -4.0

@@ -21,9 +21,9 @@ from scipy.integrate import solve_ivp
 from cosim.cli import main
 from fmu_controller.fmi.table import named
 from fmu_plant import variables
-from fmu_plant.plant import Inputs, Plant
 from fmu_plant.modelica import STATES, export_modelica, model_text
 from fmu_plant.params import FIELD_INFO, get_parameters
+from fmu_plant.plant import Inputs, Plant
 from fmu_plant.whipple import Bicycle
 
 pytest.importorskip("rumoca", reason="rumoca compiles the exported Modelica model")

@@ -17,8 +17,6 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
-
-
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
@@ -26,14 +24,13 @@ from fmpy.validation import validate_fmu
 from cosim import load_scenario, shipped_scenarios, simulate
 from cosim.project import NATIVE_PLANT, project_fmu, source_files
 from fmu_controller.build_native import compile_shared_object, fmi2_headers
+from fmu_controller.codegen.native_law import TranslationError, translate
 from fmu_plant import variables
 from fmu_plant.build import build_plant_fmu
 from fmu_plant.build_native import FIXED_SOURCES, SOURCE_FILES, build_native_plant_fmu
-from fmu_controller.codegen.native_law import TranslationError, translate
 from fmu_plant.native_table import plant_variables
-from fmu_plant.params import FIELD_INFO
+from fmu_plant.params import FIELD_INFO, get_parameters, paper
 from fmu_plant.plant import Plant
-from fmu_plant.params import get_parameters, paper
 
 ROOT = Path(__file__).resolve().parents[1]
 FMI2_DISCARD = 2

@@ -42,9 +42,9 @@ def test_wheel_contains_the_shipped_scenarios(tmp_path):
         assert sorted(n for n in names if n.startswith(str(export.relative_to(ROOT)))) == vendored
         zf.extractall(tmp_path / "site")
     out = subprocess.run(
-        [sys.executable, "-c", "import sys; sys.path[0:0] = [sys.argv[1]]; "
+        [sys.executable, "-c", ("import sys; sys.path[0:0] = [sys.argv[1]]; "
          "import cosim; from cosim.cli import main; print(cosim.__file__); main(['run', '--list']);"
-         " print('--'); main(['montecarlo', '--list'])",
+         " print('--'); main(['montecarlo', '--list'])"),
          str(tmp_path / "site")],
         cwd=tmp_path, check=True, timeout=120, capture_output=True, text=True).stdout.splitlines()
     assert out[0] == str(tmp_path / "site" / "cosim" / "__init__.py")

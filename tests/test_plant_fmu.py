@@ -14,8 +14,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2LastSuccessfulTime
@@ -281,7 +279,7 @@ def test_closed_loop_intercept_converges_to_drift_compensation(fmu_dir, fmu_inst
 
 
 def test_closed_loop_steer_settles_to_delta_star(fmu_dir, fmu_instance):
-    plant, ctl, _ = _closed_loop(fmu_dir, fmu_instance, 0.5, 200.0, 0.05)
+    plant, _ctl, _ = _closed_loop(fmu_dir, fmu_instance, 0.5, 200.0, 0.05)
     delta, = plant.get("delta")
     print(f"closed loop delta*=0.5: delta {delta:.6f}")
     assert abs(delta - 0.5) < 1e-3

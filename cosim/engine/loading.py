@@ -60,7 +60,6 @@ from cosim.engine.model import (
     ScenarioError,
 )
 
-
 _TOP_KEYS = ("description", "components", "connections", "experiment", "outputs")
 #: the most communication steps of a run
 MAX_STEPS = 10**9

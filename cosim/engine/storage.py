@@ -29,8 +29,8 @@ import dataclasses
 import os
 import shutil
 import warnings
-from dataclasses import dataclass
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
 

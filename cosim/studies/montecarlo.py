@@ -247,7 +247,10 @@ def nominal_values(study: Study, base) -> dict[str, Any]:
 def _plant_validity(study: Study, base):
     """valid(samples) -> mask: the sampled physical parameters of each BicyclePlant (the
     others at their nominal values) form valid parameter sets; None if none is sampled."""
-    from fmu_plant.uncertainty import KEYS, valid_mask  # on use: its import slices the generated code
+    from fmu_plant.uncertainty import (  # on use: its import slices the generated code
+        KEYS,
+        valid_mask,
+    )
 
 
     groups = {}

@@ -31,10 +31,7 @@ from __future__ import annotations
 import sympy as sp
 
 # -- parameters (order of fmu_plant.params.BicycleParameters) -----------------
-PARAM_NAMES = (
-    "w c lambda_ R_r m_r I_r_xx I_r_yy x_s z_s m_s I_s_xx I_s_yy I_s_zz I_s_xz "
-    "x_h z_h m_h I_h_xx I_h_yy I_h_zz I_h_xz R_f m_f I_f_xx I_f_yy g"
-).split()
+PARAM_NAMES = ["w", "c", "lambda_", "R_r", "m_r", "I_r_xx", "I_r_yy", "x_s", "z_s", "m_s", "I_s_xx", "I_s_yy", "I_s_zz", "I_s_xz", "x_h", "z_h", "m_h", "I_h_xx", "I_h_yy", "I_h_zz", "I_h_xz", "R_f", "m_f", "I_f_xx", "I_f_yy", "g"]
 P = {name: sp.Symbol(name, real=True) for name in PARAM_NAMES}
 (w, c, lam, Rr, mr, Irxx, Iryy, xs, zs, ms, Isxx, Isyy, Iszz, Isxz,
  xh, zh, mh, Ihxx, Ihyy, Ihzz, Ihxz, Rf, mf, Ifxx, Ifyy, g) = (P[n] for n in PARAM_NAMES)

@@ -13,6 +13,7 @@ from sympy.printing.pycode import PythonCodePrinter
 
 from .derivation import PARAM_NAMES, PARAM_SET
 
+
 class Printer(PythonCodePrinter):
     """Plain arithmetic only, so the functions accept floats and numpy arrays alike."""
 

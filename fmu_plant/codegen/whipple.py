@@ -82,8 +82,8 @@ def _functions(d) -> list[tuple]:
          [(f"Psi{k + 1}", e) for k, e in enumerate(d["yaw_coeffs"])]
          + [(f"Phi_f{k + 1}", e) for k, e in enumerate(d["spin_coeffs"])]
          + [("x_front", d["contact"][0]), ("y_front", d["contact"][1])],
-         "psi_dot = Psi.u, phi_f_dot = Phi_f.u (rad/s per unit speed); "
-         "front contact (m) in heading axes."),
+         ("psi_dot = Psi.u, phi_f_dot = Phi_f.u (rad/s per unit speed); "
+         "front contact (m) in heading axes.")),
         ("potential", trig, [("V", d["potential"])],
          "Gravitational potential energy (J) relative to the ground."),
         *servo_kernels(),

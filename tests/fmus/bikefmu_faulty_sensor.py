@@ -8,6 +8,7 @@ import math
 
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
 
+
 class FaultySensor(Fmi2Slave):
     """y = u before nan_time, NaN from nan_time on."""
 
