@@ -177,6 +177,12 @@ def test_montecarlo_on_a_cluster_matches_the_local_cluster(cluster, scenario_dir
     assert (tmp_path / "remote" / "small_study_probabilities.png").is_file()
 
 
+def _sigint_default() -> None:
+    """In the child before exec: SIGINT's default action, whatever the test process set (an
+    ignored SIGINT is inherited, and Python then installs no KeyboardInterrupt handler)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _journal_rows(path: Path) -> int:
     return max(0, len(path.read_text().splitlines()) - 1) if path.is_file() else 0
 
@@ -227,18 +233,19 @@ def test_ctrl_c_exits_130_with_every_finished_row(cluster, scenario_dir, tmp_pat
                              str(scenario_dir / "long.toml"), "--set", f"{C1}={values}",
                              "--batch-size", "1", "--quiet", "--scheduler", cluster.address,
                              "--output-dir", str(out)], env=client_env(),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_sigint_default)
     try:
         deadline = time.monotonic() + CLI_TIMEOUT
         while _journal_rows(out / "long_sweep.csv.partial") < 3:
             assert proc.poll() is None and time.monotonic() < deadline
             time.sleep(0.01)
         proc.send_signal(signal.SIGINT)
-        _, stderr = proc.communicate(timeout=60)
+        stdout, stderr = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 130, stderr
+    assert proc.returncode == 130, (stdout, stderr)
     lines = (out / "long_sweep.csv").read_text().splitlines()
     n = len(lines) - 1
     assert f"wrote the {n} finished of 40 rows" in stderr
