@@ -44,6 +44,10 @@ from pathlib import Path
 import numpy as np
 
 TIMEOUT = 300  # s
+#: the ecos CLI prints 6 decimals
+CSV_ATOL = 5e-7 + 1e-12
+#: libcosim (rad): a few ulps of values of order 0.1 rad
+LIBCOSIM_ATOL = 1e-15
 
 
 class EngineError(RuntimeError):

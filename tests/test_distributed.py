@@ -5,6 +5,7 @@ project's files, and the retry rules (a run that kills its worker once, or every
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 import signal
@@ -177,10 +178,16 @@ def test_montecarlo_on_a_cluster_matches_the_local_cluster(cluster, scenario_dir
     assert (tmp_path / "remote" / "small_study_probabilities.png").is_file()
 
 
-def _sigint_default() -> None:
-    """In the child before exec: SIGINT's default action, whatever the test process set (an
-    ignored SIGINT is inherited, and Python then installs no KeyboardInterrupt handler)."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
+@contextlib.contextmanager
+def _sigint_handled():
+    """SIGINT handled (not ignored) in this process meanwhile, so that a child started now
+    gets SIGINT's default action: an ignored SIGINT is inherited, and Python then installs no
+    KeyboardInterrupt handler."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _journal_rows(path: Path) -> int:
@@ -229,12 +236,12 @@ def test_killed_worker_loses_no_run(cluster, scenario_dir, tmp_path):
 def test_ctrl_c_exits_130_with_every_finished_row(cluster, scenario_dir, tmp_path):
     values = ",".join(f"{-4 + 0.05 * i:.2f}" for i in range(40))
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "sweep",
-                             str(scenario_dir / "long.toml"), "--set", f"{C1}={values}",
-                             "--batch-size", "1", "--quiet", "--scheduler", cluster.address,
-                             "--output-dir", str(out)], env=client_env(),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=_sigint_default)
+    with _sigint_handled():
+        proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "sweep",
+                                 str(scenario_dir / "long.toml"), "--set", f"{C1}={values}",
+                                 "--batch-size", "1", "--quiet", "--scheduler",
+                                 cluster.address, "--output-dir", str(out)], env=client_env(),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + CLI_TIMEOUT
         while _journal_rows(out / "long_sweep.csv.partial") < 3:

@@ -25,7 +25,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from engines import run_engine
+from engines import CSV_ATOL, LIBCOSIM_ATOL, run_engine
 
 from cosim import load_scenario, resolve_scenario, simulate
 from cosim.export.osp import write_osp
@@ -37,10 +37,6 @@ N = round(STOP / STEP)
 SHORT = 0.2  # s: 20 steps (ecos crashes below 10)
 COMPARED = ["plant.theta", "plant.delta", "controller.steer_command", "controller.intercept"]
 READ = COMPARED + ["plant.steer_command"]
-#: the ecos CLI prints 6 decimals
-CSV_ATOL = 5e-7 + 1e-12
-#: libcosim (rad): a few ulps of values of order 0.1 rad
-LIBCOSIM_ATOL = 1e-15
 
 
 def _scenario(stop: float, **overrides):

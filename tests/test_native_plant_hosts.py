@@ -14,7 +14,14 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from engines import EngineCrashWarning, ecos_binary, read_ecos_csv, run_engine
+from engines import (
+    CSV_ATOL,
+    LIBCOSIM_ATOL,
+    EngineCrashWarning,
+    ecos_binary,
+    read_ecos_csv,
+    run_engine,
+)
 
 from cosim import ExportWarning, load_scenario, resolve_scenario, simulate, write_ssp
 from cosim.export.ssp import PARAMETER_SET
@@ -22,8 +29,6 @@ from cosim.export.ssp import PARAMETER_SET
 STOP, STEP = 2.0, 0.01
 N = round(STOP / STEP)
 COMPARED = ["plant.theta", "plant.delta", "plant.theta_measured", "controller.intercept"]
-CSV_ATOL = 5e-7 + 1e-12  # the ecos CLI prints 6 decimals
-LIBCOSIM_ATOL = 1e-15  # as README's "What differs"
 
 
 @pytest.fixture(scope="module")
