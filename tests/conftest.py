@@ -16,6 +16,14 @@ REFERENCE = Path(__file__).resolve().parent / "data"
 
 
 
+def require_tool(name: str, install: str) -> str:
+    """The path of the program ``name``; skips, saying how to ``install`` it, without it."""
+    path = shutil.which(name)
+    if path is None:
+        pytest.skip(f"{name} is not installed ({install})")
+    return path
+
+
 def require_built(extension, what: str) -> None:
     """Skip when ``extension`` (a C extension module or None) is missing for want of a C
     compiler, the one reason it may be; fail when a compiler is there and it is not built."""

@@ -7,11 +7,10 @@ from __future__ import annotations
 
 import math
 import random
-import shutil
 import struct
 import subprocess
 
-import pytest
+from conftest import require_tool
 
 from fmu_controller.build_native import NATIVE, fmi2_headers
 
@@ -33,9 +32,7 @@ int main(int argc, char **argv)
 
 
 def test_format_real_is_pythons_repr(tmp_path):
-    gcc = shutil.which("gcc")
-    if gcc is None:
-        pytest.skip("gcc is not installed")
+    gcc = require_tool("gcc", "apt-get install gcc")
     (tmp_path / "driver.c").write_text(DRIVER)
     subprocess.run([gcc, "-std=c99", "-I", str(NATIVE), "-I", str(fmi2_headers()), "-o",
                     str(tmp_path / "driver"), "driver.c", str(NATIVE / "fmi2_common.c"), "-lm"],

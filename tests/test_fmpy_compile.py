@@ -5,7 +5,6 @@ FMU's results bit for bit."""
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 import zipfile
@@ -13,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import require_tool
 from fmpy import simulate_fmu
 
 from cosim import project_fmu
@@ -43,8 +43,7 @@ def _with_unloadable_binary(fmu: Path, out: Path) -> Path:
 
 @pytest.mark.parametrize("name", sorted(RUNS))
 def test_fmpy_compile_rebuilds_the_binary_from_the_sources(tmp_path, name):
-    if shutil.which("cmake") is None:
-        pytest.skip("cmake is not installed (pip install cmake): FMPy's build needs it")
+    require_tool("cmake", "pip install cmake: FMPy's build needs it")
     shipped = project_fmu(name)
     fmu = _with_unloadable_binary(shipped, tmp_path / shipped.name)
     run = {"stop_time": 1.0, "output_interval": 0.01, **RUNS[name]}

@@ -10,13 +10,13 @@ from __future__ import annotations
 import ast
 import math
 import re
-import shutil
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
+from conftest import require_tool
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2Discard, fmi2Error
@@ -429,8 +429,8 @@ def _rebuilt(native_fmu, md, tmp_path, how):
 @pytest.mark.parametrize("how", ["gcc", "fmpy"])
 def test_compiles_from_its_source_files(native_fmu, md, tmp_path, how):
     """A user's build: the <SourceFiles> list compiled with plain gcc, and with FMPy (cmake)."""
-    if how == "fmpy" and not shutil.which("cmake"):
-        pytest.skip("cmake is not installed (FMPy's build needs it)")
+    if how == "fmpy":
+        require_tool("cmake", "pip install cmake: FMPy's build needs it")
     unzip = _rebuilt(native_fmu, md, tmp_path, how)
     result = simulate_fmu(str(unzip), start_values=MODIFIED, stop_time=2.0,
                           output_interval=0.01, output=["intercept"])

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import re
-import shutil
 import subprocess
 import zipfile
 from pathlib import Path
@@ -17,6 +16,7 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
+from conftest import require_tool
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
@@ -543,8 +543,7 @@ def test_compiles_from_its_source_files(native_fmu, tmp_path):
         if how == "gcc":
             compile_shared_object(unzip / "sources", library, files=SOURCE_FILES)
         else:
-            if not shutil.which("cmake"):
-                pytest.skip("cmake is not installed")
+            require_tool("cmake", "pip install cmake: FMPy's build needs it")
             build_platform_binary(unzip)
         assert library.is_file()
         result = simulate_fmu(str(unzip), **run)
@@ -556,9 +555,7 @@ def test_compiles_from_its_source_files(native_fmu, tmp_path):
 @pytest.mark.parametrize("compiler", ["gcc", "clang"])
 def test_sources_compile_without_warnings(native_fmu, tmp_path, compiler):
     """Both native FMUs' sources with -Wall -Wextra -pedantic (C99)."""
-    cc = shutil.which(compiler)
-    if cc is None:
-        pytest.skip(f"{compiler} is not installed (apt-get install {compiler})")
+    cc = require_tool(compiler, f"apt-get install {compiler}")
     from fmu_controller.build_native import NATIVE as CONTROLLER_NATIVE
     from fmu_controller.build_native import SOURCE_FILES as CONTROLLER_SOURCES
     plant = Path(extract(str(native_fmu), unzipdir=str(tmp_path / "plant"))) / "sources"

@@ -6,12 +6,12 @@ from __future__ import annotations
 
 import ctypes
 import math
-import shutil
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import require_tool
 
 from fmu_plant.noise import SEED_MAX, NoiseGenerator
 
@@ -27,9 +27,7 @@ class CState(ctypes.Structure):
 @pytest.fixture(scope="module")
 def c_noise(tmp_path_factory):
     """noise.c compiled as the FMU compiles it (C99, -O2, no fused multiply-adds)."""
-    gcc = shutil.which("gcc")
-    if gcc is None:
-        pytest.skip("gcc is not installed")
+    gcc = require_tool("gcc", "apt-get install gcc")
     lib_path = tmp_path_factory.mktemp("noise") / "noise.so"
     subprocess.run([gcc, "-std=c99", "-O2", "-ffp-contract=off", "-shared", "-fPIC", "-o",
                     str(lib_path), str(NATIVE / "noise.c"), "-lm"], check=True)
