@@ -168,11 +168,6 @@ static PyObject *evaluate_state(PyObject *const *args, Py_ssize_t nargs, kernel 
     return result;
 }
 
-static PyObject *py_lean_state(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ssize_t nargs)
-{
-    return evaluate_state(args, nargs, plant_lean_row, N_LEAN_ROW);
-}
-
 static PyObject *py_dynamics_state(PyObject *Py_UNUSED(self),
                                    PyObject *const *args, Py_ssize_t nargs)
 {
@@ -249,16 +244,17 @@ static PyObject *servo_result(ServoCall *call, int failed, const double *at,
     return pitch_and_values(call->mu, values, n);
 }
 
-/* servo_field(z, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, z_dot (8)): the
- * servo-mode vector field with the ideal wheel. */
+/* servo_field(z, phi_r_ddot, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu,
+ * z_dot (8)): the servo-mode vector field with the wheel acceleration phi_r_ddot. */
 static PyObject *py_servo_field(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ssize_t nargs)
 {
     ServoCall c;
     double z_dot[PLANT_N_STATES];
-    if (servo_call(args, nargs, 0, "(z, dc, ref_gain, rate_gain, rate_limit, mu_guess, K)",
-                   &c) < 0)
+    if (servo_call(args, nargs, 1, "(z, phi_r_ddot, dc, ref_gain, rate_gain, rate_limit, "
+                   "mu_guess, K)", &c) < 0)
         return NULL;
-    const int failed = plant_servo_derivative(c.view.buf, &c.servo, c.z, &c.mu, z_dot);
+    const int failed = plant_servo_derivative(c.view.buf, &c.servo, c.z, c.lead[0], &c.mu,
+                                              z_dot);
     return servo_result(&c, failed, c.z, z_dot, PLANT_N_STATES);
 }
 
@@ -479,15 +475,12 @@ static PyMethodDef methods[] = {
      "lean_row(theta, delta, mu_guess, K) -> (mu, m11, m12, P1, c111, ..., c133)"),
     FASTCALL(equations,
      "equations(theta, delta, mu_guess, K) -> (mu, M upper triangle, c_abg (b <= g), P)"),
-    FASTCALL(lean_state,
-     "lean_state(theta, delta, mu_guess, K) -> (mu, mu_t, mu_d, lean_row (9), Psi1..3, "
-     "Phi_f1..3)"),
     FASTCALL(dynamics_state,
      "dynamics_state(theta, delta, mu_guess, K) -> (mu, mu_t, mu_d, equations (27), Psi1..3, "
      "Phi_f1..3)"),
     FASTCALL(servo_field,
-     "servo_field(z, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, z_dot): the "
-     "servo-mode vector field with the ideal rear wheel"),
+     "servo_field(z, phi_r_ddot, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, "
+     "z_dot): the servo-mode vector field with the rear wheel's acceleration phi_r_ddot"),
     FASTCALL(servo_torque,
      "servo_torque(z, phi_r_ddot, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, "
      "steer torque) of the servo mode"),

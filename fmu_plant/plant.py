@@ -145,19 +145,15 @@ class Plant:
         """z_dot of mode 'servo' (the generated ``servo_field``) from one pitch solve."""
         theta, delta, thd, dd, w, _, _, psi = z
         bike = self.bike
-        if self.tau_w == 0.0 and bike.ext is not None:
-            mu, *z_dot = bike.ext.servo_field(z, *servo, bike.last_pitch, bike.K_array)
+        w_dot = (wheel_speed_command - w) / self.tau_w if self.tau_w > 0.0 else 0.0
+        if bike.ext is not None:
+            mu, *z_dot = bike.ext.servo_field(z, w_dot, *servo, bike.last_pitch, bike.K_array)
             bike.last_pitch = mu
             return z_dot
-        if self.tau_w > 0.0:  # the wheel lag needs m13
-            s = bike.dynamics_state(theta, delta)
-            m13, w_dot = s.m13, (wheel_speed_command - w) / self.tau_w
-        else:
-            s = bike.lean_state(theta, delta)
-            m13, w_dot = 0.0, 0.0
-        return gen.servo_field(s.m11, s.m12, m13, s.P1, s.c111, s.c112, s.c113, s.c122,
-                               s.c123, s.c133, s.Psi1, s.Psi2, s.Psi3, s.mu_t, s.mu_d, delta,
-                               thd, dd, w, w_dot, math.sin(psi), math.cos(psi), *servo, bike.K)
+        s = bike.lean_equation(theta, delta, (thd, dd, w))
+        return gen.servo_field(s.m11, s.m12, s.m13, s.P1, s.c1, s.Psi1, s.Psi2, s.Psi3, s.mu_t,
+                               s.mu_d, delta, thd, dd, w, w_dot, math.sin(psi), math.cos(psi),
+                               *servo, bike.K)
 
     def torque_field(self, z, steer_torque: float, drive_torque: float) -> tuple[float, ...]:
         """z_dot of mode 'torque'."""

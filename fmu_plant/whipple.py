@@ -31,7 +31,7 @@ try:  # compiled from the same generated code (generated/whipple.h) at install
 except ImportError:  # no C compiler at install time: the generated Python code is used
     _whipple_ext = None
 #: the kernels the model calls: an extension built from other sources lacks some, and is not used
-EXT_FUNCTIONS = ("lean_row", "lean_row_batch", "equations", "lean_state", "dynamics_state",
+EXT_FUNCTIONS = ("lean_row", "lean_row_batch", "equations", "dynamics_state",
                  "servo_field", "servo_torque", "servo_rk4", "servo_rk4_steps", "set_pitch_error",
                  "constants", "plant_model", "plant_advance")
 if not all(hasattr(_whipple_ext, name) for name in EXT_FUNCTIONS):
@@ -55,12 +55,14 @@ LeanRow = _record("LeanRow", gen.OUTPUTS["lean_row"], "m11, m12, P1 and c_1bg (b
 LeanRowPartials = _record("LeanRowPartials", gen.OUTPUTS["lean_row_partials"],
                           "Partials of the LeanRow entries along theta (_t) and delta (_d).")
 
-#: everything the servo-mode right-hand side needs at r = (theta, delta), from one pitch solve
-LeanState = _record("LeanState", ("mu", "mu_t", "mu_d", *gen.OUTPUTS["lean_row"],
-                                  *_KINEMATIC_RATES),
-                    "The pitch mu, its partials mu_t, mu_d, the lean row (m11, m12, P1, c1bg) "
-                    "and the rate coefficients Psi (yaw), Phi_f (front spin) at (theta, delta).")
-#: as LeanState with all of M, c and P
+#: everything the servo-mode right-hand side needs at r = (theta, delta) and the speeds u,
+#: from one pitch solve
+LeanEquation = _record("LeanEquation", ("mu", "mu_t", "mu_d", *gen.OUTPUTS["lean_equation"],
+                                        *_KINEMATIC_RATES),
+                       "The pitch mu, its partials mu_t, mu_d, the lean equation at the speeds "
+                       "u (m11, m12, m13, P1, c1 = c_1bg u^b u^g) and the rate coefficients Psi "
+                       "(yaw), Phi_f (front spin) at (theta, delta).")
+#: the pitch, its partials, all of M, c and P, and the rate coefficients
 DynamicsState = _record("DynamicsState", ("mu", "mu_t", "mu_d", *gen.OUTPUTS["equations"],
                                           *_KINEMATIC_RATES),
                         "The pitch, its partials, M (upper triangle), c_abg (b <= g), P and the "
@@ -179,28 +181,30 @@ class Bicycle:
         return np.linalg.solve(M, P + np.asarray(tau) - np.einsum("abg,b,g->a", C, u, u))
 
     # -- one-call evaluations for right-hand sides ----------------------------------
-    def lean_state(self, theta, delta) -> LeanState:
-        """The :class:`LeanState` at r = (theta, delta) (one pitch solve; yaw_rate = Psi . u,
-        phi_f_dot = Phi_f . u)."""
-        return self._state(theta, delta, LeanState, "lean_state", gen.lean_row)
+    def lean_equation(self, theta, delta, u) -> LeanEquation:
+        """The :class:`LeanEquation` at r = (theta, delta) and the speeds
+        u = (theta_dot, delta_dot, phi_r_dot) (one pitch solve; the generated code)."""
+        mu, trig, partials, rates = self._configuration_state(theta, delta)
+        return LeanEquation(mu, partials[0], partials[1],
+                            *gen.lean_equation(*trig, *partials, *u, self.K), *rates)
 
     def dynamics_state(self, theta, delta) -> DynamicsState:
         """The :class:`DynamicsState` at r = (theta, delta) (one pitch solve)."""
-        return self._state(theta, delta, DynamicsState, "dynamics_state", gen.equations)
-
-    def _state(self, theta, delta, record, compiled, kernel):
-        """``record`` from the accelerator's function ``compiled`` or the generated code."""
         if self._compiled(theta, delta):
-            out = record._make(getattr(self.ext, compiled)(theta, delta, self.last_pitch,
-                                                           self.K_array))
+            out = DynamicsState._make(self.ext.dynamics_state(theta, delta, self.last_pitch,
+                                                              self.K_array))
             self.last_pitch = out.mu
             return out
+        mu, trig, partials, rates = self._configuration_state(theta, delta)
+        return DynamicsState(mu, partials[0], partials[1], *gen.equations(*trig, *partials, self.K),
+                             *rates)
+
+    def _configuration_state(self, theta, delta):
+        """(mu, trig, pitch partials, Psi1..3 and Phi_f1..3) at r from the generated code."""
         mu = self.pitch(theta, delta)
         trig = (*_sincos(theta), *_sincos(delta), *_sincos(mu))
         partials = gen.pitch_partials(*trig, self.K)
-        mu_t, mu_d = partials[0], partials[1]
-        kin = gen.kinematics(*trig, mu_t, mu_d, self.K)
-        return record(mu, mu_t, mu_d, *kernel(*trig, *partials, self.K), *kin[:6])
+        return mu, trig, partials, gen.kinematics(*trig, partials[0], partials[1], self.K)[:6]
 
     # -- kinematics and energy ---------------------------------------------------
     def rates(self, theta, delta, u):

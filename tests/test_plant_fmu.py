@@ -285,22 +285,18 @@ def test_closed_loop_steer_settles_to_delta_star(fmu_dir, fmu_instance):
     assert abs(delta - 0.5) < 1e-3
 
 
-@pytest.mark.parametrize("method", ["lean_state", "dynamics_state"])
-def test_one_call_state_matches_python_fallback_and_parts(method):
+def test_one_call_state_matches_python_fallback_and_parts():
     compiled, python = Bicycle(), Bicycle(compiled=False)
     for theta, delta in [(0.0, 0.0), (0.1, 0.2), (-0.7, 1.2), (1.3, -0.9), (0.05, -0.01)]:
-        got = np.array(getattr(compiled, method)(theta, delta))
-        ref = np.array(getattr(python, method)(theta, delta))
-        assert got.shape == ref.shape == ((18,) if method == "lean_state" else (36,))
+        got = np.array(compiled.dynamics_state(theta, delta))
+        ref = np.array(python.dynamics_state(theta, delta))
+        assert got.shape == ref.shape == (36,)
         np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-13)
         assert compiled.last_pitch == got[0] and python.last_pitch == ref[0]
         # the parts agree with the separate evaluations
-        if method == "lean_state":
-            part = compiled.lean_row(theta, delta)
-        else:
-            M, C, P = compiled.equations(theta, delta)
-            part = [*M[0], M[1, 1], M[1, 2], M[2, 2],
-                    *(C[a][i, j] for a in range(3) for i in range(3) for j in range(i, 3)), *P]
+        M, C, P = compiled.equations(theta, delta)
+        part = [*M[0], M[1, 1], M[1, 2], M[2, 2],
+                *(C[a][i, j] for a in range(3) for i in range(3) for j in range(i, 3)), *P]
         np.testing.assert_allclose(got[3:-6], part, rtol=1e-13, atol=1e-13)
         u = (0.3, -0.4, 7.0)
         rates = python.rates(theta, delta, u)
@@ -457,7 +453,7 @@ def test_bundled_model_raises_its_own_pitch_error(fmu_path, tmp_path):
             "b = w.Bicycle()\n"
             "assert b.ext is not None\n"
             "try:\n"
-            "    b.lean_state(1.55, 0.2)\n"
+            "    b.dynamics_state(1.55, 0.2)\n"
             "except w.PitchError as exc:\n"
             "    print('PitchError', exc)\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=resources, capture_output=True,

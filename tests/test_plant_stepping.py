@@ -254,8 +254,8 @@ def test_the_plant_has_the_given_physical_parameters():
 # --- vector fields, the torque-mode steer torque and the pitch warm start --------------------
 
 def test_the_compiled_servo_field_with_a_wheel_lag():
-    """The compiled kernel holds the ideal wheel only: with a lag (T = 1 s) the field is the
-    generated one, phi_r_ddot = (command - phi_r_dot) / T."""
+    """With a lag (T = 1 s), phi_r_ddot = (command - phi_r_dot) / T: the compiled kernel and
+    the generated Python code give the same field, bit for bit."""
     settings = defaults() | {"wheel_speed_time_constant": 1.0}
     compiled, python = Plant(settings), Plant(settings, compiled=False)
     z = [0.05, 0.02, 0.1, -0.2, 7.0, 0.0, 0.0, 0.3]

@@ -207,7 +207,9 @@ def _rates(it, geo):
 
 
 def _dynamics(it, geo, rates):
-    """M, c_abg, P (Kane's method with the speeds u) and the potential energy."""
+    """M, c_abg, P (Kane's method with the speeds u) and the potential energy; c_u = c(u, u)
+    as the expression in u itself (the velocity-dependent terms at given speeds, one
+    directional derivative per body instead of the six coefficients c_abg)."""
     By, Ey, R_C, R_E = geo["R_B"][:, 1], geo["R_E"][:, 1], geo["R_C"], geo["R_E"]
     w_C, w_E, yaw_rate = rates["w_C"], rates["w_E"], rates["yaw_rate"]
     bodies = [
@@ -219,21 +221,24 @@ def _dynamics(it, geo, rates):
         ("F", mf, geo["r_front"], w_E + rates["phi_f_dot"] * Ey, wheel_inertia(Ifxx, Ifyy, Ey)),
     ]
     M, quad, gravity, potential = sp.zeros(3, 3), sp.zeros(3, 1), sp.zeros(3, 1), 0
+    quad_at_u = sp.zeros(3, 1)
     yaw = yaw_rate * EZ
     for name, mass, r, omega, inertia in bodies:
         V = it.matrix(f"V{name}", rates["velocity"](r, yaw_rate).jacobian(u))
         W = it.matrix(f"W{name}", omega.jacobian(u))
         inertia = it.matrix(f"I{name}", inertia)
         v, omega = V * u, W * u
-        a_rem = it.quadratic(f"a{name}", it.ddt(V) * u + yaw.cross(v))
+        accel_rem = it.ddt(V) * u + yaw.cross(v)
         alpha_rem = it.ddt(W) * u + yaw.cross(omega)
-        torque_rem = it.quadratic(f"T{name}", inertia * alpha_rem + omega.cross(inertia * omega))
+        torque = inertia * alpha_rem + omega.cross(inertia * omega)
         M += mass * V.T * V + W.T * inertia * W
-        quad += mass * V.T * a_rem + W.T * torque_rem
+        quad += (mass * V.T * it.quadratic(f"a{name}", accel_rem)
+                 + W.T * it.quadratic(f"T{name}", torque))
+        quad_at_u += mass * V.T * accel_rem + W.T * torque
         gravity += -g * mass * V[2, :].T
         potential += g * mass * r[2]
     C = [[[sp.diff(quad[k], u[a], u[b]) / 2 for b in range(3)] for a in range(3)] for k in range(3)]
-    return {"M": M, "C": C, "P": gravity, "potential": potential}
+    return {"M": M, "C": C, "c_u": quad_at_u, "P": gravity, "potential": potential}
 
 
 def _pitch_partials(it, constraint):
@@ -271,6 +276,7 @@ def derive():
         "pitch": _pitch_partials(it, constraint),
         "M": M, "C": C, "P": gravity, "potential": dyn["potential"],
         "lean_row": lean_row,
+        "lean_equation": [M[0, 0], M[0, 1], M[0, 2], gravity[0], dyn["c_u"][0]],
         "lean_row_partials": [it.partial(e, var) for var in "td" for e in lean_row],
         "yaw_coeffs": rates["yaw_coeffs"], "spin_coeffs": rates["spin_coeffs"],
         "contact": geo["r_contact"], "rear_centre": geo["r_rear"],
@@ -322,16 +328,18 @@ def servo_kernels():
         delta_ddot    = rate_gain (delta_dot_ref - delta_dot),          rate_gain = 2 zeta wn,
 
     the lean equation (a = 1) solved for theta_ddot with the wheel acceleration phi_r_ddot
-    given, theta_ddot = (P1 - c_1bg s^b s^g - m12 delta_ddot - m13 phi_r_ddot) / m11 with
-    s = (theta_dot, delta_dot, phi_r_dot), and the rear contact moving along the heading at
-    v = R_r (phi_r_dot + mu_t theta_dot + mu_d delta_dot), psi_dot = Psi . s.  The steer torque
-    the servo applies is the residual of the steer equation (a = 2),
-    m2b s_dot^b + c_2bg s^b s^g - P2.  The arguments are the coefficients at r = (theta, delta)
-    (from the kernels lean_row, equations and kinematics), the state and the servo settings.
+    given, theta_ddot = (P1 - c1 - m12 delta_ddot - m13 phi_r_ddot) / m11 with
+    c1 = c_1bg s^b s^g, s = (theta_dot, delta_dot, phi_r_dot), and the rear contact moving
+    along the heading at v = R_r (phi_r_dot + mu_t theta_dot + mu_d delta_dot),
+    psi_dot = Psi . s.  The steer torque the servo applies is the residual of the steer
+    equation (a = 2), m2b s_dot^b + c_2bg s^b s^g - P2.  The arguments are the coefficients at
+    r = (theta, delta) (from the kernels lean_equation, equations and kinematics), the state
+    and the servo settings.
     """
     def coefficients(names):
         return dict(zip(names.split(), sp.symbols(names, real=True)))
 
+    lean = coefficients("m11 m12 m13 P1 c1")  # lean_equation at the speeds s
     row = coefficients("m11 m12 m13 P1 c111 c112 c113 c122 c123 c133")
     row2 = coefficients("m22 m23 P2 c211 c212 c213 c222 c223 c233")
     yaw = sp.symbols("yaw1 yaw2 yaw3", real=True)  # Psi1..3 (not the intermediates' names)
@@ -347,9 +355,14 @@ def servo_kernels():
 
     dd_dot = SERVO_ACCELERATION.xreplace({sp.Symbol("delta_dot_ref", real=True):
                                           SERVO_RATE_REFERENCE})
-    thdd = (row["P1"] - quadratic(row, 1) - row["m12"] * dd_dot - row["m13"] * w_dot) / row["m11"]
-    torque = (row["m12"] * thdd + row2["m22"] * dd_dot + row2["m23"] * w_dot + quadratic(row2, 2)
-              - row2["P2"])
+
+    def lean_acceleration(c, c1):
+        return (c["P1"] - c1 - c["m12"] * dd_dot - c["m13"] * w_dot) / c["m11"]
+
+    thdd = lean_acceleration(lean, lean["c1"])
+    thdd_of_row = lean_acceleration(row, quadratic(row, 1))  # the steer torque's own theta_ddot
+    torque = (row["m12"] * thdd_of_row + row2["m22"] * dd_dot + row2["m23"] * w_dot
+              + quadratic(row2, 2) - row2["P2"])
     v = Rr * (w + mt * thd + md * dd)
     state = [delta, thd, dd, w, w_dot]
     field = [("d_theta", thd), ("d_delta", dd), ("d_theta_dot", thdd), ("d_delta_dot", dd_dot),
@@ -361,7 +374,7 @@ def servo_kernels():
          f"Steer command clipped to the travel (rad) {where}; floats only (min, max)."),
         ("servo_gains", names([actuator_frequency, actuator_damping]), SERVO_GAINS,
          f"Gains ref_gain (1/s) and rate_gain (1/s) of the servo {where}."),
-        ("servo_field", names([*row.values(), *yaw, mt, md, *state, s_psi, c_psi, *servo]), field,
+        ("servo_field", names([*lean.values(), *yaw, mt, md, *state, s_psi, c_psi, *servo]), field,
          f"Servo-mode z_dot {where}; floats only (min, max)."),
         ("servo_torque", names([*row.values(), *row2.values(), *state, *servo]),
          [("steer_torque", torque)], f"Steer torque (N m) of the servo mode {where}."),

@@ -22,6 +22,7 @@ from .derivation import (
     derive,
     names,
     servo_kernels,
+    u,
 )
 from .printing import (
     ConstantPool,
@@ -70,6 +71,10 @@ def _functions(d) -> list[tuple]:
          "Third partials of the pitch mu(theta, delta)."),
         ("lean_row", trig + names(PITCH_PARTIALS), list(zip(row_names, d["lean_row"])),
          "Lean equation: m11, m12, P1 and c_1bg (b <= g) at r = (theta, delta)."),
+        ("lean_equation", trig + names(PITCH_PARTIALS) + names(u),
+         list(zip(["m11", "m12", "m13", "P1", "c1"], d["lean_equation"])),
+         ("Lean equation at the speeds u = (theta_dot, delta_dot, phi_r_dot): m11, m12, m13, "
+          "P1 and c1 = c_1bg u^b u^g.")),
         ("lean_row_partials", trig + names(PITCH_PARTIALS + PITCH_PARTIALS_3),
          list(zip([f"{n}_{v}" for v in "td" for n in row_names], d["lean_row_partials"])),
          "Partials along theta (_t) then delta (_d) of the lean_row outputs."),

@@ -27,6 +27,7 @@ typedef char constant_pool_size_check[PLANT_N_CONSTANTS == WHIPPLE_N_CONSTANTS ?
 #define CROSSING_TOL 1e-14   /* s, bracket width at which a crossing time is accepted */
 #define CROSSING_MAX_ITER 60
 #define N_LEAN_ROW 9
+#define N_LEAN_EQUATION 5
 #define N_EQUATIONS 27
 #define N_KINEMATICS 8
 
@@ -145,26 +146,34 @@ struct FieldArgs {
 };
 
 int plant_servo_derivative(const double *K, const PlantServo *servo,
-                           const double z[PLANT_N_STATES], double *mu, double dz[PLANT_N_STATES])
+                           const double z[PLANT_N_STATES], double phi_r_ddot, double *mu,
+                           double dz[PLANT_N_STATES])
 {
-    double a[PLANT_N_ARGS], row[N_LEAN_ROW], kin[N_KINEMATICS], m = *mu;
+    double a[PLANT_N_ARGS], lean[N_LEAN_EQUATION], kin[N_KINEMATICS], m = *mu;
     if (plant_configuration(K, z[0], z[1], &m, a))
         return -1;
     *mu = m;
-    plant_lean_row(K, a, row);
+    lean_equation(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], z[2], z[3],
+                  z[4], K, lean);
     plant_kinematics(K, a, kin);
-    /* m11, m12, m13 (unused: phi_r_ddot = 0), P1, c111..c133, Psi1..3, mu_t, mu_d */
-    servo_field(row[0], row[1], 0.0, row[2], row[3], row[4], row[5], row[6], row[7], row[8],
-                kin[0], kin[1], kin[2], a[6], a[7], z[1], z[2], z[3], z[4], 0.0, sin(z[7]),
-                cos(z[7]), servo->dc, servo->ref_gain, servo->rate_gain, servo->rate_limit, K,
-                dz);
+    /* m11, m12, m13, P1, c1, Psi1..3, mu_t, mu_d */
+    servo_field(lean[0], lean[1], lean[2], lean[3], lean[4], kin[0], kin[1], kin[2], a[6], a[7],
+                z[1], z[2], z[3], z[4], phi_r_ddot, sin(z[7]), cos(z[7]), servo->dc,
+                servo->ref_gain, servo->rate_gain, servo->rate_limit, K, dz);
     return 0;
 }
 
-/* The servo mode with the ideal wheel (Plant._servo with the accelerator). */
+/* The servo mode with the ideal wheel (Plant.servo_field with the accelerator). */
 static int ideal_servo_field(const FieldArgs *f, const double *z, double *mu, double *dz)
 {
-    return plant_servo_derivative(f->K, &f->servo, z, mu, dz);
+    return plant_servo_derivative(f->K, &f->servo, z, 0.0, mu, dz);
+}
+
+/* The servo mode with the wheel lag phi_r_ddot = (command - phi_r_dot) / T. */
+static int lagged_servo_field(const FieldArgs *f, const double *z, double *mu, double *dz)
+{
+    return plant_servo_derivative(f->K, &f->servo, z,
+                                  (f->wheel_speed - z[4]) / f->wheel_time_constant, mu, dz);
 }
 
 /* The pitch, the flat equations (M upper triangle, c_abg for b <= g, P) and the kinematics
@@ -178,20 +187,6 @@ static int dynamics_state(const double *K, double theta, double delta, double *m
     *mu = m;
     plant_equations(K, a, e);
     plant_kinematics(K, a, kin);
-    return 0;
-}
-
-/* The servo mode with the wheel lag phi_r_ddot = (command - phi_r_dot) / T (Plant._servo). */
-static int lagged_servo_field(const FieldArgs *f, const double *z, double *mu, double *dz)
-{
-    double a[PLANT_N_ARGS], e[N_EQUATIONS], kin[N_KINEMATICS];
-    if (dynamics_state(f->K, z[0], z[1], mu, a, e, kin))
-        return -1;
-    const PlantServo *s = &f->servo;
-    servo_field(e[0], e[1], e[2], e[24], e[6], e[7], e[8], e[9], e[10], e[11], kin[0], kin[1],
-                kin[2], a[6], a[7], z[1], z[2], z[3], z[4],
-                (f->wheel_speed - z[4]) / f->wheel_time_constant, sin(z[7]), cos(z[7]), s->dc,
-                s->ref_gain, s->rate_gain, s->rate_limit, f->K, dz);
     return 0;
 }
 

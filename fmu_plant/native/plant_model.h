@@ -111,10 +111,12 @@ void plant_lean_row(const double *K, const double a[PLANT_N_ARGS], double out[9]
 void plant_equations(const double *K, const double a[PLANT_N_ARGS], double out[27]);
 void plant_kinematics(const double *K, const double a[PLANT_N_ARGS], double out[8]);
 
-/* Servo-mode z_dot with the ideal wheel (phi_r_ddot = 0) at z: the generated servo_field on
- * the lean row.  0, or -1 if no pitch is found (*mu unchanged). */
+/* Servo-mode z_dot at z with the wheel acceleration phi_r_ddot (rad/s^2; 0: the ideal wheel):
+ * the generated servo_field on the lean equation at z's speeds (lean_equation).  0, or -1 if
+ * no pitch is found (*mu unchanged). */
 int plant_servo_derivative(const double *K, const PlantServo *servo,
-                           const double z[PLANT_N_STATES], double *mu, double dz[PLANT_N_STATES]);
+                           const double z[PLANT_N_STATES], double phi_r_ddot, double *mu,
+                           double dz[PLANT_N_STATES]);
 
 /* Steer torque (N m) of the servo mode at z with the wheel acceleration phi_r_ddot: the
  * generated servo_torque on the equations.  0, or -1 if no pitch is found. */
