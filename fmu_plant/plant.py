@@ -150,10 +150,8 @@ class Plant:
             mu, *z_dot = bike.ext.servo_field(z, w_dot, *servo, bike.last_pitch, bike.K_array)
             bike.last_pitch = mu
             return z_dot
-        s = bike.lean_equation(theta, delta, (thd, dd, w))
-        return gen.servo_field(s.m11, s.m12, s.m13, s.P1, s.c1, s.Psi1, s.Psi2, s.Psi3, s.mu_t,
-                               s.mu_d, delta, thd, dd, w, w_dot, math.sin(psi), math.cos(psi),
-                               *servo, bike.K)
+        return gen.servo_field(*bike.trig(theta, delta), delta, thd, dd, w, w_dot,
+                               math.sin(psi), math.cos(psi), *servo, bike.K)
 
     def torque_field(self, z, steer_torque: float, drive_torque: float) -> tuple[float, ...]:
         """z_dot of mode 'torque'."""

@@ -55,13 +55,6 @@ LeanRow = _record("LeanRow", gen.OUTPUTS["lean_row"], "m11, m12, P1 and c_1bg (b
 LeanRowPartials = _record("LeanRowPartials", gen.OUTPUTS["lean_row_partials"],
                           "Partials of the LeanRow entries along theta (_t) and delta (_d).")
 
-#: everything the servo-mode right-hand side needs at r = (theta, delta) and the speeds u,
-#: from one pitch solve
-LeanEquation = _record("LeanEquation", ("mu", "mu_t", "mu_d", *gen.OUTPUTS["lean_equation"],
-                                        *_KINEMATIC_RATES),
-                       "The pitch mu, its partials mu_t, mu_d, the lean equation at the speeds "
-                       "u (m11, m12, m13, P1, c1 = c_1bg u^b u^g) and the rate coefficients Psi "
-                       "(yaw), Phi_f (front spin) at (theta, delta).")
 #: the pitch, its partials, all of M, c and P, and the rate coefficients
 DynamicsState = _record("DynamicsState", ("mu", "mu_t", "mu_d", *gen.OUTPUTS["equations"],
                                           *_KINEMATIC_RATES),
@@ -133,10 +126,14 @@ class Bicycle:
             self.last_pitch = mu
         return mu
 
+    def trig(self, theta, delta):
+        """(s_theta, c_theta, s_delta, c_delta, s_mu, c_mu) at r, the pitch mu solved."""
+        mu = self.pitch(theta, delta)
+        return (*_sincos(theta), *_sincos(delta), *_sincos(mu))
+
     def configuration(self, theta, delta):
         """(trig, pitch partials): the arguments of the generated functions at r."""
-        mu = self.pitch(theta, delta)
-        trig = (*_sincos(theta), *_sincos(delta), *_sincos(mu))
+        trig = self.trig(theta, delta)
         return trig, gen.pitch_partials(*trig, self.K)
 
     # -- equations of motion --------------------------------------------------------
@@ -181,13 +178,6 @@ class Bicycle:
         return np.linalg.solve(M, P + np.asarray(tau) - np.einsum("abg,b,g->a", C, u, u))
 
     # -- one-call evaluations for right-hand sides ----------------------------------
-    def lean_equation(self, theta, delta, u) -> LeanEquation:
-        """The :class:`LeanEquation` at r = (theta, delta) and the speeds
-        u = (theta_dot, delta_dot, phi_r_dot) (one pitch solve; the generated code)."""
-        mu, trig, partials, rates = self._configuration_state(theta, delta)
-        return LeanEquation(mu, partials[0], partials[1],
-                            *gen.lean_equation(*trig, *partials, *u, self.K), *rates)
-
     def dynamics_state(self, theta, delta) -> DynamicsState:
         """The :class:`DynamicsState` at r = (theta, delta) (one pitch solve)."""
         if self._compiled(theta, delta):
@@ -195,16 +185,12 @@ class Bicycle:
                                                               self.K_array))
             self.last_pitch = out.mu
             return out
-        mu, trig, partials, rates = self._configuration_state(theta, delta)
-        return DynamicsState(mu, partials[0], partials[1], *gen.equations(*trig, *partials, self.K),
-                             *rates)
-
-    def _configuration_state(self, theta, delta):
-        """(mu, trig, pitch partials, Psi1..3 and Phi_f1..3) at r from the generated code."""
         mu = self.pitch(theta, delta)
         trig = (*_sincos(theta), *_sincos(delta), *_sincos(mu))
         partials = gen.pitch_partials(*trig, self.K)
-        return mu, trig, partials, gen.kinematics(*trig, partials[0], partials[1], self.K)[:6]
+        kin = gen.kinematics(*trig, partials[0], partials[1], self.K)
+        return DynamicsState(mu, partials[0], partials[1], *gen.equations(*trig, *partials, self.K),
+                             *kin[:6])
 
     # -- kinematics and energy ---------------------------------------------------
     def rates(self, theta, delta, u):

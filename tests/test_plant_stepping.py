@@ -198,7 +198,8 @@ Z0 = [0.05, 0.02, 0.1, -0.2, 6.0, 0.0, 0.0, 0.3]
 @pytest.mark.parametrize("mode", ["servo", "torque"])
 def test_an_rk4_step_of_one_substep_is_rk4_step_by_hand(mode):
     """h = max_substep, the servo away from its rate limit: one RK4 step of the field, the
-    ideal wheel set to its command first (mode 'servo' only)."""
+    ideal wheel set to its command first (mode 'servo' only).  Each side starts from the same
+    pitch warm start (Newton's last bit depends on it)."""
     plant = Plant(defaults() | {"mode": mode, "integrator": "rk4", "max_substep": 0.01},
                   compiled=False)
     inputs = Inputs(steer_command=0.03, wheel_speed_command=7.0, steer_torque_input=0.2,
@@ -206,10 +207,17 @@ def test_an_rk4_step_of_one_substep_is_rk4_step_by_hand(mode):
     z = list(Z0)
     if mode == "servo":
         z[4] = 7.0
-    assert plant.advance(0.0, 0.01, Z0, inputs) == rk4_step(plant.field(inputs), z, 0.01)
-    two = plant.advance(0.0, 0.02, Z0, inputs)  # two substeps of 0.01 s
+    bike, warm_start = plant.bike, plant.bike.last_pitch
+
+    def from_warm_start(step):
+        bike.last_pitch = warm_start
+        return step()
+
     f = plant.field(inputs)
-    assert two == rk4_step(f, rk4_step(f, z, 0.01), 0.01)
+    assert (from_warm_start(lambda: plant.advance(0.0, 0.01, Z0, inputs))
+            == from_warm_start(lambda: rk4_step(f, z, 0.01)))
+    two = from_warm_start(lambda: plant.advance(0.0, 0.02, Z0, inputs))  # two substeps
+    assert two == from_warm_start(lambda: rk4_step(f, rk4_step(f, z, 0.01), 0.01))
 
 
 def test_a_dop853_step_is_solve_ivp_by_hand():

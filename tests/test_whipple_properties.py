@@ -152,22 +152,6 @@ def test_lean_row_matches_equations(bike, theta, delta):
     )  # fmt: skip
 
 
-@pytest.mark.parametrize(("theta", "delta"), _random_states(4, seed=8))
-def test_lean_equation_at_the_speeds_matches_the_coefficients(bike, theta, delta):
-    """lean_equation's c1, the velocity terms derived at given speeds u, equals c_1bg u^b u^g of
-    the coefficients (an independent expression of the same derivation); m11, m12, m13, P1 equal
-    M and P of the equations."""
-    rng = np.random.default_rng(int(1e6 * abs(theta)))
-    M, C, P = bike.equations(theta, delta)
-    for u in [(0.0, 0.0, 7.0), (0.3, -0.5, 4.0), tuple(rng.uniform(-3.0, 3.0, 3))]:
-        s = bike.lean_equation(theta, delta, u)
-        expected = np.asarray(u) @ C[0] @ np.asarray(u)
-        assert s.c1 == pytest.approx(expected, rel=1e-12, abs=1e-12)
-        np.testing.assert_allclose([s.m11, s.m12, s.m13, s.P1], [*M[0], P[0]], rtol=1e-13,
-                                   atol=1e-14)
-        assert s.mu == bike.pitch(theta, delta)
-
-
 @pytest.mark.parametrize(("theta", "delta"), _random_states(4, seed=5))
 def test_lean_row_partials_against_finite_differences(bike, theta, delta):
     h = 1e-5

@@ -1,7 +1,7 @@
 """Symbolic derivation of the Whipple bicycle equations of motion (sympy, offline).
 
 ``derive()`` returns the expressions the generators print (``fmu_plant.codegen.whipple``,
-``fmu_plant.codegen.modelica``); ``servo_kernels()`` defines the plant's servo mode (vector field
+``fmu_plant.codegen.modelica``); ``servo_kernels(derive())`` defines the plant's servo mode (vector field
 and steer torque): the one definition that the Python plant, the compiled kernels and the
 Modelica export evaluate.
 
@@ -316,9 +316,9 @@ def servo_equations():
             ("delta_ddot", SERVO_ACCELERATION)]
 
 
-def servo_kernels():
+def servo_kernels(d):
     """(name, arguments, outputs, doc) of the plant's servo mode: steer_clip, servo_gains,
-    servo_field and servo_torque.
+    servo_field and servo_torque (``d``: a ``derive()`` result).
 
     State z = (theta, delta, theta_dot, delta_dot, phi_r_dot, x, y, psi).  The rate-limited
     second-order steer servo with the command clipped to the travel,
@@ -331,23 +331,26 @@ def servo_kernels():
     given, theta_ddot = (P1 - c1 - m12 delta_ddot - m13 phi_r_ddot) / m11 with
     c1 = c_1bg s^b s^g, s = (theta_dot, delta_dot, phi_r_dot), and the rear contact moving
     along the heading at v = R_r (phi_r_dot + mu_t theta_dot + mu_d delta_dot),
-    psi_dot = Psi . s.  The steer torque the servo applies is the residual of the steer
-    equation (a = 2), m2b s_dot^b + c_2bg s^b s^g - P2.  The arguments are the coefficients at
-    r = (theta, delta) (from the kernels lean_equation, equations and kinematics), the state
-    and the servo settings.
+    psi_dot = Psi . s.
+
+    servo_field takes the sines and cosines of (theta, delta, mu) and the state: m11, m12, m13,
+    P1, Psi and the pitch partials are the derivation's expressions, and c1 = c(s, s)_1 is the
+    velocity term derived at the speeds s (``d["lean_equation"]``), so one straight-line
+    function goes from the configuration to z_dot.  The steer torque the servo applies is the
+    residual of the steer equation (a = 2), m2b s_dot^b + c_2bg s^b s^g - P2, from the
+    coefficients at r = (theta, delta) (the kernel ``equations``).
     """
     def coefficients(names):
         return dict(zip(names.split(), sp.symbols(names, real=True)))
 
-    lean = coefficients("m11 m12 m13 P1 c1")  # lean_equation at the speeds s
     row = coefficients("m11 m12 m13 P1 c111 c112 c113 c122 c123 c133")
     row2 = coefficients("m22 m23 P2 c211 c212 c213 c222 c223 c233")
-    yaw = sp.symbols("yaw1 yaw2 yaw3", real=True)  # Psi1..3 (not the intermediates' names)
     thd, w, w_dot, s_psi, c_psi = sp.symbols("theta_dot phi_r_dot phi_r_ddot s_psi c_psi",
                                              real=True)
     delta, dd = servo_delta, servo_delta_dot
     servo = [delta_c, ref_gain, rate_gain, rate_limit]
     speeds = (thd, dd, w)
+    m11, m12, m13, P1, c1 = (e.xreplace(dict(zip(u, speeds))) for e in d["lean_equation"])
 
     def quadratic(c, a):
         return sum((1 if b == g else 2) * c[f"c{a}{b + 1}{g + 1}"] * speeds[b] * speeds[g]
@@ -355,27 +358,24 @@ def servo_kernels():
 
     dd_dot = SERVO_ACCELERATION.xreplace({sp.Symbol("delta_dot_ref", real=True):
                                           SERVO_RATE_REFERENCE})
-
-    def lean_acceleration(c, c1):
-        return (c["P1"] - c1 - c["m12"] * dd_dot - c["m13"] * w_dot) / c["m11"]
-
-    thdd = lean_acceleration(lean, lean["c1"])
-    thdd_of_row = lean_acceleration(row, quadratic(row, 1))  # the steer torque's own theta_ddot
+    thdd = (P1 - c1 - m12 * dd_dot - m13 * w_dot) / m11
+    thdd_of_row = (row["P1"] - quadratic(row, 1) - row["m12"] * dd_dot
+                   - row["m13"] * w_dot) / row["m11"]
     torque = (row["m12"] * thdd_of_row + row2["m22"] * dd_dot + row2["m23"] * w_dot
               + quadratic(row2, 2) - row2["P2"])
     v = Rr * (w + mt * thd + md * dd)
     state = [delta, thd, dd, w, w_dot]
     field = [("d_theta", thd), ("d_delta", dd), ("d_theta_dot", thdd), ("d_delta_dot", dd_dot),
              ("d_phi_r_dot", w_dot), ("d_x", v * c_psi), ("d_y", v * s_psi),
-             ("d_psi", sum(k * s for k, s in zip(yaw, speeds)))]
+             ("d_psi", sum(k * s for k, s in zip(d["yaw_coeffs"], speeds)))]
     where = "(fmu_plant/codegen/derivation.py servo_kernels)"
     return [
         ("steer_clip", names([steer_command, steer_travel]), STEER_CLIP,
          f"Steer command clipped to the travel (rad) {where}; floats only (min, max)."),
         ("servo_gains", names([actuator_frequency, actuator_damping]), SERVO_GAINS,
          f"Gains ref_gain (1/s) and rate_gain (1/s) of the servo {where}."),
-        ("servo_field", names([*lean.values(), *yaw, mt, md, *state, s_psi, c_psi, *servo]), field,
-         f"Servo-mode z_dot {where}; floats only (min, max)."),
+        ("servo_field", names([*TRIG_ARGS, *state, s_psi, c_psi, *servo]), field,
+         f"Servo-mode z_dot at the trig of (theta, delta, mu) {where}; floats only (min, max)."),
         ("servo_torque", names([*row.values(), *row2.values(), *state, *servo]),
          [("steer_torque", torque)], f"Steer torque (N m) of the servo mode {where}."),
     ]

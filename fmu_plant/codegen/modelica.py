@@ -99,7 +99,7 @@ def modelica_equations(d):
         + [(f"Psi{k + 1}", e) for k, e in enumerate(d["yaw_coeffs"])]
     )
     pool = ConstantPool()
-    assignments, _ = straight_line(pool, d["it"], outputs)
+    assignments, _ = straight_line(pool, d["it"].expr, outputs)
     equations = renamed_temporaries(assignments, "e")
     exprs = list(pool.symbols)
     replacements, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("x"), optimizations="basic")

@@ -14,15 +14,26 @@ from sympy.printing.pycode import PythonCodePrinter
 from .derivation import PARAM_NAMES, PARAM_SET
 
 
+def half_integer_power(printer, base, exp, one):
+    """b**(n/2) for odd n as a correctly rounded sqrt times b**k, k = |n| // 2 (the same
+    operations in C and Python, instead of a pow that may differ from sqrt in the last bit);
+    None for other exponents."""
+    if not (exp.is_Rational and exp.q == 2):
+        return None
+    b = printer.parenthesize(base, PRECEDENCE["Mul"])
+    root = f"sqrt({printer._print(base)})"
+    magnitude = "*".join([b] * (abs(exp.p) // 2) + [root])
+    return f"({magnitude})" if exp > 0 else f"({one}/({magnitude}))"
+
+
 class Printer(PythonCodePrinter):
-    """Plain arithmetic only, so the functions accept floats and numpy arrays alike."""
+    """Plain arithmetic only, so the functions accept floats and numpy arrays alike (``sqrt``:
+    the generated module's own)."""
 
     def _print_Pow(self, expr, rational=False):
         base, exp = expr.args
-        if exp == sp.Rational(1, 2):
-            return f"({self._print(base)})**0.5"
-        if exp == -sp.Rational(1, 2):
-            return f"({self._print(base)})**-0.5"
+        if (half := half_integer_power(self, base, exp, "1")) is not None:
+            return half
         if exp == -1:
             return f"1/({self._print(base)})"
         if exp == 2:
@@ -36,6 +47,8 @@ class CPrinter(C99CodePrinter):
 
     def _print_Pow(self, expr):
         base, exp = expr.args
+        if (half := half_integer_power(self, base, exp, "1.0")) is not None:
+            return half
         b = self.parenthesize(base, PRECEDENCE["Pow"])
         if exp == 2:
             return f"({b}*{b})"  # parenthesised: it may stand in a denominator
@@ -88,16 +101,16 @@ def topological(assignments):
     return ordered
 
 
-def straight_line(pool, it, outputs):
+def straight_line(pool, intermediates, outputs):
     """(assignments, constants used): the assignments computing ``outputs`` [(name, expr)],
-    the intermediates they need first."""
+    the ``intermediates`` {symbol: expr} they need first."""
     needed, stack = set(), [e for _, e in outputs]
     while stack:
         for s in stack.pop().free_symbols:
-            if s in it.expr and s not in needed:
+            if s in intermediates and s not in needed:
                 needed.add(s)
-                stack.append(it.expr[s])
-    targets = [(s, e) for s, e in it.expr.items() if s in needed]
+                stack.append(intermediates[s])
+    targets = [(s, e) for s, e in intermediates.items() if s in needed]
     targets += [(sp.Symbol(n, real=True), e) for n, e in outputs]
     exprs = [pool.hoist(e) for _, e in targets]
     replacements, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("x"), optimizations="basic")
@@ -120,7 +133,8 @@ def python_function(printer, name, args, outputs, doc, assignments, ks):
 
 def c_function(printer, name, args, outputs, doc, assignments, ks):
     params = ", ".join(f"double {a}" for a in args)
-    lines = [f"/* {doc} */", f"static void {name}({params}, const double *K, double *out)", "{"]
+    lines = [f"/* {doc} */", f"static WHIPPLE_KERNEL void {name}({params}, const double *K, double *out)",
+             "{"]
     lines += [f"    const double {k.name} = K[{k.name[1:]}];" for k in ks] or ["    (void)K;"]
     lines += [f"    const double {printer.doprint(t)} = {printer.doprint(e)};"
               for t, e in assignments]

@@ -22,7 +22,6 @@ from .derivation import (
     derive,
     names,
     servo_kernels,
-    u,
 )
 from .printing import (
     ConstantPool,
@@ -71,10 +70,6 @@ def _functions(d) -> list[tuple]:
          "Third partials of the pitch mu(theta, delta)."),
         ("lean_row", trig + names(PITCH_PARTIALS), list(zip(row_names, d["lean_row"])),
          "Lean equation: m11, m12, P1 and c_1bg (b <= g) at r = (theta, delta)."),
-        ("lean_equation", trig + names(PITCH_PARTIALS) + names(u),
-         list(zip(["m11", "m12", "m13", "P1", "c1"], d["lean_equation"])),
-         ("Lean equation at the speeds u = (theta_dot, delta_dot, phi_r_dot): m11, m12, m13, "
-          "P1 and c1 = c_1bg u^b u^g.")),
         ("lean_row_partials", trig + names(PITCH_PARTIALS + PITCH_PARTIALS_3),
          list(zip([f"{n}_{v}" for v in "td" for n in row_names], d["lean_row_partials"])),
          "Partials along theta (_t) then delta (_d) of the lean_row outputs."),
@@ -91,7 +86,7 @@ def _functions(d) -> list[tuple]:
          "front contact (m) in heading axes.")),
         ("potential", trig, [("V", d["potential"])],
          "Gravitational potential energy (J) relative to the ground."),
-        *servo_kernels(),
+        *servo_kernels(d),
     ]
 
 
@@ -104,8 +99,12 @@ def generate(d=None):
     pool = ConstantPool()
     functions = _functions(d)
     body, c_body = [], []
+    pitch = {s: d["pitch"][s] for s in PITCH_PARTIALS}
     for name, args, outputs, doc in functions:
-        code = straight_line(pool, it, outputs)
+        # a kernel computes the pitch partials it needs but neither takes nor returns
+        given = set(args) | {n for n, _ in outputs}
+        code = straight_line(pool, it.expr | {s: e for s, e in pitch.items() if s.name not in given},
+                             outputs)
         body += [""] + python_function(printer, name, args, outputs, doc, *code) + [""]
         c_body += [""] + c_function(c_printer, name, args, outputs, doc, *code)
     constants = emit_constants(printer, pool)
@@ -114,10 +113,21 @@ def generate(d=None):
         "Arguments: sines and cosines of lean, steer and pitch (s_theta, c_theta, ...), the",
         "pitch partials mu_t = dmu/dtheta, ..., and K = constants(*parameters).  The",
         "functions use plain arithmetic and accept floats or numpy arrays, except servo_field",
-        "and servo_torque (the servo mode from those coefficients; floats only).",
+        "and servo_torque (the servo mode; floats only).",
         '"""',
         "",
         "import math",
+        "",
+        "import numpy as np",
+        "",
+        "",
+        "def sqrt(x):",
+        '    """The square root as C computes it: correctly rounded, NaN below 0 (floats); numpy\'s',
+        '    for arrays and complex numbers."""',
+        "    if isinstance(x, float):",
+        "        return math.sqrt(x) if x >= 0.0 else math.nan",
+        "    return np.sqrt(x)",
+        "",
         "",
     ]
     c_header = [
@@ -128,6 +138,11 @@ def generate(d=None):
         " * The same straight-line code as whipple.py; constants(parameters..., K).",
         " */",
         "#include <math.h>",
+        "",
+        "/* An attribute of the kernels (none unless the includer defines it). */",
+        "#ifndef WHIPPLE_KERNEL",
+        "#define WHIPPLE_KERNEL",
+        "#endif",
     ]
     output_names = ["", "#: the names of each function's outputs, in order", "OUTPUTS = {"]
     output_names += [f"    {name!r}: ({''.join(f'{n!r}, ' for n, _ in outputs).rstrip()}),"

@@ -10,6 +10,16 @@
 
 #include "plant_model.h"
 
+/* On x86-64 GNU/Linux with GCC or Clang each kernel is compiled twice, for AVX2 and for the
+ * baseline, and the loader picks the one the CPU runs (ifunc).  Both perform the same IEEE
+ * operations in the same order (no contraction into fused multiply-adds: -ffp-contract=off),
+ * so they give the same bits; the AVX2 clone needs fewer instructions (three-operand forms). */
+#if defined(__x86_64__) && defined(__linux__) && defined(__GLIBC__) && defined(__has_attribute)
+#if __has_attribute(target_clones)
+#define WHIPPLE_KERNEL __attribute__((target_clones("avx2", "default")))
+#endif
+#endif
+
 #if defined(__GNUC__)
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wunused-function" /* the kernels this file does not call */
@@ -27,7 +37,6 @@ typedef char constant_pool_size_check[PLANT_N_CONSTANTS == WHIPPLE_N_CONSTANTS ?
 #define CROSSING_TOL 1e-14   /* s, bracket width at which a crossing time is accepted */
 #define CROSSING_MAX_ITER 60
 #define N_LEAN_ROW 9
-#define N_LEAN_EQUATION 5
 #define N_EQUATIONS 27
 #define N_KINEMATICS 8
 
@@ -100,14 +109,23 @@ static int solve_pitch(double st, double ct, double sd, double cd, double *mu, c
     return -1;
 }
 
-int plant_configuration(const double *K, double theta, double delta, double *mu,
-                        double a[PLANT_N_ARGS])
+/* The pitch by Newton from *mu and the trig a[0..5] of (theta, delta, mu): 0, or -1. */
+static int configuration_trig(const double *K, double theta, double delta, double *mu,
+                              double a[6])
 {
     const double st = sin(theta), ct = cos(theta), sd = sin(delta), cd = cos(delta);
     if (solve_pitch(st, ct, sd, cd, mu, K))
         return -1;
     a[0] = st; a[1] = ct; a[2] = sd; a[3] = cd; a[4] = sin(*mu); a[5] = cos(*mu);
-    pitch_partials(st, ct, sd, cd, a[4], a[5], K, a + 6);
+    return 0;
+}
+
+int plant_configuration(const double *K, double theta, double delta, double *mu,
+                        double a[PLANT_N_ARGS])
+{
+    if (configuration_trig(K, theta, delta, mu, a))
+        return -1;
+    pitch_partials(a[0], a[1], a[2], a[3], a[4], a[5], K, a + 6);
     return 0;
 }
 
@@ -149,17 +167,13 @@ int plant_servo_derivative(const double *K, const PlantServo *servo,
                            const double z[PLANT_N_STATES], double phi_r_ddot, double *mu,
                            double dz[PLANT_N_STATES])
 {
-    double a[PLANT_N_ARGS], lean[N_LEAN_EQUATION], kin[N_KINEMATICS], m = *mu;
-    if (plant_configuration(K, z[0], z[1], &m, a))
+    double a[6], m = *mu;
+    if (configuration_trig(K, z[0], z[1], &m, a))
         return -1;
     *mu = m;
-    lean_equation(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], z[2], z[3],
-                  z[4], K, lean);
-    plant_kinematics(K, a, kin);
-    /* m11, m12, m13, P1, c1, Psi1..3, mu_t, mu_d */
-    servo_field(lean[0], lean[1], lean[2], lean[3], lean[4], kin[0], kin[1], kin[2], a[6], a[7],
-                z[1], z[2], z[3], z[4], phi_r_ddot, sin(z[7]), cos(z[7]), servo->dc,
-                servo->ref_gain, servo->rate_gain, servo->rate_limit, K, dz);
+    servo_field(a[0], a[1], a[2], a[3], a[4], a[5], z[1], z[2], z[3], z[4], phi_r_ddot,
+                sin(z[7]), cos(z[7]), servo->dc, servo->ref_gain, servo->rate_gain,
+                servo->rate_limit, K, dz);
     return 0;
 }
 

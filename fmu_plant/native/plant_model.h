@@ -18,7 +18,7 @@
 #include "noise.h"
 
 #define PLANT_N_PHYSICAL 26   /* the fields of BicycleParameters, in their order */
-#define PLANT_N_CONSTANTS 135 /* WHIPPLE_N_CONSTANTS of generated/whipple.h (checked there) */
+#define PLANT_N_CONSTANTS 139 /* WHIPPLE_N_CONSTANTS of generated/whipple.h (checked there) */
 #define PLANT_N_STATES 8
 #define PLANT_N_INPUTS 4
 #define PLANT_N_ARGS 11       /* trig (6) and pitch partials (5): the kernels' arguments */
@@ -112,8 +112,8 @@ void plant_equations(const double *K, const double a[PLANT_N_ARGS], double out[2
 void plant_kinematics(const double *K, const double a[PLANT_N_ARGS], double out[8]);
 
 /* Servo-mode z_dot at z with the wheel acceleration phi_r_ddot (rad/s^2; 0: the ideal wheel):
- * the generated servo_field on the lean equation at z's speeds (lean_equation).  0, or -1 if
- * no pitch is found (*mu unchanged). */
+ * the generated servo_field at the pitch solved from *mu.  0, or -1 if no pitch is found
+ * (*mu unchanged). */
 int plant_servo_derivative(const double *K, const PlantServo *servo,
                            const double z[PLANT_N_STATES], double phi_r_ddot, double *mu,
                            double dz[PLANT_N_STATES]);
