@@ -187,11 +187,8 @@ class Plant:
             w_dot = (inputs.wheel_speed_command - w) / self.tau_w if self.tau_w > 0.0 else 0.0
             if bike.ext is not None:
                 return bike.ext.servo_torque(z, w_dot, *servo, bike.last_pitch, bike.K_array)[1]
-            s = bike.dynamics_state(z[0], z[1])
-            return float(gen.servo_torque(
-                s.m11, s.m12, s.m13, s.P1, s.c111, s.c112, s.c113, s.c122, s.c123, s.c133,
-                s.m22, s.m23, s.P2, s.c211, s.c212, s.c213, s.c222, s.c223, s.c233, z[1], z[2],
-                z[3], w, w_dot, *servo, bike.K)[0])
+            return float(gen.servo_torque(*bike.trig(z[0], z[1]), z[1], z[2], z[3], w, w_dot,
+                                          *servo, bike.K)[0])
         finally:
             bike.last_pitch = last_pitch
 

@@ -277,6 +277,7 @@ def derive():
         "M": M, "C": C, "P": gravity, "potential": dyn["potential"],
         "lean_row": lean_row,
         "lean_equation": [M[0, 0], M[0, 1], M[0, 2], gravity[0], dyn["c_u"][0]],
+        "steer_equation": [M[1, 0], M[1, 1], M[1, 2], gravity[1], dyn["c_u"][1]],
         "lean_row_partials": [it.partial(e, var) for var in "td" for e in lean_row],
         "yaw_coeffs": rates["yaw_coeffs"], "spin_coeffs": rates["spin_coeffs"],
         "contact": geo["r_contact"], "rear_centre": geo["r_rear"],
@@ -333,36 +334,25 @@ def servo_kernels(d):
     along the heading at v = R_r (phi_r_dot + mu_t theta_dot + mu_d delta_dot),
     psi_dot = Psi . s.
 
-    servo_field takes the sines and cosines of (theta, delta, mu) and the state: m11, m12, m13,
-    P1, Psi and the pitch partials are the derivation's expressions, and c1 = c(s, s)_1 is the
-    velocity term derived at the speeds s (``d["lean_equation"]``), so one straight-line
-    function goes from the configuration to z_dot.  The steer torque the servo applies is the
-    residual of the steer equation (a = 2), m2b s_dot^b + c_2bg s^b s^g - P2, from the
-    coefficients at r = (theta, delta) (the kernel ``equations``).
+    The steer torque the servo applies is the residual of the steer equation (a = 2),
+    m2b s_dot^b + c2 - P2 with c2 = c_2bg s^b s^g.  servo_field and servo_torque take the sines
+    and cosines of (theta, delta, mu) and the state: M, P, Psi and the pitch partials are the
+    derivation's expressions, and c1, c2 the velocity terms derived at the speeds s
+    (``d["lean_equation"]``, ``d["steer_equation"]``), so one straight-line function goes from
+    the configuration to z_dot, and one to the torque.
     """
-    def coefficients(names):
-        return dict(zip(names.split(), sp.symbols(names, real=True)))
-
-    row = coefficients("m11 m12 m13 P1 c111 c112 c113 c122 c123 c133")
-    row2 = coefficients("m22 m23 P2 c211 c212 c213 c222 c223 c233")
     thd, w, w_dot, s_psi, c_psi = sp.symbols("theta_dot phi_r_dot phi_r_ddot s_psi c_psi",
                                              real=True)
     delta, dd = servo_delta, servo_delta_dot
     servo = [delta_c, ref_gain, rate_gain, rate_limit]
     speeds = (thd, dd, w)
-    m11, m12, m13, P1, c1 = (e.xreplace(dict(zip(u, speeds))) for e in d["lean_equation"])
-
-    def quadratic(c, a):
-        return sum((1 if b == g else 2) * c[f"c{a}{b + 1}{g + 1}"] * speeds[b] * speeds[g]
-                   for b, g in SYM_PAIRS)
-
+    at_speeds = dict(zip(u, speeds))
+    m11, m12, m13, P1, c1 = (e.xreplace(at_speeds) for e in d["lean_equation"])
+    m21, m22, m23, P2, c2 = (e.xreplace(at_speeds) for e in d["steer_equation"])
     dd_dot = SERVO_ACCELERATION.xreplace({sp.Symbol("delta_dot_ref", real=True):
                                           SERVO_RATE_REFERENCE})
     thdd = (P1 - c1 - m12 * dd_dot - m13 * w_dot) / m11
-    thdd_of_row = (row["P1"] - quadratic(row, 1) - row["m12"] * dd_dot
-                   - row["m13"] * w_dot) / row["m11"]
-    torque = (row["m12"] * thdd_of_row + row2["m22"] * dd_dot + row2["m23"] * w_dot
-              + quadratic(row2, 2) - row2["P2"])
+    torque = m21 * thdd + m22 * dd_dot + m23 * w_dot + c2 - P2
     v = Rr * (w + mt * thd + md * dd)
     state = [delta, thd, dd, w, w_dot]
     field = [("d_theta", thd), ("d_delta", dd), ("d_theta_dot", thdd), ("d_delta_dot", dd_dot),
@@ -376,8 +366,8 @@ def servo_kernels(d):
          f"Gains ref_gain (1/s) and rate_gain (1/s) of the servo {where}."),
         ("servo_field", names([*TRIG_ARGS, *state, s_psi, c_psi, *servo]), field,
          f"Servo-mode z_dot at the trig of (theta, delta, mu) {where}; floats only (min, max)."),
-        ("servo_torque", names([*row.values(), *row2.values(), *state, *servo]),
-         [("steer_torque", torque)], f"Steer torque (N m) of the servo mode {where}."),
+        ("servo_torque", names([*TRIG_ARGS, *state, *servo]), [("steer_torque", torque)],
+         f"Steer torque (N m) of the servo mode at the trig of (theta, delta, mu) {where}."),
     ]
 
 

@@ -36,7 +36,6 @@ typedef char constant_pool_size_check[PLANT_N_CONSTANTS == WHIPPLE_N_CONSTANTS ?
 #define MAX_SWITCHES 8       /* rate-limit boundary crossings handled within one substep */
 #define CROSSING_TOL 1e-14   /* s, bracket width at which a crossing time is accepted */
 #define CROSSING_MAX_ITER 60
-#define N_LEAN_ROW 9
 #define N_EQUATIONS 27
 #define N_KINEMATICS 8
 
@@ -495,16 +494,12 @@ int plant_servo_torque(const double *K, const PlantServo *servo,
                        const double z[PLANT_N_STATES], double phi_r_ddot, double *mu,
                        double *torque)
 {
-    double a[PLANT_N_ARGS], e[N_EQUATIONS], m = *mu;
-    if (plant_configuration(K, z[0], z[1], &m, a))
+    double a[6], m = *mu;
+    if (configuration_trig(K, z[0], z[1], &m, a))
         return -1;
     *mu = m;
-    plant_equations(K, a, e);
-    /* row 1 (m11, m12, m13, P1, c1..), row 2 (m22, m23, P2, c2..) of the flat equations */
-    servo_torque(e[0], e[1], e[2], e[24], e[6], e[7], e[8], e[9], e[10], e[11], e[3], e[4],
-                 e[25], e[12], e[13], e[14], e[15], e[16], e[17], z[1], z[2], z[3], z[4],
-                 phi_r_ddot, servo->dc, servo->ref_gain, servo->rate_gain, servo->rate_limit,
-                 K, torque);
+    servo_torque(a[0], a[1], a[2], a[3], a[4], a[5], z[1], z[2], z[3], z[4], phi_r_ddot,
+                 servo->dc, servo->ref_gain, servo->rate_gain, servo->rate_limit, K, torque);
     return 0;
 }
 

@@ -119,7 +119,7 @@ int plant_servo_derivative(const double *K, const PlantServo *servo,
                            double dz[PLANT_N_STATES]);
 
 /* Steer torque (N m) of the servo mode at z with the wheel acceleration phi_r_ddot: the
- * generated servo_torque on the equations.  0, or -1 if no pitch is found. */
+ * generated servo_torque at the pitch solved from *mu.  0, or -1 if no pitch is found. */
 int plant_servo_torque(const double *K, const PlantServo *servo,
                        const double z[PLANT_N_STATES], double phi_r_ddot, double *mu,
                        double *torque);
