@@ -52,6 +52,12 @@ CHAIN = {
     "d": {sd: cd, cd: -sd, sm: cm * md, cm: -sm * md,
           mt: mtd, md: mdd, mtt: mttd, mtd: mtdd, mdd: mddd},
 }
+#: d/dt of each configuration symbol at the speeds u (the pitch rate mu_t u1 + mu_d u2)
+RATES = {
+    st: ct * u[0], ct: -st * u[0], sd: cd * u[1], cd: -sd * u[1],
+    sm: cm * (mt * u[0] + md * u[1]), cm: -sm * (mt * u[0] + md * u[1]),
+    mt: mtt * u[0] + mtd * u[1], md: mtd * u[0] + mdd * u[1],
+}
 TRIG_ARGS = (st, ct, sd, cd, sm, cm)
 PITCH_PARTIALS = (mt, md, mtt, mtd, mdd)
 PITCH_PARTIALS_3 = (mttt, mttd, mtdd, mddd)
@@ -109,6 +115,27 @@ class Intermediates:
     def ddt(self, expr):
         """Time derivative of a configuration-dependent quantity (components in frame A)."""
         return self.partial(expr, "t") * u[0] + self.partial(expr, "d") * u[1]
+
+    def rate(self, expr):
+        """The same time derivative at the speeds u, forward mode: one rate intermediate
+        (X_dot) per intermediate X instead of its two partials (for expressions at given u)."""
+        if isinstance(expr, sp.MatrixBase):
+            return expr.applyfunc(self.rate)
+        terms = []
+        for s in sorted(expr.free_symbols, key=str):
+            if s in RATES:
+                terms.append(sp.diff(expr, s) * RATES[s])
+            elif s in self.expr:
+                terms.append(sp.diff(expr, s) * self._rate_symbol(s))
+            elif s in CHAIN["t"]:
+                raise ValueError(f"no rate of {s} (a higher pitch partial)")
+        return sp.Add(*terms)
+
+    def _rate_symbol(self, s):
+        key = (s, "rate")
+        if key not in self._partial:
+            self._partial[key] = self.define(f"{s.name}_dot", self.rate(self.expr[s]))
+        return self._partial[key]
 
 
 def rot_x(s, c_):
@@ -208,8 +235,9 @@ def _rates(it, geo):
 
 def _dynamics(it, geo, rates):
     """M, c_abg, P (Kane's method with the speeds u) and the potential energy; c_u = c(u, u)
-    as the expression in u itself (the velocity-dependent terms at given speeds, one
-    directional derivative per body instead of the six coefficients c_abg)."""
+    as an expression in u itself, for evaluation at given speeds: the rates of the partial
+    velocities V and W in forward mode (``Intermediates.rate``) instead of the six
+    coefficients c_abg from their partials along theta and delta."""
     By, Ey, R_C, R_E = geo["R_B"][:, 1], geo["R_E"][:, 1], geo["R_C"], geo["R_E"]
     w_C, w_E, yaw_rate = rates["w_C"], rates["w_E"], rates["yaw_rate"]
     bodies = [
@@ -234,7 +262,11 @@ def _dynamics(it, geo, rates):
         M += mass * V.T * V + W.T * inertia * W
         quad += (mass * V.T * it.quadratic(f"a{name}", accel_rem)
                  + W.T * it.quadratic(f"T{name}", torque))
-        quad_at_u += mass * V.T * accel_rem + W.T * torque
+        # the same terms at given u, with the rates of V and W in forward mode
+        accel_at_u = it.rate(V) * u + yaw.cross(v)
+        alpha_at_u = it.rate(W) * u + yaw.cross(omega)
+        quad_at_u += (mass * V.T * accel_at_u
+                      + W.T * (inertia * alpha_at_u + omega.cross(inertia * omega)))
         gravity += -g * mass * V[2, :].T
         potential += g * mass * r[2]
     C = [[[sp.diff(quad[k], u[a], u[b]) / 2 for b in range(3)] for a in range(3)] for k in range(3)]
@@ -321,7 +353,8 @@ def servo_kernels(d):
     """(name, arguments, outputs, doc) of the plant's servo mode: steer_clip, servo_gains,
     servo_field and servo_torque (``d``: a ``derive()`` result).
 
-    State z = (theta, delta, theta_dot, delta_dot, phi_r_dot, x, y, psi).  The rate-limited
+    State z = (theta, delta, theta_dot, delta_dot, phi_r_dot, x, y, psi), the speeds
+    (theta_dot, delta_dot, phi_r_dot) the arguments u1, u2, u3.  The rate-limited
     second-order steer servo with the command clipped to the travel,
     delta_c = clip(steer_command, +-steer_travel),
 
@@ -341,16 +374,14 @@ def servo_kernels(d):
     (``d["lean_equation"]``, ``d["steer_equation"]``), so one straight-line function goes from
     the configuration to z_dot, and one to the torque.
     """
-    thd, w, w_dot, s_psi, c_psi = sp.symbols("theta_dot phi_r_dot phi_r_ddot s_psi c_psi",
-                                             real=True)
-    delta, dd = servo_delta, servo_delta_dot
+    w_dot, s_psi, c_psi = sp.symbols("phi_r_ddot s_psi c_psi", real=True)
+    delta = servo_delta
+    thd, dd, w = speeds = tuple(u)  # u1, u2, u3: the intermediates' speeds
     servo = [delta_c, ref_gain, rate_gain, rate_limit]
-    speeds = (thd, dd, w)
-    at_speeds = dict(zip(u, speeds))
-    m11, m12, m13, P1, c1 = (e.xreplace(at_speeds) for e in d["lean_equation"])
-    m21, m22, m23, P2, c2 = (e.xreplace(at_speeds) for e in d["steer_equation"])
+    m11, m12, m13, P1, c1 = d["lean_equation"]
+    m21, m22, m23, P2, c2 = d["steer_equation"]
     dd_dot = SERVO_ACCELERATION.xreplace({sp.Symbol("delta_dot_ref", real=True):
-                                          SERVO_RATE_REFERENCE})
+                                          SERVO_RATE_REFERENCE, servo_delta_dot: dd})
     thdd = (P1 - c1 - m12 * dd_dot - m13 * w_dot) / m11
     torque = m21 * thdd + m22 * dd_dot + m23 * w_dot + c2 - P2
     v = Rr * (w + mt * thd + md * dd)
