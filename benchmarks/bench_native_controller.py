@@ -165,14 +165,21 @@ def compile_driver(work: Path, source: str = DRIVER, h: float = H) -> Path:
     return exe
 
 
-def run_driver(driver: Path, path: Path, unzipdir: str, n: int, args: list[str],
-               preload: bool) -> float:
-    """Best seconds per step of ``driver LIBRARY GUID RESOURCE_URI n args...`` on the FMU at
-    ``path`` (unpacked in ``unzipdir``), with libpython preloaded if ``preload``."""
+def driver_command(driver: Path, path: Path, unzipdir: str, n: int,
+                   args: list[str]) -> list[str]:
+    """``driver LIBRARY GUID RESOURCE_URI n args...`` on the FMU at ``path`` (unpacked in
+    ``unzipdir``)."""
     md = read_model_description(str(path))
     library = Path(unzipdir) / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
-    command = [str(driver), str(library), md.guid, (Path(unzipdir) / "resources").as_uri(),
-               str(n), *args]
+    return [str(driver), str(library), md.guid, (Path(unzipdir) / "resources").as_uri(),
+            str(n), *args]
+
+
+def run_driver(driver: Path, path: Path, unzipdir: str, n: int, args: list[str],
+               preload: bool) -> float:
+    """Best seconds per step of the driver (``driver_command``), with libpython preloaded if
+    ``preload``."""
+    command = driver_command(driver, path, unzipdir, n, args)
     env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
     if preload:
         env["LD_PRELOAD"] = libpython()

@@ -16,8 +16,11 @@ this run, mode 'servo', integrator 'rk4' (1 ms substeps), closed loop steer_comm
 (b) real-time factor (simulated s / wall s of ``cosim.simulate``, instantiation
     included) of scenarios/modified_straight.toml (60 s) with both Python FMUs against
     scenarios/modified_straight_native.toml with both native FMUs, at h = 1 ms and 10 ms
-    (best of RTF_REPEATS runs, ``_cosim_timing.run_master``), with the Python loop and with
-    the compiled loop (``--loop``) of the master.
+    (best of RTF_REPEATS runs after a warm-up, Python and native runs interleaved,
+    ``_cosim_timing.run_master``), with the Python loop and with
+    the compiled loop (``--loop``) of the master;
+(c) instructions per step of (a)'s C driver under valgrind's callgrind (where valgrind is
+    installed): a count, repeatable under any load, for comparing builds and machines.
 
 Prints microseconds per step, real-time factors and the ratios Python / native.  Targets:
 native step <= 3 us in the C driver, real-time factor ratio >= 3.  Nothing is asserted.
@@ -25,7 +28,10 @@ native step <= 3 us in the C driver, real-time factor ratio >= 3.  Nothing is as
 
 from __future__ import annotations
 
+import re
+import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -40,8 +46,10 @@ from bench_native_controller import (
     DRIVER_FRAME,
     DRIVER_FUNCTIONS,
     compile_driver,
+    driver_command,
     run_driver,
 )
+from bench_native_controller import REPEATS as DRIVER_RUNS  # runs per driver process
 from fmpy import extract, read_model_description
 
 from cosim import load_scenario
@@ -50,8 +58,9 @@ from fmu_plant.build_native import build_native_plant_fmu
 
 H = 1e-3
 N_C = 100_000
+N_I = 2_000  # steps per callgrind run (c)
 REPEATS = 5
-RTF_REPEATS = 3
+RTF_REPEATS = 5
 SCENARIOS = HERE.parent / "scenarios"
 STEP_TARGET = 3e-6
 RTF_RATIO_TARGET = 3.0
@@ -88,19 +97,47 @@ static int step(fmi2Component c, long k)
 THREE = ("theta", "theta_measured", "delta_measured")
 
 
-def driver_per_step(driver: Path, path: Path, unzipdir: str, outputs) -> float:
-    """(a), C driver: best seconds per step."""
+def driver_arguments(path: Path, outputs) -> list[str]:
+    """The driver's value references: inputs, theta0, integrator, then ``outputs``."""
     vr = {v.name: v.valueReference for v in read_model_description(str(path)).modelVariables}
     names = ("steer_command", "wheel_speed_command", "theta0", "integrator", *outputs)
-    return run_driver(driver, path, unzipdir, N_C, [str(vr[n]) for n in names], False)
+    return [str(vr[n]) for n in names]
 
 
-def rtf(path: Path, h: float, loop: str) -> float:
-    """(b): best real-time factor of the scenario at step h with the master's ``loop``."""
-    scenario = load_scenario(path, {"experiment.step": h})
-    stop = scenario.experiment.stop - scenario.experiment.start
-    run_master(scenario, loop)  # warm-up
-    return max(stop / run_master(scenario, loop)[1] for _ in range(RTF_REPEATS))
+def driver_per_step(driver: Path, path: Path, unzipdir: str, outputs) -> float:
+    """(a), C driver: best seconds per step."""
+    return run_driver(driver, path, unzipdir, N_C, driver_arguments(path, outputs), False)
+
+
+def instructions_per_step(driver: Path, path: Path, unzipdir: str, outputs) -> float | None:
+    """(c): instructions per step of the C driver under valgrind's callgrind, a count that is
+    the same for the same binary and inputs whatever else the machine does: the difference
+    of runs of N_I and 2 N_I steps (start-up cancels) over the N_I DRIVER_RUNS steps it
+    adds; None without valgrind."""
+    if shutil.which("valgrind") is None:
+        return None
+    counts = []
+    for n in (N_I, 2 * N_I):
+        command = driver_command(driver, path, unzipdir, n, driver_arguments(path, outputs))
+        proc = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
+                               *command], capture_output=True, text=True, timeout=900,
+                              check=True)
+        counts.append(int(re.search(r"Collected : (\d+)", proc.stderr).group(1)))
+    return (counts[1] - counts[0]) / (N_I * DRIVER_RUNS)
+
+
+def rtfs(paths: dict[str, Path], h: float, loop: str) -> dict[str, float]:
+    """(b): {label: best real-time factor} of the scenarios at step h with the master's
+    ``loop``, their runs interleaved (a burst of load then hits both)."""
+    scenarios = {k: load_scenario(p, {"experiment.step": h}) for k, p in paths.items()}
+    best = dict.fromkeys(paths, 0.0)
+    for repeat in range(RTF_REPEATS + 1):  # the first round warms up
+        for k, scenario in scenarios.items():
+            stop = scenario.experiment.stop - scenario.experiment.start
+            wall = run_master(scenario, loop)[1]
+            if repeat:
+                best[k] = max(best[k], stop / wall)
+    return best
 
 
 def main() -> int:
@@ -122,27 +159,35 @@ def main() -> int:
             in_fmpy = {k: statistics.median(
                 plant_fmu_per_step(fmus[k], dirs[k], "rk4", H, every) for _ in range(REPEATS))
                 for k in fmus}
-            rows.append((label, host, in_fmpy))
-        rtfs = {(loop, h): {"python": rtf(SCENARIOS / "modified_straight.toml", h, loop),
-                            "native": rtf(SCENARIOS / "modified_straight_native.toml", h, loop)}
-                for loop in ("python", "compiled") for h in (0.001, 0.01)}
+            count = instructions_per_step(driver, fmus["native"], dirs["native"], outputs)
+            rows.append((label, host, in_fmpy, count))
+        paths = {"python": SCENARIOS / "modified_straight.toml",
+                 "native": SCENARIOS / "modified_straight_native.toml"}
+        factors = {(loop, h): rtfs(paths, h, loop)
+                   for loop in ("python", "compiled") for h in (0.001, 0.01)}
     print(f"plant FMU, mode 'servo', integrator 'rk4', h = {H * 1e3:g} ms, closed loop "
           f"steer_command = {GAIN:g} theta: setReal(2) + doStep + getReal per step")
     print(f"{'read':<12}{'native, C driver':>18}{'native, FMPy':>14}{'Python, FMPy':>14}"
           f"{'Python FMPy / native C':>24}{'Python / native, FMPy':>23}")
-    for label, host, t in rows:
+    for label, host, t, _ in rows:
         print(f"{label:<12}{host * 1e6:>16.3f}us{t['native'] * 1e6:>12.3f}us"
               f"{t['python'] * 1e6:>12.3f}us{t['python'] / host:>23.1f}x"
               f"{t['python'] / t['native']:>22.1f}x")
     print(f"   target: native step in the C driver <= {STEP_TARGET * 1e6:g} us")
+
     print()
     print(f"(b) cosim.simulate, modified_straight (60 s), real-time factor, best of "
           f"{RTF_REPEATS} (instantiation included)")
     print(f"{'loop':<10}{'h':>6}{'Python FMUs':>14}{'native FMUs':>14}{'native/Python':>15}")
-    for (loop, h), r in rtfs.items():
+    for (loop, h), r in factors.items():
         print(f"{loop:<10}{h * 1e3:>4g}ms{r['python']:>14.1f}{r['native']:>14.1f}"
               f"{r['native'] / r['python']:>14.1f}x")
     print(f"   target: ratio >= {RTF_RATIO_TARGET:g}")
+    print()
+    print("(c) instructions per step of the native FMU in the C driver (valgrind callgrind; "
+          "independent of the load)")
+    for label, _, _, count in rows:
+        print(f"{label:<12}" + ("valgrind not found" if count is None else f"{count:>16,.0f}"))
     return 0
 
 
