@@ -19,8 +19,6 @@
 
 #define N_LEAN_ROW 9
 #define N_EQUATIONS 27
-#define N_KINEMATICS 8  /* Psi1..3, Phi_f1..3, front contact (2) */
-#define N_RATES 6       /* the rate coefficients Psi1..3, Phi_f1..3 of the kinematics */
 
 static int get_constants(PyObject *obj, Py_buffer *view)
 {
@@ -85,10 +83,10 @@ static PyObject *pitch_error(double theta, double delta)
 
 typedef void (*kernel)(const double *K, const double *a, double *out);
 
-/* Parse (theta, delta, mu_guess, K), solve the pitch and evaluate kernel f (and, if kin is
- * not NULL, the kinematics): 0 on success, -1 with a Python error set. */
+/* Parse (theta, delta, mu_guess, K), solve the pitch and evaluate kernel f: 0 on success, -1
+ * with a Python error set. */
 static int evaluate_kernels(PyObject *const *args, Py_ssize_t nargs, kernel f, double *mu,
-                            double *a, double *out, double *kin)
+                            double *a, double *out)
 {
     if (check_nargs(nargs, 4, "(theta, delta, mu_guess, K)") < 0)
         return -1;
@@ -101,11 +99,8 @@ static int evaluate_kernels(PyObject *const *args, Py_ssize_t nargs, kernel f, d
         return -1;
     const double *K = view.buf;
     int failed = plant_configuration(K, theta, delta, mu, a);
-    if (!failed) {
+    if (!failed)
         f(K, a, out);
-        if (kin)
-            plant_kinematics(K, a, kin);
-    }
     PyBuffer_Release(&view);
     if (failed) {
         pitch_error(theta, delta);
@@ -136,7 +131,7 @@ static PyObject *pitch_and_values(double mu, const double *x, int n)
 static PyObject *evaluate(PyObject *const *args, Py_ssize_t nargs, kernel f, int n_out)
 {
     double mu, a[PLANT_N_ARGS], out[N_EQUATIONS];
-    if (evaluate_kernels(args, nargs, f, &mu, a, out, NULL) < 0)
+    if (evaluate_kernels(args, nargs, f, &mu, a, out) < 0)
         return NULL;
     return pitch_and_values(mu, out, n_out);
 }
@@ -149,29 +144,6 @@ static PyObject *py_lean_row(PyObject *Py_UNUSED(self), PyObject *const *args, P
 static PyObject *py_equations(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ssize_t nargs)
 {
     return evaluate(args, nargs, plant_equations, N_EQUATIONS);
-}
-
-/* (mu, mu_t, mu_d, outputs of f..., Psi1..3, Phi_f1..3) at (theta, delta, mu_guess, K): what
- * a right-hand side needs besides the state, from one pitch solve. */
-static PyObject *evaluate_state(PyObject *const *args, Py_ssize_t nargs, kernel f, int n_out)
-{
-    double mu, a[PLANT_N_ARGS], out[N_EQUATIONS], kin[N_KINEMATICS];
-    if (evaluate_kernels(args, nargs, f, &mu, a, out, kin) < 0)
-        return NULL;
-    PyObject *result = PyTuple_New(3 + n_out + N_RATES);
-    if (!result)
-        return NULL;
-    set_floats(result, 0, &mu, 1);
-    set_floats(result, 1, a + 6, 2);  /* mu_t, mu_d */
-    set_floats(result, 3, out, n_out);
-    set_floats(result, 3 + n_out, kin, N_RATES);
-    return result;
-}
-
-static PyObject *py_dynamics_state(PyObject *Py_UNUSED(self),
-                                   PyObject *const *args, Py_ssize_t nargs)
-{
-    return evaluate_state(args, nargs, plant_equations, N_EQUATIONS);
 }
 
 /* Parse a sequence of n floats into x: 0, or -1 with a Python error set. */
@@ -256,6 +228,23 @@ static PyObject *py_servo_field(PyObject *Py_UNUSED(self), PyObject *const *args
     const int failed = plant_servo_derivative(c.view.buf, &c.servo, c.z, c.lead[0], &c.mu,
                                               z_dot);
     return servo_result(&c, failed, c.z, z_dot, PLANT_N_STATES);
+}
+
+/* torque_field(z, steer_torque, drive_torque, mu_guess, K) -> (mu, z_dot (8)): the
+ * torque-mode vector field. */
+static PyObject *py_torque_field(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ssize_t nargs)
+{
+    double z[PLANT_N_STATES], x[3], z_dot[PLANT_N_STATES];
+    Py_buffer view;
+    if (check_nargs(nargs, 5, "(z, steer_torque, drive_torque, mu_guess, K)") < 0 ||
+        servo_arguments(args[0], args + 1, 3, z, x) < 0 || get_constants(args[4], &view) < 0)
+        return NULL;
+    double mu = x[2];
+    const int failed = plant_torque_derivative(view.buf, z, x[0], x[1], &mu, z_dot);
+    PyBuffer_Release(&view);
+    if (failed)
+        return pitch_error(z[0], z[1]);
+    return pitch_and_values(mu, z_dot, PLANT_N_STATES);
 }
 
 /* servo_torque(z, phi_r_ddot, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu,
@@ -475,9 +464,9 @@ static PyMethodDef methods[] = {
      "lean_row(theta, delta, mu_guess, K) -> (mu, m11, m12, P1, c111, ..., c133)"),
     FASTCALL(equations,
      "equations(theta, delta, mu_guess, K) -> (mu, M upper triangle, c_abg (b <= g), P)"),
-    FASTCALL(dynamics_state,
-     "dynamics_state(theta, delta, mu_guess, K) -> (mu, mu_t, mu_d, equations (27), Psi1..3, "
-     "Phi_f1..3)"),
+    FASTCALL(torque_field,
+     "torque_field(z, steer_torque, drive_torque, mu_guess, K) -> (mu, z_dot): the torque-mode "
+     "vector field"),
     FASTCALL(servo_field,
      "servo_field(z, phi_r_ddot, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu, "
      "z_dot): the servo-mode vector field with the rear wheel's acceleration phi_r_ddot"),

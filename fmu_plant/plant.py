@@ -35,7 +35,7 @@ from .generated import whipple as gen
 from .noise import NoiseGenerator
 from .params import FIELD_INFO, BicycleParameters
 from .variables import INPUTS, MODES
-from .whipple import Bicycle, solve_flat
+from .whipple import Bicycle
 
 RTOL = 1e-10
 ATOL = 1e-12
@@ -112,7 +112,6 @@ class Plant:
     def __init__(self, values: Mapping[str, Any], compiled: bool = True):
         physical = tuple(float(values[info.key]) for info in FIELD_INFO)
         self.bike = Bicycle(BicycleParameters(*physical), compiled=compiled)
-        self.R_r = self.bike.params.R_r
         self.mode = values["mode"]
         self.integrator = values["integrator"]
         self.max_substep = float(values["max_substep"])
@@ -154,13 +153,16 @@ class Plant:
                                math.sin(psi), math.cos(psi), *servo, bike.K)
 
     def torque_field(self, z, steer_torque: float, drive_torque: float) -> tuple[float, ...]:
-        """z_dot of mode 'torque'."""
+        """z_dot of mode 'torque' (the generated ``torque_field``) from one pitch solve."""
         theta, delta, thd, dd, w, _, _, psi = z
-        s = self.bike.dynamics_state(theta, delta)
-        thdd, dd_dot, w_dot = solve_flat(s[3:30], thd, dd, w, 0.0, steer_torque, drive_torque)
-        v = self.R_r * (w + s.mu_t * thd + s.mu_d * dd)
-        yaw = s.Psi1 * thd + s.Psi2 * dd + s.Psi3 * w
-        return thd, dd, thdd, dd_dot, w_dot, v * math.cos(psi), v * math.sin(psi), yaw
+        bike = self.bike
+        if bike.ext is not None:
+            mu, *z_dot = bike.ext.torque_field(z, steer_torque, drive_torque, bike.last_pitch,
+                                               bike.K_array)
+            bike.last_pitch = mu
+            return z_dot
+        return gen.torque_field(*bike.trig(theta, delta), thd, dd, w, steer_torque,
+                                drive_torque, math.sin(psi), math.cos(psi), bike.K)
 
     def field(self, inputs: Inputs) -> Callable[[Any], tuple[float, ...]]:
         """f(z) -> z_dot with the inputs held: the vector field of the mode."""

@@ -31,9 +31,9 @@ try:  # compiled from the same generated code (generated/whipple.h) at install
 except ImportError:  # no C compiler at install time: the generated Python code is used
     _whipple_ext = None
 #: the kernels the model calls: an extension built from other sources lacks some, and is not used
-EXT_FUNCTIONS = ("lean_row", "lean_row_batch", "equations", "dynamics_state",
-                 "servo_field", "servo_torque", "servo_rk4", "servo_rk4_steps", "set_pitch_error",
-                 "constants", "plant_model", "plant_advance")
+EXT_FUNCTIONS = ("lean_row", "lean_row_batch", "equations", "torque_field", "servo_field",
+                 "servo_torque", "servo_rk4", "servo_rk4_steps", "set_pitch_error", "constants",
+                 "plant_model", "plant_advance")
 if not all(hasattr(_whipple_ext, name) for name in EXT_FUNCTIONS):
     _whipple_ext = None
 
@@ -47,19 +47,11 @@ def _record(name: str, fields_: tuple[str, ...], doc: str) -> type:
     return record
 
 
-_KINEMATIC_RATES = gen.OUTPUTS["kinematics"][:6]  # Psi1..3, Phi_f1..3
-
 #: the lean equation's coefficients (``Bicycle.lean_row``) and their partials along theta (_t)
 #: and delta (_d) (``Bicycle.lean_row_partials``), by name
 LeanRow = _record("LeanRow", gen.OUTPUTS["lean_row"], "m11, m12, P1 and c_1bg (b <= g).")
 LeanRowPartials = _record("LeanRowPartials", gen.OUTPUTS["lean_row_partials"],
                           "Partials of the LeanRow entries along theta (_t) and delta (_d).")
-
-#: the pitch, its partials, all of M, c and P, and the rate coefficients
-DynamicsState = _record("DynamicsState", ("mu", "mu_t", "mu_d", *gen.OUTPUTS["equations"],
-                                          *_KINEMATIC_RATES),
-                        "The pitch, its partials, M (upper triangle), c_abg (b <= g), P and the "
-                        "rate coefficients at (theta, delta).")
 
 
 def quadratic_form(c11, c12, c13, c22, c23, c33, u1, u2, u3):
@@ -176,21 +168,6 @@ class Bicycle:
         M, C, P = self.equations(theta, delta)
         u = np.asarray(u)
         return np.linalg.solve(M, P + np.asarray(tau) - np.einsum("abg,b,g->a", C, u, u))
-
-    # -- one-call evaluations for right-hand sides ----------------------------------
-    def dynamics_state(self, theta, delta) -> DynamicsState:
-        """The :class:`DynamicsState` at r = (theta, delta) (one pitch solve)."""
-        if self._compiled(theta, delta):
-            out = DynamicsState._make(self.ext.dynamics_state(theta, delta, self.last_pitch,
-                                                              self.K_array))
-            self.last_pitch = out.mu
-            return out
-        mu = self.pitch(theta, delta)
-        trig = (*_sincos(theta), *_sincos(delta), *_sincos(mu))
-        partials = gen.pitch_partials(*trig, self.K)
-        kin = gen.kinematics(*trig, partials[0], partials[1], self.K)
-        return DynamicsState(mu, partials[0], partials[1], *gen.equations(*trig, *partials, self.K),
-                             *kin[:6])
 
     # -- kinematics and energy ---------------------------------------------------
     def rates(self, theta, delta, u):

@@ -285,25 +285,29 @@ def test_closed_loop_steer_settles_to_delta_star(fmu_dir, fmu_instance):
     assert abs(delta - 0.5) < 1e-3
 
 
-def test_one_call_state_matches_python_fallback_and_parts():
-    compiled, python = Bicycle(), Bicycle(compiled=False)
-    for theta, delta in [(0.0, 0.0), (0.1, 0.2), (-0.7, 1.2), (1.3, -0.9), (0.05, -0.01)]:
-        got = np.array(compiled.dynamics_state(theta, delta))
-        ref = np.array(python.dynamics_state(theta, delta))
-        assert got.shape == ref.shape == (36,)
-        np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-13)
-        assert compiled.last_pitch == got[0] and python.last_pitch == ref[0]
-        # the parts agree with the separate evaluations
-        M, C, P = compiled.equations(theta, delta)
-        part = [*M[0], M[1, 1], M[1, 2], M[2, 2],
-                *(C[a][i, j] for a in range(3) for i in range(3) for j in range(i, 3)), *P]
-        np.testing.assert_allclose(got[3:-6], part, rtol=1e-13, atol=1e-13)
-        u = (0.3, -0.4, 7.0)
-        rates = python.rates(theta, delta, u)
-        psi, phf = got[-6:-3], got[-3:]
-        assert abs(rates["yaw_rate"] - psi @ u) < 1e-12
-        assert abs(rates["phi_f_dot"] - phf @ u) < 1e-12
-        assert abs(rates["pitch_rate"] - (got[1] * u[0] + got[2] * u[1])) < 1e-13
+@pytest.mark.parametrize("compiled", [True, False])
+def test_torque_field_solves_the_equations_of_motion(compiled):
+    """The generated torque_field (velocity terms derived at the state's speeds, Cramer's rule)
+    against M u_dot + c(u, u) = P + tau from the coefficients of Bicycle.equations; the
+    compiled kernel equals the generated Python code bit for bit."""
+    plant = _plant(mode="torque") if compiled else Plant(defaults() | {"mode": "torque"},
+                                                        compiled=False)
+    assert (plant.bike.ext is not None) == compiled
+    reference = Plant(defaults() | {"mode": "torque"}, compiled=False)
+    for z in ([0.0, 0.0, 0.0, 0.0, 7.0, 0.0, 0.0, 0.0], [0.1, 0.2, 0.3, -0.4, 7.0, 1.0, 2.0, 0.5],
+              [-0.7, 1.2, -1.5, 2.0, 3.0, 0.0, 0.0, -2.0]):
+        tau = (0.0, 0.7, -0.3)
+        z_dot = plant.torque_field(z, tau[1], tau[2])
+        assert list(z_dot) == list(reference.torque_field(z, tau[1], tau[2]))
+        M, C, P = Bicycle().equations(z[0], z[1])
+        u, u_dot = np.array(z[2:5]), np.array(z_dot[2:5])
+        residual = M @ u_dot + np.einsum("abg,b,g->a", C, u, u) - P - np.array(tau)
+        assert np.max(np.abs(residual)) < 1e-11 * max(1.0, np.max(np.abs(P)))
+        rates = Bicycle().rates(z[0], z[1], u)
+        assert list(z_dot[:2]) == z[2:4]
+        np.testing.assert_allclose(z_dot[5:], [rates["speed"] * math.cos(z[7]),
+                                               rates["speed"] * math.sin(z[7]),
+                                               rates["yaw_rate"]], rtol=1e-13, atol=1e-14)
 
 
 def _plant(**settings):
@@ -453,7 +457,7 @@ def test_bundled_model_raises_its_own_pitch_error(fmu_path, tmp_path):
             "b = w.Bicycle()\n"
             "assert b.ext is not None\n"
             "try:\n"
-            "    b.dynamics_state(1.55, 0.2)\n"
+            "    b.lean_row(1.55, 0.2)\n"
             "except w.PitchError as exc:\n"
             "    print('PitchError', exc)\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=resources, capture_output=True,

@@ -310,6 +310,7 @@ def derive():
         "lean_row": lean_row,
         "lean_equation": [M[0, 0], M[0, 1], M[0, 2], gravity[0], dyn["c_u"][0]],
         "steer_equation": [M[1, 0], M[1, 1], M[1, 2], gravity[1], dyn["c_u"][1]],
+        "c_u": dyn["c_u"],
         "lean_row_partials": [it.partial(e, var) for var in "td" for e in lean_row],
         "yaw_coeffs": rates["yaw_coeffs"], "spin_coeffs": rates["spin_coeffs"],
         "contact": geo["r_contact"], "rear_centre": geo["r_rear"],
@@ -400,6 +401,36 @@ def servo_kernels(d):
         ("servo_torque", names([*TRIG_ARGS, *state, *servo]), [("steer_torque", torque)],
          f"Steer torque (N m) of the servo mode at the trig of (theta, delta, mu) {where}."),
     ]
+
+
+def torque_kernel(d):
+    """(name, arguments, outputs, doc) of the plant's mode 'torque' (``d``: a ``derive()``
+    result): z_dot at the trig of (theta, delta, mu), the speeds u1, u2, u3 = theta_dot,
+    delta_dot, phi_r_dot, the steer and drive torques and the heading psi, with
+    u_dot = M^-1 (P + tau - c(u, u)), tau = (0, steer_torque, drive_torque), by Cramer's rule
+    on the symmetric M (its entries and the right-hand side b named intermediates M11..M33,
+    b1..b3), c(u, u) the velocity terms derived at the speeds (``d["c_u"]``)."""
+    it = d["it"]
+    steer_torque, drive_torque, s_psi, c_psi = sp.symbols(
+        "steer_torque drive_torque s_psi c_psi", real=True)
+    m = {(a, b): it.define(f"M{a + 1}{b + 1}", d["M"][a, b]) for a, b in SYM_PAIRS}
+    m11, m12, m13, m22, m23, m33 = (m[pair] for pair in SYM_PAIRS)
+    tau = (0, steer_torque, drive_torque)
+    b = [it.define(f"b{k + 1}", d["P"][k] + tau[k] - d["c_u"][k]) for k in range(3)]
+    A11, A12, A13 = m22 * m33 - m23 * m23, m13 * m23 - m12 * m33, m12 * m23 - m13 * m22
+    A22, A23, A33 = m11 * m33 - m13 * m13, m12 * m13 - m11 * m23, m11 * m22 - m12 * m12
+    det = it.define("det_M", m11 * A11 + m12 * A12 + m13 * A13)
+    accel = [(A11 * b[0] + A12 * b[1] + A13 * b[2]) / det,
+             (A12 * b[0] + A22 * b[1] + A23 * b[2]) / det,
+             (A13 * b[0] + A23 * b[1] + A33 * b[2]) / det]
+    thd, dd, w = u
+    v = Rr * (w + mt * thd + md * dd)
+    field = [("d_theta", thd), ("d_delta", dd), ("d_theta_dot", accel[0]),
+             ("d_delta_dot", accel[1]), ("d_phi_r_dot", accel[2]), ("d_x", v * c_psi),
+             ("d_y", v * s_psi), ("d_psi", sum(k * s for k, s in zip(d["yaw_coeffs"], u)))]
+    return ("torque_field", names([*TRIG_ARGS, *u, steer_torque, drive_torque, s_psi, c_psi]),
+            field, ("Torque-mode z_dot at the trig of (theta, delta, mu) "
+                    "(fmu_plant/codegen/derivation.py torque_kernel)."))
 
 
 #: the parameter symbols (constant over a simulation)

@@ -22,6 +22,7 @@ from .derivation import (
     derive,
     names,
     servo_kernels,
+    torque_kernel,
 )
 from .printing import (
     ConstantPool,
@@ -87,6 +88,7 @@ def _functions(d) -> list[tuple]:
         ("potential", trig, [("V", d["potential"])],
          "Gravitational potential energy (J) relative to the ground."),
         *servo_kernels(d),
+        torque_kernel(d),
     ]
 
 

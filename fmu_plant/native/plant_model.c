@@ -36,8 +36,6 @@ typedef char constant_pool_size_check[PLANT_N_CONSTANTS == WHIPPLE_N_CONSTANTS ?
 #define MAX_SWITCHES 8       /* rate-limit boundary crossings handled within one substep */
 #define CROSSING_TOL 1e-14   /* s, bracket width at which a crossing time is accepted */
 #define CROSSING_MAX_ITER 60
-#define N_EQUATIONS 27
-#define N_KINEMATICS 8
 
 void plant_constants(const double physical[PLANT_N_PHYSICAL], double K[PLANT_N_CONSTANTS])
 {
@@ -52,7 +50,6 @@ void plant_model_init(PlantModel *m, const double physical[PLANT_N_PHYSICAL],
 {
     memset(m, 0, sizeof *m);
     plant_constants(physical, m->K);
-    m->R_r = physical[3];
     m->settings = *settings;
     m->ref_gain = settings->actuator_frequency / (2.0 * settings->actuator_damping);
     m->rate_gain = 2.0 * settings->actuator_damping * settings->actuator_frequency;
@@ -159,7 +156,6 @@ struct FieldArgs {
     double wheel_time_constant;  /* s */
     double steer_torque;         /* N m */
     double drive_torque;         /* N m */
-    double R_r;                  /* m */
 };
 
 int plant_servo_derivative(const double *K, const PlantServo *servo,
@@ -189,64 +185,23 @@ static int lagged_servo_field(const FieldArgs *f, const double *z, double *mu, d
                                   (f->wheel_speed - z[4]) / f->wheel_time_constant, mu, dz);
 }
 
-/* The pitch, the flat equations (M upper triangle, c_abg for b <= g, P) and the kinematics
- * at (theta, delta): Bicycle.dynamics_state. */
-static int dynamics_state(const double *K, double theta, double delta, double *mu, double *a,
-                          double *e, double *kin)
+int plant_torque_derivative(const double *K, const double z[PLANT_N_STATES],
+                            double steer_torque, double drive_torque, double *mu,
+                            double dz[PLANT_N_STATES])
 {
-    double m = *mu;
-    if (plant_configuration(K, theta, delta, &m, a))
+    double a[6], m = *mu;
+    if (configuration_trig(K, z[0], z[1], &m, a))
         return -1;
     *mu = m;
-    plant_equations(K, a, e);
-    plant_kinematics(K, a, kin);
+    torque_field(a[0], a[1], a[2], a[3], a[4], a[5], z[2], z[3], z[4], steer_torque,
+                 drive_torque, sin(z[7]), cos(z[7]), K, dz);
     return 0;
 }
 
-/* u_dot = M^-1 (P + tau - c(u, u)) by Cramer's rule with the symmetric M (whipple.solve_flat;
- * e: the flat equations). */
-static void solve_flat(const double *e, double u1, double u2, double u3, const double tau[3],
-                       double out[3])
+/* The torque mode (Plant.torque_field with the accelerator). */
+static int torque_mode_field(const FieldArgs *f, const double *z, double *mu, double *dz)
 {
-    const double m11 = e[0], m12 = e[1], m13 = e[2], m22 = e[3], m23 = e[4], m33 = e[5];
-    double b[3];
-    for (int k = 0; k < 3; k++) {
-        const double *c = e + 6 + 6 * k;  /* c11, c12, c13, c22, c23, c33 */
-        const double q = c[0] * u1 * u1 + c[3] * u2 * u2 + c[5] * u3 * u3
-                         + 2.0 * (c[1] * u1 * u2 + c[2] * u1 * u3 + c[4] * u2 * u3);
-        b[k] = e[24 + k] + tau[k] - q;
-    }
-    const double A11 = m22 * m33 - m23 * m23;
-    const double A12 = m13 * m23 - m12 * m33;
-    const double A13 = m12 * m23 - m13 * m22;
-    const double det = m11 * A11 + m12 * A12 + m13 * A13;
-    const double A22 = m11 * m33 - m13 * m13;
-    const double A23 = m12 * m13 - m11 * m23;
-    const double A33 = m11 * m22 - m12 * m12;
-    out[0] = (A11 * b[0] + A12 * b[1] + A13 * b[2]) / det;
-    out[1] = (A12 * b[0] + A22 * b[1] + A23 * b[2]) / det;
-    out[2] = (A13 * b[0] + A23 * b[1] + A33 * b[2]) / det;
-}
-
-/* The torque mode: the full equations driven by the steer and drive torques (Plant._torque). */
-static int torque_field(const FieldArgs *f, const double *z, double *mu, double *dz)
-{
-    double a[PLANT_N_ARGS], e[N_EQUATIONS], kin[N_KINEMATICS], acc[3];
-    if (dynamics_state(f->K, z[0], z[1], mu, a, e, kin))
-        return -1;
-    const double thd = z[2], dd = z[3], w = z[4];
-    const double tau[3] = {0.0, f->steer_torque, f->drive_torque};
-    solve_flat(e, thd, dd, w, tau, acc);
-    const double v = f->R_r * (w + a[6] * thd + a[7] * dd);
-    dz[0] = thd;
-    dz[1] = dd;
-    dz[2] = acc[0];
-    dz[3] = acc[1];
-    dz[4] = acc[2];
-    dz[5] = v * cos(z[7]);
-    dz[6] = v * sin(z[7]);
-    dz[7] = kin[0] * thd + kin[1] * dd + kin[2] * w;
-    return 0;
+    return plant_torque_derivative(f->K, z, f->steer_torque, f->drive_torque, mu, dz);
 }
 
 /* --- RK4 and the rate-limit splitting ---------------------------------------------------- */
@@ -412,9 +367,8 @@ static FieldArgs field_args(const PlantModel *m, const double *u)
     f.wheel_time_constant = m->settings.wheel_speed_time_constant;
     f.steer_torque = u[2];
     f.drive_torque = u[3];
-    f.R_r = m->R_r;
     if (m->settings.mode == PLANT_TORQUE)
-        f.field = torque_field;
+        f.field = torque_mode_field;
     else
         f.field = f.wheel_time_constant > 0.0 ? lagged_servo_field : ideal_servo_field;
     return f;

@@ -67,7 +67,6 @@ typedef struct {
 
 typedef struct {
     double K[PLANT_N_CONSTANTS];  /* the generated constant pool of the physical parameters */
-    double R_r;                   /* rear wheel radius, m */
     double ref_gain, rate_gain;   /* of PlantServo */
     PlantSettings settings;
 } PlantModel;
@@ -117,6 +116,12 @@ void plant_kinematics(const double *K, const double a[PLANT_N_ARGS], double out[
 int plant_servo_derivative(const double *K, const PlantServo *servo,
                            const double z[PLANT_N_STATES], double phi_r_ddot, double *mu,
                            double dz[PLANT_N_STATES]);
+
+/* Torque-mode z_dot at z with the steer and drive torques (N m): the generated torque_field
+ * at the pitch solved from *mu.  0, or -1 if no pitch is found (*mu unchanged). */
+int plant_torque_derivative(const double *K, const double z[PLANT_N_STATES],
+                            double steer_torque, double drive_torque, double *mu,
+                            double dz[PLANT_N_STATES]);
 
 /* Steer torque (N m) of the servo mode at z with the wheel acceleration phi_r_ddot: the
  * generated servo_torque at the pitch solved from *mu.  0, or -1 if no pitch is found. */
