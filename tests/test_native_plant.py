@@ -8,6 +8,7 @@ runs too, and draws its noise from the C copy of fmu_plant/noise.py; both are bu
 from __future__ import annotations
 
 import math
+import platform
 import re
 import subprocess
 import zipfile
@@ -23,7 +24,7 @@ from fmpy.validation import validate_fmu
 
 from cosim import load_scenario, shipped_scenarios, simulate
 from cosim.project import NATIVE_PLANT, project_fmu, source_files
-from fmu_controller.build_native import compile_shared_object, fmi2_headers
+from fmu_controller.build_native import CFLAGS, compile_shared_object, fmi2_headers
 from fmu_controller.codegen.native_law import TranslationError, translate
 from fmu_plant import variables
 from fmu_plant.build import build_plant_fmu
@@ -528,20 +529,37 @@ def test_life_cycle_phases(make):
 
 # --- compiled from its sources ---------------------------------------------------------------
 
+def _kernel_clones(library: Path) -> set[str]:
+    """The names of the AVX2 clones of the generated kernels in a shared library (nm)."""
+    nm = require_tool("nm", "apt-get install binutils")
+    symbols = subprocess.run([nm, str(library)], capture_output=True, text=True, check=True)
+    return {line.split()[-1] for line in symbols.stdout.splitlines() if line.endswith(".avx2")}
+
+
 def test_compiles_from_its_source_files(native_fmu, tmp_path):
-    """A user's build: the <SourceFiles> list compiled with plain gcc, and with FMPy (cmake)."""
+    """A user's build: the <SourceFiles> list compiled with plain gcc, with FMPy (cmake), and
+    with one version of the kernels (-DWHIPPLE_KERNEL=, no AVX2 clones): the same bits."""
     from fmpy.build import build_platform_binary
 
     start = {**RK4, **NOISY, "theta0": 0.05, "steer_command": 0.05, "wheel_speed_command": 15.0}
     run = {"start_values": start, "stop_time": 2.0, "output_interval": 0.01,
            "output": ["theta", "delta", "theta_measured", "steer_torque"]}
     shipped = simulate_fmu(str(native_fmu), **run)
-    for how in ("gcc", "fmpy"):
+    unzipped = Path(extract(str(native_fmu), unzipdir=str(tmp_path / "shipped")))
+    if platform.machine() == "x86_64":  # the clones the loader picks from (plant_model.c)
+        clones = _kernel_clones(unzipped / "binaries" / "linux64" / "BicyclePlantNative.so")
+        assert {"servo_field.avx2", "torque_field.avx2", "servo_torque.avx2"} <= clones
+    for how in ("gcc", "fmpy", "one version"):
         unzip = Path(extract(str(native_fmu), unzipdir=str(tmp_path / how)))
         library = unzip / "binaries" / "linux64" / "BicyclePlantNative.so"
         library.unlink()
         if how == "gcc":
             compile_shared_object(unzip / "sources", library, files=SOURCE_FILES)
+        elif how == "one version":
+            subprocess.run(["gcc", *CFLAGS, "-DWHIPPLE_KERNEL=", "-I", str(fmi2_headers()), "-o",
+                            str(library), *SOURCE_FILES, "-lm"], cwd=unzip / "sources",
+                           check=True)
+            assert not _kernel_clones(library)
         else:
             require_tool("cmake", "pip install cmake: FMPy's build needs it")
             build_platform_binary(unzip)

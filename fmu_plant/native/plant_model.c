@@ -13,8 +13,10 @@
 /* On x86-64 GNU/Linux with GCC or Clang each kernel is compiled twice, for AVX2 and for the
  * baseline, and the loader picks the one the CPU runs (ifunc).  Both perform the same IEEE
  * operations in the same order (no contraction into fused multiply-adds: -ffp-contract=off),
- * so they give the same bits; the AVX2 clone needs fewer instructions (three-operand forms). */
-#if defined(__x86_64__) && defined(__linux__) && defined(__GLIBC__) && defined(__has_attribute)
+ * so they give the same bits; the AVX2 clone needs fewer instructions (three-operand forms).
+ * -DWHIPPLE_KERNEL= compiles one version. */
+#if !defined(WHIPPLE_KERNEL) && defined(__x86_64__) && defined(__linux__) && \
+    defined(__GLIBC__) && defined(__has_attribute)
 #if __has_attribute(target_clones)
 #define WHIPPLE_KERNEL __attribute__((target_clones("avx2", "default")))
 #endif
