@@ -248,7 +248,7 @@ static PyObject *py_torque_field(PyObject *Py_UNUSED(self), PyObject *const *arg
 }
 
 /* servo_torque(z, phi_r_ddot, dc, ref_gain, rate_gain, rate_limit, mu_guess, K) -> (mu,
- * steer torque): the generated servo_torque kernel on the equations at (theta, delta). */
+ * steer torque): the generated servo_torque at the pitch solved from mu_guess. */
 static PyObject *py_servo_torque(PyObject *Py_UNUSED(self), PyObject *const *args, Py_ssize_t nargs)
 {
     ServoCall c;

@@ -137,11 +137,6 @@ void plant_equations(const double *K, const double a[PLANT_N_ARGS], double out[2
     equations(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], K, out);
 }
 
-void plant_kinematics(const double *K, const double a[PLANT_N_ARGS], double out[8])
-{
-    kinematics(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], K, out);
-}
-
 /* --- the vector fields ------------------------------------------------------------------- */
 
 typedef struct FieldArgs FieldArgs;

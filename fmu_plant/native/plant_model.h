@@ -108,7 +108,6 @@ int plant_configuration(const double *K, double theta, double delta, double *mu,
 /* The generated kernels at the arguments a of plant_configuration. */
 void plant_lean_row(const double *K, const double a[PLANT_N_ARGS], double out[9]);
 void plant_equations(const double *K, const double a[PLANT_N_ARGS], double out[27]);
-void plant_kinematics(const double *K, const double a[PLANT_N_ARGS], double out[8]);
 
 /* Servo-mode z_dot at z with the wheel acceleration phi_r_ddot (rad/s^2; 0: the ideal wheel):
  * the generated servo_field at the pitch solved from *mu.  0, or -1 if no pitch is found
