@@ -39,6 +39,7 @@ import subprocess
 import sys
 import sysconfig
 import warnings
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -46,8 +47,20 @@ import numpy as np
 TIMEOUT = 300  # s
 #: the ecos CLI prints 6 decimals
 CSV_ATOL = 5e-7 + 1e-12
-#: libcosim (rad): a few ulps of values of order 0.1 rad
-LIBCOSIM_ATOL = 1e-15
+#: libcosim (rad): it passes each step as t(k+1) - t(k) of its double times from integer
+#: nanoseconds (``libcosim_steps``), which differs from h by an ulp at most steps; the plant's
+#: RK4 then differs in the last bits, and the 200 steps of the closed loop spread that to tens
+#: of ulps (1.6e-15 rad measured on a steer of 0.45 rad).  That the step alone makes the
+#: difference is tested bit for bit (tests/test_native_plant_hosts.py).
+LIBCOSIM_ATOL = 1e-13
+
+
+def libcosim_steps(stop: float, step: float) -> list[tuple[float, float]]:
+    """[(t_k, h_k)] as libcosim passes them to doStep from t = 0: its times, integer
+    nanoseconds made doubles, and h_k = t_(k+1) - t_k."""
+    ns = round(step * 1e9)
+    times = [k * ns / 1e9 for k in range(round(stop / step) + 1)]
+    return [(t0, t1 - t0) for t0, t1 in pairwise(times)]
 
 
 class EngineError(RuntimeError):

@@ -56,10 +56,10 @@ variables = ["plant.theta", "plant.delta", "sensor.y", "plant.fallen"]
 
 @pytest.fixture(scope="module")
 def scenario_dir(tmp_path_factory):
-    """A directory with the scenario (stop = 2 s), a longer one and the user's FMU."""
+    """A directory with the scenario (stop = 2 s), longer ones and the user's FMU."""
     base = tmp_path_factory.mktemp("scenario")
     build_faulty_sensor(base / "user")
-    for name, stop in (("short", 2.0), ("long", 20.0)):
+    for name, stop in (("short", 2.0), ("long", 20.0), ("longer", 100.0)):
         (base / f"{name}.toml").write_text(SCENARIO.format(connections=SENSOR_LOOP_CONNECTIONS,
                                                            stop=stop))
     return base
@@ -194,42 +194,49 @@ def _journal_rows(path: Path) -> int:
     return max(0, len(path.read_text().splitlines()) - 1) if path.is_file() else 0
 
 
-def _processing(client, name: str) -> bool:
-    """Is the worker called ``name`` running a task?"""
+def _busy_worker(client) -> str | None:
+    """The name of a worker running a task, or None."""
     workers = client.scheduler_info()["workers"]
-    return any(info.get("name") == name and client.processing(addr).get(addr)
-               for addr, info in workers.items())
+    busy = [info.get("name") for addr, info in workers.items() if client.processing(addr).get(addr)]
+    return busy[0] if busy else None
 
 
 def test_killed_worker_loses_no_run(cluster, scenario_dir, tmp_path):
+    """Killing a worker while it runs a task loses no run and changes no byte of the result.
+    Runs of 100 s (about 0.5 s each), and the worker killed is one seen busy after the first
+    row (the scheduler may give one worker every task: its data is there)."""
+    cluster.wait_for_workers(2)
     grid = ["--set", f"{C1}=-4,-3.9,-3.8,-3.7,-3.6,-3.5,-3.4,-3.3,-3.2,-3.1,-3,-2.9",
             "--batch-size", "1", "--quiet"]
-    ref = cli("sweep", str(scenario_dir / "long.toml"), *grid, "--workers", "2",
+    ref = cli("sweep", str(scenario_dir / "longer.toml"), *grid, "--workers", "2",
               "--output-dir", str(tmp_path / "ref"))
     assert ref.returncode == 0, ref.stderr
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "sweep",
-                             str(scenario_dir / "long.toml"), *grid, "--scheduler",
+                             str(scenario_dir / "longer.toml"), *grid, "--scheduler",
                              cluster.address, "--output-dir", str(out)], env=client_env(),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         with distributed.Client(cluster.address, timeout=30) as client:
             deadline = time.monotonic() + CLI_TIMEOUT
-            # warm: a first row is in; then kill w0 while it runs a task
-            while not (_journal_rows(out / "long_sweep.csv.partial") >= 1
-                       and _processing(client, "w0")):
+            # warm: a first row is in; then kill a worker while it runs a task
+            victim = None
+            while victim is None:
+                if _journal_rows(out / "longer_sweep.csv.partial") >= 1:
+                    victim = _busy_worker(client)
                 assert proc.poll() is None and time.monotonic() < deadline, "no chance to kill"
                 time.sleep(0.01)
-            cluster.kill_worker("w0")
+            cluster.kill_worker(victim)
         stdout, stderr = proc.communicate(timeout=CLI_TIMEOUT)
     finally:
         if proc.poll() is None:
             proc.kill()
-        cluster.start_worker("w0")  # for the other tests
+        for name in {"w0", "w1"} - set(cluster.workers):  # for the other tests
+            cluster.start_worker(name)
     assert proc.returncode == 0, stderr
     assert "12 runs, 0 failed" in stdout
-    assert (out / "long_sweep.csv").read_bytes() == \
-        (tmp_path / "ref" / "long_sweep.csv").read_bytes()
+    assert (out / "longer_sweep.csv").read_bytes() == \
+        (tmp_path / "ref" / "longer_sweep.csv").read_bytes()
     cluster.wait_for_workers(2)
 
 

@@ -3,8 +3,9 @@
 The SSP export of the scenario runs in the ecos CLI with no libpython in the process (no
 LD_PRELOAD: nothing of Python is needed) and in libcosim, each in a subprocess
 (tests/engines.py), against ``cosim.simulate`` with coupling "jacobi", 2 s at 10 ms
-(the comparisons of tests/test_engines.py: 1e-15 rad for libcosim, which samples the
-controller's output in another rounding order (1.1e-16 measured), the CSV's 6 decimals for ecos).
+(the comparisons of tests/test_engines.py: LIBCOSIM_ATOL for libcosim, whose steps
+t(k+1) - t(k) differ from h by an ulp, and bit for bit against a Jacobi loop in FMPy that steps
+as libcosim does; the CSV's 6 decimals for ecos).
 """
 
 import os
@@ -19,9 +20,11 @@ from engines import (
     LIBCOSIM_ATOL,
     EngineCrashWarning,
     ecos_binary,
+    libcosim_steps,
     read_ecos_csv,
     run_engine,
 )
+from fmu_instance import FmuInstance
 
 from cosim import ExportWarning, load_scenario, resolve_scenario, simulate, write_ssp
 from cosim.export.ssp import PARAMETER_SET
@@ -29,6 +32,31 @@ from cosim.export.ssp import PARAMETER_SET
 STOP, STEP = 2.0, 0.01
 N = round(STOP / STEP)
 COMPARED = ["plant.theta", "plant.delta", "plant.theta_measured", "controller.intercept"]
+
+
+def _jacobi_stepped_as_libcosim(scenario) -> dict[str, np.ndarray]:
+    """The scenario's Jacobi co-simulation in FMPy, every connection passed before the step,
+    with libcosim's communication points and steps (``libcosim_steps``): COMPARED at t = 0
+    and after each step."""
+    fmus = {n: FmuInstance(c.fmu, n).init(c.start) for n, c in scenario.components.items()}
+    samples = {v: [] for v in COMPARED}
+
+    def record():
+        for v in COMPARED:
+            component, variable = v.split(".")
+            samples[v].append(fmus[component].get(variable)[0])
+
+    record()
+    for t, h in libcosim_steps(STOP, STEP):
+        values = [(c, fmus[c.src].get(c.src_var)[0]) for c in scenario.connections]
+        for c, value in values:
+            fmus[c.dst].set(**{c.dst_var: value})
+        for fmu in fmus.values():
+            fmu.step(t, h)
+        record()
+    for fmu in fmus.values():
+        fmu.free()
+    return {v: np.array(x) for v, x in samples.items()}
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +71,8 @@ def run(project_fmu_cache, tmp_path_factory):
     assert reference.status == "ok" and len(reference) == N + 1
     assert np.max(np.abs(reference["plant.theta"])) > 0.01  # a run worth comparing
     return SimpleNamespace(ssp=ssp, work=work,
-                           reference={v: reference[v] for v in ["time", *COMPARED]})
+                           reference={v: reference[v] for v in ["time", *COMPARED]},
+                           as_libcosim=_jacobi_stepped_as_libcosim(scenario))
 
 
 #: runs of each engine: a crash at exit (seen with Python FMUs) must show
@@ -78,3 +107,7 @@ def test_libcosim_runs_the_native_fmus_like_the_jacobi_master(run):
                           step=STEP)
         for v in COMPARED:
             assert np.max(np.abs(data[v] - run.reference[v])) <= LIBCOSIM_ATOL, (k, v)
+            assert np.array_equal(data[v], run.as_libcosim[v]), (k, v)
+    # the loop stepping as libcosim does is the Jacobi master but for the steps
+    assert [h for _, h in libcosim_steps(STOP, STEP)] != [STEP] * N
+    assert max(np.max(np.abs(run.as_libcosim[v] - run.reference[v])) for v in COMPARED) > 0
