@@ -233,6 +233,15 @@ def _rates(it, geo):
             "velocity": velocity, "w_C": w_C, "w_E": w_E}
 
 
+def _remainders(rate_of, V, W, inertia, yaw):
+    """(acceleration, torque) remainders of a body, the terms without u_dot, with the rates of
+    its partial velocities V and W by ``rate_of`` (``Intermediates.ddt`` or ``.rate``)."""
+    v, omega = V * u, W * u
+    accel = rate_of(V) * u + yaw.cross(v)
+    torque = inertia * (rate_of(W) * u + yaw.cross(omega)) + omega.cross(inertia * omega)
+    return accel, torque
+
+
 def _dynamics(it, geo, rates):
     """M, c_abg, P (Kane's method with the speeds u) and the potential energy; c_u = c(u, u)
     as an expression in u itself, for evaluation at given speeds: the rates of the partial
@@ -255,18 +264,13 @@ def _dynamics(it, geo, rates):
         V = it.matrix(f"V{name}", rates["velocity"](r, yaw_rate).jacobian(u))
         W = it.matrix(f"W{name}", omega.jacobian(u))
         inertia = it.matrix(f"I{name}", inertia)
-        v, omega = V * u, W * u
-        accel_rem = it.ddt(V) * u + yaw.cross(v)
-        alpha_rem = it.ddt(W) * u + yaw.cross(omega)
-        torque = inertia * alpha_rem + omega.cross(inertia * omega)
         M += mass * V.T * V + W.T * inertia * W
-        quad += (mass * V.T * it.quadratic(f"a{name}", accel_rem)
+        accel, torque = _remainders(it.ddt, V, W, inertia, yaw)
+        quad += (mass * V.T * it.quadratic(f"a{name}", accel)
                  + W.T * it.quadratic(f"T{name}", torque))
-        # the same terms at given u, with the rates of V and W in forward mode
-        accel_at_u = it.rate(V) * u + yaw.cross(v)
-        alpha_at_u = it.rate(W) * u + yaw.cross(omega)
-        quad_at_u += (mass * V.T * accel_at_u
-                      + W.T * (inertia * alpha_at_u + omega.cross(inertia * omega)))
+        # the same terms at given u, forward mode
+        accel, torque = _remainders(it.rate, V, W, inertia, yaw)
+        quad_at_u += mass * V.T * accel + W.T * torque
         gravity += -g * mass * V[2, :].T
         potential += g * mass * r[2]
     C = [[[sp.diff(quad[k], u[a], u[b]) / 2 for b in range(3)] for a in range(3)] for k in range(3)]
@@ -350,6 +354,14 @@ def servo_equations():
             ("delta_ddot", SERVO_ACCELERATION)]
 
 
+def _path_rates(d, s_psi, c_psi):
+    """[(name, expression)] of x_dot, y_dot and psi_dot: the rear contact moving along the
+    heading psi at v = R_r (phi_r_dot + mu_t theta_dot + mu_d delta_dot), psi_dot = Psi . u."""
+    v = Rr * (u[2] + mt * u[0] + md * u[1])
+    return [("d_x", v * c_psi), ("d_y", v * s_psi),
+            ("d_psi", sum(k * s for k, s in zip(d["yaw_coeffs"], u)))]
+
+
 def servo_kernels(d):
     """(name, arguments, outputs, doc) of the plant's servo mode: steer_clip, servo_gains,
     servo_field and servo_torque (``d``: a ``derive()`` result).
@@ -377,7 +389,7 @@ def servo_kernels(d):
     """
     w_dot, s_psi, c_psi = sp.symbols("phi_r_ddot s_psi c_psi", real=True)
     delta = servo_delta
-    thd, dd, w = speeds = tuple(u)  # u1, u2, u3: the intermediates' speeds
+    thd, dd, w = u  # u1, u2, u3: the intermediates' speeds
     servo = [delta_c, ref_gain, rate_gain, rate_limit]
     m11, m12, m13, P1, c1 = d["lean_equation"]
     m21, m22, m23, P2, c2 = d["steer_equation"]
@@ -385,11 +397,9 @@ def servo_kernels(d):
                                           SERVO_RATE_REFERENCE, servo_delta_dot: dd})
     thdd = (P1 - c1 - m12 * dd_dot - m13 * w_dot) / m11
     torque = m21 * thdd + m22 * dd_dot + m23 * w_dot + c2 - P2
-    v = Rr * (w + mt * thd + md * dd)
     state = [delta, thd, dd, w, w_dot]
     field = [("d_theta", thd), ("d_delta", dd), ("d_theta_dot", thdd), ("d_delta_dot", dd_dot),
-             ("d_phi_r_dot", w_dot), ("d_x", v * c_psi), ("d_y", v * s_psi),
-             ("d_psi", sum(k * s for k, s in zip(d["yaw_coeffs"], speeds)))]
+             ("d_phi_r_dot", w_dot), *_path_rates(d, s_psi, c_psi)]
     where = "(fmu_plant/codegen/derivation.py servo_kernels)"
     return [
         ("steer_clip", names([steer_command, steer_travel]), STEER_CLIP,
@@ -413,8 +423,8 @@ def torque_kernel(d):
     it = d["it"]
     steer_torque, drive_torque, s_psi, c_psi = sp.symbols(
         "steer_torque drive_torque s_psi c_psi", real=True)
-    m = {(a, b): it.define(f"M{a + 1}{b + 1}", d["M"][a, b]) for a, b in SYM_PAIRS}
-    m11, m12, m13, m22, m23, m33 = (m[pair] for pair in SYM_PAIRS)
+    m11, m12, m13, m22, m23, m33 = (it.define(f"M{a + 1}{b + 1}", d["M"][a, b])
+                                    for a, b in SYM_PAIRS)
     tau = (0, steer_torque, drive_torque)
     b = [it.define(f"b{k + 1}", d["P"][k] + tau[k] - d["c_u"][k]) for k in range(3)]
     A11, A12, A13 = m22 * m33 - m23 * m23, m13 * m23 - m12 * m33, m12 * m23 - m13 * m22
@@ -423,11 +433,9 @@ def torque_kernel(d):
     accel = [(A11 * b[0] + A12 * b[1] + A13 * b[2]) / det,
              (A12 * b[0] + A22 * b[1] + A23 * b[2]) / det,
              (A13 * b[0] + A23 * b[1] + A33 * b[2]) / det]
-    thd, dd, w = u
-    v = Rr * (w + mt * thd + md * dd)
-    field = [("d_theta", thd), ("d_delta", dd), ("d_theta_dot", accel[0]),
-             ("d_delta_dot", accel[1]), ("d_phi_r_dot", accel[2]), ("d_x", v * c_psi),
-             ("d_y", v * s_psi), ("d_psi", sum(k * s for k, s in zip(d["yaw_coeffs"], u)))]
+    field = [("d_theta", u[0]), ("d_delta", u[1]), ("d_theta_dot", accel[0]),
+             ("d_delta_dot", accel[1]), ("d_phi_r_dot", accel[2]),
+             *_path_rates(d, s_psi, c_psi)]
     return ("torque_field", names([*TRIG_ARGS, *u, steer_torque, drive_torque, s_psi, c_psi]),
             field, ("Torque-mode z_dot at the trig of (theta, delta, mu) "
                     "(fmu_plant/codegen/derivation.py torque_kernel)."))

@@ -4,7 +4,7 @@ Regenerate from the repository root with::
 
     python -m fmu_plant.codegen
 
-Generator: fmu_plant/codegen (sha256 4a0cfe3b76b94712), sympy 1.14.0.
+Generator: fmu_plant/codegen (sha256 902d0dc51086c024), sympy 1.14.0.
 CONSTANTS: (name, expression in the parameters) of the protected final parameters;
 EQUATIONS: (name, expression) of the protected variables, in dependency order, in the
 parameters, the constants and s_theta, c_theta, s_delta, c_delta, s_mu, c_mu;

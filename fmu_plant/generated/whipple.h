@@ -1,7 +1,7 @@
 /* Whipple bicycle equations of motion: GENERATED CODE, do not edit.
  *
  * Regenerate from the repository root with: python -m fmu_plant.codegen
- * Generator: fmu_plant/codegen (sha256 4a0cfe3b76b94712), sympy 1.14.0.
+ * Generator: fmu_plant/codegen (sha256 902d0dc51086c024), sympy 1.14.0.
  * The same straight-line code as whipple.py; constants(parameters..., K).
  */
 #include <math.h>

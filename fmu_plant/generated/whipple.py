@@ -4,7 +4,7 @@ Regenerate from the repository root with::
 
     python -m fmu_plant.codegen
 
-Generator: fmu_plant/codegen (sha256 4a0cfe3b76b94712), sympy 1.14.0.
+Generator: fmu_plant/codegen (sha256 902d0dc51086c024), sympy 1.14.0.
 Arguments: sines and cosines of lean, steer and pitch (s_theta, c_theta, ...), the
 pitch partials mu_t = dmu/dtheta, ..., and K = constants(*parameters).  The
 functions use plain arithmetic and accept floats or numpy arrays, except servo_field
