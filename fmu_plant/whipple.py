@@ -190,9 +190,8 @@ class Bicycle:
     def energy(self, theta, delta, u):
         """Total mechanical energy T + V (J): T = u.M.u / 2, V relative to the ground."""
         M, _, _ = self.equations(theta, delta)
-        trig = (*_sincos(theta), *_sincos(delta), *_sincos(self.pitch(theta, delta)))
         u = np.asarray(u)
-        return 0.5 * u @ M @ u + gen.potential(*trig, self.K)[0]
+        return 0.5 * u @ M @ u + gen.potential(*self.trig(theta, delta), self.K)[0]
 
 
 def _solve_equations(values, u1, u2, u3, tau1, tau2, tau3):

@@ -1,7 +1,7 @@
 /* plant_model.c: the plant's stepping (see plant_model.h), the arithmetic of Plant in
  * fmu_plant/plant.py with the compiled kernels, in the same order.
  *
- * One file of some 560 lines on purpose: the whole stepping is one translation unit with
+ * One file of some 520 lines on purpose: the whole stepping is one translation unit with
  * plant_model.h as its only interface (its vector fields, RK4 and crossing search are static),
  * compiled alike into BicyclePlantNative.fmu (sources/) and the accelerator _whipple_ext. */
 #include <limits.h>
@@ -107,7 +107,8 @@ static int solve_pitch(double st, double ct, double sd, double cd, double *mu, c
     return -1;
 }
 
-/* The pitch by Newton from *mu and the trig a[0..5] of (theta, delta, mu): 0, or -1. */
+/* The pitch by Newton from *mu and the trig a[0..5] of (theta, delta, mu): 0, or -1 (*mu
+ * unchanged). */
 static int configuration_trig(const double *K, double theta, double delta, double *mu,
                               double a[6])
 {
@@ -159,10 +160,9 @@ int plant_servo_derivative(const double *K, const PlantServo *servo,
                            const double z[PLANT_N_STATES], double phi_r_ddot, double *mu,
                            double dz[PLANT_N_STATES])
 {
-    double a[6], m = *mu;
-    if (configuration_trig(K, z[0], z[1], &m, a))
+    double a[6];
+    if (configuration_trig(K, z[0], z[1], mu, a))
         return -1;
-    *mu = m;
     servo_field(a[0], a[1], a[2], a[3], a[4], a[5], z[1], z[2], z[3], z[4], phi_r_ddot,
                 sin(z[7]), cos(z[7]), servo->dc, servo->ref_gain, servo->rate_gain,
                 servo->rate_limit, K, dz);
@@ -186,10 +186,9 @@ int plant_torque_derivative(const double *K, const double z[PLANT_N_STATES],
                             double steer_torque, double drive_torque, double *mu,
                             double dz[PLANT_N_STATES])
 {
-    double a[6], m = *mu;
-    if (configuration_trig(K, z[0], z[1], &m, a))
+    double a[6];
+    if (configuration_trig(K, z[0], z[1], mu, a))
         return -1;
-    *mu = m;
     torque_field(a[0], a[1], a[2], a[3], a[4], a[5], z[2], z[3], z[4], steer_torque,
                  drive_torque, sin(z[7]), cos(z[7]), K, dz);
     return 0;
@@ -445,10 +444,9 @@ int plant_servo_torque(const double *K, const PlantServo *servo,
                        const double z[PLANT_N_STATES], double phi_r_ddot, double *mu,
                        double *torque)
 {
-    double a[6], m = *mu;
-    if (configuration_trig(K, z[0], z[1], &m, a))
+    double a[6];
+    if (configuration_trig(K, z[0], z[1], mu, a))
         return -1;
-    *mu = m;
     servo_torque(a[0], a[1], a[2], a[3], a[4], a[5], z[1], z[2], z[3], z[4], phi_r_ddot,
                  servo->dc, servo->ref_gain, servo->rate_gain, servo->rate_limit, K, torque);
     return 0;
