@@ -1,4 +1,4 @@
-"""Build of the optional compiled extensions: the plant's accelerator (fmu_plant._whipple_ext)
+"""Build of the optional compiled extensions: the plant's accelerator (fmu_plant.model._whipple_ext)
 and the master's compiled loop (cosim.engine._loop); metadata is in pyproject.toml."""
 
 from setuptools import Extension, setup
@@ -6,13 +6,13 @@ from setuptools import Extension, setup
 setup(
     ext_modules=[
         Extension(
-            "fmu_plant._whipple_ext",
-            # the plant's one C implementation (fmu_plant/native), also in BicyclePlantNative.fmu
-            sources=["fmu_plant/_whipple_ext.c", "fmu_plant/native/plant_model.c",
-                     "fmu_plant/native/noise.c"],
-            include_dirs=["fmu_plant/generated", "fmu_plant/native"],
-            depends=["fmu_plant/generated/whipple.h", "fmu_plant/native/plant_model.h",
-                     "fmu_plant/native/noise.h"],
+            "fmu_plant.model._whipple_ext",
+            # the plant's one C implementation (fmu_plant/fmu/native), also in BicyclePlantNative.fmu
+            sources=["fmu_plant/model/_whipple_ext.c", "fmu_plant/fmu/native/plant_model.c",
+                     "fmu_plant/fmu/native/noise.c"],
+            include_dirs=["fmu_plant/model/generated", "fmu_plant/fmu/native"],
+            depends=["fmu_plant/model/generated/whipple.h", "fmu_plant/fmu/native/plant_model.h",
+                     "fmu_plant/fmu/native/noise.h"],
             extra_compile_args=["-O2", "-ffp-contract=off"],
             optional=True,  # without a C compiler the pure-Python code is used
         ),

@@ -11,9 +11,9 @@
    1 worker (target >= 1.7), the engine's overhead (1 - time in tasks / (wall x workers))
    and per run, and the scheduler's own cost per task (NOOP no-op tasks submitted together).
 2. critical-speed: SAMPLES parameter sets drawn from the shipped study's relative errors and
-   their exact omega_c at c1 = -4 (``fmu_plant.sampling.draw`` +
-   ``fmu_plant.uncertainty.critical_speed_coefficients_batch``), one core, against a plain
-   per-sample loop of ``fmu_plant.stability.critical_speed(Bicycle(params), c1)`` on
+   their exact omega_c at c1 = -4 (``cosim.studies.sampling.draw`` +
+   ``fmu_plant.analysis.uncertainty.critical_speed_coefficients_batch``), one core, against a plain
+   per-sample loop of ``fmu_plant.analysis.stability.critical_speed(Bicycle(params), c1)`` on
    LOOP_SAMPLES of the same sets; samples/s of both (target >= 20,000/s) and their ratio.
 
 Nothing is asserted.
@@ -108,16 +108,16 @@ def _engine(scenario: Path, label: str) -> None:
 def critical_speed_section() -> None:
     import numpy as np
 
-    from fmu_plant.params import FIELD_INFO, BicycleParameters, paper
-    from fmu_plant.sampling import RelativeUniform, draw
-    from fmu_plant.sensitivity import DEFAULT_GAMMAS
-    from fmu_plant.stability import critical_speed
-    from fmu_plant.uncertainty import (
+    from cosim.studies.sampling import RelativeUniform, draw
+    from fmu_plant.analysis.sensitivity import DEFAULT_GAMMAS
+    from fmu_plant.analysis.stability import critical_speed
+    from fmu_plant.analysis.uncertainty import (
         critical_speed_coefficients_batch,
         critical_speeds,
         parameter_arrays,
     )
-    from fmu_plant.whipple import Bicycle
+    from fmu_plant.model.params import FIELD_INFO, BicycleParameters, paper
+    from fmu_plant.model.whipple import Bicycle
 
     params = paper()
     variables = {k: RelativeUniform(g) for k, g in DEFAULT_GAMMAS.items()}

@@ -31,10 +31,10 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
 from fmu_controller.build import build_controller_fmu
-from fmu_plant.build import build_plant_fmu
-from fmu_plant.plant import Inputs, Plant
-from fmu_plant.variables import defaults
-from fmu_plant.whipple import Bicycle
+from fmu_plant.fmu.build import build_plant_fmu
+from fmu_plant.fmu.plant import Inputs, Plant
+from fmu_plant.fmu.variables import defaults
+from fmu_plant.model.whipple import Bicycle
 
 STOP = 2.0
 THETA0 = 0.05

@@ -11,10 +11,10 @@ import time
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from fmu_plant.linear import linearise
-from fmu_plant.params import paper
-from fmu_plant.systems import FullSystem, ModifiedLawSystem
-from fmu_plant.whipple import Bicycle
+from fmu_plant.analysis.systems import FullSystem, ModifiedLawSystem
+from fmu_plant.model.linear import linearise
+from fmu_plant.model.params import paper
+from fmu_plant.model.whipple import Bicycle
 
 
 def median_us(f, x, n=2000, repeats=7):

@@ -33,8 +33,9 @@ from bench_fmu import controller_fmu_per_step
 from fmpy import extract, read_model_description
 
 from fmu_controller.build import build_controller_fmu
-from fmu_controller.build_native import build_native_controller_fmu, fmi2_headers
+from fmu_controller.build_native import build_native_controller_fmu
 from fmu_controller.laws import ControlLaw, advance_intercept, steer_command
+from fmukit.source_fmu import fmi2_headers
 
 H = 1e-3
 N_FMPY = 20_000

@@ -53,8 +53,8 @@ from bench_native_controller import REPEATS as DRIVER_RUNS  # runs per driver pr
 from fmpy import extract, read_model_description
 
 from cosim import load_scenario
-from fmu_plant.build import build_plant_fmu
-from fmu_plant.build_native import build_native_plant_fmu
+from fmu_plant.fmu.build import build_plant_fmu
+from fmu_plant.fmu.build_native import build_native_plant_fmu
 
 H = 1e-3
 N_C = 100_000

@@ -45,43 +45,34 @@ NATIVE_CONTROLLER = "SteeringControllerNative"
 NATIVE_PLANT = "BicyclePlantNative"
 NAMES = (PLANT, CONTROLLER, NATIVE_CONTROLLER, NATIVE_PLANT)
 
-_COMMON = ("fmu_controller/fmi/__init__.py", "fmu_controller/fmi/pythonfmu_build.py",
-           "fmu_controller/fmi/archive.py", "fmu_controller/fmi/slave.py",
-           "fmu_controller/fmi/table.py", "fmu_controller/fmi/export_library.py",
+_COMMON = ("fmukit/*.py",
            # the sources of the export library the Python FMUs carry
-           "fmu_controller/fmi/pythonfmu_export/src/*/*")
-_PLANT_SOURCES = ("fmu_plant/bikefmu_bicycle_plant.py", "fmu_plant/plant.py",
-                  "fmu_plant/variables.py", "fmu_plant/whipple.py", "fmu_plant/params.py",
-                  "fmu_plant/noise.py", "fmu_plant/generated/__init__.py",
-                  "fmu_plant/generated/whipple.py", "fmu_plant/build.py",
-                  "fmu_controller/build.py", *_COMMON, "fmu_plant/_whipple_ext*.so")
+           "fmukit/pythonfmu_export/src/*/*")
+_PLANT_SOURCES = ("fmu_plant/fmu/*.py", "fmu_plant/model/*.py",
+                  "fmu_plant/model/generated/__init__.py", "fmu_plant/model/generated/whipple.py",
+                  "fmu_controller/build.py", *_COMMON, "fmu_plant/model/_whipple_ext*.so")
 _CONTROLLER_SOURCES = ("fmu_controller/bikefmu_steering_controller.py",
                        "fmu_controller/laws.py", "fmu_controller/variables.py",
                        "fmu_controller/build.py", *_COMMON)
 #: the native FMUs: the FMI layer and the build of source FMUs
-_NATIVE_COMMON = ("fmu_controller/build_native.py", "fmu_controller/native/fmi2_common.c",
-                  "fmu_controller/native/fmi2_common.h")
+_NATIVE_COMMON = ("fmukit/native/*",)
 #: FMU name -> the source files (relative to ROOT; glob patterns allowed) whose content names
 #: its cached build
 SOURCES: dict[str, tuple[str, ...]] = {
     PLANT: _PLANT_SOURCES,
     CONTROLLER: _CONTROLLER_SOURCES,
     # its modelDescription.xml is derived from the controller's
-    NATIVE_CONTROLLER: (*_CONTROLLER_SOURCES, *_NATIVE_COMMON,
-                        "fmu_controller/native/fmi2_steering_controller.c",
-                        "fmu_controller/native/controller_law.c",
-                        "fmu_controller/native/controller_law.h"),
+    NATIVE_CONTROLLER: (*_CONTROLLER_SOURCES, *_NATIVE_COMMON, "fmu_controller/build_native.py",
+                        "fmu_controller/native/*"),
     # its modelDescription.xml and its variable table: the plant's
-    NATIVE_PLANT: (*_PLANT_SOURCES, *_NATIVE_COMMON, "fmu_plant/build_native.py",
-                   "fmu_plant/native_table.py", "fmu_plant/generated/whipple.h",
-                   "fmu_controller/codegen/native_law.py", "fmu_plant/native/*.c",
-                   "fmu_plant/native/*.h"),
+    NATIVE_PLANT: (*_PLANT_SOURCES, *_NATIVE_COMMON, "fmu_plant/model/generated/whipple.h",
+                   "fmu_plant/fmu/native/*"),
 }
 #: FMU name -> "module:function" building it into a given directory (returns its path)
-BUILDERS = {PLANT: "fmu_plant.build:build_plant_fmu",
+BUILDERS = {PLANT: "fmu_plant.fmu.build:build_plant_fmu",
             CONTROLLER: "fmu_controller.build:build_controller_fmu",
             NATIVE_CONTROLLER: "fmu_controller.build_native:build_native_controller_fmu",
-            NATIVE_PLANT: "fmu_plant.build_native:build_native_plant_fmu"}
+            NATIVE_PLANT: "fmu_plant.fmu.build_native:build_native_plant_fmu"}
 
 #: the shipped scenarios: the top-level scenarios/ directory, through the link cosim/scenarios
 #: in a checkout and as the package data cosim/scenarios of an installed wheel
@@ -173,9 +164,9 @@ COMPONENT_TYPES: dict[str, Callable[[], Path]] = {
 def check_plant_substeps(scenario: Scenario) -> None:
     """ScenarioError if a plant component (type ``plant`` or ``native_plant``) with integrator
     ``rk4`` in its start values would refuse every step: more RK4 substeps per step than
-    :data:`fmu_plant.plant.MAX_SUBSTEPS` (:func:`fmu_plant.plant.substep_refusal`)."""
-    from fmu_plant.plant import substep_refusal
-    from fmu_plant.variables import defaults
+    :data:`fmu_plant.fmu.plant.MAX_SUBSTEPS` (:func:`fmu_plant.fmu.plant.substep_refusal`)."""
+    from fmu_plant.fmu.plant import substep_refusal
+    from fmu_plant.fmu.variables import defaults
 
     settings = defaults()
     for name, comp in scenario.components.items():

@@ -4,8 +4,8 @@
     law = ControlLaw(law="modified", c1=-4.0, c0=-0.1, omega0=7.0, eps=0.01, delta1=0.05)
     steer_command(law, theta_measured=0.03, c0_tilde=law.c0)      # rad
 
-Also the FMU support every FMU of the project shares (``fmu_controller.fmi``) and the code
-generator of the native controller (``fmu_controller.codegen``).
+Also the code generator of the native controller's law (``fmu_controller.codegen``); the FMU
+toolkit the controller FMUs are built with is :mod:`fmukit`.
 """
 
 from .build import build_controller_fmu

@@ -11,7 +11,7 @@ the law is ``fmu_controller.laws`` (both bundled into the FMU, see ``fmu_control
 * ``fmi2DoStep(t, h)`` advances ``c0~`` exactly over the step with ``theta_measured`` held
   (``laws.advance_intercept``); the linear law keeps ``c0~ = c0``.  ``delta_measured`` is
   checked (finite) but unused: the steer servo is taken as ideal.
-* Errors (the status contract of ``fmu_controller.fmi.slave``): a parameter out of range
+* Errors (the status contract of ``fmukit.slave``): a parameter out of range
   makes ``fmi2ExitInitializationMode`` fail (fmi2Error) with a message naming the variable,
   its value and the allowed range, the instance staying in initialization mode; setting a
   parameter after initialization or an output, an unknown value reference and a call out of
@@ -30,8 +30,8 @@ from typing import Any
 from pythonfmu import Fmi2Slave
 
 from fmu_controller import laws as _laws
-from fmu_controller.fmi import slave as _slave
 from fmu_controller.variables import TABLE
+from fmukit import slave as _slave
 
 _guarded = _slave.guarded
 

@@ -2,8 +2,8 @@
 
 ``build_controller_fmu(out_dir)`` bundles the slave module, copies of ``laws.py`` and
 ``variables.py`` (the package ``bikefmu_controller_model``), of the FMU support
-``fmu_controller.fmi`` (the package ``bikefmu_controller_fmi``) and a ``requirements.txt``
-(numpy), and builds with :class:`fmu_controller.fmi.pythonfmu_build.PythonFmu`.  The same
+``fmukit`` (the package ``bikefmu_controller_fmi``) and a ``requirements.txt``
+(numpy), and builds with :class:`fmukit.pythonfmu_build.PythonFmu`.  The same
 sources and the same installed pythonfmu give a byte-identical FMU.  Command line:
 ``python -m fmu_controller.build OUT_DIR``.
 """
@@ -13,8 +13,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from fmu_controller.fmi.pythonfmu_build import PythonFmu
 from fmu_controller.variables import TABLE
+from fmukit.pythonfmu_build import PythonFmu
 
 FMU = PythonFmu(
     model_name="SteeringController", slave_module="bikefmu_steering_controller",

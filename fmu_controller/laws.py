@@ -53,7 +53,7 @@ from typing import Any
 
 import numpy as np
 
-from fmu_controller.fmi.table import (
+from fmukit.table import (
     is_finite,
     is_finite_nonnegative,
     is_finite_positive,

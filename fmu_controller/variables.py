@@ -6,7 +6,7 @@ The allowed ranges of the Real parameters depend on the law and are checked by
 
 from __future__ import annotations
 
-from fmu_controller.fmi.table import Variable
+from fmukit.table import Variable
 
 from .laws import LAWS, ControlLaw
 

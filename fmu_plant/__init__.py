@@ -10,12 +10,23 @@ critical speed to parameter errors) hold the functions of the same names.
 Signs: lean positive right, steer positive left, z up; SI units (rad, rad/s, m, kg, N m).
 """
 
-from . import hopf, sensitivity
-from .build import build_plant_fmu
-from .hopf import limit_cycle
-from .linear import LinearModel, linearise
-from .modelica import export_modelica
-from .params import (
+from .analysis import hopf, sensitivity
+from .analysis.hopf import limit_cycle
+from .analysis.stability import (
+    critical_speed,
+    drift,
+    equilibria,
+    equilibria_modified,
+    region_map,
+    self_stable,
+)
+from .analysis.systems import FullSystem, LinearLawSystem, ModifiedLawSystem
+from .fmu.build import build_plant_fmu
+from .fmu.modelica import export_modelica
+from .fmu.plant import Inputs, Plant, Sensor
+from .fmu.variables import TABLE as VARIABLES
+from .model.linear import LinearModel, linearise
+from .model.params import (
     BicycleParameters,
     ParameterError,
     benchmark,
@@ -25,18 +36,7 @@ from .params import (
     paper,
     save,
 )
-from .plant import Inputs, Plant, Sensor
-from .stability import (
-    critical_speed,
-    drift,
-    equilibria,
-    equilibria_modified,
-    region_map,
-    self_stable,
-)
-from .systems import FullSystem, LinearLawSystem, ModifiedLawSystem
-from .variables import TABLE as VARIABLES
-from .whipple import Bicycle, PitchError
+from .model.whipple import Bicycle, PitchError
 
 __all__ = [
     "VARIABLES", "Bicycle", "BicycleParameters", "FullSystem", "Inputs", "LinearLawSystem",

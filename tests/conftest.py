@@ -59,7 +59,7 @@ def build_faulty_sensor(out_dir: Path) -> Path:
     """``out_dir/FaultySensor.fmu`` built from :data:`SENSOR_SOURCE`."""
     import uuid
 
-    from fmu_controller.fmi import pythonfmu_build
+    from fmukit import pythonfmu_build
 
     return pythonfmu_build.build_fmu(
         slave_module=SENSOR_SOURCE.stem, slave_source=SENSOR_SOURCE.read_bytes(), sources={},
@@ -145,7 +145,7 @@ def fmi_edge(tmp_path_factory) -> Path:
     """The driver of hostile FMI calls (tests/hosts/fmi_edge.c), compiled once per session."""
     from hosts import build_edge_driver
 
-    from fmu_controller.build_native import fmi2_headers
+    from fmukit.source_fmu import fmi2_headers
     return build_edge_driver(tmp_path_factory.mktemp("fmi_edge"), fmi2_headers())
 
 
@@ -153,7 +153,7 @@ def fmi_edge(tmp_path_factory) -> Path:
 def probe_fmu(tmp_path_factory):
     """Probe.fmu (tests/fmus/bikefmu_probe.py): Real, Integer and Boolean variables, faults
     on demand."""
-    from fmu_controller.fmi import pythonfmu_build
+    from fmukit import pythonfmu_build
 
     source = Path(__file__).with_name("fmus") / "bikefmu_probe.py"
     return pythonfmu_build.build_fmu(

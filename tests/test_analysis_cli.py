@@ -147,9 +147,9 @@ def test_backward_speeds_are_accepted(capsys):
 
 
 def test_hopf_json(capsys):
-    from fmu_plant import hopf
+    from fmu_plant.analysis import hopf
     data = run_json(capsys, "hopf", "--c1", "-4", "--eps", "0.1", "--delta1", "0.1")
-    from fmu_plant.whipple import Bicycle
+    from fmu_plant.model.whipple import Bicycle
 
     expected = hopf.hopf(Bicycle(), -4.0, 0.1, 0.1)
     assert set(data) == {"omega_c_tilde", "frequency", "lyapunov", "supercritical"}
@@ -157,9 +157,9 @@ def test_hopf_json(capsys):
 
 
 def test_hopf_speed_matches_alpha1():
-    from fmu_plant import hopf
-    from fmu_plant.stability import alpha1
-    from fmu_plant.whipple import Bicycle
+    from fmu_plant.analysis import hopf
+    from fmu_plant.analysis.stability import alpha1
+    from fmu_plant.model.whipple import Bicycle
 
     bike = Bicycle()
     omega = hopf.hopf(bike, -4.0, 0.1, 0.1)["omega_c_tilde"]

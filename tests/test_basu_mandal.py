@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from fmu_plant.params import benchmark
-from fmu_plant.whipple import Bicycle
+from fmu_plant.model.params import benchmark
+from fmu_plant.model.whipple import Bicycle
 
 
 @pytest.fixture

@@ -7,9 +7,9 @@ The published matrices are for (roll, steer right); this project steers left, so
 import numpy as np
 import pytest
 
-from fmu_plant.linear import linearise
-from fmu_plant.params import benchmark
-from fmu_plant.whipple import Bicycle
+from fmu_plant.model.linear import linearise
+from fmu_plant.model.params import benchmark
+from fmu_plant.model.whipple import Bicycle
 
 S = np.diag([1.0, -1.0])
 

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from cosim.cli import main
-from fmu_plant.params import benchmark, paper, save
+from fmu_plant.model.params import benchmark, paper, save
 
 
 def test_show_default_is_paper_table(capsys):

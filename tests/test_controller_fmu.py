@@ -109,7 +109,7 @@ def test_fmu_contents(fmu_path):
         laws_src = (Path(__file__).parents[1] / "fmu_controller" / "laws.py").read_text()
         bundled = zf.read("resources/bikefmu_controller_model/laws.py").decode()
         # the source, but for its import of the FMU support, which names the bundled copy
-        assert bundled == laws_src.replace("from fmu_controller.fmi.table import",
+        assert bundled == laws_src.replace("from fmukit.table import",
                                            "from bikefmu_controller_fmi.table import")
 
 
@@ -355,7 +355,7 @@ def test_without_a_compiler_pythonfmus_library_and_its_workaround(tmp_path, monk
     after a Python exception (fmi2Fatal), so that Python stays intact."""
     import pythonfmu
 
-    from fmu_controller.fmi.export_library import ExportLibraryWarning
+    from fmukit.export_library import ExportLibraryWarning
 
     monkeypatch.setenv("CXX", str(tmp_path / "no-compiler"))
     with pytest.warns(ExportLibraryWarning, match="crashes native FMI hosts at exit"):

@@ -1,15 +1,15 @@
 """The co-simulation against the theory: first-order convergence of the zero-order-hold
 coupling to the monolithic reference, and stability over (step, delay) against the
-sampled-data prediction of fmu_plant.sampled_loop."""
+sampled-data prediction of fmu_plant.analysis.sampled_loop."""
 
 import numpy as np
 import pytest
 from conftest import CLOSED_LOOP_CONNECTIONS
 
 from cosim import load_scenario, simulate, studies
-from fmu_plant.monolithic import simulate_monolithic
-from fmu_plant.params import get_parameters
-from fmu_plant.whipple import Bicycle
+from fmu_plant.analysis.monolithic import simulate_monolithic
+from fmu_plant.model.params import get_parameters
+from fmu_plant.model.whipple import Bicycle
 
 C1, OMEGA0, DRIFT, THETA0 = -4.0, 7.0, 0.03, 0.02
 

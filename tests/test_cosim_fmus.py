@@ -37,7 +37,7 @@ def test_hash_changes_with_the_sources(monkeypatch, tmp_path):
     names = {f.name for f in project.source_files("SteeringController")}
     assert {"laws.py", "variables.py", "bikefmu_steering_controller.py", "build.py", "slave.py",
             "table.py"} <= names
-    assert project.ROOT / "fmu_plant" / "generated" / "whipple.py" in project.source_files(
+    assert project.ROOT / "fmu_plant" / "model" / "generated" / "whipple.py" in project.source_files(
         "BicyclePlant")
     for f in project.source_files("SteeringController"):
         rel = f.relative_to(project.ROOT)

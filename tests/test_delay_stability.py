@@ -3,7 +3,7 @@
 The linear law (c1 = -4) with the servo plant, no rate limit and no drift, started at its
 equilibrium (upright) with a 1e-4 rad lean: the envelope growth rate of the lean, at a delay
 of d communication steps of theta_measured, against ln(rho(d)) / h of
-``fmu_plant.sampled_loop`` (rho the spectral radius of the sampled loop), and the critical
+``fmu_plant.analysis.sampled_loop`` (rho the spectral radius of the sampled loop), and the critical
 delay d* (the largest stable d) at two speeds.  A master that delayed by another number of
 steps than configured (e.g. every delay doubled) moves the rates and d* far outside the
 tolerances.
@@ -18,7 +18,7 @@ import pytest
 from cosim import load_scenario, resolve_scenario, simulate
 from cosim.studies.metrics import envelope_rate
 from fmu_plant import Bicycle, paper
-from fmu_plant import sampled_loop as theory
+from fmu_plant.analysis import sampled_loop as theory
 
 H, C1 = 0.01, -4.0
 pytestmark = pytest.mark.usefixtures("project_fmu_cache")

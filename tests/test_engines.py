@@ -31,7 +31,7 @@ from engines import CSV_ATOL, LIBCOSIM_ATOL, run_engine
 from cosim import load_scenario, resolve_scenario, simulate
 from cosim.export.osp import write_osp
 from cosim.export.ssp import PARAMETER_SET, SSD_NAME, ExportWarning, write_ssp
-from fmu_controller.fmi.archive import write_deterministic_zip
+from fmukit.archive import write_deterministic_zip
 
 STOP, STEP = 2.0, 0.01
 N = round(STOP / STEP)

@@ -1,4 +1,4 @@
-"""The shared FMI layer of the native FMUs (fmu_controller/native/fmi2_common.c): its number
+"""The shared FMI layer of the native FMUs (fmukit/native/fmi2_common.c): its number
 format, which the messages use, reads like Python's repr (checked on random doubles with a
 small C driver).  The rest of the layer runs in tests/test_native_controller.py and
 tests/test_native_plant.py."""
@@ -12,7 +12,7 @@ import subprocess
 
 from conftest import require_tool
 
-from fmu_controller.build_native import NATIVE, fmi2_headers
+from fmukit.source_fmu import NATIVE, fmi2_headers
 
 DRIVER = r"""
 #include <stdio.h>

@@ -32,9 +32,9 @@ from fmpy.validation import validate_fmu
 from hosts import read_csv, run_fmusim
 
 from cosim.project import CONTROLLER, NATIVE_CONTROLLER, NATIVE_PLANT, PLANT, project_fmu
-from fmu_controller.fmi.table import initial_dependencies
 from fmu_controller.variables import TABLE as CONTROLLER_TABLE
-from fmu_plant.variables import TABLE as PLANT_TABLE
+from fmu_plant.fmu.variables import TABLE as PLANT_TABLE
+from fmukit.table import initial_dependencies
 
 pytestmark = pytest.mark.usefixtures("project_fmu_cache")
 

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from fmu_plant import hopf as H
-from fmu_plant.params import get_parameters
-from fmu_plant.stability import critical_speed
-from fmu_plant.whipple import Bicycle
+from fmu_plant.analysis import hopf as H
+from fmu_plant.analysis.stability import critical_speed
+from fmu_plant.model.params import get_parameters
+from fmu_plant.model.whipple import Bicycle
 
 C1, EPS, DELTA1 = -4.0, 0.01, 0.05
 
@@ -107,7 +107,7 @@ def test_second_critical_speed(bike, info):
 
 
 def test_second_critical_speed_matches_stability_module(bike, info):
-    from fmu_plant import stability
+    from fmu_plant.analysis import stability
     w = info["omega_c_tilde"]
 
     def margin(omega0):  # their convention: a0 s^3 + a1 s^2 + a2 s + a3, a0 = 1

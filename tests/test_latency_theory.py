@@ -1,5 +1,5 @@
-"""Tests of fmu_plant.sampled_loop (sampled-data theory of the co-simulated loop) and
-fmu_plant.monolithic."""
+"""Tests of fmu_plant.analysis.sampled_loop (sampled-data theory of the co-simulated loop) and
+fmu_plant.analysis.monolithic."""
 
 import math
 
@@ -9,12 +9,12 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from fmu_controller.laws import ControlLaw, advance_intercept
-from fmu_plant import sampled_loop as L
-from fmu_plant.monolithic import simulate_monolithic
-from fmu_plant.params import get_parameters
-from fmu_plant.stability import critical_speed, equilibria
-from fmu_plant.systems import LinearLawSystem
-from fmu_plant.whipple import Bicycle
+from fmu_plant.analysis import sampled_loop as L
+from fmu_plant.analysis.monolithic import simulate_monolithic
+from fmu_plant.analysis.stability import critical_speed, equilibria
+from fmu_plant.analysis.systems import LinearLawSystem
+from fmu_plant.model.params import get_parameters
+from fmu_plant.model.whipple import Bicycle
 
 C1 = -4.0
 

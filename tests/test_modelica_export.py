@@ -19,12 +19,12 @@ from modelica_frontends import check_model, simulate_model
 from scipy.integrate import solve_ivp
 
 from cosim.cli import main
-from fmu_controller.fmi.table import named
-from fmu_plant import variables
-from fmu_plant.modelica import STATES, export_modelica, model_text
-from fmu_plant.params import FIELD_INFO, get_parameters
-from fmu_plant.plant import Inputs, Plant
-from fmu_plant.whipple import Bicycle
+from fmu_plant.fmu import variables
+from fmu_plant.fmu.modelica import STATES, export_modelica, model_text
+from fmu_plant.fmu.plant import Inputs, Plant
+from fmu_plant.model.params import FIELD_INFO, get_parameters
+from fmu_plant.model.whipple import Bicycle
+from fmukit.table import named
 
 pytest.importorskip("rumoca", reason="rumoca compiles the exported Modelica model")
 pytest.importorskip("pymoca", reason="pymoca evaluates the exported Modelica model")

@@ -23,14 +23,11 @@ from fmpy.fmi2 import fmi2Discard, fmi2Error
 from fmpy.validation import validate_fmu
 
 from fmu_controller.build import build_controller_fmu
-from fmu_controller.build_native import (
-    SOURCE_FILES,
-    NativeBuildError,
-    build_native_controller_fmu,
-    compile_shared_object,
-)
-from fmu_controller.fmi.export_library import ExportLibraryWarning
+from fmu_controller.build_native import SOURCE_FILES, build_native_controller_fmu
 from fmu_controller.laws import ControlLaw, advance_intercept, steer_command
+from fmukit.c_translate import TranslationError, Translator
+from fmukit.export_library import ExportLibraryWarning
+from fmukit.source_fmu import NativeBuildError, compile_shared_object
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -153,7 +150,9 @@ def test_archive_holds_sources_and_a_python_free_binary(native_fmu):
     assert names == {"modelDescription.xml", "binaries/linux64/SteeringControllerNative.so",
                      *(f"sources/{name}" for name in sources)}
     for name, content in sources.items():
-        assert content == (ROOT / "fmu_controller" / "native" / name).read_bytes(), name
+        layer = name in ("fmi2_common.c", "fmi2_common.h", "fmi2_instance.h", "fmi2_variables.c")
+        folder = ROOT / ("fmukit" if layer else "fmu_controller") / "native"
+        assert content == (folder / name).read_bytes(), name
     assert b"libpython" not in binary and b"Py_Initialize" not in binary
 
 
@@ -204,15 +203,15 @@ def test_generated_code_is_fresh():
 ])
 def test_translator_refuses_code_outside_the_subset(source, what):
     gen = load_generator()
-    with pytest.raises(gen.TranslationError, match=re.escape(what)):
-        gen.Translator(ast.parse(source).body[0]).translate()
+    with pytest.raises(TranslationError, match=re.escape(what)):
+        Translator(ast.parse(source).body[0], gen.PREFIX, gen.CORE).translate()
 
 
 def test_translator_keeps_the_evaluation_order():
     gen = load_generator()
     fn = ast.parse("def f(a: float, b: float) -> float:\n    return a - b - a * b / 3.0"
                    ).body[0]
-    assert "return (a - b) - ((a * b) / 3.0);" in gen.Translator(fn).translate()
+    assert "return (a - b) - ((a * b) / 3.0);" in Translator(fn, gen.PREFIX, gen.CORE).translate()
 
 
 # --- the FMU against the law, bit for bit ---------------------------------------------------

@@ -1,7 +1,7 @@
 """Tests of BicyclePlantNative.fmu: the plant compiled from C, against the Python plant FMU.
 
-The native FMU steps fmu_plant/native/plant_model.c, which the Python plant's accelerator
-runs too, and draws its noise from the C copy of fmu_plant/noise.py; both are built with
+The native FMU steps fmu_plant/fmu/native/plant_model.c, which the Python plant's accelerator
+runs too, and draws its noise from the C copy of fmu_plant/fmu/noise.py; both are built with
 -ffp-contract=off, so the two FMUs give the same doubles: every comparison below is exact.
 """
 
@@ -24,14 +24,15 @@ from fmpy.validation import validate_fmu
 
 from cosim import load_scenario, shipped_scenarios, simulate
 from cosim.project import NATIVE_PLANT, project_fmu, source_files
-from fmu_controller.build_native import CFLAGS, compile_shared_object, fmi2_headers
-from fmu_controller.codegen.native_law import TranslationError, translate
-from fmu_plant import variables
-from fmu_plant.build import build_plant_fmu
-from fmu_plant.build_native import FIXED_SOURCES, SOURCE_FILES, build_native_plant_fmu
-from fmu_plant.native_table import plant_variables
-from fmu_plant.params import FIELD_INFO, get_parameters, paper
-from fmu_plant.plant import Plant
+from fmu_plant.fmu import variables
+from fmu_plant.fmu.build import build_plant_fmu
+from fmu_plant.fmu.build_native import FIXED_SOURCES, SOURCE_FILES, build_native_plant_fmu
+from fmu_plant.fmu.native_table import plant_variables
+from fmu_plant.fmu.plant import Plant
+from fmu_plant.model.params import FIELD_INFO, get_parameters, paper
+from fmukit.c_translate import TranslationError, translate
+from fmukit.source_fmu import CFLAGS, compile_shared_object, fmi2_headers
+from fmukit.source_fmu import NATIVE as FMI_LAYER
 
 ROOT = Path(__file__).resolve().parents[1]
 FMI2_DISCARD = 2
@@ -148,7 +149,7 @@ def test_build_cli_native(tmp_path, capsys):
 
 def test_project_fmu_and_scenario_type(project_fmu_cache):
     assert project_fmu(NATIVE_PLANT).name == "BicyclePlantNative.fmu"
-    assert ROOT / "fmu_plant" / "native" / "plant_model.c" in source_files(NATIVE_PLANT)
+    assert ROOT / "fmu_plant" / "fmu" / "native" / "plant_model.c" in source_files(NATIVE_PLANT)
     scenario = load_scenario(ROOT / "scenarios" / "modified_straight_native.toml")
     assert scenario.components["plant"].model_identifier == "BicyclePlantNative"
     assert scenario.components["controller"].model_identifier == "SteeringControllerNative"
@@ -574,14 +575,16 @@ def test_compiles_from_its_source_files(native_fmu, tmp_path):
 def test_sources_compile_without_warnings(native_fmu, tmp_path, compiler):
     """Both native FMUs' sources with -Wall -Wextra -pedantic (C99)."""
     cc = require_tool(compiler, f"apt-get install {compiler}")
-    from fmu_controller.build_native import NATIVE as CONTROLLER_NATIVE
     from fmu_controller.build_native import SOURCE_FILES as CONTROLLER_SOURCES
+    from fmu_controller.build_native import source_paths
     plant = Path(extract(str(native_fmu), unzipdir=str(tmp_path / "plant"))) / "sources"
-    builds = {"plant": (plant, SOURCE_FILES), "controller": (CONTROLLER_NATIVE,
-                                                             CONTROLLER_SOURCES)}
+    controller = source_paths()
+    builds = {"plant": (plant, SOURCE_FILES),
+              "controller": (tmp_path, [str(controller[f]) for f in CONTROLLER_SOURCES])}
     for name, (folder, files) in builds.items():
         proc = subprocess.run(
             [cc, "-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-pedantic",
-             "-shared", "-fPIC", "-I", str(fmi2_headers()), "-o", str(tmp_path / f"{name}.so"),
-             *files, "-lm"], cwd=folder, capture_output=True, text=True, check=False)
+             "-shared", "-fPIC", "-I", str(fmi2_headers()), "-I", str(FMI_LAYER), "-o",
+             str(tmp_path / f"{name}.so"), *files, "-lm"], cwd=folder, capture_output=True,
+            text=True, check=False)
         assert proc.returncode == 0 and proc.stderr == "", (name, proc.stderr[-3000:])

@@ -1,5 +1,5 @@
-"""The sensor-noise generator of the plant FMUs: fmu_plant/noise.py against its C copy
-fmu_plant/native/noise.c (compiled here and called with ctypes), sample for sample; reference
+"""The sensor-noise generator of the plant FMUs: fmu_plant/fmu/noise.py against its C copy
+fmu_plant/fmu/native/noise.c (compiled here and called with ctypes), sample for sample; reference
 outputs of SplitMix64 and xoshiro256**; the statistics of the normal samples."""
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from conftest import require_tool
 
-from fmu_plant.noise import SEED_MAX, NoiseGenerator
+from fmu_plant.fmu.noise import SEED_MAX, NoiseGenerator
 
-NATIVE = Path(__file__).resolve().parents[1] / "fmu_plant" / "native"
+NATIVE = Path(__file__).resolve().parents[1] / "fmu_plant" / "fmu" / "native"
 SEEDS = (0, 1, 12345, 2**31 - 1, 2**64 - 1)
 N = 100_000
 

@@ -21,7 +21,7 @@ def test_wheel_contains_the_shipped_scenarios(tmp_path):
     src.mkdir()
     for name in ("pyproject.toml", "setup.py", "README.md"):
         shutil.copy2(ROOT / name, src / name)
-    for name in ("fmu_plant", "fmu_controller", "cosim", "scenarios"):
+    for name in ("fmukit", "fmu_plant", "fmu_controller", "cosim", "scenarios"):
         shutil.copytree(ROOT / name, src / name, symlinks=True, ignore=shutil.ignore_patterns(
             "__pycache__", "*.so", "*.fmu"))
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", str(src), "-w",
@@ -36,9 +36,9 @@ def test_wheel_contains_the_shipped_scenarios(tmp_path):
             for name in shipped:
                 assert zf.read(f"cosim/{directory}/{name}") == \
                     (ROOT / directory / name).read_bytes()
-        export = ROOT / "fmu_controller" / "fmi" / "pythonfmu_export"
+        export = ROOT / "fmukit" / "pythonfmu_export"
         vendored = sorted(str(p.relative_to(ROOT)) for p in export.rglob("*") if p.is_file())
-        assert "fmu_controller/fmi/pythonfmu_export/LICENSE" in vendored and len(vendored) > 12
+        assert "fmukit/pythonfmu_export/LICENSE" in vendored and len(vendored) > 12
         assert sorted(n for n in names if n.startswith(str(export.relative_to(ROOT)))) == vendored
         zf.extractall(tmp_path / "site")
     out = subprocess.run(

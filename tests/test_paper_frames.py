@@ -10,9 +10,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from fmu_plant.linear import NotSelfStableError, linearise
-from fmu_plant.params import BicycleParameters, head_inertia_ground_axes, paper
-from fmu_plant.whipple import Bicycle
+from fmu_plant.model.linear import NotSelfStableError, linearise
+from fmu_plant.model.params import BicycleParameters, head_inertia_ground_axes, paper
+from fmu_plant.model.whipple import Bicycle
 
 PUBLISHED = np.array([10.25, 20.32])  # rad/s
 

@@ -1,4 +1,4 @@
-"""Tests of fmu_plant.params: benchmark conversion, validation, files and set lookup."""
+"""Tests of fmu_plant.model.params: benchmark conversion, validation, files and set lookup."""
 
 import dataclasses
 import math
@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from fmu_plant.params import (
+from fmu_plant.model.params import (
     BUILTIN_SETS,
     FIELD_INFO,
     BicycleParameters,

@@ -21,11 +21,11 @@ from fmpy.validation import validate_fmu
 from scipy.integrate import solve_ivp
 
 from fmu_controller.build import build_controller_fmu
-from fmu_plant.build import build_plant_fmu
-from fmu_plant.plant import Inputs, Plant, substeps
-from fmu_plant.systems import FullSystem, LinearLawSystem
-from fmu_plant.variables import defaults
-from fmu_plant.whipple import Bicycle
+from fmu_plant.analysis.systems import FullSystem, LinearLawSystem
+from fmu_plant.fmu.build import build_plant_fmu
+from fmu_plant.fmu.plant import Inputs, Plant, substeps
+from fmu_plant.fmu.variables import defaults
+from fmu_plant.model.whipple import Bicycle
 
 
 @pytest.fixture(scope="module")

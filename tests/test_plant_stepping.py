@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from fmu_plant.noise import NoiseGenerator
-from fmu_plant.plant import (
+from fmu_plant.fmu.noise import NoiseGenerator
+from fmu_plant.fmu.plant import (
     ATOL,
     CROSSING_TOL,
     MAX_SWITCHES,
@@ -29,7 +29,7 @@ from fmu_plant.plant import (
     split_substep,
     substep_refusal,
 )
-from fmu_plant.variables import defaults
+from fmu_plant.fmu.variables import defaults
 
 
 def _ramp(rate: float, log: list | None = None):

@@ -1,4 +1,4 @@
-"""Random variables and their reproducible per-index draws (fmu_plant.sampling)."""
+"""Random variables and their reproducible per-index draws (cosim.studies.sampling)."""
 
 import math
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from fmu_plant import sampling
-from fmu_plant.sampling import Choice, Normal, RelativeUniform, Uniform, draw, parse_variable
+from cosim.studies import sampling
+from cosim.studies.sampling import Choice, Normal, RelativeUniform, Uniform, draw, parse_variable
 
 
 def test_parse_every_form():

@@ -8,15 +8,15 @@ from dataclasses import replace
 
 import pytest
 
-from fmu_plant.params import get_parameters
-from fmu_plant.sensitivity import (
+from fmu_plant.analysis.sensitivity import (
     DEFAULT_GAMMAS,
     PARAMETER_KEYS,
     load_gammas,
     sensitivity,
 )
-from fmu_plant.stability import critical_speed
-from fmu_plant.whipple import Bicycle
+from fmu_plant.analysis.stability import critical_speed
+from fmu_plant.model.params import get_parameters
+from fmu_plant.model.whipple import Bicycle
 
 C1 = -4.0
 LENGTHS = ("w", "c", "R_r", "x_s", "z_s", "x_h", "z_h", "R_f")

@@ -12,8 +12,8 @@ import math
 import numpy as np
 import pytest
 
-from fmu_plant.plant import Sensor
-from fmu_plant.variables import defaults
+from fmu_plant.fmu.plant import Sensor
+from fmu_plant.fmu.variables import defaults
 
 Z = 5.0  # standard errors
 

@@ -1,4 +1,4 @@
-"""The plant's servo mode from its one definition (fmu_plant.codegen.derivation servo_kernels).
+"""The plant's servo mode from its one definition (fmu_plant.model.codegen.derivation servo_kernels).
 
 The generated ``servo_field`` and ``servo_torque`` against the equations of motion
 M u_dot + c(u, u) = P + tau of ``Bicycle.equations`` and the servo law of the plant's
@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 from conftest import require_built
 
-from fmu_plant.plant import Inputs, Plant, split_substep, substeps
-from fmu_plant.variables import defaults
-from fmu_plant.whipple import Bicycle
+from fmu_plant.fmu.plant import Inputs, Plant, split_substep, substeps
+from fmu_plant.fmu.variables import defaults
+from fmu_plant.model.whipple import Bicycle
 
 WN, ZETA, LIMIT = 20.0, 0.7, 0.5  # rad/s, 1, rad/s
 # (steer command, state): rate reference inside the band, clipped at +L and at -L
@@ -89,7 +89,7 @@ def test_compiled_servo_field_matches_generated_python(dc, z):
 
 def _compiled_rk4_plant():
     plant = _plant(integrator="rk4")
-    require_built(plant.bike.ext, "the compiled accelerator (fmu_plant._whipple_ext)")
+    require_built(plant.bike.ext, "the compiled accelerator (fmu_plant.model._whipple_ext)")
     return plant
 
 

@@ -1,14 +1,14 @@
-"""Tests of fmu_plant.stability: critical speed, self-stable range, equilibria, drift, Hurwitz."""
+"""Tests of fmu_plant.analysis.stability: critical speed, self-stable range, equilibria, drift, Hurwitz."""
 
 import math
 
 import numpy as np
 import pytest
 
-from fmu_plant import stability
-from fmu_plant.params import get_parameters
-from fmu_plant.systems import LinearLawSystem, ModifiedLawSystem
-from fmu_plant.whipple import Bicycle
+from fmu_plant.analysis import stability
+from fmu_plant.analysis.systems import LinearLawSystem, ModifiedLawSystem
+from fmu_plant.model.params import get_parameters
+from fmu_plant.model.whipple import Bicycle
 
 
 @pytest.fixture(scope="module")

@@ -1,5 +1,5 @@
 """Vectorised critical speed of parameter-set arrays and the critical-speed Monte Carlo
-(fmu_plant.uncertainty), against the scalar analysis and the first-order bound."""
+(fmu_plant.analysis.uncertainty), against the scalar analysis and the first-order bound."""
 
 from dataclasses import replace
 
@@ -7,19 +7,19 @@ import numpy as np
 import pytest
 
 from cosim.cli import main
-from fmu_plant.params import FIELD_INFO, BicycleParameters, ParameterError, benchmark, paper
-from fmu_plant.sampling import RelativeUniform
-from fmu_plant.sensitivity import DEFAULT_GAMMAS, sensitivity
-from fmu_plant.stability import critical_speed, critical_speed_coefficients
-from fmu_plant.uncertainty import (
+from cosim.studies.critical_speed import critical_speed_study
+from cosim.studies.sampling import RelativeUniform
+from fmu_plant.analysis.sensitivity import DEFAULT_GAMMAS, sensitivity
+from fmu_plant.analysis.stability import critical_speed, critical_speed_coefficients
+from fmu_plant.analysis.uncertainty import (
     KEYS,
     critical_speed_coefficients_batch,
-    critical_speed_study,
     critical_speeds,
     parameter_arrays,
     valid_mask,
 )
-from fmu_plant.whipple import Bicycle
+from fmu_plant.model.params import FIELD_INFO, BicycleParameters, ParameterError, benchmark, paper
+from fmu_plant.model.whipple import Bicycle
 
 NAMES = {info.key: info.name for info in FIELD_INFO}
 STUDY_VARIABLES = {k: RelativeUniform(g) for k, g in DEFAULT_GAMMAS.items()}
@@ -111,7 +111,7 @@ def test_redrawn_study_has_only_valid_sets():
 
 
 def test_study_without_relative_variables_has_no_bound():
-    from fmu_plant.sampling import Uniform
+    from cosim.studies.sampling import Uniform
     study = critical_speed_study(replace(paper()), {"w": Uniform(0.9, 1.0)}, [-4.0], 50, 1)
     assert np.isnan(study.bound[0]) and study.corners.size == 0
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from fmu_plant.generated import whipple as gen
-from fmu_plant.params import benchmark, paper
-from fmu_plant.whipple import Bicycle
+from fmu_plant.model.generated import whipple as gen
+from fmu_plant.model.params import benchmark, paper
+from fmu_plant.model.whipple import Bicycle
 
 SETS = {"benchmark": benchmark, "paper": paper}
 S3 = np.array([-1.0, -1.0, 1.0])  # left-right mirror: lean and steer odd, rear-wheel angle even

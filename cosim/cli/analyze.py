@@ -8,9 +8,9 @@ Subcommands (each with ``--params paper|benchmark|FILE``, ``--json``; some with 
     equilibria --c0 --c1 --omega0               relative equilibria of the linear law
     equilibria --law modified --c1 --omega0 --eps --delta1 --delta-star [--delta-star-range A B]
     drift --delta-measured --theta-measured --omega0
-    hopf --c1 --eps --delta1                    (fmu_plant.hopf)
-    limit-cycle --c1 --omega0 --eps --delta1    (fmu_plant.hopf)
-    sensitivity --c1 [--gammas FILE]            (fmu_plant.sensitivity)
+    hopf --c1 --eps --delta1                    (fmu_plant.analysis.hopf)
+    limit-cycle --c1 --omega0 --eps --delta1    (fmu_plant.analysis.hopf)
+    sensitivity --c1 [--gammas FILE]            (fmu_plant.analysis.sensitivity)
     regions [--c1-range A B --omega-range A B]  upright stability regions I, II, III
 
 With ``--json`` one JSON object is printed; otherwise a table.  Bad arguments and model errors
@@ -27,9 +27,9 @@ import numpy as np
 
 from cosim.cli import analyze_figures as figures
 from cosim.cli.common import fail, subcommand
-from fmu_plant import stability
-from fmu_plant.params import get_parameters
-from fmu_plant.whipple import Bicycle
+from fmu_plant.analysis import stability
+from fmu_plant.model.params import get_parameters
+from fmu_plant.model.whipple import Bicycle
 
 PROG = "bikefmu analyze"
 
@@ -223,7 +223,7 @@ def _hopf(args) -> int:
     _required(args, "c1", "eps", "delta1")
     _positive("eps", args.eps)
     _positive("delta1", args.delta1)
-    from fmu_plant.hopf import hopf
+    from fmu_plant.analysis.hopf import hopf
 
     result = hopf(_bike(args), args.c1, args.eps, args.delta1)
     if args.json:
@@ -236,7 +236,7 @@ def _limit_cycle(args) -> int:
     _required(args, "c1", "omega0", "eps", "delta1")
     for name in ("omega0", "eps", "delta1"):
         _positive(name, getattr(args, name))
-    from fmu_plant.hopf import limit_cycle
+    from fmu_plant.analysis.hopf import limit_cycle
 
     result = limit_cycle(_bike(args), args.c1, args.omega0, args.eps, args.delta1)
     if args.json:
@@ -248,7 +248,7 @@ def _limit_cycle(args) -> int:
 
 def _sensitivity(args) -> int:
     _required(args, "c1")
-    from fmu_plant.sensitivity import load_gammas, sensitivity
+    from fmu_plant.analysis.sensitivity import load_gammas, sensitivity
 
     gammas = load_gammas(args.gammas) if args.gammas else None
     result = sensitivity(get_parameters(args.params), args.c1, gammas=gammas)

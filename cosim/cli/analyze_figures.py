@@ -85,8 +85,7 @@ _REGION_COLOURS = {"I": "#9ecae1", "II": "#fdae6b", "III": "#a1d99b"}
 
 def _region_panel(ax, bike, c1s, omegas, c1_star) -> None:
     """Stable regions shaded on a fine grid, unstable white, the boundaries drawn."""
-    from fmu_plant import stability
-
+    from fmu_plant.analysis import stability
     C1, W = np.meshgrid(c1s, omegas, indexing="ij")
     region = stability.region_map(bike, c1s, omegas)["region"]
     for k, (name, colour) in enumerate(_REGION_COLOURS.items()):

@@ -21,15 +21,16 @@ PROG = "bikefmu"
 @reports_errors(PROG)
 def _build(args: argparse.Namespace) -> int:
     from fmu_controller.build import build_controller_fmu
-    from fmu_plant.build import build_plant_fmu
+    from fmu_plant.fmu.build import build_plant_fmu
 
     params = bicycle_parameters(args.params)
     out = Path(args.out)
     print(build_plant_fmu(out, params))
     print(build_controller_fmu(out))
     if args.native:
-        from fmu_controller.build_native import NativeBuildError, build_native_controller_fmu
-        from fmu_plant.build_native import build_native_plant_fmu
+        from fmu_controller.build_native import build_native_controller_fmu
+        from fmu_plant.fmu.build_native import build_native_plant_fmu
+        from fmukit.source_fmu import NativeBuildError
         try:
             print(build_native_controller_fmu(out))
             print(build_native_plant_fmu(out, params))

@@ -167,9 +167,9 @@ def add_set_option(parser: argparse.ArgumentParser) -> None:
 
 
 def bicycle_parameters(spec: str):
-    """The bicycle parameter set ``spec`` (:func:`fmu_plant.params.get_parameters`: a
+    """The bicycle parameter set ``spec`` (:func:`fmu_plant.model.params.get_parameters`: a
     built-in name or a file); ArgError naming the problem."""
-    from fmu_plant.params import ParameterError, get_parameters
+    from fmu_plant.model.params import ParameterError, get_parameters
 
     try:
         return get_parameters(spec)

@@ -5,7 +5,7 @@
 * ``bikefmu export osp SCENARIO -o DIR [--set KEY=VALUE ...]``: ``DIR/OspSystemStructure.xml``
   with the FMUs beside it (:mod:`cosim.export.osp`);
 * ``bikefmu export modelica [--params SET] [--mode servo|torque] [--standalone] -o FILE``: the
-  plant as Modelica source (:mod:`fmu_plant.modelica`).
+  plant as Modelica source (:mod:`fmu_plant.fmu.modelica`).
 
 SCENARIO and ``--set`` are as for ``bikefmu run``.  What the format cannot express (delays,
 step multiples, a coupling other than Jacobi) is printed as ``bikefmu export: warning: ...``
@@ -59,7 +59,7 @@ def _scenario_export(args: argparse.Namespace) -> int:
 
 @reports_errors(PROG)
 def _modelica(args: argparse.Namespace) -> int:
-    from fmu_plant.modelica import export_modelica
+    from fmu_plant.fmu.modelica import export_modelica
 
     try:
         params = bicycle_parameters(args.params)

@@ -44,9 +44,9 @@ PROG = "bikefmu montecarlo"
 
 def _critical_speed(study, out: Path) -> int:
     from cosim.studies import montecarlo_plots as plots
+    from cosim.studies.critical_speed import critical_speed_study
     from cosim.studies.rows import write_rows_csv
-    from fmu_plant.params import get_parameters
-    from fmu_plant.uncertainty import critical_speed_study
+    from fmu_plant.model.params import get_parameters
 
     gains = sorted({study.c1, *study.c1_scan}, reverse=True)
     start = time.perf_counter()

@@ -17,7 +17,7 @@ PROG = "bikefmu"
 
 @reports_errors(PROG)
 def _show(args: argparse.Namespace) -> int:
-    from fmu_plant.params import FIELD_INFO
+    from fmu_plant.model.params import FIELD_INFO
 
     values = bicycle_parameters(args.params).to_dict()
     if args.json:
@@ -31,7 +31,7 @@ def _show(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from fmu_plant.params import ParameterError, load
+    from fmu_plant.model.params import ParameterError, load
 
     try:
         load(args.file)

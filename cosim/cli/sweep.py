@@ -30,7 +30,7 @@ plant -> controller ``theta_measured`` connection; seconds, multiples of h), cla
 run with ``cosim.studies.classify`` (failed or fallen: unstable; else the sign of the lean
 envelope's rate about the equilibrium lean; without 3 peaks, whether |theta - equilibrium|
 grew over the run), and compares with the sampled-data prediction of
-``fmu_plant.sampled_loop`` (linearised about the scenario's equilibrium, parameters from the components' start values;
+``fmu_plant.analysis.sampled_loop`` (linearised about the scenario's equilibrium, parameters from the components' start values;
 stable iff the spectral radius rho < 1).  ``--set KEY=V`` (one value each) overrides the
 scenario for every run; ``--start-at-equilibrium P`` starts every run at the equilibrium the
 theory linearises about (plant theta0, delta0; for the modified law the controller's c0), lean

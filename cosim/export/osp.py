@@ -23,7 +23,7 @@ from xml.etree import ElementTree as ET
 
 from cosim.engine.model import Scenario
 from cosim.export.ssp import resource_names, value_text, warn_limitations
-from fmu_controller.fmi.archive import serialize_xml
+from fmukit.archive import serialize_xml
 
 NAMESPACE = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
 FILE_NAME = "OspSystemStructure.xml"

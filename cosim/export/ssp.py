@@ -35,7 +35,7 @@ from xml.etree import ElementTree as ET
 from fmpy import read_model_description
 
 from cosim.engine.model import Component, Scenario
-from fmu_controller.fmi.archive import serialize_xml, write_deterministic_zip
+from fmukit.archive import serialize_xml, write_deterministic_zip
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",

@@ -1,5 +1,5 @@
 """The latency study: co-simulated stability of the bicycle loop over (communication step,
-loop delay) against the sampled-data prediction of :mod:`fmu_plant.sampled_loop`.
+loop delay) against the sampled-data prediction of :mod:`fmu_plant.analysis.sampled_loop`.
 
 ``latency_sweep(scenario_path, steps, delays)`` runs the grid (communication step h, delay of
 the plant -> controller ``theta_measured`` connection), classifies each run with
@@ -63,15 +63,15 @@ def start_values(component: Component) -> dict[str, Any]:
 
 
 def loop_parameters(scenario: Scenario) -> dict[str, Any]:
-    """Parameters of the plant-controller loop for :mod:`fmu_plant.sampled_loop`, from the
+    """Parameters of the plant-controller loop for :mod:`fmu_plant.analysis.sampled_loop`, from the
     start values of the scenario's plant and controller: {"bike", "c1", "c0", "omega0", "wn",
     "zeta", "law", "eps", "delta1", "delta_star", "drift", "theta0", "rate_limit"}.
 
     omega0 is the controller's when it feeds ``plant.wheel_speed_command``, else the plant's
     ``wheel_speed_command`` start value; drift is the plant's ``gyro_drift``.
     """
-    from fmu_plant.params import FIELD_INFO, BicycleParameters
-    from fmu_plant.whipple import Bicycle
+    from fmu_plant.model.params import FIELD_INFO, BicycleParameters
+    from fmu_plant.model.whipple import Bicycle
 
     plant = _find(scenario, PLANT_MODEL, "plant")
     ctrl = _find(scenario, CONTROLLER_MODEL, "controller")
@@ -95,11 +95,11 @@ def loop_parameters(scenario: Scenario) -> dict[str, Any]:
 
 def equilibrium(params: Mapping[str, Any]) -> tuple[float, float, float]:
     """(theta, delta, intercept) of the loop's equilibrium nearest upright (the one
-    :mod:`fmu_plant.sampled_loop` linearises about), rad; the intercept is c0 for the linear
+    :mod:`fmu_plant.analysis.sampled_loop` linearises about), rad; the intercept is c0 for the linear
     law and the equilibrium value of c0~ (delta = c1 (theta + drift) + c0~ = delta_star) for
     'modified'."""
-    from fmu_plant import sampled_loop
-    from fmu_plant.stability import equilibria_modified
+    from fmu_plant.analysis import sampled_loop
+    from fmu_plant.analysis.stability import equilibria_modified
 
     bike, c1, omega0 = params["bike"], params["c1"], params["omega0"]
     if params["law"] == "modified":
@@ -135,7 +135,7 @@ def equilibrium_start(scenario: Scenario, params: Mapping[str, Any], perturbatio
 
 
 def theory_kwargs(params: Mapping[str, Any]) -> dict[str, Any]:
-    """Keyword arguments of :func:`fmu_plant.sampled_loop.stability_map` / ``critical_delay``
+    """Keyword arguments of :func:`fmu_plant.analysis.sampled_loop.stability_map` / ``critical_delay``
     from loop_parameters (without bike, c1, omega0)."""
     kw = {k: params[k] for k in ("c0", "wn", "zeta", "law", "delta_star", "drift")}
     if params["law"] == "modified":
@@ -269,8 +269,8 @@ def latency_sweep(scenario_path: str | os.PathLike, steps: Sequence[float],
 def prediction_grid(params: Mapping[str, Any], steps: Sequence[float],
                     delays: Sequence[float], extra_delay_steps: int = 0) -> np.ndarray:
     """Spectral radii rho[i_h, j_delay] of the sampled loop
-    (:func:`fmu_plant.sampled_loop.stability_map`)."""
-    from fmu_plant import sampled_loop
+    (:func:`fmu_plant.analysis.sampled_loop.stability_map`)."""
+    from fmu_plant.analysis import sampled_loop
     return sampled_loop.stability_map(
         params["bike"], params["c1"], params["c0"], params["omega0"], params["wn"],
         params["zeta"], list(steps), list(delays), law=params["law"],
@@ -280,8 +280,8 @@ def prediction_grid(params: Mapping[str, Any], steps: Sequence[float],
 
 
 def _loop_model(params: Mapping[str, Any], omega0: float):
-    """(A, B, C) of :func:`fmu_plant.sampled_loop.loop_model` at rear-wheel speed omega0."""
-    from fmu_plant import sampled_loop
+    """(A, B, C) of :func:`fmu_plant.analysis.sampled_loop.loop_model` at rear-wheel speed omega0."""
+    from fmu_plant.analysis import sampled_loop
     kw = theory_kwargs(params)
     return sampled_loop.loop_model(params["bike"], params["c1"], omega0, kw["c0"], kw["wn"],
                                    kw["zeta"], kw["law"], kw["delta_star"], kw["drift"])
@@ -291,7 +291,7 @@ def fine_prediction(params: Mapping[str, Any], steps: Sequence[float], delays: S
                     extra_delay_steps: Sequence[int]) -> np.ndarray:
     """prediction_grid on a fine grid: the model is linearised once and each distinct
     (h, whole delay steps) evaluated once; extra_delay_steps per step."""
-    from fmu_plant import sampled_loop
+    from fmu_plant.analysis import sampled_loop
     kw = theory_kwargs(params)
     A, B, C = _loop_model(params, params["omega0"])
     rho = np.empty((len(steps), len(delays)))
@@ -310,10 +310,10 @@ def fine_prediction(params: Mapping[str, Any], steps: Sequence[float], delays: S
 def critical_delays(params: Mapping[str, Any], omegas: Sequence[float], h: float,
                     extra_delay_steps: int = 0, max_delay: float = 2.0) -> np.ndarray:
     """Largest stable delay (s) of the theta_measured connection at each omega0 (rad/s) and
-    step h (:func:`fmu_plant.sampled_loop.critical_delay_steps` less the scheme's implicit
+    step h (:func:`fmu_plant.analysis.sampled_loop.critical_delay_steps` less the scheme's implicit
     delay; NaN where the loop is unstable at zero delay or has no equilibrium, inf if stable
     up to max_delay)."""
-    from fmu_plant import sampled_loop
+    from fmu_plant.analysis import sampled_loop
     out = np.empty(len(omegas))
     kw = theory_kwargs(params)
     for i, w in enumerate(omegas):

@@ -5,7 +5,7 @@ A co-simulation study file::
     description = "one line"
     scenario = "modified_straight"   # a shipped scenario, or a path relative to this file
     samples = 200                    # runs per grid point
-    seed = 1                         # the study seed (fmu_plant.sampling)
+    seed = 1                         # the study seed (cosim.studies.sampling)
     invalid = "redraw"               # "keep" | "redraw": samples whose plant parameters are
                                      # not a valid bicycle are redrawn, or kept (failed rows)
     seed_keys = ["components.plant.start.seed"]  # default: the seed of every BicyclePlant
@@ -36,7 +36,7 @@ grid order, then sample order: ``sample``, the grid values, the sampled values,
 A critical-speed study (``kind = "critical-speed"``: no co-simulation) has ``params`` (a
 parameter set, default "paper"), ``c1`` (the gain of the histogram), ``c1_scan`` (gains of
 the comparison against |c1|), ``samples``, ``seed``, ``invalid`` (default "keep") and
-``[random]`` on parameter file keys; :func:`fmu_plant.uncertainty.critical_speed_study`.
+``[random]`` on parameter file keys; :func:`cosim.studies.critical_speed.critical_speed_study`.
 
 The summary has one row per grid point: the number of runs and, for each outcome class, its
 probability estimate k / n with the Wilson 95 % score interval.
@@ -59,7 +59,7 @@ from cosim.studies.jobs import Job
 from cosim.studies.latency import start_values
 from cosim.studies.outcomes import CLASSES, NEEDED, Outcomes
 from cosim.studies.runner import combinations
-from fmu_plant.sampling import RandomVariable, draw, parse_variable
+from cosim.studies.sampling import RandomVariable, draw, parse_variable
 
 KINDS = ("cosimulation", "critical-speed")
 #: the shipped studies: scenarios/studies/ (package data cosim/scenarios/studies of a wheel)
@@ -247,7 +247,7 @@ def nominal_values(study: Study, base) -> dict[str, Any]:
 def _plant_validity(study: Study, base):
     """valid(samples) -> mask: the sampled physical parameters of each BicyclePlant (the
     others at their nominal values) form valid parameter sets; None if none is sampled."""
-    from fmu_plant.uncertainty import (  # on use: its import slices the generated code
+    from fmu_plant.analysis.uncertainty import (  # on use: its import slices the generated code
         KEYS,
         valid_mask,
     )

@@ -4,14 +4,9 @@
 ``fmu_controller/native/controller_law.{h,c}``.
 
 The scalar core of ``fmu_controller/laws.py`` (the functions in ``CORE``, with the parameter
-predicates of ``fmu_controller.fmi.table``) is written in a
-restricted subset of Python; ``Translator`` turns its syntax tree (``ast``) into C statement by
-statement: float arguments and locals become ``double``, bool ones ``int``, every assignment a
-``const double`` (one assignment per name), ``if``/``else`` and ``return`` stay what they are,
-``and``/``or``/``not`` become ``&&``/``||``/``!``, ``math.f`` becomes the C99 ``f`` of
-``<math.h>``, and a call of another core function its C name.  Anything else is refused with a
-``TranslationError`` naming the function and line.  Floating-point constants are written with
-``repr``, which C reads back to the same double.
+predicates of ``fmukit.table``) is written in the subset of Python that
+:mod:`fmukit.c_translate` turns into C, a call of another core function becoming its C name
+(``PREFIX`` + name).
 
 The tables are evaluated, not translated: the value references of the controller's variables
 (their positions in ``fmu_controller.variables.TABLE``), the law names (``laws.LAWS``), and for every Real
@@ -21,17 +16,13 @@ of ``laws.parameter_checks``.
 
 from __future__ import annotations
 
-import ast
 import hashlib
-import inspect
-import json
-import math
 from pathlib import Path
 
 from fmu_controller import laws, variables
-from fmu_controller.fmi import table
-
-from .command import ROOT, run
+from fmukit import table
+from fmukit.c_translate import TranslationError, c_double, c_prototype, c_string, translate
+from fmukit.codegen import ROOT, run
 
 COMMAND = "python -m fmu_controller.codegen.native_law"
 OUT_DIR = ROOT / "fmu_controller" / "native"
@@ -43,157 +34,6 @@ CORE = ("is_finite", "is_finite_positive", "is_finite_nonnegative", "is_positive
         "clipped_steer", "advanced_intercept")
 #: prefix of the C names of the core functions
 PREFIX = "law_"
-C_TYPES = {"float": "double", "bool": "int"}
-MATH_FUNCTIONS = ("isfinite", "fabs", "copysign", "expm1", "log")
-BINARY = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/"}
-COMPARE = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==",
-           ast.NotEq: "!="}
-BOOL = {ast.And: " && ", ast.Or: " || "}
-
-
-class TranslationError(ValueError):
-    """Python outside the translatable subset (the message names the function and line)."""
-
-
-def c_double(value: float) -> str:
-    """A C literal of the double ``value`` (exact: ``repr`` round-trips through strtod)."""
-    if math.isinf(value):
-        return "INFINITY" if value > 0 else "(-INFINITY)"
-    text = repr(float(value))
-    if text == "nan":
-        raise TranslationError("NaN has no C literal")
-    return text
-
-
-def c_string(text: str) -> str:
-    if not text.isascii():
-        raise TranslationError(f"non-ASCII text {text!r}")
-    return json.dumps(text)
-
-
-class Translator:
-    """C text of one function of the restricted subset (module docstring).
-
-    ``prefix``: of the C names of the function and of the functions in ``callees`` it may
-    call; ``static``: a file-local C function.
-    """
-
-    def __init__(self, function: ast.FunctionDef, prefix: str = PREFIX,
-                 callees: tuple[str, ...] = CORE, static: bool = False) -> None:
-        self.fn = function
-        self.prefix, self.callees, self.static = prefix, callees, static
-        self.names: set[str] = set()
-
-    def error(self, node: ast.AST, what: str) -> TranslationError:
-        return TranslationError(f"{self.fn.name}, line {getattr(node, 'lineno', '?')}: {what} "
-                                "is outside the translatable subset")
-
-    def c_type(self, annotation: ast.expr | None) -> str:
-        if not isinstance(annotation, ast.Name) or annotation.id not in C_TYPES:
-            raise self.error(self.fn, "an argument or return annotation other than float/bool")
-        return C_TYPES[annotation.id]
-
-    def signature(self) -> str:
-        args = self.fn.args
-        if args.posonlyargs or args.kwonlyargs or args.vararg or args.kwarg or args.defaults:
-            raise self.error(self.fn, "an argument list with defaults, * or **")
-        params = []
-        for arg in args.args:
-            params.append(f"{self.c_type(arg.annotation)} {arg.arg}")
-            self.names.add(arg.arg)
-        storage = "static " if self.static else ""
-        return (f"{storage}{self.c_type(self.fn.returns)} {self.prefix}{self.fn.name}"
-                f"({', '.join(params)})")
-
-    def translate(self) -> str:
-        body = list(self.fn.body)
-        doc = ""
-        if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
-            doc = f"/* {body.pop(0).value.value.strip().splitlines()[0]} */\n"
-        head = self.signature()
-        lines = self.block(body, 1)
-        return f"{doc}{head}\n{{\n" + "\n".join(lines) + "\n}\n"
-
-    def block(self, statements: list[ast.stmt], depth: int) -> list[str]:
-        pad = "    " * depth
-        lines: list[str] = []
-        for node in statements:
-            if isinstance(node, ast.Return) and node.value is not None:
-                lines.append(f"{pad}return {self.top(node.value)};")
-            elif (isinstance(node, ast.Assign) and len(node.targets) == 1
-                  and isinstance(node.targets[0], ast.Name)):
-                name = node.targets[0].id
-                if name in self.names:
-                    raise self.error(node, f"a second assignment of {name!r}")
-                value = self.top(node.value)
-                self.names.add(name)
-                lines.append(f"{pad}const double {name} = {value};")
-            elif isinstance(node, ast.If):
-                lines.append(f"{pad}if ({self.top(node.test)}) {{")
-                lines += self.block(node.body, depth + 1)
-                if node.orelse:
-                    lines.append(f"{pad}}} else {{")
-                    lines += self.block(node.orelse, depth + 1)
-                lines.append(f"{pad}}}")
-            else:
-                raise self.error(node, f"the statement {type(node).__name__}")
-        return lines
-
-    def top(self, node: ast.expr) -> str:
-        """An expression without its outermost parentheses."""
-        text = self.expr(node)
-        if isinstance(node, ast.BinOp | ast.UnaryOp | ast.Compare | ast.BoolOp | ast.IfExp):
-            return text[1:-1]
-        return text
-
-    def expr(self, node: ast.expr) -> str:
-        """A fully parenthesized C expression (Python's evaluation order, hence its result)."""
-        if isinstance(node, ast.BinOp) and type(node.op) in BINARY:
-            return f"({self.expr(node.left)} {BINARY[type(node.op)]} {self.expr(node.right)})"
-        if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub):
-            return f"(-{self.expr(node.operand)})"
-        if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.Not):
-            return f"(!{self.expr(node.operand)})"
-        if (isinstance(node, ast.Compare) and len(node.ops) == 1
-                and type(node.ops[0]) in COMPARE):
-            op = COMPARE[type(node.ops[0])]
-            return f"({self.expr(node.left)} {op} {self.expr(node.comparators[0])})"
-        if isinstance(node, ast.BoolOp) and type(node.op) in BOOL:
-            return "(" + BOOL[type(node.op)].join(self.expr(v) for v in node.values) + ")"
-        if isinstance(node, ast.IfExp):
-            return (f"({self.expr(node.test)} ? {self.expr(node.body)} : "
-                    f"{self.expr(node.orelse)})")
-        if isinstance(node, ast.Call) and not node.keywords:
-            return f"{self.callee(node.func)}({', '.join(self.top(a) for a in node.args)})"
-        if isinstance(node, ast.Name) and node.id in self.names:
-            return node.id
-        if isinstance(node, ast.Constant) and type(node.value) is bool:
-            return "1" if node.value else "0"
-        if isinstance(node, ast.Constant) and type(node.value) is float:
-            return c_double(node.value)
-        raise self.error(node, f"the expression {ast.unparse(node)!r}")
-
-    def callee(self, func: ast.expr) -> str:
-        if (isinstance(func, ast.Attribute) and isinstance(func.value, ast.Name)
-                and func.value.id == "math" and func.attr in MATH_FUNCTIONS):
-            return func.attr
-        if isinstance(func, ast.Name) and func.id in self.callees:
-            return self.prefix + func.id
-        raise self.error(func, f"a call of {ast.unparse(func)!r}")
-
-
-def translate(function, **options) -> str:
-    """C definition of a function of the subset (by default a core function of
-    fmu_controller/laws.py; ``options`` of :class:`Translator`)."""
-    tree = ast.parse(inspect.getsource(function))
-    return Translator(tree.body[0], **options).translate()
-
-
-def c_prototype(function) -> str:
-    tree = ast.parse(inspect.getsource(function))
-    return Translator(tree.body[0]).signature() + ";"
-
-
 def value_references() -> dict[str, int]:
     """Variable name -> value reference (its position in the controller's variable table)."""
     return {v.name: vr for vr, v in enumerate(variables.TABLE)}
@@ -205,7 +45,7 @@ def header(path: Path) -> str:
     return (f"/* {path.name}: GENERATED CODE, do not edit.\n"
             " *\n"
             f" * Regenerate from the repository root with: {COMMAND}\n"
-            " * Generated from fmu_controller/laws.py, fmi/table.py and variables.py\n"
+            " * Generated from fmu_controller/laws.py, variables.py and fmukit/table.py\n"
             f" * (sha256 {digest}).\n"
             " */\n")
 
@@ -237,7 +77,7 @@ def generate() -> dict[Path, str]:
           "    int (*valid[N_LAWS])(double v);  /* its predicate per law */",
           "} RealParameter;", "",
           "extern const RealParameter real_parameters[N_REAL_PARAMETERS];", ""]
-    h += [c_prototype(f) for f in core]
+    h += [c_prototype(f, PREFIX, CORE) for f in core]
     h += ["", "#endif", ""]
 
     c = [header(C_OUTPUT), "#include <math.h>", "", '#include "controller_law.h"', "",
@@ -253,7 +93,7 @@ def generate() -> dict[Path, str]:
         c.append(f"    {{{c_string(name)}, {refs[name]}u, {c_double(getattr(defaults, name))}, "
                  f"{{{allowed}}}, {{{valid}}}}},")
     c += ["};", ""]
-    c += [translate(f) for f in core]
+    c += [translate(f, PREFIX, CORE) for f in core]
     return {H_OUTPUT: "\n".join(h), C_OUTPUT: "\n".join(c)}
 
 

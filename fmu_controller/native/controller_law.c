@@ -1,8 +1,8 @@
 /* controller_law.c: GENERATED CODE, do not edit.
  *
  * Regenerate from the repository root with: python -m fmu_controller.codegen.native_law
- * Generated from fmu_controller/laws.py, fmi/table.py and variables.py
- * (sha256 11329c1512f65a4d).
+ * Generated from fmu_controller/laws.py, variables.py and fmukit/table.py
+ * (sha256 f892cf9df761347d).
  */
 
 #include <math.h>

@@ -67,7 +67,7 @@ class Probe(Fmi2Slave):
     def _y(self):
         if self.time >= self.error_time:
             # pythonfmu 0.7.0 releases these once too often on an exception (see
-            # balance_exception_cleanup in fmu_controller/fmi/slave.py)
+            # balance_exception_cleanup in fmukit/slave.py)
             for obj in (self, type(self), self.log_queue):
                 ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
             raise RuntimeError(f"y cannot be read at t = {self.time!r}")

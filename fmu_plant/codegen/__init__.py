@@ -1,6 +1,0 @@
-"""Offline code generators of the plant (sympy; ``pip install -e ".[dev]"``).
-
-``python -m fmu_plant.codegen [--check]`` derives the Whipple equations once and writes (or,
-with ``--check``, compares) ``fmu_plant/generated/whipple.py``, ``whipple.h`` and
-``modelica.py``; ``python -m fmu_plant.codegen.whipple`` and ``.modelica`` run one generator.
-"""

@@ -1,0 +1,195 @@
+"""The variables of ``BicyclePlant.fmu`` (and of its native twin), in value-reference order.
+
+:func:`table` gives the table with the physical parameters starting at a given parameter set;
+:func:`validate` checks a complete set of parameter values (each against its variable, then
+the conditions between them) before the plant starts.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from fmukit.table import (
+    RangeError,
+    Variable,
+    is_finite,
+    is_finite_nonnegative,
+    is_finite_positive,
+    is_positive,
+    named,
+)
+
+from ..model.params import FIELD_INFO, BicycleParameters, paper
+
+MODES = ("servo", "torque")  # in the order of PLANT_SERVO, PLANT_TORQUE of native/plant_model.h
+INTEGRATORS = ("dop853", "rk4")
+DEFAULT_MAX_SUBSTEP = 1e-3  # s
+
+#: FMI unit names of the parameter file units
+_FMI_UNIT = {"m": "m", "rad": "rad", "kg": "kg", "kg m^2": "kg.m2", "m/s^2": "m/s2"}
+
+
+def is_fall_angle(v: float) -> bool:
+    """``0 < v <= pi/2``."""
+    return v > 0.0 and v <= 1.5707963267948966
+
+
+#: the largest seed: the largest FMI Integer (the noise generator takes any 64-bit seed)
+SEED_MAX = 2**31 - 1
+
+
+def is_seed(v: int) -> bool:
+    """An integer seed in [0, SEED_MAX]."""
+    return v >= 0 and v <= SEED_MAX
+
+
+_INPUTS = (
+    Variable("steer_command", "input", "Steer angle command of the servo (mode 'servo')",
+             unit="rad", start=0.0),
+    Variable("wheel_speed_command", "input", "Rear-wheel spin rate command (mode 'servo')",
+             unit="rad/s", start=15.0),
+    Variable("steer_torque_input", "input", "Steer torque applied (mode 'torque')",
+             unit="N.m", start=0.0),
+    Variable("drive_torque", "input", "Rear-wheel drive torque applied (mode 'torque')",
+             unit="N.m", start=0.0),
+)
+
+#: the state outputs, in the order of the state vector z
+STATE = ("theta", "delta", "theta_dot", "delta_dot", "phi_r_dot", "x", "y", "psi")
+
+def _state_output(name: str, text: str, unit: str) -> Variable:
+    """An output of the state component ``name``: initially the parameter ``<name>0``."""
+    return Variable(name, "output", text, unit=unit, initial_depends_on=(f"{name}0",))
+
+
+_OUTPUTS = (
+    _state_output("theta", "Lean angle, positive right", "rad"),
+    _state_output("theta_dot", "Lean rate", "rad/s"),
+    _state_output("delta", "Steer angle, positive left", "rad"),
+    _state_output("delta_dot", "Steer rate", "rad/s"),
+    Variable("phi_r_dot", "output", "Rear-wheel spin rate (the ideal wheel of mode 'servo' "
+             "starts at wheel_speed_command)", unit="rad/s",
+             initial_depends_on=("wheel_speed_command", "mode", "wheel_speed_time_constant",
+                                 "phi_r_dot0")),
+    _state_output("x", "Rear contact point x (ground frame)", "m"),
+    _state_output("y", "Rear contact point y (ground frame)", "m"),
+    _state_output("psi", "Heading (yaw) angle", "rad"),
+    Variable("theta_measured", "output", "Measured lean: theta + gyro_drift + bias + noise",
+             unit="rad"),
+    Variable("delta_measured", "output", "Measured steer: delta + noise", unit="rad"),
+    Variable("steer_torque", "output", "Steer torque: required by the servo (mode 'servo') or "
+             "the applied input held in the last step (mode 'torque')", unit="N.m"),
+    Variable("fallen", "output", "True once a step would take |theta| beyond fall_angle: that "
+             "step is refused (doStep returns fmi2Discard, the state stays at its start)",
+             type="Boolean", initial_depends_on=()),
+)
+
+_SETTINGS = (
+    Variable("mode", "parameter", "'servo' (steer servo + prescribed wheel speed) or 'torque' "
+             "(torques)", type="String", start="servo",
+             allowed="one of " + ", ".join(repr(m) for m in MODES), check=MODES.__contains__),
+    Variable("integrator", "parameter", "Integrator of each communication step: 'dop853' "
+             "(scipy solve_ivp, rtol 1e-10) or 'rk4' (classical RK4, substeps <= max_substep)",
+             type="String", start="dop853",
+             allowed="one of " + ", ".join(repr(m) for m in INTEGRATORS),
+             check=INTEGRATORS.__contains__),
+)
+
+
+#: the check of each allowed range written in words
+_CHECK = {"finite": is_finite, "finite and > 0": is_finite_positive,
+          "finite and >= 0": is_finite_nonnegative, "> 0 (inf allowed)": is_positive,
+          "0 < fall_angle <= pi/2": is_fall_angle}
+
+
+def _setting(name, start, unit, allowed, text, check=None) -> Variable:
+    """A Real parameter, checked by ``check`` or else by the check of ``allowed``."""
+    return Variable(name, "parameter", text, unit=unit, start=start, allowed=allowed,
+                    check=check or _CHECK[allowed])
+
+
+_OTHER_PARAMETERS = (
+    _setting("theta0", 0.0, "rad", "finite and |theta0| < fall_angle", "Initial lean angle",
+             is_finite),
+    _setting("theta_dot0", 0.0, "rad/s", "finite", "Initial lean rate"),
+    _setting("delta0", 0.0, "rad", "finite (|delta0| <= steer_travel in mode 'servo')",
+             "Initial steer angle", is_finite),
+    _setting("delta_dot0", 0.0, "rad/s", "finite", "Initial steer rate"),
+    _setting("phi_r_dot0", 15.0, "rad/s", "finite",
+             "Initial rear-wheel spin rate (mode 'torque', or servo with a wheel lag; the ideal "
+             "servo sets it to wheel_speed_command at each step start)"),
+    _setting("psi0", 0.0, "rad", "finite", "Initial heading (yaw) angle"),
+    _setting("x0", 0.0, "m", "finite", "Initial rear contact x (ground frame)"),
+    _setting("y0", 0.0, "m", "finite", "Initial rear contact y (ground frame)"),
+    _setting("actuator_frequency", 50.0, "rad/s", "finite and > 0",
+             "Natural frequency wn of the steer servo (mode 'servo')"),
+    _setting("actuator_damping", 1.0, "1", "finite and > 0",
+             "Damping ratio zeta of the steer servo (mode 'servo')"),
+    _setting("steer_rate_limit", 1.047, "rad/s", "> 0 (inf allowed)",
+             "Steer rate limit of the servo (mode 'servo'); inf: none"),
+    _setting("steer_travel", 1.5, "rad", "> 0 (inf allowed)",
+             "Steer travel: the servo command is clipped to +-steer_travel"),
+    _setting("max_substep", DEFAULT_MAX_SUBSTEP, "s", "finite and > 0",
+             "Largest RK4 substep (integrator 'rk4'): each communication step h is split into "
+             "ceil(h / max_substep) equal substeps"),
+    _setting("wheel_speed_time_constant", 0.0, "s", "finite and >= 0",
+             "Time constant of the rear-wheel speed lag (0: ideal)"),
+    _setting("gyro_drift", 0.0, "rad", "finite", "Constant offset of theta_measured"),
+    _setting("noise_std", 0.0, "rad", "finite and >= 0",
+             "Standard deviation of the white noise on theta_measured (per doStep)"),
+    _setting("bias_walk_std", 0.0, "rad/sqrt(s)", "finite and >= 0",
+             "Intensity of the random-walk bias on theta_measured"),
+    _setting("steer_noise_std", 0.0, "rad", "finite and >= 0",
+             "Standard deviation of the white noise on delta_measured (per doStep)"),
+    _setting("fall_angle", 1.0, "rad", "0 < fall_angle <= pi/2",
+             "The bicycle has fallen when |theta| > fall_angle"),
+)
+
+_SEED = Variable("seed", "parameter", "Seed of the sensor noise generator (xoshiro256**, "
+                 "fmu_plant/fmu/noise.py)", type="Integer", start=0,
+                 allowed=f"an integer in [0, {SEED_MAX}]", check=is_seed)
+
+
+def physical_parameters(params: BicycleParameters) -> tuple[Variable, ...]:
+    """The 26 physical parameters as FMU parameters starting at ``params``."""
+    values = params.to_dict()
+    return tuple(Variable(info.key, "parameter", f"{info.doc} (bicycle parameter file key "
+                          f"'{info.key}')", unit=_FMI_UNIT[info.unit], start=values[info.key])
+                 for info in FIELD_INFO)
+
+
+def table(params: BicycleParameters | None = None) -> tuple[Variable, ...]:
+    """The plant's variables in value-reference order, the physical parameters starting at
+    ``params`` (default: the ``paper`` set)."""
+    physical = physical_parameters(paper() if params is None else params)
+    return (*_INPUTS, *_OUTPUTS, *_SETTINGS, *physical, *_OTHER_PARAMETERS, _SEED)
+
+
+#: the table with the ``paper`` set's physical parameters
+TABLE = table()
+
+def defaults(params: BicycleParameters | None = None) -> dict[str, Any]:
+    """{name: start value} of every parameter (the physical ones from ``params``, default
+    ``paper``): a complete set of values for :class:`fmu_plant.fmu.plant.Plant`."""
+    return {v.name: v.start for v in table(params) if v.causality == "parameter"}
+
+
+#: the names of the inputs, in table order
+INPUTS = tuple(v.name for v in _INPUTS)
+#: the names of the actuator, sensor, integrator and initial-state settings
+SETTINGS = tuple(v.name for v in (*_SETTINGS, *_OTHER_PARAMETERS, _SEED))
+
+
+def validate(values: Mapping[str, Any]) -> None:
+    """Raise RangeError naming the first setting out of range (physical parameters aside:
+    they are checked by :class:`BicycleParameters`), then the conditions between settings."""
+    variables = named(TABLE)
+    for name in SETTINGS:
+        variables[name].validate(values[name])
+    if abs(values["theta0"]) >= values["fall_angle"]:
+        raise RangeError(f"theta0 = {values['theta0']!r} rad is out of range: must satisfy "
+                         f"|theta0| < fall_angle = {values['fall_angle']!r} rad")
+    if values["mode"] == "servo" and abs(values["delta0"]) > values["steer_travel"]:
+        raise RangeError(f"delta0 = {values['delta0']!r} rad is out of range: must satisfy "
+                         f"|delta0| <= steer_travel = {values['steer_travel']!r} rad")

@@ -1,0 +1,126 @@
+"""Variable tables: every FMI variable of an FMU declared once (standard library only).
+
+A table is a tuple of :class:`Variable` in value-reference order.  The FMU's slave registers
+its variables from it (:func:`fmukit.slave.register_table`) and checks parameter
+values with it, the build writes the units and output dependencies of ``modelDescription.xml``
+from it, and the native builds, the Modelica export and the tests read it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import Any
+
+CAUSALITIES = ("parameter", "input", "output")
+TYPES = ("Real", "Integer", "Boolean", "String")
+
+
+class RangeError(ValueError):
+    """A value outside the allowed range of its variable; the message names both."""
+
+
+# The predicates of allowed parameter values.  They are written in the restricted subset of
+# Python that fmu_controller.codegen.native_law translates to C (float argument, comparisons,
+# math.isfinite), so that the native FMUs check with the same definitions.
+
+def is_finite(v: float) -> bool:
+    """``v`` is a finite real number."""
+    return math.isfinite(v)
+
+
+def is_finite_positive(v: float) -> bool:
+    """``v`` is finite and > 0."""
+    return math.isfinite(v) and v > 0.0
+
+
+def is_finite_nonnegative(v: float) -> bool:
+    """``v`` is finite and >= 0."""
+    return math.isfinite(v) and v >= 0.0
+
+
+def is_positive(v: float) -> bool:
+    """``v > 0`` (``inf`` allowed, NaN fails)."""
+    return v > 0.0
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One FMI variable.
+
+    ``unit`` is the FMI unit of a Real ("1" when dimensionless); ``start`` the start value of
+    a parameter or input (outputs have none: ``initial = calculated``); ``allowed`` the
+    allowed values in words and ``check`` their predicate (parameters); ``depends_on`` the
+    inputs an output depends on directly; ``initial_depends_on`` the inputs and parameters
+    its value in initialization mode depends on (None: all of them).
+    """
+
+    name: str
+    causality: str
+    description: str
+    type: str = "Real"
+    unit: str = ""
+    start: Any = None
+    allowed: str = ""
+    check: Callable[[Any], bool] | None = None
+    depends_on: tuple[str, ...] = ()
+    initial_depends_on: tuple[str, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.causality not in CAUSALITIES or self.type not in TYPES:
+            raise ValueError(f"{self.name}: causality {self.causality!r} / type {self.type!r}")
+        if (self.type == "Real") != bool(self.unit):
+            raise ValueError(f"{self.name}: a unit is required on Real variables only")
+
+    @property
+    def variability(self) -> str:
+        """FMI variability: fixed parameters, continuous Reals, discrete otherwise."""
+        if self.causality == "parameter":
+            return "fixed"
+        return "continuous" if self.type == "Real" else "discrete"
+
+    @property
+    def fmi_description(self) -> str:
+        """The description in modelDescription.xml: the text, the unit and the allowed range."""
+        text = f"{self.description} [{self.unit}]" if self.unit else self.description
+        return f"{text}; {self.allowed}." if self.allowed else text
+
+    def validate(self, value: Any) -> None:
+        """Raise RangeError unless ``value`` has the variable's type and passes ``check``."""
+        if self.type == "Real":
+            ok = isinstance(value, int | float) and not isinstance(value, bool) \
+                and not math.isnan(value)
+        elif self.type == "Integer":
+            ok = isinstance(value, int) and not isinstance(value, bool)
+        else:
+            ok = isinstance(value, {"Boolean": bool, "String": str}[self.type])
+        if not ok or (self.check is not None and not self.check(value)):
+            unit = f" {self.unit}" if self.unit else ""
+            raise RangeError(f"{self.name} = {value!r}{unit} is out of range: must be "
+                             f"{self.allowed}")
+
+
+def named(table: Iterable[Variable]) -> dict[str, Variable]:
+    """{name: variable} of a table, in table order."""
+    return {v.name: v for v in table}
+
+
+def of_causality(table: Iterable[Variable], causality: str) -> tuple[Variable, ...]:
+    """The variables of one causality, in table order."""
+    return tuple(v for v in table if v.causality == causality)
+
+
+def units(table: Iterable[Variable]) -> dict[str, str]:
+    """{name: FMI unit} of every Real variable."""
+    return {v.name: v.unit for v in table if v.type == "Real"}
+
+
+def dependencies(table: Iterable[Variable]) -> dict[str, tuple[str, ...]]:
+    """{output name: the inputs it depends on directly}."""
+    return {v.name: v.depends_on for v in table if v.causality == "output"}
+
+
+def initial_dependencies(table: Iterable[Variable]) -> dict[str, tuple[str, ...] | None]:
+    """{output name: the inputs and parameters its initial value depends on (None: all)}."""
+    return {v.name: v.initial_depends_on for v in table if v.causality == "output"}
