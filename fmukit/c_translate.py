@@ -17,8 +17,10 @@ import inspect
 import json
 import math
 
+from .errors import BikefmuError
 
-class TranslationError(ValueError):
+
+class TranslationError(BikefmuError, ValueError):
     """Python outside the translatable subset (the message names the function and line)."""
 
 

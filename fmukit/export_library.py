@@ -23,6 +23,8 @@ import sysconfig
 import tempfile
 from pathlib import Path
 
+from .errors import BikefmuError, BikefmuWarning
+
 #: the patched sources (src/pythonfmu/*.cpp|hpp, src/fmi/*.h)
 SOURCE_DIR = Path(__file__).resolve().with_name("pythonfmu_export")
 #: the compiled files, relative to SOURCE_DIR
@@ -38,11 +40,11 @@ MARKER = "export_library.txt"
 PATCHED = "bikefmu"
 
 
-class ExportLibraryError(RuntimeError):
+class ExportLibraryError(BikefmuError, RuntimeError):
     """The library cannot be built here, or the compiler failed (the message says why)."""
 
 
-class ExportLibraryWarning(UserWarning):
+class ExportLibraryWarning(BikefmuWarning):
     """An FMU was built with pythonfmu's own export library (not safe in native hosts)."""
 
 

@@ -252,7 +252,7 @@ def build_fmu(*, slave_module: str, slave_source: bytes, sources: Mapping[str, b
 
 
 #: the slave runtime every Python FMU bundles (paths relative to fmukit/)
-FMI_FILES = ("slave.py", "table.py")
+FMI_FILES = ("errors.py", "slave.py", "table.py")
 
 
 @dataclass(frozen=True)

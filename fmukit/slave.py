@@ -39,6 +39,7 @@ from pythonfmu import (
 )
 from pythonfmu.enums import Fmi2Status
 
+from .errors import BikefmuError
 from .table import Variable
 
 #: the author and default experiment of every FMU of the project
@@ -77,7 +78,7 @@ PATCHED_LIBRARY = export_library() == "bikefmu"
 FMI2_ERROR = 3
 
 
-class RefusedCall(Exception):
+class RefusedCall(BikefmuError):
     """A call the slave refuses, its state unchanged: fmi2Error with this message (the export
     library reads ``fmi2_status``)."""
 

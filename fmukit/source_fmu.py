@@ -31,6 +31,7 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from . import archive
+from .errors import BikefmuError
 
 #: the folder of the FMI layer's C sources
 NATIVE = Path(__file__).resolve().parent / "native"
@@ -51,7 +52,7 @@ CAPABILITIES = {
 }
 
 
-class NativeBuildError(RuntimeError):
+class NativeBuildError(BikefmuError, RuntimeError):
     """The C compiler is missing or failed (the message says which and why)."""
 
 

@@ -13,11 +13,13 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
+from .errors import BikefmuError
+
 CAUSALITIES = ("parameter", "input", "output")
 TYPES = ("Real", "Integer", "Boolean", "String")
 
 
-class RangeError(ValueError):
+class RangeError(BikefmuError, ValueError):
     """A value outside the allowed range of its variable; the message names both."""
 
 

@@ -5,7 +5,7 @@ library and itself (pythonfmu and FMPy inside functions, where a build or the sl
 needs them; the slave runtime, bundled into every Python FMU, imports pythonfmu); fmu_controller
 imports nothing of fmu_plant or cosim; fmu_plant nothing of cosim, and of fmu_controller only
 the control law (``fmu_controller.laws``); the generic master ``cosim/engine`` imports only the
-standard library, numpy, fmpy and itself.  Every module is parsed with ``ast`` (imports inside
+standard library, numpy, fmpy, itself and the exception bases ``fmukit.errors``.  Every module is parsed with ``ast`` (imports inside
 functions included, relative imports resolved); nothing is imported.
 """
 
@@ -29,7 +29,7 @@ TOOLKIT_MODULE_LEVEL = {"fmukit/slave.py": ("pythonfmu",)}
 TOOLKIT_LAZY = ("pythonfmu", "fmpy")
 #: the generic master and what it may import besides the standard library
 ENGINE = "cosim/engine"
-ENGINE_ALLOWED = ("numpy", "fmpy", "cosim.engine")
+ENGINE_ALLOWED = ("numpy", "fmpy", "cosim.engine", "fmukit.errors")
 
 
 def imported(path: Path, root: Path) -> list[tuple[int, str]]:

@@ -30,11 +30,12 @@ from cosim.cli.common import fail, subcommand
 from fmu_plant.analysis import stability
 from fmu_plant.model.params import get_parameters
 from fmu_plant.model.whipple import Bicycle
+from fmukit.errors import BikefmuError
 
 PROG = "bikefmu analyze"
 
 
-class UsageError(ValueError):
+class UsageError(BikefmuError, ValueError):
     """A bad command-line argument (reported on one line, exit status 2)."""
 
 

@@ -26,11 +26,13 @@ import tomllib
 from collections.abc import Callable, Iterable
 from typing import Any
 
+from fmukit.errors import BikefmuError
+
 #: exit status after Ctrl-C (128 + SIGINT)
 INTERRUPTED = 130
 
 
-class ArgError(Exception):
+class ArgError(BikefmuError):
     """A bad command-line argument (one line, exit status 2)."""
 
 

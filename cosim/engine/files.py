@@ -14,8 +14,10 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import BinaryIO
 
+from fmukit.errors import BikefmuError
 
-class WriteError(OSError):
+
+class WriteError(BikefmuError, OSError):
     """A result file could not be written; the message names it and the cause (one line)."""
 
 

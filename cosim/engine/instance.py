@@ -47,6 +47,7 @@ from fmpy.logging import addLoggerProxy
 
 from cosim.engine.model import Component
 from cosim.engine.unpack import unpacked
+from fmukit.errors import BikefmuError
 
 log = logging.getLogger(__name__)
 
@@ -140,7 +141,7 @@ def view(array: ctypes.Array, start: int, n: int) -> ctypes.Array:
     return (array._type_ * n).from_buffer(array, start * ctypes.sizeof(array._type_))
 
 
-class InstantiationError(RuntimeError):
+class InstantiationError(BikefmuError, RuntimeError):
     """fmi2Instantiate returned NULL: ``message`` is the FMU's own last log message (e.g. the
     exception of a Python FMU's slave module), ``unzipdir`` the FMU's extracted files."""
 

@@ -52,17 +52,18 @@ from cosim.engine.model import Scenario, ScenarioError
 from cosim.engine.recorder import Recorder
 from cosim.engine.results import Result, make_data
 from cosim.engine.storage import CsvStream, RowStore, data_stride
+from fmukit.errors import BikefmuError, BikefmuInterrupt
 
 #: the ``loop`` argument of :func:`simulate`
 LOOPS = ("auto", "python", "compiled")
 _UNSET = object()
 
 
-class LoopError(ValueError):
+class LoopError(BikefmuError, ValueError):
     """``loop="compiled"`` for a scenario the compiled loop cannot run, or an unknown loop."""
 
 
-class SimulationInterrupted(KeyboardInterrupt):
+class SimulationInterrupted(BikefmuInterrupt):
     """Ctrl-C during ``simulate``: ``.result`` holds every row simulated so far."""
 
     def __init__(self, result: Result):

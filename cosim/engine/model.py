@@ -10,15 +10,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from fmukit.errors import BikefmuError
+
 #: the coupling schemes of ``experiment.coupling`` (:mod:`cosim.engine.coupling`)
 COUPLINGS = ("feedthrough", "jacobi", "gauss-seidel")
 
 
-class ScenarioError(ValueError):
+class ScenarioError(BikefmuError, ValueError):
     """An invalid scenario file, key or value (the message names the file and the key)."""
 
 
-class RunFailure(Exception):
+class RunFailure(BikefmuError):
     """What stops a run: ``reason`` (one line) and ``time`` (s), the failure's time."""
 
     def __init__(self, reason: str, time: float):

@@ -39,6 +39,7 @@ import numpy as np
 from cosim.engine.files import WriteError, write_atomic
 from cosim.engine.model import Scenario, ScenarioError
 from cosim.engine.results import Result, csv_header, csv_rows, make_data
+from fmukit.errors import BikefmuWarning
 
 #: rows per chunk of a streamed run
 CHUNK_ROWS = 4096
@@ -50,7 +51,7 @@ WARN_BYTES = 2**30
 MEMORY_LIMIT = 2**28
 
 
-class LargeRunWarning(UserWarning):
+class LargeRunWarning(BikefmuWarning):
     """A run whose rows take more than WARN_BYTES (memory or CSV)."""
 
 

@@ -36,6 +36,7 @@ from fmpy import read_model_description
 
 from cosim.engine.model import Component, Scenario
 from fmukit.archive import serialize_xml, write_deterministic_zip
+from fmukit.errors import BikefmuWarning
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -58,7 +59,7 @@ _BASE_UNIT_FIELDS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad", "factor", "of
 _BASE_UNIT_DEFAULT = {"factor": 1.0, "offset": 0.0}
 
 
-class ExportWarning(UserWarning):
+class ExportWarning(BikefmuWarning):
     """The exported file cannot make engines do something the scenario configures."""
 
 

@@ -59,6 +59,7 @@ from cosim.studies.transport import (
     hold,
     send_archives,
 )
+from fmukit.errors import BikefmuInterrupt
 
 #: tasks per worker thread that the default batch size aims at
 TASKS_PER_THREAD = 8
@@ -126,7 +127,7 @@ class SweepRun:
     stats: SweepStats
 
 
-class SweepInterrupted(KeyboardInterrupt):
+class SweepInterrupted(BikefmuInterrupt):
     """Ctrl-C during run_jobs: ``rows`` holds every finished row (job order) of ``total``;
     ``csv`` is the file they were written to (or None)."""
 

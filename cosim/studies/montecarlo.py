@@ -60,6 +60,7 @@ from cosim.studies.latency import start_values
 from cosim.studies.outcomes import CLASSES, NEEDED, Outcomes
 from cosim.studies.runner import combinations
 from cosim.studies.sampling import RandomVariable, draw, parse_variable
+from fmukit.errors import BikefmuError
 
 KINDS = ("cosimulation", "critical-speed")
 #: the shipped studies: scenarios/studies/ (package data cosim/scenarios/studies of a wheel)
@@ -73,7 +74,7 @@ _KEYS = {"cosimulation": ("description", "kind", "scenario", "samples", "seed", 
                             "c1", "c1_scan", "random")}
 
 
-class StudyError(ValueError):
+class StudyError(BikefmuError, ValueError):
     """An invalid study file (the message names the file and the key)."""
 
 

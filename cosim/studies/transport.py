@@ -28,6 +28,7 @@ from cosim.engine.model import ScenarioError
 from cosim.engine.unpack import cache_dir
 from cosim.studies.jobs import Job
 from cosim.studies.rows import write_atomic
+from fmukit.errors import BikefmuError
 
 #: seconds a worker waits for an archive's bytes
 FETCH_TIMEOUT = 120
@@ -58,7 +59,7 @@ class Shipment:
             future.release()
 
 
-class TransportError(RuntimeError):
+class TransportError(BikefmuError, RuntimeError):
     """An FMU archive could not be brought to the worker: the task fails (and is retried),
     the run is not a failed row of its own."""
 

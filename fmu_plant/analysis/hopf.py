@@ -22,6 +22,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
+from fmukit.errors import BikefmuError
+
 from ..model.whipple import Bicycle
 from .stability import critical_speed
 from .systems import ModifiedLawSystem, lean_acceleration
@@ -33,7 +35,7 @@ H_B = 1e-4
 H_C = 1e-3
 
 
-class NoLimitCycleError(RuntimeError):
+class NoLimitCycleError(BikefmuError, RuntimeError):
     """The simulation does not settle on an oscillation (decays to upright, falls, or drifts)."""
 
 

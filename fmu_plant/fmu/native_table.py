@@ -22,6 +22,7 @@ from __future__ import annotations
 from xml.etree import ElementTree as ET
 
 from fmukit.c_translate import c_double, c_string, translate
+from fmukit.errors import BikefmuError
 
 from ..model.params import FIELD_INFO, BicycleParameters
 from .plant import Inputs
@@ -36,7 +37,7 @@ SOURCE = "plant_variables.c"
 PREFIX = "check_"
 
 
-class TableError(ValueError):
+class TableError(BikefmuError, ValueError):
     """The plant's variables cannot be turned into the C table (the message says what)."""
 
 

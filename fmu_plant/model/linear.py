@@ -19,12 +19,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
+from fmukit.errors import BikefmuError
+
 from .whipple import Bicycle
 
 COMPLEX_STEP = 1e-30  # rad
 
 
-class NotSelfStableError(ValueError):
+class NotSelfStableError(BikefmuError, ValueError):
     """The linearised bicycle has no self-stable speed range."""
 
 

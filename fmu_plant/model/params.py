@@ -22,11 +22,13 @@ from types import MappingProxyType
 
 import numpy as np
 
+from fmukit.errors import BikefmuError
+
 #: relative tolerance of the triangle inequality on principal moments of inertia
 TRIANGLE_RTOL = 1e-12
 
 
-class ParameterError(ValueError):
+class ParameterError(BikefmuError, ValueError):
     """An invalid parameter value, an unknown or missing key, or an unreadable parameter set."""
 
 

@@ -23,6 +23,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from fmukit.errors import BikefmuError
+
 from .generated import whipple as gen
 from .params import BicycleParameters, paper
 
@@ -60,7 +62,7 @@ def quadratic_form(c11, c12, c13, c22, c23, c33, u1, u2, u3):
             + 2.0 * (c12 * u1 * u2 + c13 * u1 * u3 + c23 * u2 * u3))
 
 
-class PitchError(ArithmeticError):
+class PitchError(BikefmuError, ArithmeticError):
     """The front-contact condition has no solution near the guess (Newton failed)."""
 
 
