@@ -70,7 +70,7 @@ def test_a_damaged_archive_is_refused(tmp_path, capsys):
     good = project_fmu("BicyclePlant")
     raw = bytearray(good.read_bytes())
     with zipfile.ZipFile(good) as zf:
-        info = zf.getinfo("resources/bikefmu_plant_model/plant.py")
+        info = zf.getinfo("resources/bikefmu_plant_model/fmu/plant.py")
     start = info.header_offset + 30 + len(info.filename) + len(info.extra)
     raw[start + 100] ^= 0xFF  # inside the compressed data: the CRC no longer matches
     damaged = tmp_path / "BicyclePlant.fmu"

@@ -54,7 +54,7 @@ def test_validate_and_interface(fmu_path):
     assert [u.variable for u in md.initialUnknowns] == [u.variable for u in md.outputs]
     with zipfile.ZipFile(fmu_path) as zf:
         assert zf.read("resources/requirements.txt").decode().split() == ["numpy", "scipy"]
-        assert "resources/bikefmu_plant_model/whipple.py" in zf.namelist()
+        assert "resources/bikefmu_plant_model/model/whipple.py" in zf.namelist()
 
 
 def test_reproducible_build(fmu_path, tmp_path):
@@ -447,13 +447,13 @@ def test_compiled_servo_rk4_matches_python_rk4():
 
 
 def test_bundled_model_raises_its_own_pitch_error(fmu_path, tmp_path):
-    """Inside the FMU the compiled kernels raise bikefmu_plant_model.whipple.PitchError (an
+    """Inside the FMU the compiled kernels raise bikefmu_plant_model.model.whipple.PitchError (an
     ArithmeticError, so doStep discards) even where fmu_plant cannot be imported."""
     import subprocess
     import sys
     resources = Path(extract(str(fmu_path), unzipdir=str(tmp_path / "x"))) / "resources"
     code = ("import sys; sys.modules['fmu_plant'] = None\n"
-            "from bikefmu_plant_model import whipple as w\n"
+            "from bikefmu_plant_model.model import whipple as w\n"
             "b = w.Bicycle()\n"
             "assert b.ext is not None\n"
             "try:\n"
