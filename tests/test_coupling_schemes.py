@@ -36,6 +36,7 @@ class _Points:
 
 class _Sigint:
     hit = False
+    name = "SIGINT"
 
 
 def _loop(fail_at: int = -1, hit_at: int = -1) -> tuple[list, Result]:

@@ -5,7 +5,7 @@
   keeps the previous file;
 * a run's rows are estimated up front (refused if they cannot fit, warned about above a
   threshold) and streamed to disk as the run goes: a killed run leaves a readable
-  ``NAME.csv.part``, a finished one a CSV with the same bytes as ``write_csv``;
+  ``NAME.csv.PID-TOKEN.part``, a finished one a CSV with the same bytes as ``write_csv``;
 * the plant FMUs refuse a doStep of more than 10^6 RK4 substeps, and ``bikefmu run`` refuses
   such a scenario up front;
 * Ctrl-C ends a run at the next communication point, files complete;
@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -146,7 +147,8 @@ def test_run_on_a_full_disk_exits_1_and_keeps_the_previous_files(tmp_path):
     proc = _python(run.replace("{stop}", "5"), fsize=30_000)  # the CSV does not fit
     assert proc.returncode == 1, proc.stderr
     assert proc.stderr.count("\n") == 1 and "cannot write" in proc.stderr
-    assert "straight.csv.part: File too large; the previous file is kept" in proc.stderr
+    assert re.search(r"straight\.csv\.\d+-[0-9a-f]{8}\.part: File too large; the previous file "
+                     "is kept", proc.stderr), proc.stderr
     proc = _python(run.replace("{stop}", "0.02").replace(
         '"--output-dir"', '"--set", "outputs.variables=[\\"plant.theta\\"]", "--output-dir"'),
         fsize=30_000)  # the CSV fits, the PNG does not
@@ -218,7 +220,7 @@ def test_the_streamed_csv_is_the_written_csv(tmp_path, loop, case):
     res = simulate(scenario, loop=loop, csv=streamed)
     assert res.status == ("ok" if case == "ok" else "failed")
     assert streamed.read_bytes() == write_csv(res, tmp_path / "written.csv").read_bytes()
-    assert len(_rows(streamed)) == len(res) and not (tmp_path / "streamed.csv.part").exists()
+    assert len(_rows(streamed)) == len(res) and not list(tmp_path.glob("streamed.csv.*part"))
 
 
 def test_a_streamed_run_too_large_for_memory_keeps_every_stride_th_row(tmp_path, monkeypatch):
@@ -249,20 +251,22 @@ def test_row_store_chunks_and_strides():
 def test_a_killed_run_leaves_a_readable_partial_csv(tmp_path):
     simulate(load_scenario(resolve_scenario("straight"), {"experiment.stop": 0.1}))  # unpack
     (tmp_path / "straight.csv").write_text("the previous result\n")
-    part = tmp_path / "straight.csv.part"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", "straight", "--set",
                              "experiment.stop=20000", "--output-dir", str(tmp_path)], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and not (
-                part.exists() and part.read_text().count("\n") > 2 * storage.CHUNK_ROWS):
+        while time.monotonic() < deadline:
+            parts = list(tmp_path.glob(f"straight.csv.{proc.pid}-*.part"))
+            if parts and parts[0].read_text().count("\n") > 2 * storage.CHUNK_ROWS:
+                break
             time.sleep(0.2)
     finally:
         proc.kill()
         proc.wait()
     assert (tmp_path / "straight.csv").read_text() == "the previous result\n"
+    (part,) = tmp_path.glob(f"straight.csv.{proc.pid}-*.part")
     header, rows = _header(part), _rows(part)
     assert header["status"] == "running" and header["rows"] == ""
     assert len(rows) >= 2 * storage.CHUNK_ROWS
@@ -320,7 +324,7 @@ def test_ctrl_c_ends_the_run_with_complete_files(tmp_path, capsys, sigint_after,
     assert header["status"] == "interrupted" and header["loop"] == loop
     assert int(header["rows"]) == len(rows) == round(float(header["fail time"]) / H) + 1
     assert (tmp_path / "modified_straight_native.png").exists()
-    assert not (tmp_path / "modified_straight_native.csv.part").exists()
+    assert not list(tmp_path.glob("modified_straight_native.csv.*part"))
 
 
 def _with_failing_import(fmu: Path, out: Path) -> Path:

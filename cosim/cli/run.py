@@ -5,7 +5,7 @@ SCENARIO is a scenario file or the name of a shipped scenario (``scenarios/NAME.
 ``--set`` overrides any field by its dotted key (``experiment.stop=5``,
 ``components.controller.start.c1=-3``; :mod:`cosim.cli.common`).  The CSV and PNG go to
 ``outputs.csv``/``outputs.plot`` (default ``NAME.csv``/``NAME.png``) inside ``--output-dir``
-(default: the current directory).  The rows are streamed to ``NAME.csv.part`` as the run goes
+(default: the current directory).  The rows are streamed to ``NAME.csv.PID-TOKEN.part`` as the run goes
 and the CSV is completed at the end (:mod:`cosim.engine.storage`); both files are written
 atomically (a previous file stays until the new one is complete).  ``--loop`` picks the
 master's stepping loop (:func:`cosim.engine.master.simulate`; the CSV's ``loop`` line says
@@ -15,7 +15,8 @@ progress bar of its rows on stderr (``--quiet``: none).
 Exit status: 0 on success, 1 if the run failed (files still written) or a file could not be
 written (one line on stderr; the previous file kept), 2 for a bad scenario or argument, a run
 too large for the disk, or ``--loop compiled`` where it is not available (one line on
-stderr), 130 on Ctrl-C (what has been simulated so far is written first).  A run of more than
+stderr), 128 + the signal's number after SIGINT (Ctrl-C: 130), SIGTERM (143) or SIGHUP (129)
+during the run (what has been simulated so far is written first, as for any run).  A run of more than
 a gigabyte of rows is warned about on stderr before it starts.
 """
 
@@ -130,9 +131,9 @@ def _simulate(args: argparse.Namespace) -> int:
                 result = simulate(scenario, loop=args.loop, csv=csv, progress=bar.update)
         except SimulationInterrupted as stop:
             plot_result(stop.result, png)
-            print(f"interrupted at t = {stop.result.fail_time!r} s: {len(stop.result)} rows "
-                  f"written to {csv} and {png}", file=sys.stderr)
-            return 130
+            print(f"{stop.result.reason}: {len(stop.result)} rows written to {csv} and {png}",
+                  file=sys.stderr)
+            return 128 + stop.signal
         plot_result(result, png)
     except (ScenarioError, LoopError) as err:
         return fail(str(err), PROG)

@@ -197,7 +197,7 @@ def run(scheme: Scheme, exp: Experiment, result: Result, sigint, store: RowStore
     t = exp.start + stop.k * exp.step
     if stop.code == STOP_INTERRUPTED:
         result.status = "interrupted"
-        result.reason = f"interrupted (SIGINT) at t = {t!r} s"
+        result.reason = f"interrupted ({sigint.name}) at t = {t!r} s"
         result.fail_time = t
     elif stop.code != STOP_DONE:
         failure = _failure(scheme, stop, t, space)

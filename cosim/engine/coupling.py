@@ -303,7 +303,7 @@ def run(scheme: Scheme, exp: Experiment, result: Result, sigint: Any) -> None:
             point(k, t, last)
             if sigint.hit and not last:
                 result.status = "interrupted"
-                result.reason = f"interrupted (SIGINT) at t = {t!r} s"
+                result.reason = f"interrupted ({sigint.name}) at t = {t!r} s"
                 result.fail_time = t
                 return
     except RunFailure as f:

@@ -3,13 +3,15 @@ renamed over the target.
 
 A write that fails (a full disk, a quota, an I/O error) raises :class:`WriteError` and leaves
 the previous file untouched, and so does a process killed during the write: the target is only
-ever the old file or the complete new one.  The temporary file (``.NAME.PID.tmp``) is removed
-on failure; only a kill leaves it behind.
+ever the old file or the complete new one.  The temporary file (``.NAME.PID-TOKEN.tmp``, a name
+no other write shares, so that concurrent writers of one target never mix their bytes: the
+last rename wins) is removed on failure; only a kill leaves it behind.
 """
 
 from __future__ import annotations
 
 import os
+import secrets
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import BinaryIO
@@ -19,9 +21,11 @@ class WriteError(OSError):
     """A result file could not be written; the message names it and the cause (one line)."""
 
 
-def temporary(path: Path, suffix: str = "tmp") -> Path:
-    """The temporary name of ``path`` in its directory: ``.NAME.PID.SUFFIX``."""
-    return path.with_name(f".{path.name}.{os.getpid()}.{suffix}")
+def temporary(path: Path, suffix: str = "tmp", hidden: bool = True) -> Path:
+    """A temporary name of ``path`` in its directory that no other call gives:
+    ``.NAME.PID-TOKEN.SUFFIX`` (``NAME.PID-TOKEN.SUFFIX`` unless ``hidden``)."""
+    dot = "." if hidden else ""
+    return path.with_name(f"{dot}{path.name}.{os.getpid()}-{secrets.token_hex(4)}.{suffix}")
 
 
 def _checked_size(fh: BinaryIO, expected: int) -> None:

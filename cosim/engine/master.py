@@ -17,9 +17,10 @@ fallback, why).
 
 Failures during the run (an FMU error, e.g. fmi2Discard from doStep, a true ``fallen``
 output, a NaN or inf in a recorded value) stop it; every row up to that point is kept and the
-Result has ``status = "failed"``, ``reason`` and ``fail_time``.  SIGINT (Ctrl-C) stops the run
-at the next communication point and raises :class:`SimulationInterrupted` carrying the partial
-Result (``status = "interrupted"``).  A component that cannot be instantiated (e.g. a Python
+Result has ``status = "failed"``, ``reason`` and ``fail_time``.  SIGINT (Ctrl-C), SIGTERM
+(``kill``, ``timeout``, batch schedulers) and SIGHUP (a closed terminal) stop the run at the
+next communication point and raise :class:`SimulationInterrupted` carrying the partial Result
+(``status = "interrupted"``, the signal named in ``reason``) and the signal.  A component that cannot be instantiated (e.g. a Python
 FMU whose slave module does not import) or fails to initialise (a parameter out of range) and a
 failed first read raise :class:`~cosim.engine.model.ScenarioError` with the FMU's own last
 message, and so does a
@@ -62,12 +63,17 @@ class LoopError(ValueError):
     """``loop="compiled"`` for a scenario the compiled loop cannot run, or an unknown loop."""
 
 
-class SimulationInterrupted(KeyboardInterrupt):
-    """Ctrl-C during ``simulate``: ``.result`` holds every row simulated so far."""
+#: the signals that stop a run as Ctrl-C does
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
-    def __init__(self, result: Result):
+
+class SimulationInterrupted(KeyboardInterrupt):
+    """A STOP_SIGNALS signal during ``simulate``: ``.result`` holds every row simulated so
+    far, ``.signal`` is the signal's number."""
+
+    def __init__(self, result: Result, signum: int = signal.SIGINT):
         super().__init__(result.reason)
-        self.result = result
+        self.result, self.signal = result, signum
 
 
 def _forget_imports(dirs: list[str]) -> None:
@@ -91,26 +97,30 @@ def _forget_imports(dirs: list[str]) -> None:
 
 
 class _SigintFlag:
-    """Turn SIGINT into a flag checked between steps (main thread only): ``hit``, and
-    ``raised`` (a ctypes int, 1 once hit) for the compiled loop."""
+    """Turn the STOP_SIGNALS into a flag checked between steps (main thread only): ``hit``,
+    ``raised`` (a ctypes int, 1 once hit) for the compiled loop, and the first signal's
+    number ``signum`` and ``name`` ("SIGINT" until one arrives)."""
 
     def __init__(self):
         self.hit = False
         self.raised = ctypes.c_int(0)
-        self._old = None
+        self.signum, self.name = signal.SIGINT, "SIGINT"
+        self._old: dict[int, object] = {}
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():
-            self._old = signal.signal(signal.SIGINT, self._handler)
+            self._old = {s: signal.signal(s, self._handler) for s in STOP_SIGNALS}
         return self
 
-    def _handler(self, _signum, _frame):
+    def _handler(self, signum, _frame):
+        if not self.hit:
+            self.signum, self.name = signum, signal.Signals(signum).name
         self.hit = True
         self.raised.value = 1
 
     def __exit__(self, *exc):
-        if self._old is not None:
-            signal.signal(signal.SIGINT, self._old)
+        for s, old in self._old.items():
+            signal.signal(s, old)
         return False
 
 
@@ -245,5 +255,5 @@ def simulate(scenario: Scenario, *, loop: str = "auto", csv: str | Path | None =
     if stream is not None:
         stream.finish(result)
     if result.status == "interrupted":
-        raise SimulationInterrupted(result)
+        raise SimulationInterrupted(result, sigint.signum)
     return result

@@ -14,11 +14,12 @@ the recorded columns).  :func:`data_stride` checks that size up front:
 commits them (:meth:`RowStore.commit`), at most CHUNK_ROWS rows at a time when the rows are
 streamed or a ``progress`` callback wants the number of rows of each chunk.  In memory every row goes straight into
 ``Result.data``.  A streamed run also appends each chunk (at most CHUNK_ROWS rows) to
-``PATH.part`` (:class:`CsvStream`), flushed to the operating system after each chunk: a
-killed run leaves ``PATH.part`` (header ``status: running``) with every row up to the last
-chunk (a kill during a write may cut its last line) and the previous PATH untouched; at the
-end the final header and the rows are written to PATH atomically and ``PATH.part`` is
-removed.  ``Result.data`` of a streamed run holds every row if they take at most MEMORY_LIMIT
+``PATH.PID-TOKEN.part`` (:class:`CsvStream`; a name of this run alone, so that concurrent runs
+into one PATH never mix their rows: the last to finish wins), flushed to the operating system
+after each chunk: a killed run leaves that file (header ``status: running``) with every row
+up to the last chunk (a kill during a write may cut its last line) and the previous PATH
+untouched; at the end the final header and the rows are written to PATH atomically and the
+``.part`` file is removed.  ``Result.data`` of a streamed run holds every row if they take at most MEMORY_LIMIT
 bytes, else every ``stride``-th row from the first (``Result.stride``, the smallest that
 fits); the CSV has every row.
 """
@@ -36,7 +37,7 @@ from typing import BinaryIO
 
 import numpy as np
 
-from cosim.engine.files import WriteError, write_atomic
+from cosim.engine.files import WriteError, temporary, write_atomic
 from cosim.engine.model import Scenario, ScenarioError
 from cosim.engine.results import Result, csv_header, csv_rows, make_data
 
@@ -129,18 +130,19 @@ def data_stride(scenario: Scenario, csv: str | Path | None) -> int:
 
 
 class CsvStream:
-    """The rows of a run appended to ``PATH.part`` as it goes; :meth:`finish` writes PATH
-    (module docstring).  WriteError if a write fails (``PATH.part`` is then removed)."""
+    """The rows of a run appended to ``part`` (``PATH.PID-TOKEN.part``) as it goes;
+    :meth:`finish` writes PATH (module docstring).  WriteError if a write fails (``part`` is
+    then removed)."""
 
     def __init__(self, path: str | Path, result: Result):
         self.path = Path(path)
-        self.part = self.path.with_name(self.path.name + ".part")
+        self.part = temporary(self.path, "part", hidden=False)
         header = csv_header(dataclasses.replace(result, status="running"))
         self._body = len(header)
         self._fh: BinaryIO | None = None
         try:
             self.part.parent.mkdir(parents=True, exist_ok=True)
-            self._fh = open(self.part, "wb")  # noqa: SIM115 - closed by finish or discard
+            self._fh = open(self.part, "xb")  # noqa: SIM115 - closed by finish or discard
             self._fh.write(header)
             self._fh.flush()
         except OSError as exc:
@@ -161,7 +163,7 @@ class CsvStream:
 
     def finish(self, result: Result) -> Path:
         """Write PATH: ``result``'s header and the streamed rows, atomically; remove
-        ``PATH.part``; return PATH."""
+        ``part``; return PATH."""
         self._fh.close()
 
         def rows(fh: BinaryIO) -> int:
@@ -176,7 +178,7 @@ class CsvStream:
         return self.path
 
     def discard(self) -> None:
-        """Close and remove ``PATH.part``."""
+        """Close and remove ``part``."""
         if self._fh is not None:
             self._fh.close()
         self.part.unlink(missing_ok=True)

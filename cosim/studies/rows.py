@@ -5,21 +5,28 @@ A row is {column: value}; a table's columns are its rows' keys in order of first
 true/false, integers as such, other values on one line, quoted (CSV style) when they hold a
 comma or a quote; a missing cell is empty.
 
-Files are written atomically (:func:`write_atomic`: a temporary file in the same directory,
-renamed), so a reader sees the old file or the complete new one.  A :class:`Journal` appends
-each row to ``<csv>.partial`` as it arrives (flushed) and at the end writes the rows in their
-final order to ``<csv>`` and removes the journal.
+Files are written atomically (:func:`cosim.engine.files.write_atomic`: a temporary file in
+the same directory, flushed to the disk, checked and renamed; WriteError if that fails), so a
+reader sees the old file or the complete new one.  A :class:`Journal` appends each row to
+``<csv>.partial`` as it arrives (flushed) and at the end writes the rows in their final order
+to ``<csv>`` and removes the journal.  A journal that exists already belongs to a sweep that
+did not finish (killed) or is running: it is never overwritten (:class:`UnfinishedJournal`).
 """
 
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from cosim.engine.files import WriteError, write_atomic
+
+
+class UnfinishedJournal(Exception):
+    """The journal of a CSV exists already (the message names it and what to do; one line)."""
 
 
 def cell(value) -> str:
@@ -51,23 +58,6 @@ def csv_line(row: Mapping[str, Any], columns: Sequence[str]) -> str:
     return ",".join(cell(row[c]) if c in row else "" for c in columns)
 
 
-def write_atomic(path: Path, data: bytes) -> None:
-    """``data`` into a temporary file in ``path``'s directory, renamed to ``path``: readers see
-    the old file or the complete new one.  Permissions as for a new file (umask)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}-", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp gives 0600
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
 def write_rows_csv(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike,
                    columns: Sequence[str] | None = None) -> Path:
     """Write the rows as CSV (a header, then one line per row), atomically; return the path.
@@ -76,26 +66,39 @@ def write_rows_csv(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike,
     path = Path(path)
     cols = list(columns) if columns is not None else columns_of(rows)
     lines = [csv_line(dict(zip(cols, cols)), cols)] + [csv_line(r, cols) for r in rows]
-    write_atomic(path, ("\n".join(lines) + "\n").encode("utf-8"))
-    return path
+    return write_atomic(path, [("\n".join(lines) + "\n").encode("utf-8")])
 
 
 class Journal:
     """The rows of ``csv`` as they arrive (``<csv>.partial``) and the final CSV (module
-    docstring); with ``csv`` None it keeps nothing."""
+    docstring); with ``csv`` None it keeps nothing.  UnfinishedJournal if ``<csv>.partial``
+    exists; WriteError if the journal cannot be written."""
 
     def __init__(self, csv: Path | None, columns: Sequence[str]):
         self.csv, self.columns = csv, list(columns)
         self._fh = None
-        if csv is not None:
+        if csv is None:
+            return
+        self.partial = csv.with_name(csv.name + ".partial")
+        try:
             csv.parent.mkdir(parents=True, exist_ok=True)
-            self.partial = csv.with_name(csv.name + ".partial")
-            self._fh = self.partial.open("w", encoding="utf-8")
-            self._write(dict(zip(self.columns, self.columns)))
+            self._fh = self.partial.open("x", encoding="utf-8")
+        except FileExistsError:
+            raise UnfinishedJournal(
+                f"{self.partial} holds the rows of a sweep into {csv} that did not finish "
+                "(it was killed, or it is running); nothing was run: keep its rows by moving "
+                "the file elsewhere, or delete it to discard them, then run again") from None
+        except OSError as exc:
+            raise WriteError(f"cannot write {self.partial}: {exc.strerror or exc}") from None
+        self._write(dict(zip(self.columns, self.columns)))
 
     def _write(self, row: Mapping[str, Any]) -> None:
-        self._fh.write(csv_line(row, self.columns) + "\n")
-        self._fh.flush()
+        try:
+            self._fh.write(csv_line(row, self.columns) + "\n")
+            self._fh.flush()
+        except OSError as exc:
+            raise WriteError(f"cannot write {self.partial}: {exc.strerror or exc}; the rows "
+                             "written so far are kept in it") from None
 
     def append(self, row: Mapping[str, Any]) -> None:
         """Journal one arrived row."""
@@ -103,7 +106,8 @@ class Journal:
             self._write(row)
 
     def finish(self, rows: Sequence[Mapping[str, Any]]) -> None:
-        """Write ``rows`` to the CSV atomically and remove the journal."""
+        """Write ``rows`` to the CSV atomically and remove the journal (kept if the CSV
+        cannot be written: WriteError)."""
         if self.csv is None:
             return
         self._fh.close()

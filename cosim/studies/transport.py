@@ -24,10 +24,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from cosim.engine.files import write_atomic
 from cosim.engine.model import ScenarioError
 from cosim.engine.unpack import cache_dir
 from cosim.studies.jobs import Job
-from cosim.studies.rows import write_atomic
 
 #: seconds a worker waits for an archive's bytes
 FETCH_TIMEOUT = 120
@@ -125,7 +125,7 @@ def materialise(archive: Archive,
         if hashlib.sha256(data).hexdigest() != archive.digest:
             raise TransportError(f"archive {archive.name}: the bytes received do not match "
                                  "the hash")
-        write_atomic(path, data)
+        write_atomic(path, [data])
     return path, True
 
 
