@@ -240,7 +240,9 @@ def test_killed_worker_loses_no_run(cluster, scenario_dir, tmp_path):
     cluster.wait_for_workers(2)
 
 
-def test_ctrl_c_exits_130_with_every_finished_row(cluster, scenario_dir, tmp_path):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_ctrl_c_sigterm_and_sighup_exit_128_plus_the_signal_with_every_finished_row(
+        cluster, scenario_dir, tmp_path, signum):
     values = ",".join(f"{-4 + 0.05 * i:.2f}" for i in range(40))
     out = tmp_path / "out"
     with _sigint_handled():
@@ -254,12 +256,13 @@ def test_ctrl_c_exits_130_with_every_finished_row(cluster, scenario_dir, tmp_pat
         while _journal_rows(out / "long_sweep.csv.partial") < 3:
             assert proc.poll() is None and time.monotonic() < deadline
             time.sleep(0.01)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signum)
         stdout, stderr = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 130, (stdout, stderr)
+    assert proc.returncode == 128 + signum, (stdout, stderr)
+    assert f"interrupted ({signal.Signals(signum).name})" in stderr
     lines = (out / "long_sweep.csv").read_text().splitlines()
     n = len(lines) - 1
     assert f"wrote the {n} finished of 40 rows" in stderr

@@ -8,7 +8,11 @@ handlers' (:func:`fail`, :class:`ArgError`).
 ``bikefmu sweep`` and ``bikefmu montecarlo`` take ``--scheduler ADDRESS`` (default:
 ``$BIKEFMU_SCHEDULER``) or ``--workers N`` (not both) and ``--batch-size N``
 (:func:`add_engine_arguments`, :func:`check_engine_options`); a Ctrl-C exits with status 130
-(INTERRUPTED) and a line saying how many finished rows were written (:func:`interrupted`).
+(INTERRUPTED) and a line saying how many finished rows were written (:func:`interrupted`);
+SIGTERM and SIGHUP do the same with status 128 + the signal's number (143, 129).  A result file
+that cannot be written (a full disk) is one line and status 1, as for ``bikefmu run``, and so
+is a lost scheduler (the runs that had not finished are written as "not run" rows); the
+journal of an unfinished sweep in the way is one line and status 2.
 
 ``--set KEY=VALUE`` overrides a scenario field by its dotted key; VALUE is read as a TOML
 value (number, boolean, quoted string, array) and taken as a plain string if it is not one.
@@ -18,10 +22,13 @@ A key may be given once per command: a second ``--set`` of the same key is an er
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import os
 import re
+import signal
 import sys
+import threading
 import tomllib
 from collections.abc import Callable, Iterable
 from typing import Any
@@ -42,22 +49,66 @@ def fail(message: str, prog: str | None = None) -> int:
     return 2
 
 
+@contextlib.contextmanager
+def _stop_signals_interrupt(caught: list[int]):
+    """SIGTERM and SIGHUP raise KeyboardInterrupt as SIGINT does (main thread only), their
+    number appended to ``caught``; the previous handlers are restored on exit."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, _frame):
+        caught.append(signum)
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+    old = {s: signal.signal(s, handler) for s in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
 def reports_errors(prog: str | None, interrupts: bool = False) -> Callable:
     """Decorator of a handler: an ArgError it raises is printed by :func:`fail` (prefix
-    ``prog``) and the handler returns 2; with ``interrupts``, a KeyboardInterrupt is reported
-    by :func:`interrupted` and the handler returns 130."""
+    ``prog``) and the handler returns 2; with ``interrupts``, a KeyboardInterrupt, SIGTERM or
+    SIGHUP is reported by :func:`interrupted` and the handler returns 128 + the signal's
+    number, a WriteError is one line and 1, an UnfinishedJournal one line and 2."""
 
     def decorate(handler: Callable[[argparse.Namespace], int]):
         @functools.wraps(handler)
         def run(args: argparse.Namespace) -> int:
+            from cosim.engine.files import WriteError
+            from cosim.studies.distributed import SchedulerLost
+            from cosim.studies.rows import UnfinishedJournal
+
+            caught: list[int] = []
             try:
-                return handler(args)
+                if not interrupts:
+                    return handler(args)
+                with _stop_signals_interrupt(caught):
+                    return handler(args)
             except ArgError as err:
                 return fail(str(err), prog)
             except KeyboardInterrupt as exc:
                 if not interrupts:
                     raise
-                return interrupted(str(prog), exc)
+                return interrupted(str(prog), exc, caught[0] if caught else signal.SIGINT)
+            except UnfinishedJournal as err:
+                if not interrupts:
+                    raise
+                return fail(str(err), prog)
+            except WriteError as err:
+                if not interrupts:
+                    raise
+                fail(str(err), prog)
+                return 1
+            except SchedulerLost as err:
+                if not interrupts:
+                    raise
+                where = f" to {err.csv}" if err.csv is not None else ""
+                fail(f"{err}; wrote the {err.total - err.not_run} finished rows and "
+                     f"{err.not_run} 'not run' rows{where}", prog)
+                return 1
         return run
     return decorate
 
@@ -177,17 +228,19 @@ def bicycle_parameters(spec: str):
         raise ArgError(str(err)) from None
 
 
-def interrupted(prog: str, exc: KeyboardInterrupt) -> int:
-    """Report a Ctrl-C (with the rows written, for a SweepInterrupted) and return 130."""
+def interrupted(prog: str, exc: KeyboardInterrupt, signum: int = signal.SIGINT) -> int:
+    """Report a Ctrl-C or the signal ``signum`` (with the rows written, for a
+    SweepInterrupted) and return 128 + ``signum`` (130 for SIGINT)."""
     from cosim.studies.distributed import SweepInterrupted
 
     if isinstance(exc, SweepInterrupted):
         where = f" to {exc.csv}" if exc.csv is not None else ""
-        print(f"{prog}: interrupted: wrote the {len(exc.rows)} finished of {exc.total} "
-              f"rows{where}", file=sys.stderr)
+        print(f"{prog}: interrupted ({signal.Signals(signum).name}): wrote the "
+              f"{len(exc.rows)} finished of {exc.total} rows{where}", file=sys.stderr)
     else:
-        print(f"{prog}: interrupted before any run finished", file=sys.stderr)
-    return INTERRUPTED
+        print(f"{prog}: interrupted ({signal.Signals(signum).name}) before any run finished",
+              file=sys.stderr)
+    return 128 + signum
 
 
 def check_engine_options(args: argparse.Namespace) -> None:

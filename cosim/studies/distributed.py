@@ -22,7 +22,14 @@ against the runs' work and the workers finish together (:class:`SweepStats`).
 again on another worker, as often as its ``distributed.scheduler.allowed-failures`` setting
 allows (:mod:`cosim.studies.cluster`).  A task that fails (an exception after one retry, a
 worker death too many, an archive that did not arrive) is split into one task per run; a run
-whose own task fails is a failed row naming the error.  A run itself never raises.
+whose own task fails is a failed row naming the error.  A run itself never raises.  A lost
+scheduler (the client's futures cancelled for "scheduler-connection-lost") ends the sweep:
+every run that had not finished is a row with status "not run" (never "failed"; a
+Monte-Carlo summary does not count it), the rows are written as on Ctrl-C and
+:class:`SchedulerLost` carries them.
+
+**Order**: the tasks are submitted in job order with decreasing Dask priorities, so that a
+scheduler starts them in that order (the earlier, often shorter runs first).
 
 **Output** (``csv``): a :class:`~cosim.studies.rows.Journal`: each row is appended to
 ``<csv>.partial`` as it arrives; at the end the rows in job order are written to ``csv``
@@ -49,7 +56,7 @@ from typing import Any
 
 from cosim.engine.model import ScenarioError
 from cosim.studies.cluster import local_client, threads
-from cosim.studies.jobs import Evaluation, Job, failure, run_row
+from cosim.studies.jobs import Evaluation, Job, failure, not_run, run_row
 from cosim.studies.metrics import METRICS
 from cosim.studies.rows import Journal
 from cosim.studies.transport import (
@@ -126,6 +133,16 @@ class SweepRun:
     stats: SweepStats
 
 
+class SchedulerLost(RuntimeError):
+    """The scheduler went away during run_jobs: ``rows`` holds every row (job order) of
+    ``total``, the ``not_run`` unfinished ones with status "not run"; ``csv`` is the file
+    they were written to (or None)."""
+
+    def __init__(self, rows: list[dict[str, Any]], not_run: int, csv: Path | None):
+        super().__init__(f"the scheduler was lost: {not_run} of {len(rows)} runs not run")
+        self.rows, self.not_run, self.total, self.csv = rows, not_run, len(rows), csv
+
+
 class SweepInterrupted(KeyboardInterrupt):
     """Ctrl-C during run_jobs: ``rows`` holds every finished row (job order) of ``total``;
     ``csv`` is the file they were written to (or None)."""
@@ -186,6 +203,14 @@ def _progress(total: int, desc: str, enabled: bool | None):
     return tqdm(total=total, desc=desc, unit="run", disable=enabled is False, leave=False)
 
 
+#: the reason of the futures a client cancels when it loses its scheduler
+LOST = "scheduler-connection-lost"
+
+
+class _Lost(Exception):
+    """The scheduler of a sweep is gone."""
+
+
 class _Sweep:
     """The client side of one run_jobs call: the tasks in flight, the rows that came back."""
 
@@ -200,7 +225,8 @@ class _Sweep:
         self.tasks = as_completed()
 
     def submit(self, batch: list[Job]) -> None:
-        future = self.client.submit(run_batch, self.spec_future, batch, retries=1, pure=False)
+        future = self.client.submit(run_batch, self.spec_future, batch, retries=1, pure=False,
+                                    priority=-self.stats.tasks)
         self.pending[future] = batch
         self.tasks.add(future)
         self.stats.tasks += 1
@@ -231,6 +257,8 @@ class _Sweep:
             except KeyboardInterrupt:
                 raise
             except BaseException as exc:  # noqa: BLE001 - a dead worker, a lost task
+                if getattr(exc, "reason", None) == LOST or self.client.status != "running":
+                    raise _Lost() from None
                 bar.update(self._failed(batch, exc))
                 continue
             finally:
@@ -241,6 +269,15 @@ class _Sweep:
             for index, row in result.rows.items():
                 self._finished(index, row)
             bar.update(len(result.rows))
+
+    def lost(self, jobs: Sequence[Job]) -> SchedulerLost:
+        """The rows of every job, those not finished "not run", written; the exception to
+        raise."""
+        reason = "not run: the scheduler was lost"
+        rows = [self.rows.get(job.index) or {**job.columns, **not_run(reason, self.evaluate)}
+                for job in jobs]
+        self.journal.finish(rows)
+        return SchedulerLost(rows, len(jobs) - len(self.rows), self.journal.csv)
 
     def interrupted(self, total: int) -> SweepInterrupted:
         """Cancel the pending tasks, write the finished rows; the exception to raise."""
@@ -261,20 +298,31 @@ def run_jobs(scenario_path: str | os.PathLike, jobs: Sequence[Job], *, client=No
     client: a ``distributed.Client`` (default: an embedded LocalCluster of ``workers``
     processes for this call).  batch_size: runs per task (default :func:`batch_sizes`).
     simulate, evaluate: see :class:`RunSpec`.  csv: the output file (rows written as they
-    arrive, atomically at the end).  Raises SweepInterrupted on Ctrl-C.
+    arrive, atomically at the end).  Raises SweepInterrupted on Ctrl-C, SchedulerLost
+    (module docstring), UnfinishedJournal if ``<csv>.partial`` exists.
     """
-    if client is None:
-        with local_client(workers) as own:
-            return run_jobs(scenario_path, jobs, client=own, batch_size=batch_size,
-                            simulate=simulate, evaluate=evaluate, progress=progress,
-                            desc=desc, csv=csv)
     path = Path(scenario_path)
     if not path.is_file():
         raise ScenarioError(f"{path}: scenario file does not exist")
     text = path.read_text(encoding="utf-8")
     columns = list(dict.fromkeys([*(jobs[0].columns if jobs else {}), *METRICS,
                                   *(evaluate.columns if evaluate is not None else ())]))
-    journal = Journal(Path(csv) if csv is not None else None, columns)
+    journal = Journal(Path(csv) if csv is not None else None, columns)  # before any cluster
+    try:
+        if client is None:
+            with local_client(workers) as own:
+                return _run_on(own, path, text, jobs, journal, batch_size, simulate,
+                               evaluate, progress, desc)
+        return _run_on(client, path, text, jobs, journal, batch_size, simulate, evaluate,
+                       progress, desc)
+    finally:
+        journal.close()
+
+
+def _run_on(client, path: Path, text: str, jobs: Sequence[Job], journal: Journal,
+            batch_size: int | None, simulate: Callable | None, evaluate: Evaluation | None,
+            progress: bool | None, desc: str) -> SweepRun:
+    """:func:`run_jobs` on ``client``, the rows into ``journal``."""
     stats = SweepStats(runs=len(jobs), threads=threads(client))
     sizes = batch_sizes(len(jobs), stats.threads, batch_size)
     stats.batch_size = max(sizes, default=0)
@@ -293,9 +341,12 @@ def run_jobs(scenario_path: str | os.PathLike, jobs: Sequence[Job], *, client=No
             sweep.collect(bar)
     except KeyboardInterrupt:
         raise sweep.interrupted(len(jobs)) from None
+    except _Lost:
+        raise sweep.lost(jobs) from None
     finally:
         stats.wall_time = time.perf_counter() - start
-        shipment.withdraw(client)
+        if client.status == "running":
+            shipment.withdraw(client)
         spec_future.release()
     ordered = [sweep.rows[job.index] for job in jobs if job.index in sweep.rows]
     if len(ordered) != len(jobs):  # pragma: no cover - every job ends as a row

@@ -48,6 +48,16 @@ def failure(reason: str, evaluate: Evaluation | None = None) -> dict[str, Any]:
     return row
 
 
+def not_run(reason: str, evaluate: Evaluation | None = None) -> dict[str, Any]:
+    """The row of a run that never ran (its cluster went away): :func:`failure`'s cells with
+    status and (with an Evaluation) outcome "not run"."""
+    row = failure(reason, evaluate)
+    row["status"] = "not run"
+    if "outcome" in row:
+        row["outcome"] = "not run"
+    return row
+
+
 def run_row(load: Callable[[], Any], reference: float = 0.0, simulate: Callable | None = None,
             evaluate: Evaluation | None = None,
             reraise: tuple[type[BaseException], ...] = ()) -> dict[str, Any]:

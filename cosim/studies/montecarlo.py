@@ -39,7 +39,8 @@ the comparison against |c1|), ``samples``, ``seed``, ``invalid`` (default "keep"
 ``[random]`` on parameter file keys; :func:`fmu_plant.uncertainty.critical_speed_study`.
 
 The summary has one row per grid point: the number of runs and, for each outcome class, its
-probability estimate k / n with the Wilson 95 % score interval.
+probability estimate k / n with the Wilson 95 % score interval; a run that never ran (status
+"not run": its scheduler was lost) is not counted.
 """
 
 from __future__ import annotations
@@ -338,6 +339,8 @@ def summarise(rows: Sequence[Mapping[str, Any]], grid_keys: Sequence[str]
     mean and standard deviation of final_intercept_error and the median settling time."""
     groups: dict[tuple, list] = {}
     for r in rows:
+        if r.get("status") == "not run":
+            continue
         groups.setdefault(tuple(r[k] for k in grid_keys), []).append(r)
     out = []
     for values, members in groups.items():

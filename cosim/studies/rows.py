@@ -76,7 +76,7 @@ class Journal:
 
     def __init__(self, csv: Path | None, columns: Sequence[str]):
         self.csv, self.columns = csv, list(columns)
-        self._fh = None
+        self._fh, self._rows = None, 0
         if csv is None:
             return
         self.partial = csv.with_name(csv.name + ".partial")
@@ -104,6 +104,7 @@ class Journal:
         """Journal one arrived row."""
         if self._fh is not None:
             self._write(row)
+            self._rows += 1
 
     def finish(self, rows: Sequence[Mapping[str, Any]]) -> None:
         """Write ``rows`` to the CSV atomically and remove the journal (kept if the CSV
@@ -113,3 +114,14 @@ class Journal:
         self._fh.close()
         write_rows_csv(rows, self.csv, self.columns)
         self.partial.unlink(missing_ok=True)
+        self._fh = None
+
+    def close(self) -> None:
+        """After a sweep that did not finish: close the journal, kept if it holds a row
+        (removed if it holds the header alone, or was finished)."""
+        if self._fh is None:
+            return
+        self._fh.close()
+        self._fh = None
+        if self._rows == 0:
+            self.partial.unlink(missing_ok=True)

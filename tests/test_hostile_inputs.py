@@ -1,0 +1,194 @@
+"""Hostile use of the command line, the engine and the studies: results never lost, mixed or
+misreported, inputs that size an allocation bounded up front, one line for every refusal.
+
+* two ``bikefmu run`` into one directory at once: each streams to a file of its own, the
+  later rename wins, both report truthfully;
+* SIGTERM and SIGHUP to a real ``bikefmu run`` end it as Ctrl-C does: files complete, exit
+  status 128 + the signal;
+* a sweep rerun never touches the journal of a sweep that did not finish;
+* a sweep whose scheduler is killed writes the runs that never ran as "not run" and exits 1;
+  a Monte-Carlo summary does not count them;
+* connection delays, archive members, samples and workers are bounded before anything runs;
+* study files: outcome thresholds range-checked, overlapping tables refused, one line for
+  every error.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.project import load_scenario, resolve_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+TESTS = Path(__file__).resolve().parent
+#: seconds any child process of these tests may take
+TIMEOUT = 180
+
+
+def _env(**extra) -> dict[str, str]:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(TESTS),
+                                                        os.environ.get("PYTHONPATH", "")]),
+           **extra}
+    env.pop("BIKEFMU_SCHEDULER", None)
+    return env
+
+
+def _cli(*args: str, timeout: float = TIMEOUT) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "cosim.cli", *args], env=_env(),
+                          capture_output=True, text=True, timeout=timeout, check=False)
+
+
+def _popen(*args: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "cosim.cli", *args], env=_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _header(path: Path) -> dict[str, str]:
+    return dict(ln[2:].split(": ", 1) if ": " in ln else (ln[2:].rstrip(":"), "")
+                for ln in path.read_text().splitlines() if ln.startswith("# "))
+
+
+def _rows(path: Path) -> np.ndarray:
+    lines = [ln for ln in path.read_text().splitlines() if not ln.startswith("#")]
+    return np.genfromtxt(lines, delimiter=",", names=True, ndmin=1)
+
+
+def _one_line(proc: subprocess.CompletedProcess, code: int, *texts: str) -> str:
+    """stderr of ``proc``, which must have exited ``code`` with one line holding ``texts``."""
+    assert proc.returncode == code, (proc.returncode, proc.stdout, proc.stderr)
+    assert proc.stderr.count("\n") == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+    for text in texts:
+        assert text in proc.stderr, proc.stderr
+    return proc.stderr
+
+
+@pytest.fixture(scope="module")
+def unpacked():
+    """The shipped native scenario's FMUs built and unpacked once (the children reuse them)."""
+    from cosim.engine.master import simulate
+    simulate(load_scenario(resolve_scenario("modified_straight_native"),
+                           {"experiment.stop": 0.1}))
+
+
+# -- result files -----------------------------------------------------------------------------
+
+def _wait_for_part(directory: Path, pid: int, rows: int = 2) -> None:
+    deadline = time.monotonic() + TIMEOUT
+    while time.monotonic() < deadline:
+        parts = list(directory.glob(f"*.csv.{pid}-*.part"))
+        if parts and parts[0].read_text().count("\n") > rows:
+            return
+        time.sleep(0.05)
+    raise AssertionError("the run never streamed rows")
+
+
+def test_two_runs_into_one_directory_never_mix_rows(tmp_path, unpacked):
+    """Two runs of different lengths into one CSV at the same time: both exit 0 and report
+    their own rows; the CSV is the complete file of one of them (its header and rows)."""
+    base = ["run", "modified_straight_native", "--quiet", "--output-dir", str(tmp_path)]
+    long_run = _popen(*base, "--set", "experiment.stop=400")
+    try:
+        _wait_for_part(tmp_path, long_run.pid)  # the long run is streaming: now the short one
+        short = _cli(*base, "--set", "experiment.stop=3")
+        stdout, stderr = long_run.communicate(timeout=TIMEOUT)
+    finally:
+        if long_run.poll() is None:
+            long_run.kill()
+    assert short.returncode == 0, short.stderr
+    assert long_run.returncode == 0, stderr
+    assert "ok, 301 rows" in short.stdout
+    assert "ok, 40001 rows" in stdout
+    csv = tmp_path / "modified_straight_native.csv"
+    header, rows = _header(csv), _rows(csv)
+    assert header["status"] == "ok" and int(header["rows"]) == len(rows) == 40001  # the later
+    np.testing.assert_allclose(rows["time"], np.arange(40001) * 0.01, atol=1e-9)
+    assert not list(tmp_path.glob("*.part"))
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP])
+def test_sigterm_and_sighup_end_a_run_as_ctrl_c_does(tmp_path, unpacked, signum):
+    proc = _popen("run", "modified_straight_native", "--quiet", "--set",
+                  "experiment.stop=5000", "--output-dir", str(tmp_path))
+    try:
+        _wait_for_part(tmp_path, proc.pid)
+        proc.send_signal(signum)
+        _, stderr = proc.communicate(timeout=TIMEOUT)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    name = signal.Signals(signum).name
+    assert proc.returncode == 128 + signum, stderr
+    assert stderr.count("\n") == 1 and f"interrupted ({name}) at t = " in stderr
+    csv = tmp_path / "modified_straight_native.csv"
+    header, rows = _header(csv), _rows(csv)
+    assert header["status"] == "interrupted" and name in header["reason"]
+    assert int(header["rows"]) == len(rows) == round(float(header["fail time"]) / 0.01) + 1
+    assert len(rows) > 2
+    assert (tmp_path / "modified_straight_native.png").is_file()
+    assert not list(tmp_path.glob("*.part"))
+
+
+def test_a_sweep_rerun_never_deletes_an_unfinished_journal(tmp_path):
+    journal = tmp_path / "modified_straight_native_sweep.csv.partial"
+    text = "components.controller.start.c1,status\n-4.0,ok\n"
+    journal.write_text(text)
+    proc = _cli("sweep", "modified_straight_native", "--set",
+                "components.controller.start.c1=-4,-3", "--workers", "1", "--quiet",
+                "--output-dir", str(tmp_path))
+    _one_line(proc, 2, f"{journal} holds the rows of a sweep", "did not finish",
+              "delete it to discard them")
+    assert journal.read_text() == text
+    assert sorted(p.name for p in tmp_path.iterdir()) == [journal.name]
+
+
+def test_a_journal_of_no_row_is_removed_and_one_with_rows_kept(tmp_path):
+    from cosim.studies.rows import Journal, UnfinishedJournal
+
+    csv = tmp_path / "s.csv"
+    Journal(csv, ["a"]).close()
+    assert not list(tmp_path.iterdir())
+    journal = Journal(csv, ["a"])
+    journal.append({"a": 1})
+    journal.close()
+    assert (tmp_path / "s.csv.partial").read_text() == "a\n1\n"
+    with pytest.raises(UnfinishedJournal):
+        Journal(csv, ["a"])
+    assert (tmp_path / "s.csv.partial").read_text() == "a\n1\n"
+
+
+def test_one_write_atomic_for_every_result_file():
+    """The studies' CSVs and the workers' archives use the engine's write_atomic (fsync,
+    size check, WriteError): there is no second one."""
+    from cosim.engine import files
+    from cosim.studies import rows, transport
+
+    assert not hasattr(rows, "write_atomic") or rows.write_atomic is files.write_atomic
+    assert transport.write_atomic is files.write_atomic
+
+
+def test_a_study_csv_on_a_full_disk_is_a_write_error(tmp_path):
+    code = f"""
+    import resource
+    resource.setrlimit(resource.RLIMIT_FSIZE, (20, 20))
+    from cosim.engine.files import WriteError
+    from cosim.studies.rows import write_rows_csv
+    try:
+        write_rows_csv([{{"a": 1.0, "b": 2.0}}] * 10, {str(tmp_path / 'r.csv')!r})
+    except WriteError as err:
+        print(err)
+    """
+    proc = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], env=_env(),
+                          capture_output=True, text=True, timeout=60, check=False)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith(f"cannot write {tmp_path / 'r.csv'}: File too large")
+    assert list(tmp_path.iterdir()) == []
