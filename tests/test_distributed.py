@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -295,3 +296,61 @@ def test_a_run_that_kills_its_worker_once_is_retried_and_one_that_always_does_is
     assert math.isnan(by[-3.0]["max_abs_theta"])
     for c1 in (-4.0, -2.0, -1.5):  # its batch partner too, rerun on its own
         assert same(by[c1], next(r for r in ref if r[C1] == c1))
+
+
+def test_a_lost_scheduler_exits_1_with_the_unfinished_runs_not_run(scenario_dir, tmp_path):
+    """The scheduler killed (SIGKILL) mid-sweep: exit 1 in one line; the CSV has every run in
+    job order, the finished ones ok, the others "not run", none "failed"."""
+    own = DaskCluster(tmp_path / "dask")
+    (tmp_path / "dask").mkdir()
+    values = ",".join(f"{-4 + 0.05 * i:.2f}" for i in range(20))
+    out = tmp_path / "out"
+    try:
+        own.start(workers=1)
+        proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "sweep",
+                                 str(scenario_dir / "long.toml"), "--set", f"{C1}={values}",
+                                 "--batch-size", "1", "--quiet", "--scheduler", own.address,
+                                 "--output-dir", str(out)], env=client_env(),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            deadline = time.monotonic() + CLI_TIMEOUT
+            while _journal_rows(out / "long_sweep.csv.partial") < 2:
+                assert proc.poll() is None and time.monotonic() < deadline
+                time.sleep(0.01)
+            os.killpg(own.scheduler.pid, signal.SIGKILL)
+            stdout, stderr = proc.communicate(timeout=CLI_TIMEOUT)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    finally:
+        own.close()
+    assert proc.returncode == 1, (stdout, stderr)
+    assert stderr.count("\n") == 1 and "the scheduler was lost" in stderr, stderr
+    lines = (out / "long_sweep.csv").read_text().splitlines()[1:]
+    status = [line.split(",")[1] for line in lines]
+    assert [float(line.split(",")[0]) for line in lines] == \
+        [round(-4 + 0.05 * i, 2) for i in range(20)]
+    assert status.count("ok") >= 2 and status.count("ok") + status.count("not run") == 20
+    assert f"{status.count('not run')} 'not run' rows" in stderr
+    assert not (out / "long_sweep.csv.partial").exists()
+
+
+def test_tasks_are_submitted_with_decreasing_priorities(monkeypatch):
+    """Dask starts the higher priority first: job order is the order of the priorities."""
+    from cosim.studies.distributed import SweepStats, _Sweep
+
+    class Client:
+        def __init__(self):
+            self.priorities = []
+
+        def submit(self, *args, priority=0, **kwargs):
+            self.priorities.append(priority)
+            return object()
+
+    monkeypatch.setattr(distributed, "as_completed", lambda: set())
+    client = Client()
+    sweep = _Sweep(client, None, None, None, SweepStats())
+    for i in range(5):
+        sweep.submit([Job(i, {})])
+    assert client.priorities == sorted(client.priorities, reverse=True)
+    assert len(set(client.priorities)) == 5

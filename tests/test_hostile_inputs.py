@@ -192,3 +192,18 @@ def test_a_study_csv_on_a_full_disk_is_a_write_error(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith(f"cannot write {tmp_path / 'r.csv'}: File too large")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_monte_carlo_summary_never_counts_runs_that_did_not_run():
+    from cosim.studies.jobs import not_run
+    from cosim.studies.montecarlo import summarise
+    from cosim.studies.outcomes import Outcomes
+
+    ran = [{"g": 1, "status": "ok", "outcome": "straight", "final_intercept_error": 0.0,
+            "settling_time": 1.0}] * 3 + [
+           {"g": 1, "status": "failed", "outcome": "failed", "final_intercept_error": 0.0,
+            "settling_time": 1.0}]
+    lost = {"g": 1, **not_run("not run: the scheduler was lost", Outcomes())}
+    assert lost["status"] == lost["outcome"] == "not run"
+    (row,) = summarise(ran + [lost] * 6, ["g"])
+    assert row["runs"] == 4 and row["p_failed"] == 0.25 and row["p_straight"] == 0.75

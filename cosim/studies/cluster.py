@@ -72,8 +72,25 @@ def connect(address: str | None = None, workers: int | None = None) -> Iterator[
             yield client
         return
     import distributed
-    with distributed.Client(address, timeout=30) as client:
+    with _client_logs_silenced(), distributed.Client(address, timeout=30) as client:
         yield client
+
+
+@contextlib.contextmanager
+def _client_logs_silenced() -> Iterator[None]:
+    """The Dask client's own log lines (a lost scheduler's tracebacks) stay off stderr
+    meanwhile: what went wrong is reported in one line by the caller."""
+    loggers = [logging.getLogger(name) for name in
+               ("distributed", *(n for n in logging.root.manager.loggerDict
+                                 if n.startswith("distributed.")))]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL + 1)
+    try:
+        yield
+    finally:
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
 
 
 def threads(client) -> int:
