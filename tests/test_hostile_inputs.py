@@ -207,3 +207,43 @@ def test_a_monte_carlo_summary_never_counts_runs_that_did_not_run():
     assert lost["status"] == lost["outcome"] == "not run"
     (row,) = summarise(ran + [lost] * 6, ["g"])
     assert row["runs"] == 4 and row["p_failed"] == 0.25 and row["p_straight"] == 0.75
+
+
+# -- inputs that size an allocation -----------------------------------------------------------
+
+@pytest.mark.parametrize(("setting", "allowed"), [
+    ("connections.0.delay=1e7", "allowed: from 0 to the run's length 3.0 s"),
+    ("connections.0.delay=3.01", "allowed: from 0 to the run's length 3.0 s"),
+    ("connections.0.delay_steps=1000000000000", "allowed: an integer from 0 to 300"),
+])
+def test_a_delay_longer_than_the_run_is_refused_up_front(tmp_path, setting, allowed):
+    proc = _cli("run", "modified_straight_native", "--set", "experiment.stop=3", "--set",
+                setting, "--output-dir", str(tmp_path), timeout=60)
+    _one_line(proc, 2, "connections[0].delay", allowed)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_delay_as_long_as_the_run_is_allowed():
+    scenario = load_scenario(resolve_scenario("modified_straight_native"),
+                             {"experiment.stop": 3.0, "connections.0.delay": 3.0})
+    assert scenario.connections[0].delay_steps == 300
+
+
+def test_the_size_check_counts_the_delay_lines(tmp_path, monkeypatch):
+    from cosim.engine import storage
+    from cosim.engine.model import ScenarioError
+
+    scenario = load_scenario(resolve_scenario("modified_straight_native"),
+                             {"experiment.stop": 1000.0, "connections.0.delay": 1000.0})
+    size = storage.run_size(scenario)
+    assert size.line_values == 100_000
+    assert size.line_bytes == 100_000 * storage.LINE_VALUE_BYTES
+    rows = size.memory_bytes
+    monkeypatch.setattr(storage, "_physical_memory", lambda: rows + size.line_bytes - 1)
+    for csv in (None, tmp_path / "run.csv"):
+        if csv is not None:
+            monkeypatch.setattr(storage, "MEMORY_LIMIT", rows)
+        with pytest.raises(ScenarioError, match="and 100000 values of delay lines need"):
+            storage.data_stride(scenario, csv)
+    monkeypatch.setattr(storage, "_physical_memory", lambda: rows + size.line_bytes)
+    assert storage.data_stride(scenario, None) == 1

@@ -98,20 +98,25 @@ def _multiple_of(value: float, unit: float) -> bool:
     return n >= 1 and abs(n * unit - value) <= _MULTIPLE_RTOL * max(abs(value), unit)
 
 
-def _delay(ctx: Context, key: str, raw: dict, dst: str, h_dst: float) -> tuple[float, int]:
-    """(delay in s, in receiver steps) of a connection table."""
+def _delay(ctx: Context, key: str, raw: dict, dst: str, h_dst: float,
+           span: float) -> tuple[float, int]:
+    """(delay in s, in receiver steps) of a connection table; at most the run's length
+    ``span`` (s): a longer delay line would hold values no input ever gets."""
     if "delay" in raw and "delay_steps" in raw:
         raise ctx.error(key, "give 'delay' (seconds) or 'delay_steps', not both")
+    most = round(span / h_dst)
     if "delay_steps" in raw:
         n = raw["delay_steps"]
-        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+        if isinstance(n, bool) or not isinstance(n, int) or not 0 <= n <= most:
             raise ctx.error(f"{key}.delay_steps", f"{n!r} is not allowed; allowed: an integer "
-                                                  ">= 0")
+                                                  f"from 0 to {most} (the run's {span!r} s in "
+                                                  f"steps of {dst}, {h_dst!r} s)")
         return n * h_dst, n
     delay = number(ctx, raw.get("delay", 0.0), f"{key}.delay")
-    if delay < 0:
-        raise ctx.error(f"{key}.delay", f"{delay!r} is negative; allowed: >= 0, a multiple "
-                                        f"of the receiver's step {h_dst!r} s")
+    if not 0 <= delay <= span * (1 + _MULTIPLE_RTOL):
+        raise ctx.error(f"{key}.delay", f"{delay!r} s is not allowed; allowed: from 0 to the "
+                                        f"run's length {span!r} s, a multiple of the "
+                                        f"receiver's step {h_dst!r} s")
     n = round(delay / h_dst)
     if abs(n * h_dst - delay) > _MULTIPLE_RTOL * max(delay, h_dst):
         raise ctx.error(f"{key}.delay", f"{delay!r} s is not a multiple of the step of "
@@ -120,7 +125,8 @@ def _delay(ctx: Context, key: str, raw: dict, dst: str, h_dst: float) -> tuple[f
     return delay, n
 
 
-def _load_connection(ctx: Context, i: int, raw, components, step: float) -> Connection:
+def _load_connection(ctx: Context, i: int, raw, components, step: float,
+                     span: float) -> Connection:
     key = f"connections[{i}]"
     raw = table_of(ctx, raw, key)
     check_keys(ctx, raw, _CONNECTION_KEYS, key + ".")
@@ -139,7 +145,7 @@ def _load_connection(ctx: Context, i: int, raw, components, step: float) -> Conn
     if sv.type != dv.type:
         raise ctx.error(key, f"type mismatch: {raw['from']} is {sv.type}, {raw['to']} is "
                              f"{dv.type}; both ends must have the same type")
-    delay, n = _delay(ctx, key, raw, dst, step * components[dst].step_multiple)
+    delay, n = _delay(ctx, key, raw, dst, step * components[dst].step_multiple, span)
     return Connection(src, src_var, dst, dst_var, float(delay), int(n))
 
 
@@ -213,7 +219,8 @@ def _load_connections(ctx: Context, raw: dict, components: dict[str, Component],
     conns_raw = raw.get("connections", [])
     if not isinstance(conns_raw, list):
         raise ctx.error("connections", "expected an array of tables ([[connections]])")
-    connections = tuple(_load_connection(ctx, i, c, components, exp["step"])
+    span = exp["stop"] - exp["start"]
+    connections = tuple(_load_connection(ctx, i, c, components, exp["step"], span)
                         for i, c in enumerate(conns_raw))
     into: dict[tuple[str, str], int] = {}
     for i, c in enumerate(connections):

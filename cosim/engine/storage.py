@@ -1,14 +1,16 @@
 """Where the rows of a run go, and how large a run is before it starts.
 
 A run has ``n_steps + 1`` rows of ``1 + len(outputs.variables)`` float64 values (time, then
-the recorded columns).  :func:`data_stride` checks that size up front:
+the recorded columns), and a delay line of ``delay_steps`` values per delayed connection (at
+most LINE_VALUE_BYTES each).  :func:`data_stride` checks that size up front:
 
-* kept in memory (``simulate(scenario)``): refused (ScenarioError) if the rows need more
-  memory than the machine has, a :class:`LargeRunWarning` above WARN_BYTES;
+* kept in memory (``simulate(scenario)``): refused (ScenarioError) if the rows and the delay
+  lines need more memory than the machine has, a :class:`LargeRunWarning` above WARN_BYTES;
 * streamed to a CSV file (``simulate(scenario, csv=PATH)``, ``bikefmu run``): refused if
   twice the file's largest size (CSV_VALUE_BYTES per value; the streamed rows and the final
-  file exist together while it is completed) exceeds the free space where PATH goes, a
-  LargeRunWarning above WARN_BYTES of CSV.
+  file exist together while it is completed) exceeds the free space where PATH goes, or if
+  the delay lines and the rows kept in ``Result.data`` (at most MEMORY_LIMIT bytes) need more
+  memory than the machine has; a LargeRunWarning above WARN_BYTES of CSV.
 
 :class:`RowStore` receives the rows in chunks: the loop fills :meth:`RowStore.space` and
 commits them (:meth:`RowStore.commit`), at most CHUNK_ROWS rows at a time when the rows are
@@ -49,6 +51,8 @@ CSV_VALUE_BYTES = 25
 WARN_BYTES = 2**30
 #: bytes of rows a streamed run keeps in ``Result.data``
 MEMORY_LIMIT = 2**28
+#: bytes of a value of a delay line (the Python loop's: a pointer and a float object)
+LINE_VALUE_BYTES = 32
 
 
 class LargeRunWarning(UserWarning):
@@ -57,14 +61,21 @@ class LargeRunWarning(UserWarning):
 
 @dataclass(frozen=True)
 class RunSize:
-    """The rows of a run: ``rows`` rows of ``width`` values."""
+    """The rows of a run: ``rows`` rows of ``width`` values; ``line_values``: the values of
+    its delay lines."""
 
     rows: int
     width: int
+    line_values: int = 0
 
     @property
     def memory_bytes(self) -> int:
         return self.rows * self.width * 8
+
+    @property
+    def line_bytes(self) -> int:
+        """The delay lines' largest size in memory."""
+        return self.line_values * LINE_VALUE_BYTES
 
     @property
     def csv_bytes(self) -> int:
@@ -72,11 +83,14 @@ class RunSize:
         return self.rows * self.width * CSV_VALUE_BYTES
 
     def __str__(self) -> str:
-        return f"{self.rows} rows of {self.width} values"
+        lines = (f" and {self.line_values} values of delay lines" if self.line_values
+                 else "")
+        return f"{self.rows} rows of {self.width} values{lines}"
 
 
 def run_size(scenario: Scenario) -> RunSize:
-    return RunSize(scenario.experiment.n_steps + 1, 1 + len(scenario.outputs.variables))
+    return RunSize(scenario.experiment.n_steps + 1, 1 + len(scenario.outputs.variables),
+                   sum(c.delay_steps for c in scenario.connections))
 
 
 def _bytes(n: int) -> str:
@@ -109,8 +123,14 @@ def data_stride(scenario: Scenario, csv: str | Path | None) -> int:
     """Check the run's size (module docstring) and return the stride of its ``Result.data``;
     ScenarioError if it cannot fit."""
     size = run_size(scenario)
+    memory = _physical_memory()
+    kept = size.memory_bytes if csv is None else min(size.memory_bytes, MEMORY_LIMIT)
+    if csv is not None and kept + size.line_bytes > memory:
+        raise ScenarioError(f"{scenario.path}: experiment: the run's {size} need "
+                            f"{_bytes(kept + size.line_bytes)} of memory, this machine has "
+                            f"{_bytes(memory)}; shorten the connections' delays, {_ADVICE}")
     if csv is None:
-        need, have = size.memory_bytes, _physical_memory()
+        need, have = size.memory_bytes + size.line_bytes, memory
         refusal = (f"need {_bytes(need)} of memory, this machine has {_bytes(have)}; stream "
                    f"them to a CSV file (simulate(..., csv=PATH), bikefmu run), {_ADVICE}")
         large, warning = need, f"take {_bytes(need)} of memory"
