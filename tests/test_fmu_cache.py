@@ -118,3 +118,80 @@ def test_an_unusable_cache_is_named(tmp_path, monkeypatch, kind):
     monkeypatch.setenv("BIKEFMU_CACHE", str(blocker if kind == "a file" else blocker / "sub"))
     with pytest.raises(FmuFileError, match=r"is not a writable directory .*set BIKEFMU_CACHE"):
         unpacked(fmu)
+
+
+# -- archives as untrusted input ----------------------------------------------------------------
+
+def _with_member(fmu: Path, dest: Path, info: zipfile.ZipInfo, data: bytes = b"") -> Path:
+    _copy(fmu, dest)
+    with zipfile.ZipFile(dest, "a") as out:
+        out.writestr(info, data)
+    return dest
+
+
+def _symlink(name: str) -> zipfile.ZipInfo:
+    """A symbolic link member (its data, the target, is given when it is written)."""
+    import stat
+    info = zipfile.ZipInfo(name)
+    info.external_attr = (stat.S_IFLNK | 0o777) << 16
+    return info
+
+
+@pytest.mark.parametrize("member, fragment", [
+    (zipfile.ZipInfo("/dev/zero"), "'/dev/zero' is not a relative path inside the FMU"),
+    (zipfile.ZipInfo("resources/../../escape.txt"), "is not a relative path inside the FMU"),
+    (_symlink("resources/link"), "'resources/link' is not a regular file or a directory"),
+])
+def test_an_archive_member_outside_the_fmu_or_not_a_file_is_refused(tmp_path, member,
+                                                                       fragment):
+    fmu = _with_member(project_fmu("BicyclePlantNative"), tmp_path / "Hostile.fmu", member,
+                       b"/dev/zero")
+    with pytest.raises(FmuFileError) as refused:
+        unpacked(fmu)
+    assert fragment in str(refused.value) and str(refused.value).endswith("; refused")
+    assert not (tmp_path / "escape.txt").exists()
+
+
+def test_a_cache_manifest_naming_a_device_is_not_read(tmp_path, monkeypatch, caplog):
+    """A manifest that names /dev/zero (an extraction of an old version, or tampered with) is
+    damage: the extraction is made again, /dev/zero is never read."""
+    import json
+    fmu = _copy(project_fmu("BicyclePlantNative"), tmp_path / "Plant.fmu")
+    monkeypatch.setenv("BIKEFMU_CACHE", str(tmp_path / "cache"))
+    directory = unpacked(fmu)
+    manifest = directory / ".bikefmu-manifest.json"
+    entries = json.loads(manifest.read_text())
+    manifest.write_text(json.dumps({**entries, "/dev/zero": [1, 0]}))
+    with caplog.at_level(logging.WARNING):
+        assert unpacked(fmu) == directory
+    assert "'/dev/zero', not a file inside it" in caplog.text
+    assert "/dev/zero" not in json.loads(manifest.read_text())
+
+
+def test_a_zip_bomb_is_refused_before_extraction(tmp_path, monkeypatch):
+    from cosim.engine import unpack
+
+    info = zipfile.ZipInfo("resources/zeros.bin")
+    info.compress_type = zipfile.ZIP_DEFLATED
+    fmu = _with_member(project_fmu("BicyclePlantNative"), tmp_path / "Bomb.fmu", info,
+                       bytes(20_000_000))
+    monkeypatch.setenv("BIKEFMU_CACHE", str(tmp_path / "cache"))
+    assert fmu.stat().st_size < 1_000_000
+    monkeypatch.setattr(unpack, "MAX_UNPACKED_BYTES", 10_000_000)
+    with pytest.raises(FmuFileError, match=r"declare \d+ bytes unpacked; allowed: at most "
+                                           r"10000000 bytes"):
+        unpacked(fmu)
+    monkeypatch.setattr(unpack, "MAX_UNPACKED_BYTES", 2**30)
+    free = type("Usage", (), {"free": 15_000_000})()
+    monkeypatch.setattr(unpack.shutil, "disk_usage", lambda path: free)
+    with pytest.raises(FmuFileError, match="and the 15000000 bytes free in the cache"):
+        unpacked(fmu)
+    assert not list((tmp_path / "cache" / "unpacked").iterdir())
+
+
+@pytest.mark.parametrize("device", ["/dev/zero", "/dev/null"])
+def test_a_device_as_fmu_is_one_line(tmp_path, capsys, device):
+    err = _run_error(capsys, _scenario(tmp_path, Path(device)), tmp_path)
+    assert f"components.plant.fmu: {device} is not a regular file" in err
+    with pytest.raises(FmuFileError, match="not a regular file"):
+        unpacked(Path(device))

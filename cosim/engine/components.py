@@ -75,8 +75,11 @@ def _component_fmu(ctx: Context, name: str, raw: dict, types: ComponentTypes,
         if fmu.is_dir():
             raise ctx.error(f"{key}.fmu", f"{fmu} is a directory; allowed: an FMU file (the "
                                           ".fmu archive, not an unpacked folder)")
-        if not fmu.is_file():
+        if not fmu.exists():
             raise ctx.error(f"{key}.fmu", f"FMU file {fmu} does not exist")
+        if not fmu.is_file():
+            raise ctx.error(f"{key}.fmu", f"{fmu} is not a regular file (a device, a pipe or "
+                                          "a socket); allowed: an FMU file")
         return fmu
     if ctype is None:
         if not types:

@@ -9,6 +9,13 @@ An extraction keeps a manifest of the archive's files (size and CRC-32); every r
 the files against it and extracts again what was damaged (with a warning).  A damaged archive
 (bad CRC), an FMU without its binary for this platform or a Python FMU without its slave
 module raises :class:`FmuFileError` before anything is instantiated.
+
+An archive is untrusted input: before anything is extracted, every member must be a regular
+file or a directory (no symbolic link, device or pipe) named by a relative path inside the
+extraction (no absolute path, drive or ``..``), and the declared sizes must add up to at most
+MAX_UNPACKED_BYTES and fit in the cache's free space (else FmuFileError); the extraction never
+writes more than a member declares, and the check of a reused extraction reads only the
+regular files inside it.
 """
 
 from __future__ import annotations
@@ -19,11 +26,12 @@ import json
 import logging
 import os
 import shutil
+import stat
 import tempfile
 import zipfile
 import zlib
 from collections.abc import Callable
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from xml.etree import ElementTree as ET
 
 from fmpy import platform, sharedLibraryExtension
@@ -34,6 +42,8 @@ log = logging.getLogger(__name__)
 
 #: the manifest of an extraction: {member name: [size, CRC-32]}
 MANIFEST = ".bikefmu-manifest.json"
+#: the most bytes the members of an archive may declare altogether
+MAX_UNPACKED_BYTES = 2**30
 
 
 class FmuFileError(ScenarioError):
@@ -71,20 +81,54 @@ def publish(final: Path, fill: Callable[[Path], None], ready: Callable[[Path], b
     return final
 
 
+def _inside(name: str) -> bool:
+    """Whether the member name ``name`` is a relative path that stays inside its directory."""
+    path = PurePosixPath(name.replace("\\", "/"))
+    return bool(name) and not path.is_absolute() and ".." not in path.parts and \
+        ":" not in path.parts[0]
+
+
 def _damage(directory: Path) -> str | None:
-    """What is wrong with the extraction ``directory`` (a missing or changed file), or None."""
+    """What is wrong with the extraction ``directory`` (a missing or changed file, or a
+    manifest naming something other than a regular file inside it), or None."""
     try:
         manifest = json.loads((directory / MANIFEST).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        entries = [(str(name), int(size), int(crc)) for name, (size, crc) in manifest.items()]
+    except (OSError, ValueError, TypeError):
         return "no manifest"
-    for name, (size, crc) in manifest.items():
+    for name, size, crc in entries:
+        if not _inside(name):
+            return f"the manifest names {name!r}, not a file inside it"
         path = directory / name
         try:
-            if path.stat().st_size != size or zlib.crc32(path.read_bytes()) != crc:
+            info = path.lstat()
+            if not stat.S_ISREG(info.st_mode):
+                return f"{name} is not a regular file"
+            if info.st_size != size or zlib.crc32(path.read_bytes()) != crc:
                 return f"{name} changed"
         except OSError:
             return f"{name} missing"
     return None
+
+
+def _check_members(fmu: Path, zf: zipfile.ZipFile, free: int) -> None:
+    """FmuFileError unless every member is a regular file or a directory inside the
+    extraction and the declared sizes fit (module docstring); ``free``: the bytes free where
+    the archive is extracted."""
+    total = 0
+    for info in zf.infolist():
+        kind = stat.S_IFMT(info.external_attr >> 16)
+        if not _inside(info.filename):
+            raise FmuFileError(f"{fmu}: the archive member {info.filename!r} is not a relative "
+                               "path inside the FMU; refused")
+        if kind not in (0, stat.S_IFREG, stat.S_IFDIR):
+            raise FmuFileError(f"{fmu}: the archive member {info.filename!r} is not a regular "
+                               "file or a directory (a symbolic link, device or pipe); refused")
+        total += info.file_size
+    if total > MAX_UNPACKED_BYTES or total > free:
+        raise FmuFileError(f"{fmu}: its members declare {total} bytes unpacked; allowed: at "
+                           f"most {MAX_UNPACKED_BYTES} bytes and the {free} bytes free in the "
+                           "cache")
 
 
 def _check_contents(fmu: Path, zf: zipfile.ZipFile) -> None:
@@ -115,6 +159,7 @@ def _check_contents(fmu: Path, zf: zipfile.ZipFile) -> None:
 def _extract(fmu: Path, directory: Path) -> None:
     try:
         with zipfile.ZipFile(fmu) as zf:
+            _check_members(fmu, zf, shutil.disk_usage(directory).free)
             _check_contents(fmu, zf)
             zf.extractall(directory)
             manifest = {i.filename: [i.file_size, i.CRC] for i in zf.infolist()
@@ -136,6 +181,9 @@ def unpacked(fmu: Path) -> Path:
     instantiation.  Raises FmuFileError for a damaged or incomplete archive or cache.
     """
     try:
+        if not stat.S_ISREG(os.stat(fmu).st_mode):
+            raise FmuFileError(f"{fmu}: not a regular file (a device, a pipe or a socket); "
+                               "allowed: an FMU file")
         digest = hashlib.sha256(Path(fmu).read_bytes()).hexdigest()[:16]
     except OSError as exc:
         raise FmuFileError(f"{fmu}: cannot read the FMU ({exc.strerror or exc})") from None
