@@ -189,3 +189,79 @@ def test_cli_montecarlo(study_file, tmp_path, capsys):
     assert "--workers sizes the embedded local cluster" in capsys.readouterr().err
     assert main(["montecarlo", "no_such_study"]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("text, message", [
+    ("[outcomes]\ntail = 0", "outcomes.tail: 0 is not allowed; allowed: a finite number > 0"),
+    ("[outcomes]\ntail = -5.0", "outcomes.tail: -5.0 is not allowed"),
+    ("[outcomes]\nweave_amplitude = nan", "outcomes.weave_amplitude: nan is not allowed"),
+    ("[outcomes]\nstraight_curvature = -0.02", "outcomes.straight_curvature: -0.02 is not"),
+    ("[outcomes]\nweave_amplitude = true", "outcomes.weave_amplitude: True is not allowed"),
+    ("[outcomes]\ntial = 1.0", ("outcomes.tial: unknown key; allowed: tail, "
+                               "straight_curvature, weave_amplitude$")),
+    (('[set]\n"components.plant.start.gyro_drift" = 0.01\n[random]\n'
+     '"components.plant.start.gyro_drift" = "uniform(-0.03, 0.03)"'),
+     r"random.components.plant.start.gyro_drift: also in \[set\]"),
+    ('[set]\n"experiment.stop" = 1.0\n[grid]\n"experiment.stop" = [1.0, 2.0]',
+     r"grid.experiment.stop: also in \[set\]"),
+    (('[grid]\n"components.plant.start.w" = [1.0]\n[random]\n'
+     '"components.plant.start.w" = "uniform(1.0, 1.1)"'),
+     r"random.components.plant.start.w: also in \[grid\]"),
+])
+def test_study_tables_are_range_checked_and_disjoint(tmp_path, text, message):
+    path = tmp_path / "bad.toml"
+    path.write_text('scenario = "base.toml"\nsamples = 2\n' + text)
+    with pytest.raises(StudyError, match=message) as refused:
+        load_study(path)
+    assert "Outcomes" not in str(refused.value) and "__init__" not in str(refused.value)
+
+
+def test_a_window_that_cannot_hold_two_samples_is_refused(study_file):
+    from cosim.studies.montecarlo import study_jobs
+
+    text = study_file.read_text().replace("tail = 1.0", "tail = 0.005")
+    study_file.write_text(text)
+    with pytest.raises(StudyError, match=r"outcomes.tail: 0.005 s holds one sample of the "
+                                         r"runs' step 0.01 s; allowed: at least one step"):
+        study_jobs(load_study(study_file))
+    study_file.write_text(text.replace("tail = 0.005", "tail = 0.01"))
+    jobs, _ = study_jobs(load_study(study_file))
+    assert len(jobs) == 6
+
+
+@pytest.mark.parametrize("text, samples, message", [
+    ('scenario = "base.toml"', None, "samples: missing; allowed: an integer from 1 to 1000000"),
+    ('scenario = "base.toml"\nsamples = 1000000000000', None,
+     "samples: 1000000000000 is not allowed; allowed: an integer from 1 to 1000000"),
+    ('scenario = "base.toml"\nsamples = 2', 10**12, "samples: 1000000000000 is not allowed"),
+    ('scenario = "base.toml"\nsamples = 500000\n[grid]\n"experiment.stop" = [1.0, 2.0, 3.0]',
+     None, "500000 samples at 3 grid points are 1500000 runs; allowed: at most 1000000 runs"),
+    ("", None, "empty study file; a co-simulation study needs scenario and samples"),
+])
+def test_samples_are_bounded_and_missing_keys_named(tmp_path, text, samples, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(StudyError, match=message):
+        load_study(path, samples)
+
+
+@pytest.mark.parametrize("case", ["directory", "empty", "outcome key", "samples"])
+def test_bad_study_paths_and_files_are_one_line(tmp_path, capsys, case):
+    from cosim.cli import main
+
+    path = tmp_path / "study.toml"
+    if case == "directory":
+        path.mkdir()
+    else:
+        (tmp_path / "base.toml").write_text(SCENARIO)
+        path.write_text({"empty": "", "outcome key": STUDY + "colour = 1\n",
+                         "samples": STUDY.replace("samples = 3", "samples = 10000000")}[case])
+    assert main(["montecarlo", str(path), "--quiet", "--output-dir",
+                 str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("bikefmu montecarlo: error: ")
+    assert {"directory": "is a directory; allowed: a study file",
+            "empty": "empty study file",
+            "outcome key": "outcomes.colour: unknown key; allowed: tail,",
+            "samples": "samples: 10000000 is not allowed"}[case] in err
+    assert not (tmp_path / "out").exists()

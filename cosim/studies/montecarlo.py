@@ -45,6 +45,8 @@ probability estimate k / n with the Wilson 95 % score interval; a run that never
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import math
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -72,6 +74,12 @@ _KEYS = {"cosimulation": ("description", "kind", "scenario", "samples", "seed", 
                           "seed_keys", "set", "grid", "random", "outcomes", "plots"),
          "critical-speed": ("description", "kind", "params", "samples", "seed", "invalid",
                             "c1", "c1_scan", "random")}
+
+
+#: the most samples of a study
+MAX_SAMPLES = 10**6
+#: the most co-simulation runs of a study (samples x grid points)
+MAX_RUNS = 10**6
 
 
 class StudyError(ValueError):
@@ -118,12 +126,54 @@ def shipped_studies() -> dict[str, str]:
     return out
 
 
-def _integer(path: Path, raw: dict, key: str, default: int | None, minimum: int) -> int:
+def _integer(path: Path, raw: dict, key: str, default: int | None, minimum: int,
+             maximum: int | None = None) -> int:
     value = raw.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise StudyError(f"{path}: {key}: {value!r} is not allowed; allowed: an integer >= "
-                         f"{minimum}")
+    allowed = (f"an integer >= {minimum}" if maximum is None
+               else f"an integer from {minimum} to {maximum}")
+    if value is None:
+        raise StudyError(f"{path}: {key}: missing; allowed: {allowed}")
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum or \
+            (maximum is not None and value > maximum):
+        raise StudyError(f"{path}: {key}: {value!r} is not allowed; allowed: {allowed}")
     return value
+
+
+def _read_study(path: Path) -> dict:
+    """The table of the study file ``path``; StudyError if it cannot be read or is empty."""
+    try:
+        with path.open("rb") as fh:
+            raw = tomllib.load(fh)
+    except FileNotFoundError:
+        raise StudyError(f"{path}: study file does not exist") from None
+    except IsADirectoryError:
+        raise StudyError(f"{path}: is a directory; allowed: a study file (TOML)") from None
+    except OSError as exc:
+        raise StudyError(f"{path}: cannot read the study file: {exc.strerror or exc}") \
+            from None
+    except tomllib.TOMLDecodeError as exc:
+        raise StudyError(f"{path}: invalid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise StudyError(f"{path}: not UTF-8 text (byte {exc.start}: {exc.reason})") from None
+    if not raw:
+        raise StudyError(f"{path}: empty study file; a co-simulation study needs scenario and "
+                         "samples, a critical-speed study kind and samples")
+    return raw
+
+
+def _outcomes(path: Path, raw: dict) -> Outcomes:
+    """The [outcomes] table: each threshold a finite number > 0."""
+    table = _table(path, raw, "outcomes")
+    allowed = [f.name for f in dataclasses.fields(Outcomes)]
+    for key, value in table.items():
+        if key not in allowed:
+            raise StudyError(f"{path}: outcomes.{key}: unknown key; allowed: "
+                             f"{', '.join(allowed)}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                not math.isfinite(value) or value <= 0:
+            raise StudyError(f"{path}: outcomes.{key}: {value!r} is not allowed; allowed: a "
+                             "finite number > 0")
+    return Outcomes(**{k: float(v) for k, v in table.items()})
 
 
 def _table(path: Path, raw: dict, key: str) -> dict:
@@ -144,13 +194,7 @@ def _gains(path: Path, value, key: str) -> tuple[float, ...]:
 def load_study(path: str | Path, samples: int | None = None, seed: int | None = None) -> Study:
     """Read and check a study file; ``samples`` and ``seed`` override the file's."""
     path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            raw = tomllib.load(fh)
-    except FileNotFoundError:
-        raise StudyError(f"{path}: study file does not exist") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise StudyError(f"{path}: invalid TOML: {exc}") from None
+    raw = _read_study(path)
     kind = raw.get("kind", "cosimulation")
     if kind not in KINDS:
         raise StudyError(f"{path}: kind: {kind!r} is not allowed; allowed: "
@@ -169,7 +213,8 @@ def load_study(path: str | Path, samples: int | None = None, seed: int | None = 
             random[key] = parse_variable(str(text))
         except ValueError as err:
             raise StudyError(f"{path}: random.{key}: {err}") from None
-    n = samples if samples is not None else _integer(path, raw, "samples", None, 1)
+    n = _integer(path, {"samples": samples} if samples is not None else raw, "samples", None,
+                 1, MAX_SAMPLES)
     common = {"path": path, "name": path.stem, "kind": kind,
               "description": str(raw.get("description", "")), "samples": n,
               "seed": seed if seed is not None else _integer(path, raw, "seed", 0, 0),
@@ -193,13 +238,19 @@ def _cosimulation_study(path: Path, raw: dict, common: dict[str, Any]) -> Study:
     for key, values in grid.items():
         if not isinstance(values, list) or not values:
             raise StudyError(f"{path}: grid.{key}: expected a non-empty list of values")
-    overlap = set(grid) & set(common["random"])
-    if overlap:
-        raise StudyError(f"{path}: {min(overlap)}: both a grid key and a random key")
-    try:
-        outcomes = Outcomes(**_table(path, raw, "outcomes"))
-    except TypeError as err:
-        raise StudyError(f"{path}: outcomes: {err}") from None
+    fixed = _table(path, raw, "set")
+    tables = {"set": fixed, "grid": grid, "random": common["random"]}
+    for (a, ta), (b, tb) in itertools.combinations(tables.items(), 2):
+        overlap = set(ta) & set(tb)
+        if overlap:
+            raise StudyError(f"{path}: {b}.{min(overlap)}: also in [{a}]; allowed: a key in "
+                             "one of [set], [grid] and [random]")
+    points = math.prod(len(v) for v in grid.values())
+    if points * common["samples"] > MAX_RUNS:
+        raise StudyError(f"{path}: samples: {common['samples']} samples at {points} grid "
+                         f"points are {points * common['samples']} runs; allowed: at most "
+                         f"{MAX_RUNS} runs")
+    outcomes = _outcomes(path, raw)
     plots = _table(path, raw, "plots")
     plot_x = plots.get("x", list(grid)[-1] if grid else None)
     if plot_x is not None and plot_x not in grid:
@@ -208,7 +259,7 @@ def _cosimulation_study(path: Path, raw: dict, common: dict[str, Any]) -> Study:
     if at is not None and (plot_x is None or at not in grid[plot_x]):
         raise StudyError(f"{path}: plots.histogram_at: {at!r} is not a value of plots.x")
     seed_keys = raw.get("seed_keys")
-    return Study(**common, scenario=scenario, fixed=_table(path, raw, "set"), grid=grid,
+    return Study(**common, scenario=scenario, fixed=fixed, grid=grid,
                  seed_keys=tuple(seed_keys) if seed_keys is not None else None,
                  outcomes=outcomes, plot_x=plot_x,
                  histogram=str(plots.get("histogram", "final_intercept_error")),
@@ -289,6 +340,10 @@ def study_jobs(study: Study):
     """(jobs, base scenario) of a co-simulation study: every grid point x every sample
     (module docstring); ScenarioError/StudyError if an override or value is invalid."""
     base = load_scenario(study.scenario, study.fixed)
+    if study.outcomes.tail < base.experiment.step:
+        raise StudyError(f"{study.path}: outcomes.tail: {study.outcomes.tail!r} s holds one "
+                         f"sample of the runs' step {base.experiment.step!r} s; allowed: at "
+                         "least one step")
     combos = combinations(study.grid) if study.grid else [{}]
     for key, values in study.grid.items():  # every grid value once
         for v in values:
