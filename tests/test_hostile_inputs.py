@@ -247,3 +247,32 @@ def test_the_size_check_counts_the_delay_lines(tmp_path, monkeypatch):
             storage.data_stride(scenario, csv)
     monkeypatch.setattr(storage, "_physical_memory", lambda: rows + size.line_bytes)
     assert storage.data_stride(scenario, None) == 1
+
+
+def test_absurd_workers_are_refused_in_one_line(tmp_path):
+    most = 8 * (os.cpu_count() or 1)
+    proc = _cli("sweep", "modified_straight_native", "--set",
+                "components.controller.start.c1=-4,-3", "--workers", str(10 * most),
+                "--output-dir", str(tmp_path), timeout=60)
+    _one_line(proc, 2, f"--workers {10 * most}: allowed: 1 to {most}")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_workers_are_capped_at_the_runs_with_a_note_above_the_cpus(tmp_path, capsys,
+                                                                     unpacked):
+    from cosim.cli.common import check_engine_options
+    from cosim.studies import Job, run_jobs
+    from cosim.studies.cluster import embedded_workers
+
+    cpus = os.cpu_count() or 1
+    args = type("Args", (), {"workers": cpus + 1, "batch_size": None, "scheduler": None})()
+    check_engine_options(args)
+    assert f"note: --workers {cpus + 1} is more than the {cpus} CPUs" in capsys.readouterr().err
+    assert embedded_workers(64, 4) == 4 and embedded_workers(64, None) == 64
+    assert embedded_workers(None, 1) == 1
+    jobs = [Job(i, {"experiment.stop": 0.5, "components.controller.start.c1": -4.0 + i})
+            for i in range(2)]
+    run = run_jobs(resolve_scenario("modified_straight_native"), jobs, workers=6,
+                   progress=False)
+    assert run.stats.threads == 2
+    assert [r["status"] for r in run.rows] == ["ok", "ok"]

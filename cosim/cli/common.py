@@ -244,12 +244,21 @@ def interrupted(prog: str, exc: KeyboardInterrupt, signum: int = signal.SIGINT) 
 
 
 def check_engine_options(args: argparse.Namespace) -> None:
-    """Validate --workers, --batch-size and --scheduler (ArgError naming the option)."""
-    from cosim.studies.cluster import SCHEDULER_ENV
+    """Validate --workers (1 to MAX_WORKERS_PER_CPU x the CPUs; a note on stderr above the
+    CPUs), --batch-size and --scheduler (ArgError naming the option)."""
+    from cosim.studies.cluster import MAX_WORKERS_PER_CPU, SCHEDULER_ENV, cpus
 
     for option, value in (("--workers", args.workers), ("--batch-size", args.batch_size)):
         if value is not None and value < 1:
             raise ArgError(f"{option} {value}: allowed: an integer >= 1")
+    most = MAX_WORKERS_PER_CPU * cpus()
+    if args.workers is not None and args.workers > most:
+        raise ArgError(f"--workers {args.workers}: allowed: 1 to {most} ({MAX_WORKERS_PER_CPU} "
+                       f"per CPU of this machine's {cpus()}; each worker is a process)")
+    if args.workers is not None and args.workers > cpus():
+        print(f"note: --workers {args.workers} is more than the {cpus()} CPUs of this machine: "
+              "the workers share them (at most one worker per run is started)",
+              file=sys.stderr)
     if (args.scheduler or os.environ.get(SCHEDULER_ENV)) and args.workers is not None:
         raise ArgError(f"--workers sizes the embedded local cluster; with --scheduler (or "
                        f"${SCHEDULER_ENV}) the cluster's own workers run the sweep")
@@ -264,7 +273,7 @@ def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
                              "cluster of --workers processes)")
     parser.add_argument("--workers", type=int, default=None, metavar="N",
                         help="worker processes of the embedded local cluster (default: the "
-                             "number of CPUs)")
+                             "number of CPUs; never more than the runs; at most 8 per CPU)")
     parser.add_argument("--batch-size", type=int, default=None, metavar="N",
                         help="runs per task (default: decreasing batches, the remaining runs "
                              "over 8 tasks per worker thread, at most 16)")

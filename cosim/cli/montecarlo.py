@@ -27,6 +27,7 @@ file or bad arguments (one line on stderr).
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from pathlib import Path
 
@@ -87,7 +88,8 @@ def _cosimulation(study, args: argparse.Namespace, out: Path) -> int:
     from cosim.studies.outcomes import CLASSES
     from cosim.studies.rows import write_rows_csv
 
-    with connect(args.scheduler, args.workers) as client:
+    runs = study.samples * math.prod(len(v) for v in study.grid.values())
+    with connect(args.scheduler, args.workers, runs) as client:
         run = montecarlo.run_study(study, client=client, batch_size=args.batch_size,
                                    csv=out / f"{study.name}_runs.csv",
                                    progress=not args.quiet)

@@ -127,7 +127,8 @@ def _grid(args: argparse.Namespace) -> int:
     out = Path(args.output_dir)
     name = path.stem
     csv = out / f"{name}_sweep.csv"
-    with studies.connect(args.scheduler, args.workers) as client:
+    runs = math.prod(len(v) for v in grid.values())
+    with studies.connect(args.scheduler, args.workers, runs) as client:
         rows = studies.run_grid(path, grid, progress=not args.quiet, client=client,
                                 batch_size=args.batch_size, csv=csv, simulate=_simulate(args))
     print(f"wrote {csv}")
@@ -227,7 +228,7 @@ def _latency(args: argparse.Namespace) -> int:
     name = path.stem
     csv = out / f"{name}_latency.csv"
     try:
-        with studies.connect(args.scheduler, args.workers) as client:
+        with studies.connect(args.scheduler, args.workers, len(steps) * len(delays)) as client:
             rows, info = studies.latency_sweep(path, steps, delays, fixed=fixed,
                                                progress=not args.quiet,
                                                perturbation=args.start_at_equilibrium,

@@ -24,6 +24,20 @@ from typing import Any
 ALLOWED_FAILURES = 1
 #: environment variable with the scheduler address of an existing cluster
 SCHEDULER_ENV = "BIKEFMU_SCHEDULER"
+#: the most worker processes of the embedded cluster per CPU
+MAX_WORKERS_PER_CPU = 8
+
+
+def cpus() -> int:
+    """The CPUs of this machine (at least 1)."""
+    return os.cpu_count() or 1
+
+
+def embedded_workers(workers: int | None, runs: int | None = None) -> int:
+    """The worker processes of an embedded cluster for ``workers`` (default: the CPUs) and
+    ``runs`` runs: never more than the runs (at least 1)."""
+    n = max(1, int(workers or cpus()))
+    return max(1, min(n, runs)) if runs is not None else n
 
 
 @contextlib.contextmanager
@@ -40,15 +54,15 @@ def _sigint_ignored() -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def local_client(workers: int | None = None) -> Iterator[Any]:
-    """A Client of a new LocalCluster: ``workers`` processes (default: the number of CPUs),
-    one thread each, the scheduler's HTTP server on a free port; closed on exit.  The worker
+def local_client(workers: int | None = None, runs: int | None = None) -> Iterator[Any]:
+    """A Client of a new LocalCluster: :func:`embedded_workers` processes (``workers``,
+    default the number of CPUs, at most ``runs``), one thread each, the scheduler's HTTP server on a free port; closed on exit.  The worker
     processes are started with SIGINT ignored (inherited), so that a Ctrl-C in the terminal
     reaches this process only."""
     import dask
     import distributed
 
-    n = max(1, int(workers or os.cpu_count() or 1))
+    n = embedded_workers(workers, runs)
     with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
                           "distributed.scheduler.worker-saturation": 1.0}), _sigint_ignored():
         cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
@@ -63,12 +77,14 @@ def local_client(workers: int | None = None) -> Iterator[Any]:
 
 
 @contextlib.contextmanager
-def connect(address: str | None = None, workers: int | None = None) -> Iterator[Any]:
+def connect(address: str | None = None, workers: int | None = None,
+            runs: int | None = None) -> Iterator[Any]:
     """A Client of the scheduler at ``address`` (default: $BIKEFMU_SCHEDULER); without
-    either, of an embedded LocalCluster of ``workers`` processes (:func:`local_client`)."""
+    either, of an embedded LocalCluster of ``workers`` processes, at most ``runs``
+    (:func:`local_client`)."""
     address = address or os.environ.get(SCHEDULER_ENV) or None
     if address is None:
-        with local_client(workers) as client:
+        with local_client(workers, runs) as client:
             yield client
         return
     import distributed

@@ -296,7 +296,7 @@ def run_jobs(scenario_path: str | os.PathLike, jobs: Sequence[Job], *, client=No
     """Run the jobs (module docstring) and return their rows in job order and the stats.
 
     client: a ``distributed.Client`` (default: an embedded LocalCluster of ``workers``
-    processes for this call).  batch_size: runs per task (default :func:`batch_sizes`).
+    processes for this call, at most one per job).  batch_size: runs per task (default :func:`batch_sizes`).
     simulate, evaluate: see :class:`RunSpec`.  csv: the output file (rows written as they
     arrive, atomically at the end).  Raises SweepInterrupted on Ctrl-C, SchedulerLost
     (module docstring), UnfinishedJournal if ``<csv>.partial`` exists.
@@ -310,7 +310,7 @@ def run_jobs(scenario_path: str | os.PathLike, jobs: Sequence[Job], *, client=No
     journal = Journal(Path(csv) if csv is not None else None, columns)  # before any cluster
     try:
         if client is None:
-            with local_client(workers) as own:
+            with local_client(workers, len(jobs)) as own:
                 return _run_on(own, path, text, jobs, journal, batch_size, simulate,
                                evaluate, progress, desc)
         return _run_on(client, path, text, jobs, journal, batch_size, simulate, evaluate,
