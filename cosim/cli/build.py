@@ -2,17 +2,27 @@
 
 BicyclePlant.fmu and SteeringController.fmu; with ``--native`` also
 SteeringControllerNative.fmu and BicyclePlantNative.fmu (the controller and the plant compiled
-from C with gcc, no Python needed).  Exit status 2 for a bad parameter set, 1 if a native build
-fails.
+from C with gcc, no Python needed).  Each FMU is built in a temporary directory and written
+into DIR atomically (:func:`cosim.engine.files.write_atomic`): DIR holds the previous FMU or
+the complete new one, never a part.  Exit status 2 for a bad parameter set or a DIR that is
+(or is under) a file, 1 if a native build fails or an FMU cannot be written (a full disk; one
+line, the previous FMU kept).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 from pathlib import Path
 
-from cosim.cli.common import bicycle_parameters, reports_errors, subcommand
+from cosim.cli.common import (
+    bicycle_parameters,
+    fail,
+    output_dir_problem,
+    reports_errors,
+    subcommand,
+)
 
 #: the prefix of its error messages (as of the top-level command)
 PROG = "bikefmu"
@@ -20,22 +30,32 @@ PROG = "bikefmu"
 
 @reports_errors(PROG)
 def _build(args: argparse.Namespace) -> int:
+    from cosim.engine.files import WriteError, write_atomic
     from fmu_controller.build import build_controller_fmu
+    from fmu_controller.build_native import NativeBuildError
     from fmu_plant.build import build_plant_fmu
 
     params = bicycle_parameters(args.params)
     out = Path(args.out)
-    print(build_plant_fmu(out, params))
-    print(build_controller_fmu(out))
+    problem = output_dir_problem("--out", out)
+    if problem:
+        return fail(problem, PROG)
+    builds = [lambda d: build_plant_fmu(d, params), build_controller_fmu]
     if args.native:
-        from fmu_controller.build_native import NativeBuildError, build_native_controller_fmu
+        from fmu_controller.build_native import build_native_controller_fmu
         from fmu_plant.build_native import build_native_plant_fmu
-        try:
-            print(build_native_controller_fmu(out))
-            print(build_native_plant_fmu(out, params))
-        except NativeBuildError as err:
-            print(f"{PROG}: error: {err}", file=sys.stderr)
-            return 1
+        builds += [build_native_controller_fmu, lambda d: build_native_plant_fmu(d, params)]
+    try:
+        for build in builds:
+            with tempfile.TemporaryDirectory(prefix="bikefmu-build-") as stage:
+                built = build(Path(stage))
+                print(write_atomic(out / built.name, [built.read_bytes()]))
+    except WriteError as err:
+        fail(str(err), PROG)
+        return 1
+    except NativeBuildError as err:
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -31,6 +31,7 @@ import sys
 import threading
 import tomllib
 from collections.abc import Callable, Iterable
+from pathlib import Path
 from typing import Any
 
 #: exit status after Ctrl-C (128 + SIGINT)
@@ -241,6 +242,23 @@ def interrupted(prog: str, exc: KeyboardInterrupt, signum: int = signal.SIGINT) 
         print(f"{prog}: interrupted ({signal.Signals(signum).name}) before any run finished",
               file=sys.stderr)
     return 128 + signum
+
+
+def output_dir_problem(option: str, out_dir: Path) -> str | None:
+    """Why files could not be written into the directory ``out_dir`` of ``option`` (created if
+    missing), or None."""
+    for parent in (out_dir, *out_dir.parents):
+        if parent.exists() and not parent.is_dir():
+            return f"{option} {out_dir}: {parent} is a file, not a directory"
+        if parent.exists():
+            break
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return f"{option} {out_dir}: cannot create it ({exc.strerror or exc})"
+    if not os.access(out_dir, os.W_OK | os.X_OK):
+        return f"{option} {out_dir}: not writable"
+    return None
 
 
 def check_engine_options(args: argparse.Namespace) -> None:

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import sys
 import warnings
 from pathlib import Path
@@ -32,6 +31,7 @@ from pathlib import Path
 from cosim.cli.common import (
     add_set_option,
     fail,
+    output_dir_problem,
     parse_overrides,
     reports_errors,
     subcommand,
@@ -50,22 +50,6 @@ def _paths(scenario, out_dir: Path) -> tuple[Path, Path]:
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
     print(" ".join(f"{PROG}: warning: {message}".split()), file=sys.stderr)
-
-
-def _check_output_dir(out_dir: Path) -> str | None:
-    """Why the results could not be written into ``out_dir`` (created if missing), or None."""
-    for parent in (out_dir, *out_dir.parents):
-        if parent.exists() and not parent.is_dir():
-            return f"--output-dir {out_dir}: {parent} is a file, not a directory"
-        if parent.exists():
-            break
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        return f"--output-dir {out_dir}: cannot create it ({exc.strerror or exc})"
-    if not os.access(out_dir, os.W_OK | os.X_OK):
-        return f"--output-dir {out_dir}: not writable"
-    return None
 
 
 def _list() -> int:
@@ -121,7 +105,7 @@ def _simulate(args: argparse.Namespace) -> int:
     out_dir = Path(args.output_dir)
     try:
         scenario = load_scenario(resolve_scenario(args.scenario), overrides)
-        problem = _check_output_dir(out_dir)
+        problem = output_dir_problem("--output-dir", out_dir)
         if problem:
             return fail(problem, PROG)
         csv, png = _paths(scenario, out_dir)
