@@ -195,3 +195,14 @@ def test_a_device_as_fmu_is_one_line(tmp_path, capsys, device):
     assert f"components.plant.fmu: {device} is not a regular file" in err
     with pytest.raises(FmuFileError, match="not a regular file"):
         unpacked(Path(device))
+
+
+def test_an_fmu_whose_binary_does_not_load_is_one_line(tmp_path, capsys):
+    from fmpy import platform
+    binary = f"binaries/{platform}/BicyclePlantNative.so"
+    fmu = _copy(project_fmu("BicyclePlantNative"), tmp_path / "BadBinary.fmu",
+                replace={binary: b"not a shared library"})
+    err = _run_error(capsys, _scenario(tmp_path, fmu), tmp_path)
+    assert "components.plant.fmu: plant failed to instantiate: its binary does not load " \
+           "(Failed to load shared library" in err
+    assert binary.rsplit("/", 1)[-1] in err and "file too short" in err

@@ -171,8 +171,12 @@ class Instance:
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         addLoggerProxy(byref(self._callbacks))
         _INSTANCES[comp.name] = self
-        self.fmu = FMU2Slave(guid=comp.guid, unzipDirectory=self.unzipdir,
-                             modelIdentifier=comp.model_identifier, instanceName=comp.name)
+        try:
+            self.fmu = FMU2Slave(guid=comp.guid, unzipDirectory=self.unzipdir,
+                                 modelIdentifier=comp.model_identifier, instanceName=comp.name)
+        except Exception as exc:  # FMPy raises a bare Exception for a library that won't load
+            raise InstantiationError(f"its binary does not load ({exc})", self.unzipdir) \
+                from None
         try:
             self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
         except Exception:  # FMPy raises a bare Exception for a NULL fmi2Component
