@@ -1,4 +1,5 @@
-"""The figure of a co-simulation run of the bicycle: ``plot_result(result, path)``."""
+"""The figure of a co-simulation run of the bicycle: ``plot_result(result, path)``; every PNG
+of the project is written by :func:`save_png`."""
 
 from __future__ import annotations
 
@@ -15,6 +16,15 @@ def _column(result: Result, *suffixes: str) -> str | None:
             if name.endswith("." + suffix):
                 return name
     return None
+
+
+def save_png(fig, path: str | Path) -> Path:
+    """Write the matplotlib figure ``fig`` as a PNG (100 dpi) to ``path`` atomically
+    (:func:`cosim.engine.files.write_atomic`: WriteError if it cannot be, the previous file
+    kept); return the path."""
+    png = io.BytesIO()
+    fig.savefig(png, format="png", dpi=100)
+    return write_atomic(path, [png.getvalue()])
 
 
 def plot_result(result: Result, path: str | Path) -> Path:
@@ -62,6 +72,4 @@ def plot_result(result: Result, path: str | Path) -> Path:
     if result.status != "ok":
         title += f" - {result.status}: {result.reason}"
     fig.suptitle(title[:160], fontsize=10)
-    png = io.BytesIO()
-    fig.savefig(png, format="png", dpi=100)
-    return write_atomic(path, [png.getvalue()])
+    return save_png(fig, path)

@@ -276,3 +276,52 @@ def test_workers_are_capped_at_the_runs_with_a_note_above_the_cpus(tmp_path, cap
                    progress=False)
     assert run.stats.threads == 2
     assert [r["status"] for r in run.rows] == ["ok", "ok"]
+
+
+@pytest.mark.parametrize("samples", [40, 4])
+def test_a_full_disk_during_a_monte_carlo_study_is_one_line(tmp_path, unpacked, samples):
+    """RLIMIT_FSIZE on the client (the workers of a real cluster on 127.0.0.1 unlimited):
+    40 runs: the journal of the runs cannot grow; exit 1 with one line naming it, the rows
+    written before it kept in it; 4 runs: the CSVs fit, the histogram's PNG does not."""
+    from dask_cluster import DaskCluster
+
+    (tmp_path / "study.toml").write_text(textwrap.dedent(f"""\
+        scenario = "modified_straight_native"
+        samples = {samples}
+        [set]
+        "experiment.stop" = 0.5
+        [random]
+        "components.plant.start.gyro_drift" = "uniform(-0.03, 0.03)"
+        [outcomes]
+        tail = 0.2
+        """))
+    (tmp_path / "dask").mkdir()
+    cluster = DaskCluster(tmp_path / "dask")
+    out = tmp_path / "out"
+    code = textwrap.dedent(f"""\
+        import resource
+        resource.setrlimit(resource.RLIMIT_FSIZE, (3000, 3000))
+        from cosim.cli import main
+        raise SystemExit(main(["montecarlo", {str(tmp_path / 'study.toml')!r}, "--quiet",
+                               "--batch-size", "1", "--scheduler", ADDRESS,
+                               "--output-dir", {str(out)!r}]))
+        """)
+    try:
+        cluster.start(workers=1)
+        proc = subprocess.run([sys.executable, "-c",
+                               code.replace("ADDRESS", repr(cluster.address))], env=_env(),
+                              capture_output=True, text=True, timeout=TIMEOUT, check=False)
+    finally:
+        cluster.close()
+    journal = out / "study_runs.csv.partial"
+    if samples == 4:
+        _one_line(proc, 1, f"bikefmu montecarlo: error: cannot write {out}/study_final_"
+                           "intercept_error.png: File too large; nothing written")
+        assert len((out / "study_runs.csv").read_text().splitlines()) == 5
+        assert not journal.exists()
+        return
+    _one_line(proc, 1, f"bikefmu montecarlo: error: cannot write {journal}: File too large; "
+                       "the rows written so far are kept in it")
+    lines = journal.read_text().splitlines()
+    assert 1 <= len(lines) < 41 and lines[0].startswith("sample,")
+    assert not (out / "study_runs.csv").exists()

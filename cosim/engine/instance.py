@@ -174,7 +174,7 @@ class Instance:
         try:
             self.fmu = FMU2Slave(guid=comp.guid, unzipDirectory=self.unzipdir,
                                  modelIdentifier=comp.model_identifier, instanceName=comp.name)
-        except Exception as exc:  # FMPy raises a bare Exception for a library that won't load
+        except Exception as exc:  # noqa: BLE001 - FMPy's bare Exception: a library not loaded
             raise InstantiationError(f"its binary does not load ({exc})", self.unzipdir) \
                 from None
         try:

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from cosim.plot import save_png
 from cosim.studies.outcomes import CLASSES
 
 _COLOURS = {"straight": "tab:green", "circle": "tab:blue", "weave": "tab:orange",
@@ -46,10 +47,7 @@ def _title(keys: Sequence[str], values: tuple) -> str:
 
 
 def _save(fig, path: str | os.PathLike) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    return path
+    return save_png(fig, path)
 
 
 def probability_plot(summary: Sequence[Mapping[str, Any]], grid_keys: Sequence[str], x: str,

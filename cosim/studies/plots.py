@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from cosim.plot import save_png
 from cosim.studies.latency import fine_prediction
 from cosim.studies.rows import columns_of
 
@@ -84,8 +85,7 @@ def heatmap(rows: Sequence[Mapping[str, Any]], key_x: str, key_y: str, metric: s
     ax.set_xlabel(key_x)
     ax.set_ylabel(key_y)
     ax.set_title(title or metric, fontsize=10)
-    fig.savefig(path, dpi=100)
-    return path
+    return save_png(fig, path)
 
 
 def latency_plot(rows: Sequence[Mapping[str, Any]], info: Mapping[str, Any],
@@ -144,8 +144,7 @@ def latency_plot(rows: Sequence[Mapping[str, Any]], info: Mapping[str, Any],
            f"wn = {p['wn']:g}, zeta = {p['zeta']:g}, drift = {p['drift']:g} rad")
     ax.set_title(f"{title}\n{sub}" if title else sub, fontsize=9)
     ax.grid(True, alpha=0.3)
-    fig.savefig(path, dpi=100)
-    return path
+    return save_png(fig, path)
 
 
 def critical_delay_plot(omegas: Sequence[float], curves: Mapping[float, np.ndarray],
@@ -167,5 +166,4 @@ def critical_delay_plot(omegas: Sequence[float], curves: Mapping[float, np.ndarr
     ax.set_title(title or "sampled-data prediction: largest stable delay", fontsize=9)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    fig.savefig(path, dpi=100)
-    return path
+    return save_png(fig, path)

@@ -15,6 +15,7 @@ did not finish (killed) or is running: it is never overwritten (:class:`Unfinish
 
 from __future__ import annotations
 
+import contextlib
 import os
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -121,7 +122,8 @@ class Journal:
         (removed if it holds the header alone, or was finished)."""
         if self._fh is None:
             return
-        self._fh.close()
+        with contextlib.suppress(OSError):  # a row that could not be written (a full disk)
+            self._fh.close()
         self._fh = None
         if self._rows == 0:
             self.partial.unlink(missing_ok=True)
