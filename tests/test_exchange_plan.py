@@ -150,3 +150,39 @@ def test_jacobi_rereads_two_feedthrough_outputs_into_their_slots(tmp_path, probe
     np.testing.assert_array_equal(res["probe2.y"], res["plant.theta_measured"])
     np.testing.assert_array_equal(res["probe2.echo"], res["probe.steps"])
     assert np.ptp(res["probe2.y"]) > 0.0 and np.ptp(res["probe2.echo"]) == 10.0
+
+
+def test_planning_visits_the_variables_of_a_wide_fmu_a_bounded_number_of_times():
+    """20,000 outputs without declared dependencies (each depends on every input): the read
+    groups look the inputs up once per component, not once per output (planning linear in
+    the outputs, not quadratic)."""
+    from pathlib import Path
+
+    from cosim.engine import exchange
+    from cosim.engine.model import Component, Connection, Experiment, Outputs, Scenario, Variable
+
+    class Counted(dict):
+        scans = 0
+
+        def items(self):
+            Counted.scans += 1
+            return super().items()
+
+    def component(name: str, outputs: int) -> Component:
+        variables = Counted({f"y{i}": Variable(f"y{i}", "Real", "output", "continuous", i)
+                             for i in range(outputs)})
+        variables.update({f"u{i}": Variable(f"u{i}", "Real", "input", "continuous",
+                                            outputs + i) for i in range(2)})
+        return Component(name, Path(f"{name}.fmu"), None, {}, 1, name, name, "guid", variables)
+
+    wide, other = component("wide", 20_000), component("other", 2)
+    conns = (Connection("wide", "y0", "other", "u0"),
+             Connection("other", "y0", "wide", "u0", 0.01, 1))
+    reads = [("wide", f"y{i}") for i in range(20_000)] + [("other", "y0")]
+    scenario = Scenario(Path("wide.toml"), "wide", "", {"wide": wide, "other": other}, conns,
+                        Experiment(0.0, 1.0, 0.01, "feedthrough", ("wide", "other")),
+                        Outputs(tuple(f"{c}.{v}" for c, v in reads), None, None), {})
+    groups = exchange._read_groups(scenario, reads)
+    assert Counted.scans <= 2
+    assert groups[("wide", "y0")] == ("Real", 0, 0, 0) and groups[("other", "y0")][2] == 1
+    assert {g[2] for cv, g in groups.items() if cv[0] == "wide"} == {0}

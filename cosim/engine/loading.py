@@ -246,18 +246,18 @@ def _load_outputs(ctx: Context, raw: dict, components: dict[str, Component]) -> 
     if "variables" in out:
         if not isinstance(out["variables"], list):
             raise ctx.error("outputs.variables", "expected a list of 'component.variable'")
-        variables = []
+        variables: dict[str, int] = {}  # {column: its index}, in order
         for i, text in enumerate(out["variables"]):
             comp, var = _endpoint(ctx, f"outputs.variables[{i}]", text, components)
             if f"{comp}.{var}" in variables:
                 raise ctx.error(f"outputs.variables[{i}]", f"{text} is listed already "
-                                f"(outputs.variables[{variables.index(f'{comp}.{var}')}]); "
+                                f"(outputs.variables[{variables[f'{comp}.{var}']}]); "
                                 "each variable once")
             if components[comp].variables[var].type not in ("Real", "Integer", "Boolean"):
                 raise ctx.error(f"outputs.variables[{i}]", f"{text} is "
                                 f"{components[comp].variables[var].type}; allowed: Real, "
                                 "Integer or Boolean variables")
-            variables.append(f"{comp}.{var}")
+            variables[f"{comp}.{var}"] = i
     else:
         variables = [f"{c.name}.{n}" for c in components.values()
                      for n, v in c.variables.items()

@@ -6,6 +6,7 @@ connection's delay is a whole number of its receiver's steps.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -53,8 +54,13 @@ class Component:
     guid: str
     variables: dict[str, Variable] = field(repr=False)
 
+    @functools.cached_property
+    def _inputs(self) -> tuple[str, ...]:
+        """The input names, found once (an FMU may have tens of thousands of variables)."""
+        return tuple(n for n, v in self.variables.items() if v.causality == "input")
+
     def inputs(self) -> list[str]:
-        return [n for n, v in self.variables.items() if v.causality == "input"]
+        return list(self._inputs)
 
     def outputs(self) -> list[str]:
         return [n for n, v in self.variables.items() if v.causality == "output"]
@@ -62,7 +68,7 @@ class Component:
     def feedthrough(self, output: str) -> tuple[str, ...]:
         """The inputs that ``output`` depends on directly."""
         deps = self.variables[output].dependencies
-        return tuple(self.inputs()) if deps is None else deps
+        return self._inputs if deps is None else deps
 
 
 @dataclass(frozen=True)
