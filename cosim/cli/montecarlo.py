@@ -20,7 +20,10 @@ omega_c at the study's c1), ``DIR/NAME_summary.csv`` (per gain: the first-order 
 sampled extremes and the fraction outside), ``DIR/NAME_histogram.png`` and
 ``DIR/NAME_gains.png``.
 
-Exit status: 0; 130 after Ctrl-C (the runs CSV holds every finished run); 2 for a bad study
+Exit status: 0; 130 after Ctrl-C (the runs CSV holds every finished run), 143 after SIGTERM,
+129 after SIGHUP; 1 for a lost scheduler (the runs that never ran are "not run" rows, not
+counted in a summary) or a file that cannot be written (a full disk; one line); 2 for an
+unfinished study's journal in the way, a bad study
 file or bad arguments (one line on stderr).
 """
 

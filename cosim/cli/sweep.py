@@ -45,7 +45,10 @@ rate limit: set ``components.plant.start.steer_rate_limit`` large for a like-for
 (:func:`cosim.engine.master.simulate`; default auto).
 
 A run that fails is a row with status "failed"; the exit status is still 0 (never with a
-row missing).  Ctrl-C: exit status 130, the CSV holds every finished row.  Exit status 2: bad
+row missing).  Ctrl-C: exit status 130, the CSV holds every finished row (SIGTERM: 143,
+SIGHUP: 129).  Exit status 1: a lost scheduler (the runs that never ran are "not run" rows) or
+a file that cannot be written (one line).  Exit status 2: an unfinished sweep's journal
+``NAME_sweep.csv.partial`` in the way (never overwritten; one line), bad
 arguments or a bad scenario (one line on stderr).
 """
 
@@ -201,6 +204,7 @@ def _latency(args: argparse.Namespace) -> int:
     from cosim import studies
     from cosim.engine.model import ScenarioError
     from cosim.project import resolve_scenario
+    from cosim.studies.distributed import SchedulerLost
 
     if args.steps is None or args.delays is None:
         raise ArgError("'sweep latency' needs --steps H1,H2,... and --delays D1,D2,...")
@@ -234,8 +238,8 @@ def _latency(args: argparse.Namespace) -> int:
                                                perturbation=args.start_at_equilibrium,
                                                client=client, batch_size=args.batch_size,
                                                simulate=_simulate(args))
-    except studies.SweepInterrupted as exc:
-        studies.write_rows_csv(exc.rows, csv)
+    except (studies.SweepInterrupted, SchedulerLost) as exc:
+        exc.csv = studies.write_rows_csv(exc.rows, csv)
         raise
     print(f"wrote {studies.write_rows_csv(rows, csv)}")
     png = studies.latency_plot(rows, info, out / f"{name}_latency.png",
