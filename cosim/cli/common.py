@@ -71,9 +71,10 @@ def _stop_signals_interrupt(caught: list[int]):
 
 def reports_errors(prog: str | None, interrupts: bool = False) -> Callable:
     """Decorator of a handler: an ArgError it raises is printed by :func:`fail` (prefix
-    ``prog``) and the handler returns 2; with ``interrupts``, a KeyboardInterrupt, SIGTERM or
+    ``prog``) and the handler returns 2, and so does an UnfinishedJournal; a WriteError or
+    SchedulerLost is one line and 1; with ``interrupts``, a KeyboardInterrupt, SIGTERM or
     SIGHUP is reported by :func:`interrupted` and the handler returns 128 + the signal's
-    number, a WriteError is one line and 1, an UnfinishedJournal one line and 2."""
+    number."""
 
     def decorate(handler: Callable[[argparse.Namespace], int]):
         @functools.wraps(handler)
@@ -95,17 +96,11 @@ def reports_errors(prog: str | None, interrupts: bool = False) -> Callable:
                     raise
                 return interrupted(str(prog), exc, caught[0] if caught else signal.SIGINT)
             except UnfinishedJournal as err:
-                if not interrupts:
-                    raise
                 return fail(str(err), prog)
             except WriteError as err:
-                if not interrupts:
-                    raise
                 fail(str(err), prog)
                 return 1
             except SchedulerLost as err:
-                if not interrupts:
-                    raise
                 where = f" to {err.csv}" if err.csv is not None else ""
                 fail(f"{err}; wrote the {err.total - err.not_run} finished rows and "
                      f"{err.not_run} 'not run' rows{where}", prog)

@@ -5,8 +5,8 @@ SCENARIO is a scenario file or the name of a shipped scenario (``scenarios/NAME.
 ``--set`` overrides any field by its dotted key (``experiment.stop=5``,
 ``components.controller.start.c1=-3``; :mod:`cosim.cli.common`).  The CSV and PNG go to
 ``outputs.csv``/``outputs.plot`` (default ``NAME.csv``/``NAME.png``) inside ``--output-dir``
-(default: the current directory).  The rows are streamed to ``NAME.csv.PID-TOKEN.part`` as the run goes
-and the CSV is completed at the end (:mod:`cosim.engine.storage`); both files are written
+(default: the current directory).  The rows are streamed to ``NAME.csv.PID-TOKEN.part`` (a
+name of this run alone) as the run goes and the CSV is completed at the end (:mod:`cosim.engine.storage`); both files are written
 atomically (a previous file stays until the new one is complete).  ``--loop`` picks the
 master's stepping loop (:func:`cosim.engine.master.simulate`; the CSV's ``loop`` line says
 which ran).  On a terminal, a run that takes more than PROGRESS_DELAY seconds shows a
@@ -16,8 +16,8 @@ Exit status: 0 on success, 1 if the run failed (files still written) or a file c
 written (one line on stderr; the previous file kept), 2 for a bad scenario or argument, a run
 too large for the disk, or ``--loop compiled`` where it is not available (one line on
 stderr), 128 + the signal's number after SIGINT (Ctrl-C: 130), SIGTERM (143) or SIGHUP (129)
-during the run (what has been simulated so far is written first, as for any run).  A run of more than
-a gigabyte of rows is warned about on stderr before it starts.
+during the run (what has been simulated so far is written first, as for any run).  A run of
+more than a gigabyte of rows is warned about on stderr before it starts.
 """
 
 from __future__ import annotations

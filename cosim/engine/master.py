@@ -20,9 +20,10 @@ output, a NaN or inf in a recorded value) stop it; every row up to that point is
 Result has ``status = "failed"``, ``reason`` and ``fail_time``.  SIGINT (Ctrl-C), SIGTERM
 (``kill``, ``timeout``, batch schedulers) and SIGHUP (a closed terminal) stop the run at the
 next communication point and raise :class:`SimulationInterrupted` carrying the partial Result
-(``status = "interrupted"``, the signal named in ``reason``) and the signal.  A component that cannot be instantiated (e.g. a Python
-FMU whose slave module does not import) or fails to initialise (a parameter out of range) and a
-failed first read raise :class:`~cosim.engine.model.ScenarioError` with the FMU's own last
+(``status = "interrupted"``, the signal named in ``reason``) and the signal.  A component
+that cannot be instantiated (e.g. a Python FMU whose slave module does not import, or a binary
+that does not load) or fails to initialise (a parameter out of range) and a failed first read
+raise :class:`~cosim.engine.model.ScenarioError` with the FMU's own last
 message, and so does a
 run whose rows cannot fit (:func:`cosim.engine.storage.data_stride`).  With ``csv=PATH`` the
 rows are streamed to PATH as the run goes (:mod:`cosim.engine.storage`), also those of a

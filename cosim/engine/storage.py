@@ -21,9 +21,9 @@ into one PATH never mix their rows: the last to finish wins), flushed to the ope
 after each chunk: a killed run leaves that file (header ``status: running``) with every row
 up to the last chunk (a kill during a write may cut its last line) and the previous PATH
 untouched; at the end the final header and the rows are written to PATH atomically and the
-``.part`` file is removed.  ``Result.data`` of a streamed run holds every row if they take at most MEMORY_LIMIT
-bytes, else every ``stride``-th row from the first (``Result.stride``, the smallest that
-fits); the CSV has every row.
+``.part`` file is removed.  ``Result.data`` of a streamed run holds every row if they take at
+most MEMORY_LIMIT bytes, else every ``stride``-th row from the first (``Result.stride``, the
+smallest that fits); the CSV has every row.
 """
 
 from __future__ import annotations

@@ -56,9 +56,9 @@ def _sigint_ignored() -> Iterator[None]:
 @contextlib.contextmanager
 def local_client(workers: int | None = None, runs: int | None = None) -> Iterator[Any]:
     """A Client of a new LocalCluster: :func:`embedded_workers` processes (``workers``,
-    default the number of CPUs, at most ``runs``), one thread each, the scheduler's HTTP server on a free port; closed on exit.  The worker
-    processes are started with SIGINT ignored (inherited), so that a Ctrl-C in the terminal
-    reaches this process only."""
+    default the number of CPUs, at most ``runs``), one thread each, the scheduler's HTTP
+    server on a free port; closed on exit.  The worker processes are started with SIGINT
+    ignored (inherited), so that a Ctrl-C in the terminal reaches this process only."""
     import dask
     import distributed
 

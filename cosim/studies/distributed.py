@@ -296,10 +296,10 @@ def run_jobs(scenario_path: str | os.PathLike, jobs: Sequence[Job], *, client=No
     """Run the jobs (module docstring) and return their rows in job order and the stats.
 
     client: a ``distributed.Client`` (default: an embedded LocalCluster of ``workers``
-    processes for this call, at most one per job).  batch_size: runs per task (default :func:`batch_sizes`).
-    simulate, evaluate: see :class:`RunSpec`.  csv: the output file (rows written as they
-    arrive, atomically at the end).  Raises SweepInterrupted on Ctrl-C, SchedulerLost
-    (module docstring), UnfinishedJournal if ``<csv>.partial`` exists.
+    processes for this call, at most one per job).  batch_size: runs per task (default
+    :func:`batch_sizes`).  simulate, evaluate: see :class:`RunSpec`.  csv: the output file
+    (rows written as they arrive, atomically at the end).  Raises SweepInterrupted on Ctrl-C,
+    SchedulerLost (module docstring), UnfinishedJournal if ``<csv>.partial`` exists.
     """
     path = Path(scenario_path)
     if not path.is_file():
