@@ -6,8 +6,9 @@ SCENARIO is a scenario file or the name of a shipped scenario (``scenarios/NAME.
 ``components.controller.start.c1=-3``; :mod:`cosim.cli.common`).  The CSV and PNG go to
 ``outputs.csv``/``outputs.plot`` (default ``NAME.csv``/``NAME.png``) inside ``--output-dir``
 (default: the current directory).  The rows are streamed to ``NAME.csv.PID-TOKEN.part`` (a
-name of this run alone) as the run goes and the CSV is completed at the end (:mod:`cosim.engine.storage`); both files are written
-atomically (a previous file stays until the new one is complete).  ``--loop`` picks the
+name of this run alone) as the run goes and the CSV is completed at the end
+(:mod:`cosim.engine.storage`); both files are written atomically (a previous file stays until
+the new one is complete).  ``--loop`` picks the
 master's stepping loop (:func:`cosim.engine.master.simulate`; the CSV's ``loop`` line says
 which ran).  On a terminal, a run that takes more than PROGRESS_DELAY seconds shows a
 progress bar of its rows on stderr (``--quiet``: none).
