@@ -8,7 +8,11 @@ handlers' (:func:`fail`, :class:`ArgError`).
 ``bikefmu sweep`` and ``bikefmu montecarlo`` take ``--scheduler ADDRESS`` (default:
 ``$BIKEFMU_SCHEDULER``) or ``--workers N`` (not both) and ``--batch-size N``
 (:func:`add_engine_arguments`, :func:`check_engine_options`); a Ctrl-C exits with status 130
-(INTERRUPTED) and a line saying how many finished rows were written (:func:`interrupted`).
+(INTERRUPTED) and a line saying how many finished rows were written (:func:`interrupted`);
+SIGTERM and SIGHUP do the same with status 128 + the signal's number (143, 129).  A result file
+that cannot be written (a full disk) is one line and status 1, as for ``bikefmu run``, and so
+is a lost scheduler (the runs that had not finished are written as "not run" rows); the
+journal of an unfinished sweep in the way is one line and status 2.
 
 ``--set KEY=VALUE`` overrides a scenario field by its dotted key; VALUE is read as a TOML
 value (number, boolean, quoted string, array) and taken as a plain string if it is not one.
@@ -18,12 +22,16 @@ A key may be given once per command: a second ``--set`` of the same key is an er
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import os
 import re
+import signal
 import sys
+import threading
 import tomllib
 from collections.abc import Callable, Iterable
+from pathlib import Path
 from typing import Any
 
 from fmukit.errors import BikefmuError
@@ -44,22 +52,61 @@ def fail(message: str, prog: str | None = None) -> int:
     return 2
 
 
+@contextlib.contextmanager
+def _stop_signals_interrupt(caught: list[int]):
+    """SIGTERM and SIGHUP raise KeyboardInterrupt as SIGINT does (main thread only), their
+    number appended to ``caught``; the previous handlers are restored on exit."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, _frame):
+        caught.append(signum)
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+    old = {s: signal.signal(s, handler) for s in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
 def reports_errors(prog: str | None, interrupts: bool = False) -> Callable:
     """Decorator of a handler: an ArgError it raises is printed by :func:`fail` (prefix
-    ``prog``) and the handler returns 2; with ``interrupts``, a KeyboardInterrupt is reported
-    by :func:`interrupted` and the handler returns 130."""
+    ``prog``) and the handler returns 2, and so does an UnfinishedJournal; a WriteError or
+    SchedulerLost is one line and 1; with ``interrupts``, a KeyboardInterrupt, SIGTERM or
+    SIGHUP is reported by :func:`interrupted` and the handler returns 128 + the signal's
+    number."""
 
     def decorate(handler: Callable[[argparse.Namespace], int]):
         @functools.wraps(handler)
         def run(args: argparse.Namespace) -> int:
+            from cosim.engine.files import WriteError
+            from cosim.studies.distributed import SchedulerLost
+            from cosim.studies.rows import UnfinishedJournal
+
+            caught: list[int] = []
             try:
-                return handler(args)
+                if not interrupts:
+                    return handler(args)
+                with _stop_signals_interrupt(caught):
+                    return handler(args)
             except ArgError as err:
                 return fail(str(err), prog)
             except KeyboardInterrupt as exc:
                 if not interrupts:
                     raise
-                return interrupted(str(prog), exc)
+                return interrupted(str(prog), exc, caught[0] if caught else signal.SIGINT)
+            except UnfinishedJournal as err:
+                return fail(str(err), prog)
+            except WriteError as err:
+                fail(str(err), prog)
+                return 1
+            except SchedulerLost as err:
+                where = f" to {err.csv}" if err.csv is not None else ""
+                fail(f"{err}; wrote the {err.total - err.not_run} finished rows and "
+                     f"{err.not_run} 'not run' rows{where}", prog)
+                return 1
         return run
     return decorate
 
@@ -179,26 +226,54 @@ def bicycle_parameters(spec: str):
         raise ArgError(str(err)) from None
 
 
-def interrupted(prog: str, exc: KeyboardInterrupt) -> int:
-    """Report a Ctrl-C (with the rows written, for a SweepInterrupted) and return 130."""
+def interrupted(prog: str, exc: KeyboardInterrupt, signum: int = signal.SIGINT) -> int:
+    """Report a Ctrl-C or the signal ``signum`` (with the rows written, for a
+    SweepInterrupted) and return 128 + ``signum`` (130 for SIGINT)."""
     from cosim.studies.distributed import SweepInterrupted
 
     if isinstance(exc, SweepInterrupted):
         where = f" to {exc.csv}" if exc.csv is not None else ""
-        print(f"{prog}: interrupted: wrote the {len(exc.rows)} finished of {exc.total} "
-              f"rows{where}", file=sys.stderr)
+        print(f"{prog}: interrupted ({signal.Signals(signum).name}): wrote the "
+              f"{len(exc.rows)} finished of {exc.total} rows{where}", file=sys.stderr)
     else:
-        print(f"{prog}: interrupted before any run finished", file=sys.stderr)
-    return INTERRUPTED
+        print(f"{prog}: interrupted ({signal.Signals(signum).name}) before any run finished",
+              file=sys.stderr)
+    return 128 + signum
+
+
+def output_dir_problem(option: str, out_dir: Path) -> str | None:
+    """Why files could not be written into the directory ``out_dir`` of ``option`` (created if
+    missing), or None."""
+    for parent in (out_dir, *out_dir.parents):
+        if parent.exists() and not parent.is_dir():
+            return f"{option} {out_dir}: {parent} is a file, not a directory"
+        if parent.exists():
+            break
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return f"{option} {out_dir}: cannot create it ({exc.strerror or exc})"
+    if not os.access(out_dir, os.W_OK | os.X_OK):
+        return f"{option} {out_dir}: not writable"
+    return None
 
 
 def check_engine_options(args: argparse.Namespace) -> None:
-    """Validate --workers, --batch-size and --scheduler (ArgError naming the option)."""
-    from cosim.studies.cluster import SCHEDULER_ENV
+    """Validate --workers (1 to MAX_WORKERS_PER_CPU x the CPUs; a note on stderr above the
+    CPUs), --batch-size and --scheduler (ArgError naming the option)."""
+    from cosim.studies.cluster import MAX_WORKERS_PER_CPU, SCHEDULER_ENV, cpus
 
     for option, value in (("--workers", args.workers), ("--batch-size", args.batch_size)):
         if value is not None and value < 1:
             raise ArgError(f"{option} {value}: allowed: an integer >= 1")
+    most = MAX_WORKERS_PER_CPU * cpus()
+    if args.workers is not None and args.workers > most:
+        raise ArgError(f"--workers {args.workers}: allowed: 1 to {most} ({MAX_WORKERS_PER_CPU} "
+                       f"per CPU of this machine's {cpus()}; each worker is a process)")
+    if args.workers is not None and args.workers > cpus():
+        print(f"note: --workers {args.workers} is more than the {cpus()} CPUs of this machine: "
+              "the workers share them (at most one worker per run is started)",
+              file=sys.stderr)
     if (args.scheduler or os.environ.get(SCHEDULER_ENV)) and args.workers is not None:
         raise ArgError(f"--workers sizes the embedded local cluster; with --scheduler (or "
                        f"${SCHEDULER_ENV}) the cluster's own workers run the sweep")
@@ -213,7 +288,7 @@ def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
                              "cluster of --workers processes)")
     parser.add_argument("--workers", type=int, default=None, metavar="N",
                         help="worker processes of the embedded local cluster (default: the "
-                             "number of CPUs)")
+                             "number of CPUs; never more than the runs; at most 8 per CPU)")
     parser.add_argument("--batch-size", type=int, default=None, metavar="N",
                         help="runs per task (default: decreasing batches, the remaining runs "
                              "over 8 tasks per worker thread, at most 16)")

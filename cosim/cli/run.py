@@ -5,9 +5,10 @@ SCENARIO is a scenario file or the name of a shipped scenario (``scenarios/NAME.
 ``--set`` overrides any field by its dotted key (``experiment.stop=5``,
 ``components.controller.start.c1=-3``; :mod:`cosim.cli.common`).  The CSV and PNG go to
 ``outputs.csv``/``outputs.plot`` (default ``NAME.csv``/``NAME.png``) inside ``--output-dir``
-(default: the current directory).  The rows are streamed to ``NAME.csv.part`` as the run goes
-and the CSV is completed at the end (:mod:`cosim.engine.storage`); both files are written
-atomically (a previous file stays until the new one is complete).  ``--loop`` picks the
+(default: the current directory).  The rows are streamed to ``NAME.csv.PID-TOKEN.part`` (a
+name of this run alone) as the run goes and the CSV is completed at the end
+(:mod:`cosim.engine.storage`); both files are written atomically (a previous file stays until
+the new one is complete).  ``--loop`` picks the
 master's stepping loop (:func:`cosim.engine.master.simulate`; the CSV's ``loop`` line says
 which ran).  On a terminal, a run that takes more than PROGRESS_DELAY seconds shows a
 progress bar of its rows on stderr (``--quiet``: none).
@@ -15,15 +16,15 @@ progress bar of its rows on stderr (``--quiet``: none).
 Exit status: 0 on success, 1 if the run failed (files still written) or a file could not be
 written (one line on stderr; the previous file kept), 2 for a bad scenario or argument, a run
 too large for the disk, or ``--loop compiled`` where it is not available (one line on
-stderr), 130 on Ctrl-C (what has been simulated so far is written first).  A run of more than
-a gigabyte of rows is warned about on stderr before it starts.
+stderr), 128 + the signal's number after SIGINT (Ctrl-C: 130), SIGTERM (143) or SIGHUP (129)
+during the run (what has been simulated so far is written first, as for any run).  A run of
+more than a gigabyte of rows is warned about on stderr before it starts.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
-import os
 import sys
 import warnings
 from pathlib import Path
@@ -31,6 +32,7 @@ from pathlib import Path
 from cosim.cli.common import (
     add_set_option,
     fail,
+    output_dir_problem,
     parse_overrides,
     reports_errors,
     subcommand,
@@ -49,22 +51,6 @@ def _paths(scenario, out_dir: Path) -> tuple[Path, Path]:
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
     print(" ".join(f"{PROG}: warning: {message}".split()), file=sys.stderr)
-
-
-def _check_output_dir(out_dir: Path) -> str | None:
-    """Why the results could not be written into ``out_dir`` (created if missing), or None."""
-    for parent in (out_dir, *out_dir.parents):
-        if parent.exists() and not parent.is_dir():
-            return f"--output-dir {out_dir}: {parent} is a file, not a directory"
-        if parent.exists():
-            break
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        return f"--output-dir {out_dir}: cannot create it ({exc.strerror or exc})"
-    if not os.access(out_dir, os.W_OK | os.X_OK):
-        return f"--output-dir {out_dir}: not writable"
-    return None
 
 
 def _list() -> int:
@@ -120,7 +106,7 @@ def _simulate(args: argparse.Namespace) -> int:
     out_dir = Path(args.output_dir)
     try:
         scenario = load_scenario(resolve_scenario(args.scenario), overrides)
-        problem = _check_output_dir(out_dir)
+        problem = output_dir_problem("--output-dir", out_dir)
         if problem:
             return fail(problem, PROG)
         csv, png = _paths(scenario, out_dir)
@@ -130,9 +116,9 @@ def _simulate(args: argparse.Namespace) -> int:
                 result = simulate(scenario, loop=args.loop, csv=csv, progress=bar.update)
         except SimulationInterrupted as stop:
             plot_result(stop.result, png)
-            print(f"interrupted at t = {stop.result.fail_time!r} s: {len(stop.result)} rows "
-                  f"written to {csv} and {png}", file=sys.stderr)
-            return 130
+            print(f"{stop.result.reason}: {len(stop.result)} rows written to {csv} and {png}",
+                  file=sys.stderr)
+            return 128 + stop.signal
         plot_result(result, png)
     except (ScenarioError, LoopError) as err:
         return fail(str(err), PROG)
