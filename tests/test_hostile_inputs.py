@@ -82,11 +82,19 @@ def unpacked():
 
 # -- result files -----------------------------------------------------------------------------
 
+def _streamed_rows(part: Path) -> int:
+    """The data rows in a run's .part file (its commented header and column names aside)."""
+    lines = [line for line in part.read_text().splitlines() if not line.startswith("#")]
+    return max(0, len(lines) - 1)
+
+
 def _wait_for_part(directory: Path, pid: int, rows: int = 2) -> None:
+    """Wait until the run ``pid`` has streamed more than ``rows`` rows: it is stepping, with
+    its signal handlers installed (the header is written before)."""
     deadline = time.monotonic() + TIMEOUT
     while time.monotonic() < deadline:
         parts = list(directory.glob(f"*.csv.{pid}-*.part"))
-        if parts and parts[0].read_text().count("\n") > rows:
+        if parts and _streamed_rows(parts[0]) > rows:
             return
         time.sleep(0.05)
     raise AssertionError("the run never streamed rows")
@@ -95,8 +103,9 @@ def _wait_for_part(directory: Path, pid: int, rows: int = 2) -> None:
 def test_two_runs_into_one_directory_never_mix_rows(tmp_path, unpacked):
     """Two runs of different lengths into one CSV at the same time: both exit 0 and report
     their own rows; the CSV is the complete file of one of them (its header and rows)."""
-    base = ["run", "modified_straight_native", "--quiet", "--output-dir", str(tmp_path)]
-    long_run = _popen(*base, "--set", "experiment.stop=400")
+    base = ["run", "modified_straight_native", "--quiet", "--output-dir", str(tmp_path),
+            "--set", 'outputs.variables=["plant.theta"]']
+    long_run = _popen(*base, "--set", "experiment.stop=4000")
     try:
         _wait_for_part(tmp_path, long_run.pid)  # the long run is streaming: now the short one
         short = _cli(*base, "--set", "experiment.stop=3")
@@ -107,11 +116,13 @@ def test_two_runs_into_one_directory_never_mix_rows(tmp_path, unpacked):
     assert short.returncode == 0, short.stderr
     assert long_run.returncode == 0, stderr
     assert "ok, 301 rows" in short.stdout
-    assert "ok, 40001 rows" in stdout
+    assert "ok, 400001 rows" in stdout
+    # the CSV is the complete file of the run renamed last: which one that is depends on how
+    # far the long run got while the short one started (the machine's load)
     csv = tmp_path / "modified_straight_native.csv"
     header, rows = _header(csv), _rows(csv)
-    assert header["status"] == "ok" and int(header["rows"]) == len(rows) == 40001  # the later
-    np.testing.assert_allclose(rows["time"], np.arange(40001) * 0.01, atol=1e-9)
+    assert header["status"] == "ok" and int(header["rows"]) == len(rows) in (301, 400001)
+    np.testing.assert_allclose(rows["time"], np.arange(len(rows)) * 0.01, atol=1e-9)
     assert not list(tmp_path.glob("*.part"))
 
 
