@@ -138,7 +138,7 @@ def critical_speed_section() -> None:
         p = object.__new__(BicycleParameters)
         for k in full:
             object.__setattr__(p, names[k], float(full[k][j]))
-        loop.append(critical_speed(Bicycle(p), -4.0)["omega_c"])
+        loop.append(critical_speed(Bicycle(p), -4.0).omega_c)
     loop_rate = LOOP_SAMPLES / (time.perf_counter() - t0)
     err = np.max(np.abs(np.array(loop) / w[:LOOP_SAMPLES] - 1.0))
     print(f"   vectorised: {SAMPLES / best:>9.0f} samples/s (draws included; target >= "

@@ -149,20 +149,22 @@ def test_backward_speeds_are_accepted(capsys):
 def test_hopf_json(capsys):
     from fmu_plant.analysis import hopf
     data = run_json(capsys, "hopf", "--c1", "-4", "--eps", "0.1", "--delta1", "0.1")
+    from fmu_controller.laws import ControlLaw
     from fmu_plant.model.whipple import Bicycle
 
-    expected = hopf.hopf(Bicycle(), -4.0, 0.1, 0.1)
+    expected = hopf.hopf(Bicycle(), ControlLaw("modified", c1=-4.0, eps=0.1, delta1=0.1))
     assert set(data) == {"omega_c_tilde", "frequency", "lyapunov", "supercritical"}
-    assert data["omega_c_tilde"] == pytest.approx(expected["omega_c_tilde"], rel=1e-12)
+    assert data["omega_c_tilde"] == pytest.approx(expected.omega_c_tilde, rel=1e-12)
 
 
 def test_hopf_speed_matches_alpha1():
+    from fmu_controller.laws import ControlLaw
     from fmu_plant.analysis import hopf
     from fmu_plant.analysis.stability import alpha1
     from fmu_plant.model.whipple import Bicycle
 
     bike = Bicycle()
-    omega = hopf.hopf(bike, -4.0, 0.1, 0.1)["omega_c_tilde"]
+    omega = hopf.hopf(bike, ControlLaw("modified", c1=-4.0, eps=0.1, delta1=0.1)).omega_c_tilde
     assert alpha1(bike, -4.0, omega) == pytest.approx(1.0, rel=1e-6)
 
 

@@ -7,12 +7,18 @@ import math
 import numpy as np
 import pytest
 
+from fmu_controller.laws import ControlLaw
 from fmu_plant.analysis import hopf as H
 from fmu_plant.analysis.stability import critical_speed
 from fmu_plant.model.params import get_parameters
 from fmu_plant.model.whipple import Bicycle
 
 C1, EPS, DELTA1 = -4.0, 0.01, 0.05
+
+
+def modified(omega0=15.0, eps=EPS, delta1=DELTA1, c1=C1):
+    """The modified law (delta_star = 0) at speed omega0."""
+    return ControlLaw("modified", c1=c1, omega0=omega0, eps=eps, delta1=delta1)
 
 
 @pytest.fixture(scope="module")
@@ -22,7 +28,7 @@ def bike():
 
 @pytest.fixture(scope="module")
 def info(bike):
-    return H.hopf(bike, C1, EPS, DELTA1)
+    return H.hopf(bike, modified())
 
 
 # -- Lyapunov coefficient on systems with a known answer -----------------------------------
@@ -85,30 +91,30 @@ def test_lyapunov_needs_imaginary_pair():
 
 # -- second critical speed ----------------------------------------------------------------
 def test_second_critical_speed(bike, info):
-    omega_c = critical_speed(bike, C1)["omega_c"]
-    w = H.second_critical_speed(bike, C1, EPS, DELTA1)
-    assert w == info["omega_c_tilde"]
+    omega_c = critical_speed(bike, C1).omega_c
+    w = H.second_critical_speed(bike, modified())
+    assert w == info.omega_c_tilde
     assert omega_c < w < H.OMEGA_MAX
-    A = H.upright_jacobian(bike, C1, w, EPS, DELTA1)
+    A = H.upright_jacobian(bike, modified(w))
     a3, a2, a1, a0 = np.poly(A).real
     assert a0 > 0 and a2 > 0
     assert abs(a1 * a2 - a0 * a3) < 1e-9 * a1 * a2
     eig = np.linalg.eigvals(A)
     pair = eig[np.argmax(eig.imag)]
     assert abs(pair.real) < 1e-10
-    assert info["frequency"] == pytest.approx(pair.imag, rel=1e-12)
-    assert info["frequency"] == pytest.approx(math.sqrt(a1), rel=1e-9)
+    assert info.frequency == pytest.approx(pair.imag, rel=1e-12)
+    assert info.frequency == pytest.approx(math.sqrt(a1), rel=1e-9)
     # unstable just below, stable just above; only eps / delta1 enters the linearisation
     for dw, sign in ((-1e-3, 1), (1e-3, -1)):
-        e = np.linalg.eigvals(H.upright_jacobian(bike, C1, w + dw, EPS, DELTA1))
+        e = np.linalg.eigvals(H.upright_jacobian(bike, modified(w + dw)))
         assert sign * e.real.max() > 0
-    assert H.second_critical_speed(bike, C1, 10 * EPS, 10 * DELTA1) == pytest.approx(w, rel=1e-12)
-    assert info["crossing_rate"] < 0
+    assert H.second_critical_speed(bike, modified(eps=10 * EPS, delta1=10 * DELTA1)) == pytest.approx(w, rel=1e-12)
+    assert info.crossing_rate < 0
 
 
 def test_second_critical_speed_matches_stability_module(bike, info):
     from fmu_plant.analysis import stability
-    w = info["omega_c_tilde"]
+    w = info.omega_c_tilde
 
     def margin(omega0):  # their convention: a0 s^3 + a1 s^2 + a2 s + a3, a0 = 1
         a0, a1, a2, a3 = stability.hurwitz_upright(bike, C1, omega0, EPS, DELTA1)
@@ -122,27 +128,27 @@ def test_second_critical_speed_matches_stability_module(bike, info):
 
 def test_second_critical_speed_errors(bike, info):
     with pytest.raises(ValueError, match="no Hopf crossing"):
-        H.second_critical_speed(bike, C1, EPS, DELTA1, omega_max=info["omega_c_tilde"] - 1e-3)
+        H.second_critical_speed(bike, modified(), omega_max=info.omega_c_tilde - 1e-3)
     with pytest.raises(ValueError, match="c1"):
-        H.second_critical_speed(bike, 1.0, EPS, DELTA1)
-    with pytest.raises(ValueError, match="must be > 0"):
-        H.second_critical_speed(bike, C1, -EPS, DELTA1)
+        H.second_critical_speed(bike, modified(c1=1.0))
+    with pytest.raises(ValueError, match="eps = -0.01 is out of range; allowed: finite and > 0"):
+        H.second_critical_speed(bike, modified(eps=-EPS))
 
 
 # -- Hopf point of the bicycle ------------------------------------------------------------
 def test_hopf_paper(info):
-    assert info["supercritical"] is True
-    assert info["lyapunov"] < 0
-    assert info["omega_c_tilde"] > info["omega_c"]
+    assert info.supercritical is True
+    assert info.lyapunov < 0
+    assert info.omega_c_tilde > info.omega_c
 
 
 def test_lyapunov_step_sizes_agree(bike, info):
-    w = info["omega_c_tilde"]
-    A = H.upright_jacobian(bike, C1, w, EPS, DELTA1)
-    field = H.smooth_field(bike, C1, w, EPS, DELTA1)
+    w = info.omega_c_tilde
+    A = H.upright_jacobian(bike, modified(w))
+    field = H.smooth_field(bike, modified(w))
     l1 = H.first_lyapunov_coefficient(field, np.zeros(3), A, h_b=1e-4, h_c=1e-3)
     l1_half = H.first_lyapunov_coefficient(field, np.zeros(3), A, h_b=5e-5, h_c=5e-4)
-    assert l1 == pytest.approx(info["lyapunov"], rel=1e-12)
+    assert l1 == pytest.approx(info.lyapunov, rel=1e-12)
     assert l1_half == pytest.approx(l1, rel=2e-5)
     # the stencil of the default steps stays inside the linear branch |delta| < delta1
     assert (abs(C1) + 1.0) * 3.0 * H.H_C < DELTA1
@@ -155,20 +161,20 @@ def test_limit_cycle_paper(bike, info):
     The amplitudes and the period are regression pins (this code's own measurement, not
     published values): the validation is the normal-form test below and the Hopf analysis.
     """
-    lc = H.limit_cycle(bike, C1, 6.0, EPS, DELTA1)
+    lc = H.limit_cycle(bike, modified(6.0))
     assert lc["theta_amplitude"] == pytest.approx(0.1301, rel=2e-3)
     assert lc["delta_amplitude"] == pytest.approx(0.4899, rel=2e-3)
     assert lc["c0_amplitude"] == pytest.approx(0.07107, rel=2e-3)
     assert lc["period"] == pytest.approx(29.03, rel=2e-3)
     assert lc["delta_amplitude"] > DELTA1  # the saturation is active on this cycle
     # the same attractor from the other side and after a longer transient
-    other = H.limit_cycle(bike, C1, 6.0, EPS, DELTA1, t_transient=600.0, initial=(-2e-3, 0, 0))
+    other = H.limit_cycle(bike, modified(6.0), t_transient=600.0, initial=(-2e-3, 0, 0))
     for key in ("theta_amplitude", "delta_amplitude", "c0_amplitude", "period"):
         assert other[key] == pytest.approx(lc[key], rel=2e-3)
 
 
 def _start_on_cycle(bike, omega0, eps, delta1, amplitude):
-    eig, vec = np.linalg.eig(H.upright_jacobian(bike, C1, omega0, eps, delta1))
+    eig, vec = np.linalg.eig(H.upright_jacobian(bike, modified(omega0, eps, delta1)))
     q = vec[:, np.argmax(eig.imag)]
     return (q / q[0]).real * amplitude, eig[np.argmax(eig.imag)].real
 
@@ -179,12 +185,12 @@ def test_limit_cycle_normal_form(bike, info):
     eps and delta1 are scaled by 10 (same eps / delta1, hence the same linearisation and l1)
     so that the saturation stays inactive on these cycles."""
     eps, delta1 = 10 * EPS, 10 * DELTA1
-    w_t = info["omega_c_tilde"]
+    w_t = info.omega_c_tilde
     ratios, periods = [], []
     for d in (0.01, 0.02, 0.04):
-        pred = H.normal_form_amplitude(bike, C1, w_t - d, eps, delta1, info)
+        pred = H.normal_form_amplitude(bike, modified(w_t - d, eps, delta1), info)
         x0, mu = _start_on_cycle(bike, w_t - d, eps, delta1, pred)
-        lc = H.limit_cycle(bike, C1, w_t - d, eps, delta1, t_transient=min(3.0 / mu, 400.0),
+        lc = H.limit_cycle(bike, modified(w_t - d, eps, delta1), t_transient=min(3.0 / mu, 400.0),
                            t_measure=60.0, initial=x0)
         assert lc["delta_amplitude"] < delta1
         ratios.append(lc["theta_amplitude"] ** 2 / pred**2)
@@ -194,20 +200,20 @@ def test_limit_cycle_normal_form(bike, info):
     # the deviation is O(d): doubling d doubles it (amplitude^2 linear in d to leading order)
     assert dev[1] / dev[0] == pytest.approx(2.0, rel=0.1)
     assert dev[2] / dev[1] == pytest.approx(2.0, rel=0.1)
-    t0 = 2 * math.pi / info["frequency"]
+    t0 = 2 * math.pi / info.frequency
     gaps = np.abs(np.array(periods) - t0) / t0
     assert gaps[0] < gaps[1] < gaps[2] and gaps[0] < 5e-4
 
 
 def test_limit_cycle_normal_form_study_parameters(bike, info):
     """With the study's delta1 the normal form holds only very close to omega~_c."""
-    w0 = info["omega_c_tilde"] - 0.0025
-    pred = H.normal_form_amplitude(bike, C1, w0, EPS, DELTA1, info)
+    w0 = info.omega_c_tilde - 0.0025
+    pred = H.normal_form_amplitude(bike, modified(w0), info)
     x0, _ = _start_on_cycle(bike, w0, EPS, DELTA1, pred)
-    lc = H.limit_cycle(bike, C1, w0, EPS, DELTA1, t_transient=200.0, initial=x0)
+    lc = H.limit_cycle(bike, modified(w0), t_transient=200.0, initial=x0)
     assert lc["theta_amplitude"] == pytest.approx(pred, rel=2e-3)
 
 
 def test_limit_cycle_none_above_second_critical_speed(bike, info):
     with pytest.raises(H.NoLimitCycleError):
-        H.limit_cycle(bike, C1, info["omega_c_tilde"] + 1.0, EPS, DELTA1)
+        H.limit_cycle(bike, modified(info.omega_c_tilde + 1.0))

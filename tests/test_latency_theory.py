@@ -51,7 +51,7 @@ def pair_distance(a, b):
 def test_linearisation_matches_finite_differences(bike, c0):
     omega0, wn, zeta = 7.0, 50.0, 0.8
     eq = equilibria(bike, c0, C1, omega0)[0]
-    theta0, delta0 = eq["theta"], eq["delta"]
+    theta0, delta0 = eq.theta, eq.delta
     if c0:
         assert abs(theta0) > 1e-3  # a turning equilibrium, not upright
     A, B, C = L.servo_plant_linearisation(bike, theta0, delta0, omega0, wn, zeta)
@@ -158,7 +158,7 @@ def test_stable_at_small_steps_and_destabilised_by_delay(bike):
 
 def test_below_the_critical_speed_unstable_for_every_step(bike):
     omega0 = 6.0
-    assert omega0 < critical_speed(bike, C1)["omega_c"]
+    assert omega0 < critical_speed(bike, C1).omega_c
     A, B, C = L.loop_model(bike, C1, omega0)
     assert np.linalg.eigvals(L.continuous_closed_loop(A, B, C, C1)).real.max() > 0.0
     for h in np.geomspace(1e-4, 0.2, 12):

@@ -45,7 +45,7 @@ def test_default_gammas():
 
 def test_result_structure(result):
     params, r = result
-    assert r["omega_c"] == critical_speed(Bicycle(params), C1)["omega_c"]
+    assert r["omega_c"] == critical_speed(Bicycle(params), C1).omega_c
     assert list(r["indices"]) == list(DEFAULT_GAMMAS)
     assert set(r["all_indices"]) == set(PARAMETER_KEYS)
     bound = sum(abs(r["indices"][k]) * g for k, g in DEFAULT_GAMMAS.items())
@@ -66,8 +66,8 @@ def test_index_against_secant(result):
     """The dominant index against a plain secant with a larger relative step."""
     params, r = result
     h = 1e-3
-    up = critical_speed(Bicycle(replace(params, R_r=params.R_r * (1 + h))), C1)["omega_c"]
-    dn = critical_speed(Bicycle(replace(params, R_r=params.R_r * (1 - h))), C1)["omega_c"]
+    up = critical_speed(Bicycle(replace(params, R_r=params.R_r * (1 + h))), C1).omega_c
+    dn = critical_speed(Bicycle(replace(params, R_r=params.R_r * (1 - h))), C1).omega_c
     secant = (up - dn) / (2 * h * r["omega_c"])
     assert r["all_indices"]["R_r"] == pytest.approx(secant, abs=1e-5)
 
@@ -84,7 +84,7 @@ def test_dimensional_sum_rules(result):
     e = 0.1
     scaled = replace(params, **{_name(k): getattr(params, _name(k)) * (1 + e) for k in LENGTHS},
                      **{k: getattr(params, k) * (1 + e) ** 2 for k in INERTIAS})
-    w = critical_speed(Bicycle(scaled), C1)["omega_c"]
+    w = critical_speed(Bicycle(scaled), C1).omega_c
     assert w == pytest.approx(r["omega_c"] / math.sqrt(1 + e), rel=1e-12)
 
 
@@ -108,7 +108,7 @@ def test_independent_parameters(result):
             assert abs(r["all_indices"][key]) > 1e-4, key
     # a large change of all of them (kept physical) leaves omega_c exactly in place
     changed = replace(params, **{k: getattr(params, k) * 1.3 for k in expected})
-    assert critical_speed(Bicycle(changed), C1)["omega_c"] == pytest.approx(r["omega_c"],
+    assert critical_speed(Bicycle(changed), C1).omega_c == pytest.approx(r["omega_c"],
                                                                             rel=1e-12)
 
 

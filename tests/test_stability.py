@@ -42,10 +42,10 @@ def test_critical_speed_paper(bike):
     1e-4).  omega_c is 0.12 % above the printed value (it gets 0.15 %).
     """
     result = stability.critical_speed(bike, -4.0)
-    assert result["a"] == pytest.approx(6.7342, rel=0.01)
-    assert result["b"] == pytest.approx(129.9576, rel=1e-4)
-    assert result["omega_c"] == pytest.approx(6.26, rel=0.0015)
-    assert result["omega_c"] ** 2 == pytest.approx(result["a"] + result["b"] / 4.0, rel=1e-14)
+    assert result.a == pytest.approx(6.7342, rel=0.01)
+    assert result.b == pytest.approx(129.9576, rel=1e-4)
+    assert result.omega_c == pytest.approx(6.26, rel=0.0015)
+    assert result.omega_c ** 2 == pytest.approx(result.a + result.b / 4.0, rel=1e-14)
 
 
 def test_critical_speed_rejects_positive_gain(bike):
@@ -61,76 +61,76 @@ def test_self_stable_paper(bike):
     each end gets the width of its interval (0.3 % and 1.5 %).
     """
     result = stability.self_stable(bike)
-    assert result["omega_min"] == pytest.approx(10.25, rel=0.003)
-    assert result["omega_max"] == pytest.approx(20.32, rel=0.015)
+    assert result.omega_min == pytest.approx(10.25, rel=0.003)
+    assert result.omega_max == pytest.approx(20.32, rel=0.015)
     R_r = bike.params.R_r
-    assert result["v_min"] == pytest.approx(result["omega_min"] * R_r, rel=1e-14)
-    assert result["v_max"] == pytest.approx(result["omega_max"] * R_r, rel=1e-14)
+    assert result.v_min == pytest.approx(result.omega_min * R_r, rel=1e-14)
+    assert result.v_max == pytest.approx(result.omega_max * R_r, rel=1e-14)
 
 
 def test_self_stable_benchmark_matches_meijaard():
     # Meijaard et al. (2007): weave speed 4.292 m/s, capsize speed 6.024 m/s
     result = stability.self_stable(Bicycle(get_parameters("benchmark")))
-    assert result["v_min"] == pytest.approx(4.292, abs=1e-3)
-    assert result["v_max"] == pytest.approx(6.024, abs=1e-3)
+    assert result.v_min == pytest.approx(4.292, abs=1e-3)
+    assert result.v_max == pytest.approx(6.024, abs=1e-3)
 
 
 # -- equilibria of the linear law ------------------------------------------------------------
 def test_equilibria_above_critical_speed_only_upright(bike):
     eqs = stability.equilibria(bike, 0.0, -4.0, 7.0)
-    regular = [e for e in eqs if abs(e["delta"]) < 1.4]
+    regular = [e for e in eqs if abs(e.delta) < 1.4]
     assert len(regular) == 1
     upright = regular[0]
-    assert upright["theta"] == 0.0 and upright["delta"] == 0.0
-    assert upright["stable"]
-    assert all(re < 0 for re, _ in upright["eigenvalues"])
-    assert upright["curvature"] == 0.0 and upright["radius"] is None
+    assert upright.theta == 0.0 and upright.delta == 0.0
+    assert upright.stable
+    assert all(re < 0 for re, _ in upright.eigenvalues)
+    assert upright.curvature == 0.0 and upright.radius is None
     assert eqs[0] is upright  # sorted by |theta|
     # the remaining roots are tight circles near the steer bound, beyond the singular
     # configuration where the lean inertia m11 + c1 m12 changes sign; all unstable
     for e in eqs[1:]:
-        m11, m12 = bike.lean_row(e["theta"], e["delta"])[:2]
+        m11, m12 = bike.lean_row(e.theta, e.delta)[:2]
         assert m11 - 4.0 * m12 < 0
-        assert not e["stable"]
+        assert not e.stable
 
 
 def test_equilibria_below_critical_speed_pitchfork(bike):
-    eqs = [e for e in stability.equilibria(bike, 0.0, -4.0, 6.0) if abs(e["delta"]) < 1.4]
+    eqs = [e for e in stability.equilibria(bike, 0.0, -4.0, 6.0) if abs(e.delta) < 1.4]
     assert len(eqs) == 3
     upright, first, second = eqs
-    assert upright["theta"] == 0.0 and not upright["stable"]
-    assert max(re for re, _ in upright["eigenvalues"]) > 0
-    assert first["stable"] and second["stable"]
-    t = abs(first["theta"])
+    assert upright.theta == 0.0 and not upright.stable
+    assert max(re for re, _ in upright.eigenvalues) > 0
+    assert first.stable and second.stable
+    t = abs(first.theta)
     assert 0.05 < t < 0.2
-    assert first["theta"] + second["theta"] == pytest.approx(0.0, abs=1e-12)
-    assert first["curvature"] + second["curvature"] == pytest.approx(0.0, abs=1e-10)
-    assert first["radius"] == pytest.approx(1.0 / abs(first["curvature"]), rel=1e-14)
+    assert first.theta + second.theta == pytest.approx(0.0, abs=1e-12)
+    assert first.curvature + second.curvature == pytest.approx(0.0, abs=1e-10)
+    assert first.radius == pytest.approx(1.0 / abs(first.curvature), rel=1e-14)
 
 
 def test_pitchfork_is_supercritical(bike):
-    omega_c = stability.critical_speed(bike, -4.0)["omega_c"]
+    omega_c = stability.critical_speed(bike, -4.0).omega_c
     amplitudes = []
     for gap in (0.01, 0.04):
         eqs = stability.equilibria(bike, 0.0, -4.0, omega_c - gap)
-        pair = [e for e in eqs if e["theta"] != 0.0 and abs(e["delta"]) < 1.4]
-        assert len(pair) == 2 and all(e["stable"] for e in pair)
-        amplitudes.append(abs(pair[0]["theta"]))
+        pair = [e for e in eqs if e.theta != 0.0 and abs(e.delta) < 1.4]
+        assert len(pair) == 2 and all(e.stable for e in pair)
+        amplitudes.append(abs(pair[0].theta))
     # theta ~ sqrt(omega_c - omega0) near the bifurcation
     assert amplitudes[0] < 0.03
     assert amplitudes[1] / amplitudes[0] == pytest.approx(2.0, rel=0.05)
     above = stability.equilibria(bike, 0.0, -4.0, omega_c + 0.01)
-    assert [e["theta"] for e in above if abs(e["delta"]) < 1.4] == [0.0]
+    assert [e.theta for e in above if abs(e.delta) < 1.4] == [0.0]
 
 
 @pytest.mark.parametrize(("c0", "sign"), [(0.1, -1.0), (-0.1, 1.0)])
 def test_intercept_turn_direction(bike, c0, sign):
     eqs = stability.equilibria(bike, c0, -4.0, 7.0)
     turn = eqs[0]
-    assert turn["stable"]
-    assert np.sign(turn["curvature"]) == sign  # c0 > 0 turns right (curvature < 0)
-    assert np.sign(turn["theta"]) == -sign  # leaning into the turn
-    assert turn["delta"] == c0 - 4.0 * turn["theta"]
+    assert turn.stable
+    assert np.sign(turn.curvature) == sign  # c0 > 0 turns right (curvature < 0)
+    assert np.sign(turn.theta) == -sign  # leaning into the turn
+    assert turn.delta == c0 - 4.0 * turn.theta
 
 
 @pytest.mark.parametrize(("c0", "omega0"), [(0.0, 6.0), (0.1, 7.0), (-0.3, 9.0), (0.05, 4.0)])
@@ -138,11 +138,11 @@ def test_equilibria_residuals(bike, c0, omega0):
     eqs = stability.equilibria(bike, c0, -4.0, omega0)
     assert eqs
     for e in eqs:
-        assert abs(e["theta"]) < 1.0 and abs(e["delta"]) < 1.5
-        assert abs(residual(bike, e["theta"], e["delta"], omega0)) < 1e-10
-        v_dot = LinearLawSystem(bike, -4.0, c0, omega0).rhs(0.0, (e["theta"], 0.0))
+        assert abs(e.theta) < 1.0 and abs(e.delta) < 1.5
+        assert abs(residual(bike, e.theta, e.delta, omega0)) < 1e-10
+        v_dot = LinearLawSystem(bike, -4.0, c0, omega0).rhs(0.0, (e.theta, 0.0))
         assert np.all(np.abs(v_dot) < 1e-9)
-    thetas = [abs(e["theta"]) for e in eqs]
+    thetas = [abs(e.theta) for e in eqs]
     assert thetas == sorted(thetas)
 
 
@@ -158,20 +158,20 @@ def test_equilibria_modified(bike):
     eqs = stability.equilibria_modified(bike, c1, omega0, 0.1, 0.1, 0.5)
     assert eqs
     for e in eqs:
-        assert e["delta"] == 0.5
-        assert e["c0"] == 0.5 - c1 * e["theta"]
-        assert abs(residual(bike, e["theta"], 0.5, omega0)) < 1e-10
+        assert e.delta == 0.5
+        assert e.c0 == 0.5 - c1 * e.theta
+        assert abs(residual(bike, e.theta, 0.5, omega0)) < 1e-10
         system = ModifiedLawSystem(bike, c1, omega0, 0.1, 0.1, 0.5)
-        assert np.all(np.abs(system.rhs(0.0, (e["theta"], 0.0, e["c0"]))) < 1e-9)
+        assert np.all(np.abs(system.rhs(0.0, (e.theta, 0.0, e.c0))) < 1e-9)
     main = eqs[0]
-    assert main["theta"] < 0 and main["curvature"] > 0  # steering left, leaning left
-    assert main["stable"] == all(re < 0 for re, _ in main["eigenvalues"])
-    assert len(main["eigenvalues"]) == 3
+    assert main.theta < 0 and main.curvature > 0  # steering left, leaning left
+    assert main.stable == all(re < 0 for re, _ in main.eigenvalues)
+    assert len(main.eigenvalues) == 3
 
 
 def test_equilibria_modified_upright_is_exact(bike):
     eqs = stability.equilibria_modified(bike, -4.0, 7.0, 0.1, 0.1, 0.0)
-    assert eqs[0]["theta"] == 0.0 and eqs[0]["c0"] == 0.0 and eqs[0]["radius"] is None
+    assert eqs[0].theta == 0.0 and eqs[0].c0 == 0.0 and eqs[0].radius is None
 
 
 @pytest.mark.parametrize(("eps", "delta1"), [(0.0, 0.1), (0.1, 0.0), (-1.0, 0.1)])
@@ -185,13 +185,13 @@ def test_equilibria_modified_rejects_bad_rates(bike, eps, delta1):
 def test_drift_recovers_offset(bike, c0):
     omega0 = 8.0
     steady = stability.equilibria(bike, c0, -4.0, omega0)[0]
-    result = stability.drift(bike, steady["delta"], steady["theta"] + 0.03, omega0)
-    assert result["theta"] == pytest.approx(steady["theta"], abs=1e-12)
-    assert result["drift"] == pytest.approx(0.03, abs=1e-9)
+    result = stability.drift(bike, steady.delta, steady.theta + 0.03, omega0)
+    assert result.theta == pytest.approx(steady.theta, abs=1e-12)
+    assert result.drift == pytest.approx(0.03, abs=1e-9)
 
 
 def test_drift_straight_running(bike):
-    assert stability.drift(bike, 0.0, 0.01, 7.0) == {"theta": 0.0, "drift": 0.01}
+    assert stability.drift(bike, 0.0, 0.01, 7.0) == stability.Drift(theta=0.0, drift=0.01)
 
 
 # -- Jacobians and Hurwitz ---------------------------------------------------------------------
@@ -280,14 +280,14 @@ def test_region_map_definitions(bike):
     c1_star = -np.divide(*bike.lean_row(0.0, 0.0)[:2])
     c1s = np.array([-4.0, 21.0, c1_star + 10.0])
     result = stability.region_map(bike, c1s, [-15.0, -0.5, 0.5, 6.0, 7.0, 15.0])
-    assert result["c1_star"] == pytest.approx(c1_star, rel=1e-14)
-    region = result["region"]
+    assert result.c1_star == pytest.approx(c1_star, rel=1e-14)
+    region = result.region
     assert list(region[0]) == ["unstable"] * 4 + ["I", "I"]  # omega_c(-4) = 6.27 rad/s
     assert list(region[1]) == ["unstable", "II"] + ["unstable"] * 4
     assert list(region[2]) == ["unstable"] * 3 + ["III"] * 3  # above the stiffness boundary
-    assert result["summary"]["II"] == {"points": 1, "c1_min": 21.0, "c1_max": 21.0,
-                                       "omega0_min": -0.5, "omega0_max": -0.5}
-    assert set(result["definitions"]) == {"I", "II", "III"}
+    assert result.summary["II"] == stability.RegionSummary(
+        points=1, c1_min=21.0, c1_max=21.0, omega0_min=-0.5, omega0_max=-0.5)
+    assert set(result.definitions) == {"I", "II", "III"}
 
 
 def test_region_ii_backward_running(bike):
@@ -299,18 +299,18 @@ def test_region_ii_backward_running(bike):
     assert eig == pytest.approx([-64.85, -0.3176], rel=1e-3)
     extent = stability.region_ii(bike)
     c1_star = stability.singular_gain(bike)
-    assert extent["c1_max"] == pytest.approx(c1_star, rel=1e-14)
-    assert extent["c1_min"] == pytest.approx(19.1437, rel=1e-5)
-    assert extent["omega0_min"] == pytest.approx(-float(stability.stiffness_speed(bike, c1_star)),
+    assert extent.c1_max == pytest.approx(c1_star, rel=1e-14)
+    assert extent.c1_min == pytest.approx(19.1437, rel=1e-5)
+    assert extent.omega0_min == pytest.approx(-float(stability.stiffness_speed(bike, c1_star)),
                                                  rel=1e-6)
-    assert extent["omega0_min"] == pytest.approx(-0.9775, rel=1e-3)
+    assert extent.omega0_min == pytest.approx(-0.9775, rel=1e-3)
     # the boundaries against a fine grid (one grid step) and against the eigenvalues
     c1s = np.linspace(18.5, 23.0, 181)
     omegas = np.linspace(-1.5, 0.5, 161)
-    grid = stability.region_map(bike, c1s, omegas)["summary"]["II"]
-    assert abs(grid["c1_min"] - extent["c1_min"]) < c1s[1] - c1s[0]
-    assert abs(grid["c1_max"] - extent["c1_max"]) < c1s[1] - c1s[0]
-    assert abs(grid["omega0_min"] - extent["omega0_min"]) < omegas[1] - omegas[0]
+    grid = stability.region_map(bike, c1s, omegas).summary["II"]
+    assert abs(grid.c1_min - extent.c1_min) < c1s[1] - c1s[0]
+    assert abs(grid.c1_max - extent.c1_max) < c1s[1] - c1s[0]
+    assert abs(grid.omega0_min - extent.omega0_min) < omegas[1] - omegas[0]
     for c1, w in ((19.3, -0.2), (22.1, -0.9), (20.0, -0.3)):
         J = LinearLawSystem(bike, c1, 0.0, w).jacobian((0.0, 0.0))
         assert np.max(np.linalg.eigvals(J).real) < 0, (c1, w)
@@ -323,13 +323,13 @@ def test_region_map_agrees_with_eigenvalues(bike):
     c1s = np.linspace(-25.0, 45.0, 15)
     omegas = np.linspace(-20.0, 20.0, 17)
     result = stability.region_map(bike, c1s, omegas)
-    c1_star = result["c1_star"]
+    c1_star = result.c1_star
     for i, c1 in enumerate(c1s):
         if abs(c1 - c1_star) < 0.5:
             continue
         for j, w in enumerate(omegas):
             J = LinearLawSystem(bike, c1, 0.0, w).jacobian((0.0, 0.0))
-            assert bool(result["stable"][i, j]) == bool(np.max(np.linalg.eigvals(J).real) < 0)
+            assert bool(result.stable[i, j]) == bool(np.max(np.linalg.eigvals(J).real) < 0)
             if c1 < 0:
-                omega_c = stability.critical_speed(bike, c1)["omega_c"]
-                assert (result["region"][i, j] == "I") == (w > omega_c)
+                omega_c = stability.critical_speed(bike, c1).omega_c
+                assert (result.region[i, j] == "I") == (w > omega_c)

@@ -46,7 +46,7 @@ def test_vectorised_critical_speed_equals_the_scalar_analysis(params):
         assert a[j] == pytest.approx(a0, rel=1e-12) and b[j] == pytest.approx(b0, rel=1e-12)
         for c1 in (-1.0, -4.0, -10.0):
             w = critical_speeds(a[j:j + 1], b[j:j + 1], c1)[0]
-            assert w == pytest.approx(critical_speed(bike, c1)["omega_c"], rel=1e-12)
+            assert w == pytest.approx(critical_speed(bike, c1).omega_c, rel=1e-12)
 
 
 def test_chunks_and_stable_gains():

@@ -20,6 +20,7 @@ give exit status 2 with one line on stderr.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 
@@ -27,6 +28,7 @@ import numpy as np
 
 from cosim.cli import analyze_figures as figures
 from cosim.cli.common import fail, subcommand
+from fmu_controller.laws import ControlLaw
 from fmu_plant.analysis import stability
 from fmu_plant.model.params import get_parameters
 from fmu_plant.model.whipple import Bicycle
@@ -39,6 +41,8 @@ class UsageError(ValueError):
 
 
 def _jsonable(x):
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return _jsonable({f.name: getattr(x, f.name) for f in dataclasses.fields(x)})
     if isinstance(x, dict):
         return {str(k): _jsonable(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
@@ -111,19 +115,19 @@ def _critical_speed(args) -> int:
     if args.plot:
         figures.critical_speed(result, args.c1, args.plot)
     if args.json:
-        return _emit_json({k: result[k] for k in ("c1", "omega_c", "a", "b")})
-    _table([("c1 (rad/rad)", float(args.c1)), ("omega_c (rad/s)", result["omega_c"]),
-            ("a (rad^2/s^2)", result["a"]), ("b (rad^2/s^2)", result["b"]),
-            ("v_c (m/s)", result["omega_c"] * bike.params.R_r)])
+        return _emit_json(_keys(result, "c1", "omega_c", "a", "b"))
+    _table([("c1 (rad/rad)", float(args.c1)), ("omega_c (rad/s)", result.omega_c),
+            ("a (rad^2/s^2)", result.a), ("b (rad^2/s^2)", result.b),
+            ("v_c (m/s)", result.omega_c * bike.params.R_r)])
     return 0
 
 
 def _self_stable(args) -> int:
     result = stability.self_stable(_bike(args))
     if args.json:
-        return _emit_json({k: result[k] for k in ("omega_min", "omega_max", "v_min", "v_max")})
-    _table([("omega_min (rad/s)", result["omega_min"]), ("omega_max (rad/s)", result["omega_max"]),
-            ("v_min (m/s)", result["v_min"]), ("v_max (m/s)", result["v_max"])])
+        return _emit_json(_keys(result, "omega_min", "omega_max", "v_min", "v_max"))
+    _table([("omega_min (rad/s)", result.omega_min), ("omega_max (rad/s)", result.omega_max),
+            ("v_min (m/s)", result.v_min), ("v_max (m/s)", result.v_max)])
     return 0
 
 
@@ -180,10 +184,10 @@ def _equilibria(args) -> int:
     cols = ["theta", "c0", "delta"] if args.law == "modified" else ["theta", "delta"]
     print("  ".join(f"{c:>12}" for c in [*cols, "curvature", "radius"]) + "  stable  eigenvalues")
     for eq in result:
-        radius = "inf" if eq["radius"] is None else f"{eq['radius']:.6g}"
-        values = [f"{eq[c]:12.6g}" for c in cols]
-        print("  ".join([*values, f"{eq['curvature']:12.6g}", f"{radius:>12}"])
-              + f"  {'yes' if eq['stable'] else 'no':>6}  {_fmt_eig(eq['eigenvalues'])}")
+        radius = "inf" if eq.radius is None else f"{eq.radius:.6g}"
+        values = [f"{getattr(eq, c):12.6g}" for c in cols]
+        print("  ".join([*values, f"{eq.curvature:12.6g}", f"{radius:>12}"])
+              + f"  {'yes' if eq.stable else 'no':>6}  {_fmt_eig(eq.eigenvalues)}")
     print("(curvature 1/m positive turning left; radius m; delta_star fixes delta)"
           if args.law == "modified" else "(curvature 1/m positive turning left; radius m)")
     return 0
@@ -197,8 +201,8 @@ def _plot_modified(bike, args):
     for ds in np.linspace(a, b, 61):
         for eq in stability.equilibria_modified(bike, args.c1, args.omega0, args.eps,
                                                 args.delta1, float(ds)):
-            rows.append((ds, eq["theta"], eq["c0"], eq["curvature"],
-                         max(e[0] for e in eq["eigenvalues"]), eq["stable"]))
+            rows.append((ds, eq.theta, eq.c0, eq.curvature,
+                         max(e[0] for e in eq.eigenvalues), eq.stable))
     if not rows:
         raise UsageError(f"no equilibrium for delta_star in [{a}, {b}]")
     figures.modified_equilibria(rows, args.c1, args.omega0, args.plot)
@@ -209,14 +213,17 @@ def _drift(args) -> int:
     _speed("omega0", args.omega0)
     result = stability.drift(_bike(args), args.delta_measured, args.theta_measured, args.omega0)
     if args.json:
-        return _emit_json({"theta": result["theta"], "drift": result["drift"]})
-    _table([("steady theta (rad)", result["theta"]), ("drift (rad)", result["drift"])])
+        return _emit_json(_keys(result, "theta", "drift"))
+    _table([("steady theta (rad)", result.theta), ("drift (rad)", result.drift)])
     return 0
 
 
 def _keys(result, *keys):
-    """The documented JSON keys of a result (the readable table shows everything)."""
-    return {k: result[k] for k in keys}
+    """The documented JSON keys of a result, a dict or a record (the readable table shows
+    everything)."""
+    if isinstance(result, dict):
+        return {k: result[k] for k in keys}
+    return {k: getattr(result, k) for k in keys}
 
 
 def _hopf(args) -> int:
@@ -225,10 +232,11 @@ def _hopf(args) -> int:
     _positive("delta1", args.delta1)
     from fmu_plant.analysis.hopf import hopf
 
-    result = hopf(_bike(args), args.c1, args.eps, args.delta1)
+    law = ControlLaw("modified", c1=args.c1, eps=args.eps, delta1=args.delta1)
+    result = hopf(_bike(args), law)
     if args.json:
         return _emit_json(_keys(result, "omega_c_tilde", "frequency", "lyapunov", "supercritical"))
-    _table([(k, _jsonable(v)) for k, v in result.items()])
+    _table([(k, _jsonable(v)) for k, v in dataclasses.asdict(result).items()])
     return 0
 
 
@@ -238,7 +246,9 @@ def _limit_cycle(args) -> int:
         _positive(name, getattr(args, name))
     from fmu_plant.analysis.hopf import limit_cycle
 
-    result = limit_cycle(_bike(args), args.c1, args.omega0, args.eps, args.delta1)
+    law = ControlLaw("modified", c1=args.c1, omega0=args.omega0, eps=args.eps,
+                     delta1=args.delta1)
+    result = limit_cycle(_bike(args), law)
     if args.json:
         return _emit_json(_keys(result, "theta_amplitude", "delta_amplitude", "c0_amplitude",
                                 "period"))
@@ -279,9 +289,9 @@ def _regions(args) -> int:
     if args.plot:
         figures.regions(bike, result, region_ii, args.plot)
     summary = {
-        "c1": result["c1"], "omega0": result["omega0"], "region": result["region"],
-        "stable": result["stable"], "c1_star": result["c1_star"],
-        "definitions": result["definitions"], "summary": result["summary"],
+        "c1": result.c1, "omega0": result.omega0, "region": result.region,
+        "stable": result.stable, "c1_star": result.c1_star,
+        "definitions": result.definitions, "summary": result.summary,
         "region_ii": region_ii,
         "stability": "stable iff D, damping = 2 (c113 + c1 c123) omega0 and stiffness = "
                      "-(P1_theta + c1 P1_delta - c1 c133_delta omega0^2) share one strict sign",
@@ -291,16 +301,16 @@ def _regions(args) -> int:
     print("Upright stability of the 2-D system (c0 = 0; omega0 < 0: backward running) from the")
     print(f"  linearised lean equation D theta_ddot + damping theta_dot + stiffness theta = 0; "
           f"{summary['stability']}.")
-    print(f"  singular gain c1* = -m11/m12 = {result['c1_star']:.6g}")
-    for name, text in result["definitions"].items():
-        s = result["summary"][name]
-        where = ("none on the grid" if not s["points"] else
-                 f"{s['points']} grid points, c1 in [{s['c1_min']:.4g}, {s['c1_max']:.4g}], "
-                 f"omega0 in [{s['omega0_min']:.4g}, {s['omega0_max']:.4g}] rad/s")
+    print(f"  singular gain c1* = -m11/m12 = {result.c1_star:.6g}")
+    for name, text in result.definitions.items():
+        s = result.summary[name]
+        where = ("none on the grid" if not s.points else
+                 f"{s.points} grid points, c1 in [{s.c1_min:.4g}, {s.c1_max:.4g}], "
+                 f"omega0 in [{s.omega0_min:.4g}, {s.omega0_max:.4g}] rad/s")
         print(f"  {name:<4} {text}: {where}")
     if region_ii:
-        print(f"  Region II from its boundaries: c1 in ({region_ii['c1_min']:.6g}, "
-              f"{region_ii['c1_max']:.6g}), omega0 in ({region_ii['omega0_min']:.6g}, 0) rad/s")
+        print(f"  Region II from its boundaries: c1 in ({region_ii.c1_min:.6g}, "
+              f"{region_ii.c1_max:.6g}), omega0 in ({region_ii.omega0_min:.6g}, 0) rad/s")
     return 0
 
 

@@ -25,10 +25,10 @@ def critical_speed(result, c1: float, path) -> None:
     at ``c1`` marked."""
     plt = _pyplot()
     gains = np.linspace(min(-20.0, 2 * c1), -0.2, 400)
-    om2 = result["a"] - result["b"] / gains
+    om2 = result.a - result.b / gains
     fig, ax = plt.subplots()
     ax.plot(gains, np.sqrt(np.where(om2 > 0, om2, np.nan)))
-    ax.plot([c1], [result["omega_c"]], "o")
+    ax.plot([c1], [result.omega_c], "o")
     ax.set_xlabel("c1 (rad/rad)")
     ax.set_ylabel("omega_c (rad/s)")
     ax.set_title("critical rear-wheel speed, omega_c^2 = a - b / c1")
@@ -87,7 +87,7 @@ def _region_panel(ax, bike, c1s, omegas, c1_star) -> None:
     """Stable regions shaded on a fine grid, unstable white, the boundaries drawn."""
     from fmu_plant.analysis import stability
     C1, W = np.meshgrid(c1s, omegas, indexing="ij")
-    region = stability.region_map(bike, c1s, omegas)["region"]
+    region = stability.region_map(bike, c1s, omegas).region
     for k, (name, colour) in enumerate(_REGION_COLOURS.items()):
         ax.contourf(C1, W, (region == name).astype(float), levels=[0.5, 1.5], colors=[colour])
     gains = np.linspace(c1s[0], c1s[-1], 2000)
@@ -108,23 +108,23 @@ def regions(bike, result, region_ii, path) -> None:
     labelled I/II/III on a fine grid, unstable white, the critical speed omega_c(c1), the
     stiffness boundary for c1 > 0 (dotted) and c1* (dashed); an inset enlarges Region II."""
     plt = _pyplot()
-    c1s = np.linspace(result["c1"][0], result["c1"][-1], 701)
-    omegas = np.linspace(result["omega0"][0], result["omega0"][-1], 701)
+    c1s = np.linspace(result.c1[0], result.c1[-1], 701)
+    omegas = np.linspace(result.omega0[0], result.omega0[-1], 701)
     fig, ax = plt.subplots(figsize=(8, 5.5))
-    _region_panel(ax, bike, c1s, omegas, result["c1_star"])
+    _region_panel(ax, bike, c1s, omegas, result.c1_star)
     for name, colour in _REGION_COLOURS.items():
         ax.plot([], [], "s", color=colour, ms=10, label=f"Region {name}")
     for name, (x, y) in {"I": (0.5 * c1s[0], 0.7 * omegas[-1]),
-                         "III": (0.5 * (result["c1_star"] + c1s[-1]), 0.7 * omegas[-1])}.items():
+                         "III": (0.5 * (result.c1_star + c1s[-1]), 0.7 * omegas[-1])}.items():
         ax.text(x, y, name, fontsize=16, ha="center", va="center")
     if region_ii:
-        box = (region_ii["c1_min"] - 1.0, region_ii["c1_max"] + 1.0,
-               region_ii["omega0_min"] - 0.4, 0.4)
+        box = (region_ii.c1_min - 1.0, region_ii.c1_max + 1.0,
+               region_ii.omega0_min - 0.4, 0.4)
         inset = ax.inset_axes([0.42, 0.5, 0.26, 0.3])
         _region_panel(inset, bike, np.linspace(box[0], box[1], 301),
-                      np.linspace(box[2], box[3], 301), result["c1_star"])
-        inset.text(0.5 * (region_ii["c1_min"] + region_ii["c1_max"]),
-                   0.5 * region_ii["omega0_min"], "II", fontsize=12, ha="center", va="center")
+                      np.linspace(box[2], box[3], 301), result.c1_star)
+        inset.text(0.5 * (region_ii.c1_min + region_ii.c1_max),
+                   0.5 * region_ii.omega0_min, "II", fontsize=12, ha="center", va="center")
         inset.set_title("Region II (backward)", fontsize=8)
         inset.tick_params(labelsize=7)
         ax.indicate_inset_zoom(inset, edgecolor="0.3")

@@ -107,7 +107,7 @@ def equilibrium(params: Mapping[str, Any]) -> tuple[float, float, float]:
         if not eqs:
             raise ValueError(f"no relative equilibrium with delta = {params['delta_star']} at "
                              f"omega0 = {omega0}")
-        theta, delta = float(eqs[0]["theta"]), float(eqs[0]["delta"])
+        theta, delta = float(eqs[0].theta), float(eqs[0].delta)
         return theta, delta, delta - c1 * (theta + params["drift"])
     theta, delta = sampled_loop.upright_or_nearest_equilibrium(
         bike, c1, params["c0"] + c1 * params["drift"], omega0)

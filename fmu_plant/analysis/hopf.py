@@ -10,6 +10,10 @@ where a complex pair crosses the imaginary axis: a Hopf bifurcation.  Its first 
 coefficient l1 (Kuznetsov's eq. (3.20)) decides whether it is supercritical (l1 < 0: a stable
 limit cycle exists just below omega~_c, where upright is unstable) or subcritical.
 
+The law is a :class:`~fmu_controller.laws.ControlLaw` of law 'modified' with delta_star = 0
+(upright running); its c0 and steer_limit are not used (the system has no steer clip, and the
+initial state of :func:`limit_cycle` is its own argument).
+
 Units: rad, rad/s; speeds are rear-wheel spin rates omega0 (rad/s).
 """
 
@@ -17,10 +21,13 @@ from __future__ import annotations
 
 import itertools
 import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
+
+from fmu_controller.laws import ControlLaw
 
 from ..model.whipple import Bicycle
 from .stability import critical_speed
@@ -37,38 +44,70 @@ class NoLimitCycleError(RuntimeError):
     """The simulation does not settle on an oscillation (decays to upright, falls, or drifts)."""
 
 
+@dataclass(frozen=True)
+class HopfPoint:
+    """The Hopf bifurcation of upright running (:func:`hopf`): the critical speeds omega_c
+    and omega_c_tilde (rad/s), the frequency (rad/s) of the critical pair, the first Lyapunov
+    coefficient lyapunov, supercritical (l1 < 0) and the crossing_rate d Re(lambda) / d omega0
+    (1/rad) at omega_c_tilde."""
+
+    omega_c: float
+    omega_c_tilde: float
+    frequency: float
+    lyapunov: float
+    supercritical: bool
+    crossing_rate: float
+
+
+def _upright_modified(law: ControlLaw) -> ControlLaw:
+    """``law`` if it is the modified law about upright (delta_star = 0), else ValueError."""
+    if not isinstance(law, ControlLaw):
+        raise TypeError(f"law = {law!r} is not a ControlLaw")
+    if law.law != "modified":
+        raise ValueError(f"law = {law.law!r} is not allowed; allowed: 'modified' (the Hopf "
+                         "analysis is of the adapted intercept)")
+    if law.delta_star != 0.0:
+        raise ValueError(f"delta_star = {law.delta_star!r} is out of range; allowed: 0 "
+                         "(the analysis is of upright running)")
+    return law
+
+
 # -- linearisation --------------------------------------------------------------------------
-def upright_jacobian(bike: Bicycle, c1: float, omega0: float, eps: float, delta1: float):
-    """3 x 3 Jacobian of the modified-law system at upright (delta_star = 0)."""
-    return ModifiedLawSystem(bike, c1, omega0, eps, delta1).jacobian([0.0, 0.0, 0.0])
+def upright_jacobian(bike: Bicycle, law: ControlLaw):
+    """3 x 3 Jacobian of the modified-law system at upright (delta_star = 0), speed law.omega0."""
+    law = _upright_modified(law)
+    return ModifiedLawSystem(bike, law.c1, law.omega0, law.eps, law.delta1).jacobian(
+        [0.0, 0.0, 0.0])
 
 
-def hurwitz_margin(bike: Bicycle, c1: float, omega0: float, eps: float, delta1: float) -> float:
-    """a1 a2 - a0 a3 of the upright characteristic polynomial (> 0 with a0, a2 > 0: stable)."""
-    a3, a2, a1, a0 = np.poly(upright_jacobian(bike, c1, omega0, eps, delta1)).real
+def hurwitz_margin(bike: Bicycle, law: ControlLaw) -> float:
+    """a1 a2 - a0 a3 of the upright characteristic polynomial at law.omega0 (> 0 with a0,
+    a2 > 0: stable)."""
+    a3, a2, a1, a0 = np.poly(upright_jacobian(bike, law)).real
     return float(a1 * a2 - a0 * a3)
 
 
-def second_critical_speed(bike: Bicycle, c1: float, eps: float, delta1: float,
+def second_critical_speed(bike: Bicycle, law: ControlLaw,
                           omega_max: float = OMEGA_MAX) -> float:
     """omega~_c (rad/s): the lowest speed above omega_c where a1 a2 - a0 a3 turns positive.
 
-    The margin is scanned on a grid over (omega_c, omega_max] and the first sign change from
-    negative to positive is refined by brentq (xtol 1e-12).  ValueError if there is none, or
-    if a0 <= 0 (a real eigenvalue >= 0 at every speed: no Hopf crossing).
+    The speed is searched: law.omega0 is not used.  The margin is scanned on a grid over
+    (omega_c, omega_max] and the first sign change from negative to positive is refined by
+    brentq (xtol 1e-12).  ValueError if there is none, or if a0 <= 0 (a real eigenvalue >= 0
+    at every speed: no Hopf crossing).
     """
-    if not (eps > 0 and delta1 > 0):
-        raise ValueError(f"eps = {eps} and delta1 = {delta1} must be > 0")
-    omega_c = critical_speed(bike, c1)["omega_c"]
+    law = _upright_modified(law)
+    c1, eps, delta1 = law.c1, law.eps, law.delta1
+    omega_c = critical_speed(bike, c1).omega_c
     if not omega_max > omega_c:
         raise ValueError(f"omega_max = {omega_max} rad/s is not above omega_c = {omega_c} rad/s")
-    a0 = np.poly(upright_jacobian(bike, c1, omega_c, eps, delta1)).real[3]
+    a0 = np.poly(upright_jacobian(bike, replace(law, omega0=omega_c))).real[3]
     if a0 <= 0:
         raise ValueError(f"c1 = {c1}, eps = {eps}, delta1 = {delta1}: a0 = {a0} <= 0, upright "
                          "has a real unstable eigenvalue at every speed (no Hopf bifurcation)")
 
     def margin(w):
-        return hurwitz_margin(bike, c1, w, eps, delta1)
+        return hurwitz_margin(bike, replace(law, omega0=float(w)))
 
     grid = omega_c + (omega_max - omega_c) * np.linspace(0.0, 1.0, 401) ** 2
     grid[0] = omega_c * (1.0 + 1e-9)
@@ -162,15 +201,18 @@ def first_lyapunov_coefficient(field, x0, A, h_b: float = H_B, h_c: float = H_C)
     return float((term1 - 2.0 * term2 + term3).real / (2.0 * omega))
 
 
-def smooth_field(bike: Bicycle, c1: float, omega0: float, eps: float, delta1: float):
-    """The modified-law field with the saturation's linear branch eps delta / delta1.
+def smooth_field(bike: Bicycle, law: ControlLaw):
+    """The modified-law field at speed law.omega0 with the saturation's linear branch
+    eps delta / delta1.
 
     It equals the true field where |delta| < delta1 (delta_star = 0), and is smooth
     everywhere, so the derivative stencils never meet the kink of ``sat``.  Every evaluation
     starts the pitch solver from the upright pitch, so that the value at a point does not depend
     on the points evaluated before (the stencils would amplify that difference).
     """
-    slope = eps / delta1
+    law = _upright_modified(law)
+    c1, omega0 = law.c1, law.omega0
+    slope = law.eps / law.delta1
     upright_pitch = bike.pitch(0.0, 0.0, guess=0.0)
 
     def field(v):
@@ -183,8 +225,8 @@ def smooth_field(bike: Bicycle, c1: float, omega0: float, eps: float, delta1: fl
     return field
 
 
-def hopf(bike: Bicycle, c1: float, eps: float, delta1: float):
-    """{"omega_c_tilde", "frequency", "lyapunov", "supercritical"} at the second critical speed.
+def hopf(bike: Bicycle, law: ControlLaw) -> HopfPoint:
+    """The Hopf point of upright running at the second critical speed (law.omega0 is not used).
 
     ``frequency`` (rad/s) is the imaginary part of the critical eigenvalue pair, ``lyapunov``
     the first Lyapunov coefficient l1 (1/rad^2 units of the normal form, Kuznetsov's
@@ -194,48 +236,51 @@ def hopf(bike: Bicycle, c1: float, eps: float, delta1: float):
     The stencils reach |delta| <= (|c1| + 1) 3 H_C; the steps are shrunk if that would leave
     the linear branch |delta| < delta1 of the saturation (the real system is smooth there).
     """
-    omega_t = second_critical_speed(bike, c1, eps, delta1)
-    A = upright_jacobian(bike, c1, omega_t, eps, delta1)
+    law = _upright_modified(law)
+    c1, delta1 = law.c1, law.delta1
+    omega_t = second_critical_speed(bike, law)
+    at_crossing = replace(law, omega0=omega_t)
+    A = upright_jacobian(bike, at_crossing)
     eig = np.linalg.eigvals(A)
     k = int(np.argmin(np.abs(eig.real) + np.where(eig.imag > 0, 0.0, np.inf)))
     frequency = float(eig[k].imag)
     reach = (abs(c1) + 1.0) * 3.0
     scale = min(1.0, 0.5 * delta1 / (reach * H_C))
-    l1 = first_lyapunov_coefficient(smooth_field(bike, c1, omega_t, eps, delta1),
+    l1 = first_lyapunov_coefficient(smooth_field(bike, at_crossing),
                                     np.zeros(3), A, h_b=H_B * scale, h_c=H_C * scale)
     dw = 1e-6 * omega_t
 
     def re_pair(w):
-        e = np.linalg.eigvals(upright_jacobian(bike, c1, w, eps, delta1))
+        e = np.linalg.eigvals(upright_jacobian(bike, replace(law, omega0=w)))
         return e[np.argmin(np.abs(e - eig[k]))].real
 
-    return {
-        "omega_c": critical_speed(bike, c1)["omega_c"],
-        "omega_c_tilde": omega_t,
-        "frequency": frequency,
-        "lyapunov": l1,
-        "supercritical": bool(l1 < 0),
-        "crossing_rate": float((re_pair(omega_t + dw) - re_pair(omega_t - dw)) / (2 * dw)),
-    }
+    return HopfPoint(
+        omega_c=critical_speed(bike, c1).omega_c,
+        omega_c_tilde=omega_t,
+        frequency=frequency,
+        lyapunov=l1,
+        supercritical=bool(l1 < 0),
+        crossing_rate=float((re_pair(omega_t + dw) - re_pair(omega_t - dw)) / (2 * dw)),
+    )
 
 
-def normal_form_amplitude(bike: Bicycle, c1: float, omega0: float, eps: float, delta1: float,
-                          info=None):
-    """Leading-order Hopf normal-form prediction of the theta amplitude (rad) at omega0.
+def normal_form_amplitude(bike: Bicycle, law: ControlLaw, info: HopfPoint | None = None):
+    """Leading-order Hopf normal-form prediction of the theta amplitude (rad) at law.omega0
+    (``info``: :func:`hopf` of the law, computed if None).
 
     |z|^2 = -mu / (w l1) with mu = Re(lambda) of the upright pair at omega0, x = 2 Re(z q):
     theta amplitude = 2 |q_theta| |z| with <q, q> = 1 (Kuznetsov's normalisation).
     """
-    info = hopf(bike, c1, eps, delta1) if info is None else info
-    A = upright_jacobian(bike, c1, omega0, eps, delta1)
+    info = hopf(bike, law) if info is None else info
+    A = upright_jacobian(bike, law)
     eig, vec = np.linalg.eig(A)
-    k = int(np.argmin(np.abs(eig - 1j * info["frequency"])))
+    k = int(np.argmin(np.abs(eig - 1j * info.frequency)))
     q = vec[:, k] / np.linalg.norm(vec[:, k])
     mu = eig[k].real
-    r2 = -mu / (info["frequency"] * info["lyapunov"])
+    r2 = -mu / (info.frequency * info.lyapunov)
     if r2 <= 0:
-        raise ValueError(f"omega0 = {omega0}: no limit cycle predicted (mu = {mu}, "
-                         f"l1 = {info['lyapunov']})")
+        raise ValueError(f"omega0 = {law.omega0}: no limit cycle predicted (mu = {mu}, "
+                         f"l1 = {info.lyapunov})")
     return float(2.0 * abs(q[0]) * math.sqrt(r2))
 
 
@@ -280,11 +325,10 @@ def _amplitudes(sol, system: ModifiedLawSystem, t_measure: float):
     return amp, (ups[-1] - ups[0]) / (len(ups) - 1)
 
 
-def limit_cycle(bike: Bicycle, c1: float, omega0: float, eps: float, delta1: float,
-                t_transient: float = 300.0, t_measure: float = 100.0, *,
+def limit_cycle(bike: Bicycle, law: ControlLaw, t_transient: float = 300.0, t_measure: float = 100.0, *,
                 initial=(1e-3, 0.0, 0.0), rtol_amplitude: float = 1e-3,
                 t_max: float = 5000.0, theta_fall: float = 1.2):
-    """Simulate the modified-law system to its limit cycle and measure it.
+    """Simulate the modified-law system at speed law.omega0 to its limit cycle and measure it.
 
     Integrates (solve_ivp DOP853, rtol 1e-8, atol 1e-10, the true saturation) from ``initial``
     (default a 1 mrad lean off upright), discards ``t_transient`` s, then measures over
@@ -298,7 +342,9 @@ def limit_cycle(bike: Bicycle, c1: float, omega0: float, eps: float, delta1: flo
     Raises NoLimitCycleError if the motion decays to upright, falls (|theta| > theta_fall)
     or does not converge by ``t_max``.
     """
-    system = ModifiedLawSystem(bike, c1, omega0, eps, delta1)
+    law = _upright_modified(law)
+    omega0 = law.omega0
+    system = ModifiedLawSystem(bike, law.c1, omega0, law.eps, law.delta1)
     events = _cycle_events(system, theta_fall)
 
     def run(t0, t1, y0):

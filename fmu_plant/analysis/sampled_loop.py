@@ -119,7 +119,7 @@ def upright_or_nearest_equilibrium(bike: Bicycle, c1: float, c0: float, omega0: 
     eqs = equilibria(bike, float(c0), float(c1), float(omega0))
     if not eqs:
         raise ValueError(f"no relative equilibrium at c1 = {c1}, c0 = {c0}, omega0 = {omega0}")
-    return eqs[0]["theta"], eqs[0]["delta"]
+    return eqs[0].theta, eqs[0].delta
 
 
 def continuous_closed_loop(A, B, C, c1: float, law: str = "linear", eps: float = 0.0,
@@ -233,7 +233,7 @@ def loop_model(bike: Bicycle, c1: float, omega0: float, c0: float = 0.0, wn: flo
         if not eqs:
             raise ValueError(f"no relative equilibrium with delta = {delta_star} at "
                              f"omega0 = {omega0}")
-        theta0, delta0 = eqs[0]["theta"], eqs[0]["delta"]
+        theta0, delta0 = eqs[0].theta, eqs[0].delta
     else:
         theta0, delta0 = upright_or_nearest_equilibrium(bike, c1, c0 + c1 * drift, omega0)
     return servo_plant_linearisation(bike, theta0, delta0, omega0, wn, zeta)

@@ -2,7 +2,7 @@
 
 The relative sensitivity index of parameter p is L = (d omega_c / d p) p / omega_c (other
 parameters held), the logarithmic derivative d ln omega_c / d ln p, computed by a central
-difference in ln p (relative step ~1e-5) on critical_speed(Bicycle(params'), c1)["omega_c"].
+difference in ln p (relative step ~1e-5) on critical_speed(Bicycle(params'), c1).omega_c.
 Given relative parameter tolerances gamma_i (|dp_i / p_i| <= gamma_i), the linearised
 relative uncertainty of omega_c is bounded by sum_i |L_i| gamma_i.
 
@@ -78,7 +78,7 @@ def load_gammas(path: str | os.PathLike[str]) -> dict[str, float]:
 
 
 def _omega_c(params: BicycleParameters, c1: float, key: str, value: float) -> float:
-    return critical_speed(Bicycle(replace(params, **{_NAMES[key]: value})), c1)["omega_c"]
+    return critical_speed(Bicycle(replace(params, **{_NAMES[key]: value})), c1).omega_c
 
 
 def _log_derivative(params, c1, key, omega_c, rel_step):
@@ -122,7 +122,7 @@ def sensitivity(params: BicycleParameters, c1: float, gammas: Mapping[str, float
     ({key: L} for all 25 parameters), "zero_valued" ({key: d omega_c / d p} for those at 0)}.
     """
     gammas = _check_gammas(DEFAULT_GAMMAS if gammas is None else gammas)
-    omega_c = critical_speed(Bicycle(params), c1)["omega_c"]
+    omega_c = critical_speed(Bicycle(params), c1).omega_c
     keys = list(PARAMETER_KEYS) + [k for k in gammas if k not in PARAMETER_KEYS]  # e.g. "g"
     all_indices, zero_valued, independent = {}, {}, []
     for key in keys:

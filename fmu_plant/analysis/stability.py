@@ -17,6 +17,8 @@ its bound alpha1 on eps/delta1, the (c1, omega0) region map and the self-stable 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.optimize import brentq
@@ -30,22 +32,40 @@ from .systems import LinearLawSystem, ModifiedLawSystem
 P1_THETA, P1_DELTA, C133_DELTA = 2, 9 + 2, 9 + 8
 
 
-def critical_speed_coefficients(bike: Bicycle):
+class SpeedCoefficients(NamedTuple):
+    """a, b (rad^2/s^2) of omega_c^2 = a - b / c1."""
+
+    a: float
+    b: float
+
+
+@dataclass(frozen=True)
+class CriticalSpeed:
+    """The critical rear-wheel speed omega_c (rad/s) of the gain c1 (rad/rad), with the
+    coefficients a, b (rad^2/s^2) of omega_c^2 = a - b / c1."""
+
+    c1: float
+    omega_c: float
+    a: float
+    b: float
+
+
+def critical_speed_coefficients(bike: Bicycle) -> SpeedCoefficients:
     """(a, b) (rad^2/s^2) of omega_c^2 = a - b / c1."""
     partials = bike.lean_row_partials(0.0, 0.0)
     c133_delta = partials[C133_DELTA]
-    return partials[P1_DELTA] / c133_delta, -partials[P1_THETA] / c133_delta
+    return SpeedCoefficients(partials[P1_DELTA] / c133_delta, -partials[P1_THETA] / c133_delta)
 
 
-def critical_speed(bike: Bicycle, c1: float):
-    """{"c1", "omega_c", "a", "b"}: the critical rear-wheel speed omega_c (rad/s) for gain c1 < 0."""
+def critical_speed(bike: Bicycle, c1: float) -> CriticalSpeed:
+    """The critical rear-wheel speed omega_c (rad/s) for gain c1 < 0."""
     if not c1 < 0:
         raise ValueError(f"c1 = {c1} is out of range: the critical speed needs c1 < 0")
     a, b = critical_speed_coefficients(bike)
     omega_c2 = a - b / c1
     if omega_c2 <= 0:
         raise ValueError(f"c1 = {c1}: upright running is stable at every speed (omega_c^2 = {omega_c2})")
-    return {"c1": c1, "omega_c": math.sqrt(omega_c2), "a": a, "b": b}
+    return CriticalSpeed(c1, math.sqrt(omega_c2), a, b)
 
 
 # --------------------------------------------------------------------------------------------
@@ -58,6 +78,43 @@ SCAN_POINTS = 2001  # grid points of the sign-change scan
 ROOT_XTOL = 1e-14  # rad, brentq tolerance
 STRAIGHT_TOL = 1e-12  # 1/m, |curvature| below which the running is straight (radius None)
 _MARGIN = 1e-9  # rad, keeps the scan strictly inside the open bounds
+
+
+@dataclass(frozen=True)
+class Equilibrium:
+    """A relative equilibrium of the linear law: lean theta and steer delta (rad), stable,
+    the eigenvalues ([[re, im], ...], 1/s), the path curvature (1/m, positive turning left)
+    and radius (m, None when straight)."""
+
+    theta: float
+    delta: float
+    stable: bool
+    eigenvalues: list
+    curvature: float
+    radius: float | None
+
+
+@dataclass(frozen=True)
+class ModifiedEquilibrium:
+    """A relative equilibrium of the modified law: as :class:`Equilibrium`, with the
+    intercept c0 (rad) at which c0~ rests."""
+
+    theta: float
+    c0: float
+    delta: float
+    stable: bool
+    eigenvalues: list
+    curvature: float
+    radius: float | None
+
+
+@dataclass(frozen=True)
+class Drift:
+    """The steady lean theta (rad) of a measured steer angle and the drift (rad) of the
+    measured lean from it."""
+
+    theta: float
+    drift: float
 
 
 def _steady_residual(bike: Bicycle, theta, delta, omega0):
@@ -117,8 +174,7 @@ def equilibria(bike: Bicycle, c0: float, c1: float, omega0: float):
 
     Roots of P1(r0) - c133(r0) omega0^2 = 0, r0 = (theta0, c1 theta0 + c0) (the lean equation
     at theta_dot = theta_ddot = 0), with |theta0| < 1 rad and |delta0| < 1.5 rad.  A list of
-    {"theta", "delta", "stable", "eigenvalues" ([[re, im], ...] of LinearLawSystem.jacobian),
-    "curvature" (1/m, positive turning left), "radius" (m, None when straight)}, sorted by |theta|.
+    :class:`Equilibrium` (eigenvalues of LinearLawSystem.jacobian), sorted by |theta|.
     With c0 = 0 the upright theta0 = 0 is included exactly.
     """
     _check_speed(omega0)
@@ -137,8 +193,7 @@ def equilibria(bike: Bicycle, c0: float, c1: float, omega0: float):
         delta = c1 * theta + c0
         eigenvalues, stable = _eigen_list(system.jacobian((theta, 0.0)))
         curvature, radius = _path(bike, theta, delta, omega0)
-        result.append({"theta": theta, "delta": delta, "stable": stable,
-                       "eigenvalues": eigenvalues, "curvature": curvature, "radius": radius})
+        result.append(Equilibrium(theta, delta, stable, eigenvalues, curvature, radius))
     return result
 
 
@@ -148,8 +203,8 @@ def equilibria_modified(bike: Bicycle, c1: float, omega0: float, eps: float, del
 
     c0~_dot = 0 forces delta = delta_star, so theta0 solves P1(theta0, delta_star)
     - c133(theta0, delta_star) omega0^2 = 0 (|theta0| < 1 rad, |delta_star| < 1.5 rad) and
-    c0 = delta_star - c1 theta0.  A list of {"theta", "c0", "delta", "stable", "eigenvalues"
-    (of ModifiedLawSystem.jacobian), "curvature", "radius"}, sorted by |theta|.
+    c0 = delta_star - c1 theta0.  A list of :class:`ModifiedEquilibrium` (eigenvalues of
+    ModifiedLawSystem.jacobian), sorted by |theta|.
     """
     _check_speed(omega0)
     if not (math.isfinite(eps) and eps > 0.0):
@@ -168,13 +223,13 @@ def equilibria_modified(bike: Bicycle, c1: float, omega0: float, eps: float, del
         c0 = delta_star - c1 * theta
         eigenvalues, stable = _eigen_list(system.jacobian((theta, 0.0, c0)))
         curvature, radius = _path(bike, theta, delta_star, omega0)
-        result.append({"theta": theta, "c0": c0, "delta": delta_star, "stable": stable,
-                       "eigenvalues": eigenvalues, "curvature": curvature, "radius": radius})
+        result.append(ModifiedEquilibrium(theta, c0, delta_star, stable, eigenvalues, curvature,
+                                          radius))
     return result
 
 
 def drift(bike: Bicycle, delta_measured: float, theta_measured: float, omega0: float):
-    """{"theta", "drift"}: the steady lean theta for the measured steer D at speed W and the drift.
+    """The steady lean theta for the measured steer D at speed W and the drift (:class:`Drift`).
 
     theta is the root nearest zero (|theta| < 1 rad) of P1(theta, D) - c133(theta, D) W^2 = 0,
     drift = theta_measured - theta (e.g. a lean-sensor offset).
@@ -188,10 +243,19 @@ def drift(bike: Bicycle, delta_measured: float, theta_measured: float, omega0: f
         raise ValueError(f"no steady lean with |theta| < {THETA_MAX} rad for delta = "
                          f"{delta_measured} rad at omega0 = {omega0} rad/s")
     theta = min(roots, key=abs)
-    return {"theta": theta, "drift": theta_measured - theta}
+    return Drift(theta, theta_measured - theta)
 
 
-def characteristic_coefficients(J):
+class Coefficients(NamedTuple):
+    """a0, a1, a2, a3 of a0 lambda^3 + a1 lambda^2 + a2 lambda + a3."""
+
+    a0: float
+    a1: float
+    a2: float
+    a3: float
+
+
+def characteristic_coefficients(J) -> Coefficients:
     """(a0, a1, a2, a3) of det(lambda I - J) = a0 lambda^3 + a1 lambda^2 + a2 lambda + a3.
 
     Closed form of the 3 x 3 determinant: a0 = 1, a1 = -tr J, a2 = the sum of the principal
@@ -202,7 +266,7 @@ def characteristic_coefficients(J):
     a2 = (j00 * j11 - j01 * j10) + (j00 * j22 - j02 * j20) + (j11 * j22 - j12 * j21)
     det = (j00 * (j11 * j22 - j12 * j21) - j01 * (j10 * j22 - j12 * j20)
            + j02 * (j10 * j21 - j11 * j20))
-    return 1.0, a1, a2, -det
+    return Coefficients(1.0, a1, a2, -det)
 
 
 def _upright_entries(bike: Bicycle, c1: float, omega0: float):
@@ -211,7 +275,8 @@ def _upright_entries(bike: Bicycle, c1: float, omega0: float):
     return J[1, 0], J[1, 1], J[1, 2]
 
 
-def hurwitz_upright(bike: Bicycle, c1: float, omega0: float, eps: float, delta1: float):
+def hurwitz_upright(bike: Bicycle, c1: float, omega0: float, eps: float,
+                    delta1: float) -> Coefficients:
     """(a0, a1, a2, a3) of the upright (delta_star = 0) ModifiedLawSystem Jacobian.
 
     With J = [[0, 1, 0], [A, B, C], [k c1, 0, k]], k = eps / delta1:
@@ -259,7 +324,15 @@ REGION_DEFINITIONS = {
 }
 
 
-def upright_coefficients(bike: Bicycle, c1, omega0):
+class UprightCoefficients(NamedTuple):
+    """D, damping, stiffness of D theta_ddot + damping theta_dot + stiffness theta = 0."""
+
+    D: float
+    damping: float
+    stiffness: float
+
+
+def upright_coefficients(bike: Bicycle, c1, omega0) -> UprightCoefficients:
     """(D, damping, stiffness) of D theta_ddot + damping theta_dot + stiffness theta = 0 at upright.
 
     D = m11 + c1 m12, damping = 2 (c113 + c1 c123) omega0,
@@ -272,7 +345,7 @@ def upright_coefficients(bike: Bicycle, c1, omega0):
     damping = 2.0 * (row[5] + c1 * row[7]) * omega0
     stiffness = -(partials[P1_THETA] + c1 * partials[P1_DELTA]
                   - c1 * partials[C133_DELTA] * omega0 * omega0)
-    return D, damping, stiffness
+    return UprightCoefficients(D, damping, stiffness)
 
 
 def upright_stable(bike: Bicycle, c1, omega0):
@@ -298,6 +371,43 @@ def singular_gain(bike: Bicycle) -> float:
     return float(-row[0] / row[1]) if row[1] != 0 else math.inf
 
 
+@dataclass(frozen=True)
+class RegionExtent:
+    """The extent of a region: gains c1_min..c1_max (rad/rad), speeds omega0_min..omega0_max
+    (rad/s)."""
+
+    c1_min: float
+    c1_max: float
+    omega0_min: float
+    omega0_max: float
+
+
+@dataclass(frozen=True)
+class RegionSummary:
+    """The grid points of a region of :func:`region_map` and their extent (None where empty)."""
+
+    points: int
+    c1_min: float | None
+    c1_max: float | None
+    omega0_min: float | None
+    omega0_max: float | None
+
+
+@dataclass(frozen=True, eq=False)
+class RegionMap:
+    """The regions of :func:`region_map`: the grid c1 (rad/rad) and omega0 (rad/s) (1-D
+    arrays), region and stable (2-D arrays indexed [i_c1, j_omega0]), the singular gain
+    c1_star, the definitions of the regions and a summary {region: RegionSummary}."""
+
+    c1: np.ndarray
+    omega0: np.ndarray
+    region: np.ndarray
+    stable: np.ndarray
+    c1_star: float
+    definitions: dict
+    summary: dict
+
+
 def _region_of(c1, omega0, stable):
     region = np.full(np.shape(stable), "unstable", dtype=object)
     region[stable & (c1 < 0)] = "I"
@@ -311,10 +421,7 @@ def region_map(bike: Bicycle, c1_values, omega0_values):
 
     Stable iff D, damping and stiffness (upright_coefficients) share one strict sign; the
     stable points are Region I (c1 < 0), II (c1 > 0, backward) or III (c1 > 0, forward)
-    (REGION_DEFINITIONS), the others "unstable".  Returns {"c1", "omega0" (1-D arrays),
-    "region", "stable" (2-D arrays indexed [i_c1, j_omega0]), "c1_star", "definitions",
-    "summary" ({region: {"points", "c1_min", "c1_max", "omega0_min", "omega0_max"} over the
-    grid, None where empty})}.
+    (REGION_DEFINITIONS), the others "unstable".  Returns a :class:`RegionMap`.
     """
     c1s = np.asarray(c1_values, dtype=float)
     omegas = np.asarray(omega0_values, dtype=float)
@@ -325,13 +432,12 @@ def region_map(bike: Bicycle, c1_values, omega0_values):
     for name in REGION_DEFINITIONS:
         inside = region == name
         found = bool(inside.any())
-        summary[name] = {"points": int(inside.sum()),
-                         **{f"{k}_{m}": float(f(v[inside])) if found else None
-                            for k, v in (("c1", C1), ("omega0", W))
-                            for m, f in (("min", np.min), ("max", np.max))}}
-    return {"c1": c1s, "omega0": omegas, "region": region, "stable": stable,
-            "c1_star": singular_gain(bike), "definitions": dict(REGION_DEFINITIONS),
-            "summary": summary}
+        summary[name] = RegionSummary(int(inside.sum()),
+                                      **{f"{k}_{m}": float(f(v[inside])) if found else None
+                                         for k, v in (("c1", C1), ("omega0", W))
+                                         for m, f in (("min", np.min), ("max", np.max))})
+    return RegionMap(c1s, omegas, region, stable, singular_gain(bike), dict(REGION_DEFINITIONS),
+                     summary)
 
 
 def region_ii(bike: Bicycle, n: int = 4001):
@@ -339,8 +445,8 @@ def region_ii(bike: Bicycle, n: int = 4001):
     boundaries: the gains between the root of the zero-speed stiffness, c1 = -P1_theta /
     P1_delta, and c1*, and the speeds between -max stiffness_speed over those gains and 0.
 
-    {"c1_min", "c1_max", "omega0_min", "omega0_max"} (rad/rad, rad/s), or None when the
-    region is empty (checked with upright_stable at its centre).
+    A :class:`RegionExtent`, or None when the region is empty (checked with upright_stable
+    at its centre).
     """
     partials = bike.lean_row_partials(0.0, 0.0)
     lo, hi = -partials[P1_THETA] / partials[P1_DELTA], singular_gain(bike)
@@ -350,12 +456,23 @@ def region_ii(bike: Bicycle, n: int = 4001):
     w_max = float(np.nanmax(stiffness_speed(bike, gains)))
     if not (w_max > 0.0 and upright_stable(bike, 0.5 * (lo + hi), -0.25 * w_max)):
         return None
-    return {"c1_min": float(lo), "c1_max": float(hi), "omega0_min": -w_max, "omega0_max": 0.0}
+    return RegionExtent(float(lo), float(hi), -w_max, 0.0)
 
 
-def self_stable(bike: Bicycle):
-    """{"omega_min", "omega_max" (rad/s), "v_min", "v_max" (m/s)}: the uncontrolled bicycle's
-    self-stable range (linear.LinearModel.self_stable_speeds, omega = v / R_r)."""
+@dataclass(frozen=True)
+class SelfStableRange:
+    """Self-stable rear-wheel speeds omega_min..omega_max (rad/s), forward speeds
+    v_min..v_max (m/s)."""
+
+    omega_min: float
+    omega_max: float
+    v_min: float
+    v_max: float
+
+
+def self_stable(bike: Bicycle) -> SelfStableRange:
+    """The uncontrolled bicycle's self-stable range (linear.LinearModel.self_stable_speeds,
+    omega = v / R_r)."""
     v_min, v_max = linearise(bike).self_stable_speeds()
     R_r = bike.params.R_r
-    return {"omega_min": v_min / R_r, "omega_max": v_max / R_r, "v_min": v_min, "v_max": v_max}
+    return SelfStableRange(v_min / R_r, v_max / R_r, v_min, v_max)
