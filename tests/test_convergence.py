@@ -7,6 +7,7 @@ import pytest
 from conftest import CLOSED_LOOP_CONNECTIONS
 
 from cosim import load_scenario, simulate, studies
+from fmu_controller.laws import ControlLaw
 from fmu_plant.analysis.monolithic import simulate_monolithic
 from fmu_plant.model.params import get_parameters
 from fmu_plant.model.whipple import Bicycle
@@ -53,8 +54,8 @@ def test_zero_order_hold_converges_at_first_order(scenario):
         result = simulate(load_scenario(scenario, {"experiment.step": h}))
         assert result.status == "ok", result.reason
         t = result["time"]
-        ref = simulate_monolithic(bike, C1, 0.0, OMEGA0, drift=DRIFT, theta0=THETA0,
-                                  t_end=float(t[-1]), t_eval=t)
+        ref = simulate_monolithic(bike, ControlLaw("linear", c1=C1, c0=0.0, omega0=OMEGA0),
+                                  drift=DRIFT, theta0=THETA0, t_end=float(t[-1]), t_eval=t)
         errors.append(float(np.max(np.abs(result["plant.theta"] - ref["theta"]))))
     slope = np.polyfit(np.log(steps), np.log(errors), 1)[0]
     assert 0.8 <= slope <= 1.2, (slope, errors)

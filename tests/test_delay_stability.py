@@ -17,15 +17,20 @@ import pytest
 
 from cosim import load_scenario, resolve_scenario, simulate
 from cosim.studies.metrics import envelope_rate
-from fmu_plant import Bicycle, paper
+from fmu_controller.laws import ControlLaw
+from fmu_plant import Bicycle, SteerServo, paper
 from fmu_plant.analysis import sampled_loop as theory
 
 H, C1 = 0.01, -4.0
 pytestmark = pytest.mark.usefixtures("project_fmu_cache")
 
 
+def _law(omega0):
+    return ControlLaw("linear", c1=C1, c0=0.0, omega0=omega0)
+
+
 def _model(omega0):
-    return theory.loop_model(Bicycle(paper()), C1, omega0, 0.0, wn=50.0, zeta=1.0)
+    return theory.loop_model(Bicycle(paper()), _law(omega0), SteerServo(wn=50.0, zeta=1.0))
 
 
 def _cosim_rate(omega0: float, delay_steps: int) -> float:
@@ -46,10 +51,10 @@ def _cosim_rate(omega0: float, delay_steps: int) -> float:
 @pytest.mark.parametrize("omega0, expected_critical", [(7.0, 14), (9.0, 8)])
 def test_critical_delay_and_growth_rates_follow_the_theory(omega0, expected_critical):
     A, B, C = _model(omega0)
-    critical = theory.critical_delay_steps(A, B, C, C1, H)
+    critical = theory.critical_delay_steps(A, B, C, _law(omega0), H)
     assert critical == expected_critical  # a regression pin of the theory at these settings
     for d in (critical - 2, critical, critical + 1):
-        rho = theory.closed_loop_spectral_radius(A, B, C, C1, H, d)
+        rho = theory.closed_loop_spectral_radius(A, B, C, _law(omega0), H, d)
         predicted = math.log(rho) / H
         measured = _cosim_rate(omega0, d)
         assert measured == pytest.approx(predicted, rel=0.1, abs=0.03), (omega0, d)

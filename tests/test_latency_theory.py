@@ -11,12 +11,18 @@ from scipy.linalg import expm
 from fmu_controller.laws import ControlLaw, advance_intercept
 from fmu_plant.analysis import sampled_loop as L
 from fmu_plant.analysis.monolithic import simulate_monolithic
+from fmu_plant.analysis.servo import SteerServo
 from fmu_plant.analysis.stability import critical_speed, equilibria
 from fmu_plant.analysis.systems import LinearLawSystem
 from fmu_plant.model.params import get_parameters
 from fmu_plant.model.whipple import Bicycle
 
 C1 = -4.0
+
+
+def lin(omega0, c0=0.0):
+    """The linear law delta = C1 theta + c0 at rear-wheel speed omega0."""
+    return ControlLaw("linear", c1=C1, c0=c0, omega0=omega0)
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +60,7 @@ def test_linearisation_matches_finite_differences(bike, c0):
     theta0, delta0 = eq.theta, eq.delta
     if c0:
         assert abs(theta0) > 1e-3  # a turning equilibrium, not upright
-    A, B, C = L.servo_plant_linearisation(bike, theta0, delta0, omega0, wn, zeta)
+    A, B, C = L.servo_plant_linearisation(bike, theta0, delta0, omega0, SteerServo(wn, zeta))
     f = servo_field(bike, omega0, wn, zeta)
     x0 = np.array([theta0, 0.0, delta0, 0.0])
     step = 1e-6
@@ -73,7 +79,7 @@ def test_linearisation_matches_finite_differences(bike, c0):
 
 def test_linearisation_refuses_a_non_equilibrium(bike):
     with pytest.raises(ValueError, match="not a relative equilibrium"):
-        L.servo_plant_linearisation(bike, 0.1, 0.0, 7.0, 50.0, 1.0)
+        L.servo_plant_linearisation(bike, 0.1, 0.0, 7.0, SteerServo(50.0, 1.0))
 
 
 def test_ideal_servo_limit_of_the_continuous_loop(bike):
@@ -82,8 +88,8 @@ def test_ideal_servo_limit_of_the_continuous_loop(bike):
     slow = np.linalg.eigvals(LinearLawSystem(bike, C1, 0.0, omega0).jacobian((0.0, 0.0)))
     errors = []
     for wn in (100.0, 1000.0):
-        A, B, C = L.loop_model(bike, C1, omega0, wn=wn)
-        ev = np.linalg.eigvals(L.continuous_closed_loop(A, B, C, C1))
+        A, B, C = L.loop_model(bike, lin(omega0), SteerServo(wn=wn))
+        ev = np.linalg.eigvals(L.continuous_closed_loop(A, B, C, lin(omega0)))
         errors.append(pair_distance(slow, ev[np.argsort(np.abs(ev))[:2]]))
     assert errors[1] < 0.2 * errors[0] and errors[1] < 0.1  # O(1/wn)
 
@@ -91,7 +97,8 @@ def test_ideal_servo_limit_of_the_continuous_loop(bike):
 # -- sampled loop -----------------------------------------------------------------------------
 
 def test_zoh_is_exact(bike):
-    A, B, _ = L.loop_model(bike, C1, 7.0, zeta=0.8)  # distinct servo poles (zeta = 1: defective)
+    # distinct servo poles (zeta = 1: defective)
+    A, B, _ = L.loop_model(bike, lin(7.0), SteerServo(zeta=0.8))
     h = 0.01
     Ad, Bd = L.zoh(A, B, h)
     assert pair_distance(np.linalg.eigvals(Ad), np.exp(np.linalg.eigvals(A) * h)) < 1e-12
@@ -106,14 +113,15 @@ def test_zoh_is_exact(bike):
 @pytest.mark.parametrize("law", ["linear", "modified"])
 def test_small_step_maps_to_continuous_eigenvalues(bike, law):
     omega0, eps, delta1 = 8.0, 0.1, 0.1
-    A, B, C = L.loop_model(bike, C1, omega0, law=law)
-    lam = np.linalg.eigvals(L.continuous_closed_loop(A, B, C, C1, law, eps, delta1))
+    ctrl = ControlLaw(law=law, c1=C1, c0=0.0, omega0=omega0, eps=eps, delta1=delta1)
+    A, B, C = L.loop_model(bike, ctrl)
+    lam = np.linalg.eigvals(L.continuous_closed_loop(A, B, C, ctrl))
     h = 1e-5
-    mu = np.linalg.eigvals(L.closed_loop_matrix(A, B, C, C1, h, 0, law, eps, delta1))
+    mu = np.linalg.eigvals(L.closed_loop_matrix(A, B, C, ctrl, h, 0))
     assert pair_distance(mu, np.exp(lam * h)) < 1e-6
     # the mismatch is O(h^2): ten times smaller step, about a hundred times smaller error
     e1 = pair_distance(mu, np.exp(lam * h))
-    mu2 = np.linalg.eigvals(L.closed_loop_matrix(A, B, C, C1, h / 10, 0, law, eps, delta1))
+    mu2 = np.linalg.eigvals(L.closed_loop_matrix(A, B, C, ctrl, h / 10, 0))
     assert pair_distance(mu2, np.exp(lam * h / 10)) < 0.05 * e1
 
 
@@ -123,13 +131,13 @@ def test_transition_matrix_reproduces_the_master_recurrence(bike, law, d):
     """T^k z0 equals the loop stepped as a master does: plant ZOH step with the input held,
     controller fed y_{k-d}, intercept advanced by laws.advance_intercept (linear branch)."""
     omega0, h, eps, delta1 = 7.0, 0.01, 0.1, 0.1
-    A, B, C = L.loop_model(bike, C1, omega0, law=law)
-    Ad, Bd = L.zoh(A, B, h)
     ctrl = ControlLaw(law=law, c1=C1, c0=0.0, omega0=omega0, eps=eps, delta1=delta1)
+    A, B, C = L.loop_model(bike, ctrl)
+    Ad, Bd = L.zoh(A, B, h)
     x = np.array([1e-4, 0.0, 0.0, 0.0])
     c0 = 0.0
     history = [0.0] * d + [float(C[0] @ x)]  # y_{k-d} .. y_k, zero before t = 0
-    T = L.closed_loop_matrix(A, B, C, C1, h, d, law, eps, delta1)
+    T = L.closed_loop_matrix(A, B, C, ctrl, h, d)
     z = np.concatenate([x, np.zeros(d), [c0] if law == "modified" else []])
     for _ in range(60):
         y_in = history[-1 - d]
@@ -144,43 +152,45 @@ def test_transition_matrix_reproduces_the_master_recurrence(bike, law, d):
 
 
 def test_stable_at_small_steps_and_destabilised_by_delay(bike):
-    A, B, C = L.loop_model(bike, C1, 7.0, wn=200.0)
+    law, servo = lin(7.0), SteerServo(wn=200.0, zeta=1.0)
+    A, B, C = L.loop_model(bike, law, servo)
     for h in (1e-3, 1e-2):
-        assert L.closed_loop_spectral_radius(A, B, C, C1, h, 0) < 1.0
-    assert L.closed_loop_spectral_radius(A, B, C, C1, 1e-2, 30) > 1.0  # 0.3 s
-    rho = L.stability_map(bike, C1, 0.0, 7.0, 200.0, 1.0, [1e-3, 1e-2], [0.0, 0.05, 0.3])
+        assert L.closed_loop_spectral_radius(A, B, C, law, h, 0) < 1.0
+    assert L.closed_loop_spectral_radius(A, B, C, law, 1e-2, 30) > 1.0  # 0.3 s
+    rho = L.stability_map(bike, law, servo, [1e-3, 1e-2], [0.0, 0.05, 0.3])
     assert rho.shape == (2, 3)
     assert np.all(rho[:, :2] < 1.0) and np.all(rho[:, 2] > 1.0)
-    jacobi = L.stability_map(bike, C1, 0.0, 7.0, 200.0, 1.0, [1e-2], [0.0],
+    jacobi = L.stability_map(bike, law, servo, [1e-2], [0.0],
                              extra_delay_steps=L.JACOBI_EXTRA_DELAY)
-    assert jacobi[0, 0] == L.closed_loop_spectral_radius(A, B, C, C1, 1e-2, 1)
+    assert jacobi[0, 0] == L.closed_loop_spectral_radius(A, B, C, law, 1e-2, 1)
 
 
 def test_below_the_critical_speed_unstable_for_every_step(bike):
     omega0 = 6.0
     assert omega0 < critical_speed(bike, C1).omega_c
-    A, B, C = L.loop_model(bike, C1, omega0)
-    assert np.linalg.eigvals(L.continuous_closed_loop(A, B, C, C1)).real.max() > 0.0
+    law = lin(omega0)
+    A, B, C = L.loop_model(bike, law)
+    assert np.linalg.eigvals(L.continuous_closed_loop(A, B, C, law)).real.max() > 0.0
     for h in np.geomspace(1e-4, 0.2, 12):
         for d in (0, 1, 5):
-            assert L.closed_loop_spectral_radius(A, B, C, C1, h, d) > 1.0
-    assert math.isnan(L.critical_delay(bike, C1, omega0, 1e-3))
+            assert L.closed_loop_spectral_radius(A, B, C, law, h, d) > 1.0
+    assert math.isnan(L.critical_delay(bike, law, h=1e-3))
 
 
 def test_critical_delay_decreases_with_speed_and_matches_the_continuous_margin(bike):
     omegas = [6.5, 7.0, 8.0, 10.0]
-    tau = L.critical_delay_vs_speed(bike, omegas, C1, h=1e-3)
+    tau = L.critical_delay_vs_speed(bike, lin(7.0), omegas, h=1e-3)
     assert np.all(np.diff(tau) < 0.0)
     assert 0.05 < tau[-1] and tau[0] < 0.25
     for w, t in zip(omegas, tau):
-        A, B, C = L.loop_model(bike, C1, w)
-        margin = L.delay_margin_continuous(A, B, C, C1)
+        A, B, C = L.loop_model(bike, lin(w))
+        margin = L.delay_margin_continuous(A, B, C, lin(w))
         # sampled loop (ZOH adds about h/2 of delay) vs continuous: within two steps
         assert t <= margin + 1e-9 and margin - t < 2e-3
     # the bisection found the first loss of stability: stable below, unstable just above
-    A, B, C = L.loop_model(bike, C1, 8.0)
-    d = L.critical_delay_steps(A, B, C, C1, 1e-2)
-    rho = [L.closed_loop_spectral_radius(A, B, C, C1, 1e-2, k) for k in range(d + 3)]
+    A, B, C = L.loop_model(bike, lin(8.0))
+    d = L.critical_delay_steps(A, B, C, lin(8.0), 1e-2)
+    rho = [L.closed_loop_spectral_radius(A, B, C, lin(8.0), 1e-2, k) for k in range(d + 3)]
     assert all(r < 1.0 for r in rho[: d + 1]) and all(r > 1.0 for r in rho[d + 1:])
 
 
@@ -193,7 +203,7 @@ def test_monolithic_approaches_the_ideal_servo_law(bike):
                     method="DOP853", rtol=1e-11, atol=1e-12, t_eval=t)
     errors = []
     for wn in (50.0, 200.0):
-        out = simulate_monolithic(bike, C1, 0.0, omega0, wn=wn, theta0=theta0,
+        out = simulate_monolithic(bike, lin(omega0), SteerServo(wn=wn), theta0=theta0,
                                   delta0=C1 * theta0, t_end=t_end, t_eval=t)
         errors.append(np.abs(out["theta"] - ref.y[0]).max())
     assert errors[1] < 0.3 * errors[0] and errors[1] < 1e-3
@@ -205,9 +215,10 @@ def test_monolithic_small_motion_follows_the_linearisation(bike):
     omega0, wn = 8.0, 50.0
     theta0 = 1e-5
     t = np.linspace(0.0, 2.0, 21)
-    out = simulate_monolithic(bike, C1, 0.0, omega0, wn=wn, theta0=theta0, t_end=2.0, t_eval=t)
-    A, B, C = L.loop_model(bike, C1, omega0, wn=wn)
-    Acl = L.continuous_closed_loop(A, B, C, C1)
+    out = simulate_monolithic(bike, lin(omega0), SteerServo(wn=wn), theta0=theta0, t_end=2.0,
+                              t_eval=t)
+    A, B, C = L.loop_model(bike, lin(omega0), SteerServo(wn=wn))
+    Acl = L.continuous_closed_loop(A, B, C, lin(omega0))
     x0 = np.array([theta0, 0.0, 0.0, 0.0])
-    lin = np.array([(expm(Acl * ti) @ x0)[0] for ti in t])
-    assert np.abs(out["theta"] - lin).max() < 1e-4 * theta0 + 1e-12
+    theta_lin = np.array([(expm(Acl * ti) @ x0)[0] for ti in t])
+    assert np.abs(out["theta"] - theta_lin).max() < 1e-4 * theta0 + 1e-12

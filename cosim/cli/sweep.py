@@ -57,6 +57,7 @@ import functools
 import math
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from cosim.cli.common import (
     ArgError,
@@ -69,6 +70,9 @@ from cosim.cli.common import (
     split_values,
     subcommand,
 )
+
+if TYPE_CHECKING:
+    from cosim.studies import Loop
 
 PROG = "bikefmu sweep"
 
@@ -158,9 +162,9 @@ MAX_DELAY_STEPS = 2000
 
 
 def _check_latency_scenario(path: Path, fixed: dict, steps: list[float],
-                            delays: list[float]) -> dict:
-    """The loop parameters of the scenario; ScenarioError, ValueError or ArgError if a run
-    of the grid cannot be made."""
+                            delays: list[float]) -> Loop:
+    """The loop of the scenario (:func:`cosim.studies.loop_parameters`); ScenarioError,
+    ValueError or ArgError if a run of the grid cannot be made."""
     from cosim import studies
     from cosim.project import load_scenario
 
@@ -181,7 +185,7 @@ def _check_latency_scenario(path: Path, fixed: dict, steps: list[float],
     return params
 
 
-def _critical_delays(name: str, out: Path, params: dict, omegas: list[float],
+def _critical_delays(name: str, out: Path, params: Loop, omegas: list[float],
                      steps: list[float], extra: dict[float, int]) -> None:
     """Write and name ``NAME_critical_delay.csv`` and ``.png``."""
     from cosim import studies
@@ -220,8 +224,8 @@ def _latency(args: argparse.Namespace) -> int:
         return fail(str(err), PROG)
     except ValueError as err:
         return fail(f"{path}: {err}", PROG)
-    if params["rate_limit"] < 1e3:
-        print(f"note: the plant's steer_rate_limit is {params['rate_limit']:g} rad/s; the "
+    if params.servo.rate_limit < 1e3:
+        print(f"note: the plant's steer_rate_limit is {params.servo.rate_limit:g} rad/s; the "
               "prediction assumes none", file=sys.stderr)
     out = Path(args.output_dir)
     name = path.stem

@@ -6,6 +6,7 @@ from cosim.studies.cluster import connect, local_client
 from cosim.studies.distributed import DaskEngine, SweepInterrupted, SweepRun, run_jobs
 from cosim.studies.jobs import Evaluation, Job, run_one
 from cosim.studies.latency import (
+    Loop,
     critical_delays,
     equilibrium,
     equilibrium_lean,
@@ -34,7 +35,8 @@ from cosim.studies.rows import write_rows_csv
 from cosim.studies.runner import Executor, combinations, run_grid
 
 __all__ = [
-    "METRICS", "NUMERIC_METRICS", "DaskEngine", "Evaluation", "Executor", "Job", "Outcomes",
+    "METRICS", "NUMERIC_METRICS", "DaskEngine", "Evaluation", "Executor", "Job", "Loop",
+    "Outcomes",
     "Study", "StudyError", "SweepInterrupted", "SweepRun", "classify", "combinations",
     "connect", "critical_delay_plot", "critical_delays", "equilibrium", "equilibrium_lean",
     "equilibrium_start", "failed_row", "grid_matrix", "heatmap", "implicit_delay_steps",

@@ -5,7 +5,7 @@ loop delay) against the sampled-data prediction of :mod:`fmu_plant.analysis.samp
 the plant -> controller ``theta_measured`` connection), classifies each run with
 :func:`cosim.studies.metrics.classify` and compares it with the theory: the loop is
 linearised about the equilibrium nearest upright, with every parameter taken from the
-components' start values (:func:`loop_parameters`), the delay rounded to whole steps plus the
+components' start values (:func:`loop_parameters`, a :class:`Loop`), the delay rounded to whole steps plus the
 implicit delay of the coupling scheme (:func:`implicit_delay_steps`); predicted stable iff the
 spectral radius rho < 1.  The theory has no steer rate limit and no travel limit.
 """
@@ -16,8 +16,9 @@ import math
 import os
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from fmpy import read_model_description
@@ -29,6 +30,12 @@ from cosim.studies.distributed import DaskEngine
 from cosim.studies.jobs import Job
 from cosim.studies.metrics import classify
 from cosim.studies.runner import Executor
+
+if TYPE_CHECKING:
+    from fmu_controller.laws import ControlLaw
+    from fmu_plant.analysis.sampled_loop import LoopEquilibrium
+    from fmu_plant.analysis.servo import SteerServo
+    from fmu_plant.model.whipple import Bicycle
 
 #: component types the latency sweep looks for (model names of the project's FMUs)
 PLANT_MODEL = "BicyclePlant"
@@ -62,14 +69,28 @@ def start_values(component: Component) -> dict[str, Any]:
     return values
 
 
-def loop_parameters(scenario: Scenario) -> dict[str, Any]:
-    """Parameters of the plant-controller loop for :mod:`fmu_plant.analysis.sampled_loop`, from the
-    start values of the scenario's plant and controller: {"bike", "c1", "c0", "omega0", "wn",
-    "zeta", "law", "eps", "delta1", "delta_star", "drift", "theta0", "rate_limit"}.
+@dataclass(frozen=True)
+class Loop:
+    """The plant-controller loop as :mod:`fmu_plant.analysis.sampled_loop` sees it: the
+    bicycle, the controller's law (its omega0 the loop's rear-wheel speed, rad/s), the plant's
+    steer servo and the plant's lean-sensor drift (rad)."""
 
-    omega0 is the controller's when it feeds ``plant.wheel_speed_command``, else the plant's
-    ``wheel_speed_command`` start value; drift is the plant's ``gyro_drift``.
+    bike: Bicycle
+    law: ControlLaw
+    servo: SteerServo
+    drift: float
+
+
+def loop_parameters(scenario: Scenario) -> Loop:
+    """The plant-controller loop of the scenario, from the start values of its plant and
+    controller.
+
+    The law's omega0 is the controller's when it feeds ``plant.wheel_speed_command``, else the
+    plant's ``wheel_speed_command`` start value; drift is the plant's ``gyro_drift``.
+    ValueError if the plant is not in mode 'servo' or a value is out of range (naming it).
     """
+    from fmu_controller.laws import ControlLaw
+    from fmu_plant.analysis.servo import SteerServo
     from fmu_plant.model.params import FIELD_INFO, BicycleParameters
     from fmu_plant.model.whipple import Bicycle
 
@@ -85,62 +106,39 @@ def loop_parameters(scenario: Scenario) -> dict[str, Any]:
         if conn.dst == plant.name and conn.dst_var == "wheel_speed_command" and \
                 conn.src == ctrl.name:
             omega0 = c["omega0"]
-    return {"bike": bike, "c1": float(c["c1"]), "c0": float(c["c0"]), "omega0": float(omega0),
-            "wn": float(p["actuator_frequency"]), "zeta": float(p["actuator_damping"]),
-            "law": str(c["law"]), "eps": float(c.get("eps", 0.0)),
-            "delta1": float(c.get("delta1", 0.1)), "delta_star": float(c.get("delta_star", 0.0)),
-            "drift": float(p.get("gyro_drift", 0.0)), "theta0": float(p.get("theta0", 0.0)),
-            "rate_limit": float(p.get("steer_rate_limit", math.inf))}
+    law = ControlLaw(**{f.name: c[f.name] for f in fields(ControlLaw) if f.name in c}
+                     | {"omega0": omega0})
+    return Loop(bike, law, SteerServo.from_settings(p), float(p.get("gyro_drift", 0.0)))
 
 
-def equilibrium(params: Mapping[str, Any]) -> tuple[float, float, float]:
+def equilibrium(loop: Loop) -> LoopEquilibrium:
     """(theta, delta, intercept) of the loop's equilibrium nearest upright (the one
-    :mod:`fmu_plant.analysis.sampled_loop` linearises about), rad; the intercept is c0 for the linear
-    law and the equilibrium value of c0~ (delta = c1 (theta + drift) + c0~ = delta_star) for
-    'modified'."""
+    :mod:`fmu_plant.analysis.sampled_loop` linearises about, its ``loop_equilibrium``), rad;
+    the intercept is c0 for the linear law and the equilibrium value of c0~
+    (delta = c1 (theta + drift) + c0~ = delta_star) for 'modified'."""
     from fmu_plant.analysis import sampled_loop
-    from fmu_plant.analysis.stability import equilibria_modified
 
-    bike, c1, omega0 = params["bike"], params["c1"], params["omega0"]
-    if params["law"] == "modified":
-        eqs = equilibria_modified(bike, c1, omega0, 1.0, 1.0, params["delta_star"])
-        if not eqs:
-            raise ValueError(f"no relative equilibrium with delta = {params['delta_star']} at "
-                             f"omega0 = {omega0}")
-        theta, delta = float(eqs[0].theta), float(eqs[0].delta)
-        return theta, delta, delta - c1 * (theta + params["drift"])
-    theta, delta = sampled_loop.upright_or_nearest_equilibrium(
-        bike, c1, params["c0"] + c1 * params["drift"], omega0)
-    return float(theta), float(delta), float(params["c0"])
+    return sampled_loop.loop_equilibrium(loop.bike, loop.law, loop.drift)
 
 
-def equilibrium_lean(params: Mapping[str, Any]) -> float:
+def equilibrium_lean(loop: Loop) -> float:
     """Lean (rad) of :func:`equilibrium`."""
-    return equilibrium(params)[0]
+    return equilibrium(loop).theta
 
 
-def equilibrium_start(scenario: Scenario, params: Mapping[str, Any], perturbation: float
+def equilibrium_start(scenario: Scenario, loop: Loop, perturbation: float
                       ) -> dict[str, float]:
     """Overrides that start the loop at its equilibrium with the lean perturbed by
     ``perturbation`` (rad): the plant's theta0 and delta0 and, for law 'modified', the
     controller's c0 (the initial intercept)."""
     plant = _find(scenario, PLANT_MODEL, "plant")
     ctrl = _find(scenario, CONTROLLER_MODEL, "controller")
-    theta, delta, c0 = equilibrium(params)
+    theta, delta, c0 = equilibrium(loop)
     out = {f"components.{plant.name}.start.theta0": theta + float(perturbation),
            f"components.{plant.name}.start.delta0": delta}
-    if params["law"] == "modified":
+    if loop.law.law == "modified":
         out[f"components.{ctrl.name}.start.c0"] = c0
     return out
-
-
-def theory_kwargs(params: Mapping[str, Any]) -> dict[str, Any]:
-    """Keyword arguments of :func:`fmu_plant.analysis.sampled_loop.stability_map` / ``critical_delay``
-    from loop_parameters (without bike, c1, omega0)."""
-    kw = {k: params[k] for k in ("c0", "wn", "zeta", "law", "delta_star", "drift")}
-    if params["law"] == "modified":
-        kw.update(eps=params["eps"], delta1=params["delta1"])
-    return kw
 
 
 def measured_lean_connection(scenario_path: str | os.PathLike,
@@ -233,16 +231,16 @@ def latency_sweep(scenario_path: str | os.PathLike, steps: Sequence[float],
     (|theta - equilibrium lean| at the end / start), ``observed`` (:func:`classify`),
     ``rho`` (spectral radius, :func:`prediction_grid` with the scheme's implicit delay),
     ``predicted`` (stable iff rho < 1), ``near_boundary`` (a grid neighbour is predicted the
-    other way) and ``agree``; info holds the loop parameters, the equilibrium lean, the
-    connection key and the implicit delay steps per h.
+    other way) and ``agree``; info holds the :class:`Loop` (``params``), the equilibrium
+    lean, the connection key and the implicit delay steps per h.
     """
     fixed = dict(fixed or {})
     path = str(scenario_path)
     base = load_scenario(path, fixed)
-    params = loop_parameters(base)
-    theta_eq = equilibrium_lean(params)
+    loop = loop_parameters(base)
+    theta_eq = equilibrium_lean(loop)
     if perturbation is not None:
-        fixed.update(equilibrium_start(base, params, perturbation))
+        fixed.update(equilibrium_start(base, loop, perturbation))
     _, key = measured_lean_connection(path, base)
     ctrl = _find(base, CONTROLLER_MODEL, "controller")
     extra = _delay_steps_per_step(path, fixed, key, steps)
@@ -260,73 +258,62 @@ def latency_sweep(scenario_path: str | os.PathLike, steps: Sequence[float],
     results = executor.run(path, jobs)
     rho = np.empty((len(steps), len(delays)))
     for i, h in enumerate(steps):
-        rho[i] = prediction_grid(params, [h], delays, extra[h])[0]
-    info = {"params": params, "theta_eq": theta_eq, "key": key, "extra_delay_steps": extra,
+        rho[i] = prediction_grid(loop, [h], delays, extra[h])[0]
+    info = {"params": loop, "theta_eq": theta_eq, "key": key, "extra_delay_steps": extra,
             "rho": rho, "overrides": fixed}
     return _compared(results, steps, delays, rho), info
 
 
-def prediction_grid(params: Mapping[str, Any], steps: Sequence[float],
-                    delays: Sequence[float], extra_delay_steps: int = 0) -> np.ndarray:
+def prediction_grid(loop: Loop, steps: Sequence[float], delays: Sequence[float],
+                    extra_delay_steps: int = 0) -> np.ndarray:
     """Spectral radii rho[i_h, j_delay] of the sampled loop
     (:func:`fmu_plant.analysis.sampled_loop.stability_map`)."""
     from fmu_plant.analysis import sampled_loop
-    return sampled_loop.stability_map(
-        params["bike"], params["c1"], params["c0"], params["omega0"], params["wn"],
-        params["zeta"], list(steps), list(delays), law=params["law"],
-        eps=params["eps"] if params["law"] == "modified" else 0.0, delta1=params["delta1"],
-        delta_star=params["delta_star"], drift=params["drift"],
-        extra_delay_steps=extra_delay_steps)
+    return sampled_loop.stability_map(loop.bike, loop.law, loop.servo, list(steps), list(delays),
+                                      drift=loop.drift, extra_delay_steps=extra_delay_steps)
 
 
-def _loop_model(params: Mapping[str, Any], omega0: float):
-    """(A, B, C) of :func:`fmu_plant.analysis.sampled_loop.loop_model` at rear-wheel speed omega0."""
+def _loop_model(loop: Loop, law: ControlLaw):
+    """(A, B, C) of :func:`fmu_plant.analysis.sampled_loop.loop_model` with ``law``."""
     from fmu_plant.analysis import sampled_loop
-    kw = theory_kwargs(params)
-    return sampled_loop.loop_model(params["bike"], params["c1"], omega0, kw["c0"], kw["wn"],
-                                   kw["zeta"], kw["law"], kw["delta_star"], kw["drift"])
+    return sampled_loop.loop_model(loop.bike, law, loop.servo, loop.drift)
 
 
-def fine_prediction(params: Mapping[str, Any], steps: Sequence[float], delays: Sequence[float],
+def fine_prediction(loop: Loop, steps: Sequence[float], delays: Sequence[float],
                     extra_delay_steps: Sequence[int]) -> np.ndarray:
     """prediction_grid on a fine grid: the model is linearised once and each distinct
     (h, whole delay steps) evaluated once; extra_delay_steps per step."""
     from fmu_plant.analysis import sampled_loop
-    kw = theory_kwargs(params)
-    A, B, C = _loop_model(params, params["omega0"])
+    A, B, C = _loop_model(loop, loop.law)
     rho = np.empty((len(steps), len(delays)))
     for i, (h, extra) in enumerate(zip(steps, extra_delay_steps)):
         cache: dict[int, float] = {}
         for j, tau in enumerate(delays):
             d = round(tau / h) + int(extra)
             if d not in cache:
-                cache[d] = sampled_loop.closed_loop_spectral_radius(
-                    A, B, C, params["c1"], h, d, kw["law"], kw.get("eps", 0.0),
-                    kw.get("delta1", 0.1))
+                cache[d] = sampled_loop.closed_loop_spectral_radius(A, B, C, loop.law, h, d)
             rho[i, j] = cache[d]
     return rho
 
 
-def critical_delays(params: Mapping[str, Any], omegas: Sequence[float], h: float,
+def critical_delays(loop: Loop, omegas: Sequence[float], h: float,
                     extra_delay_steps: int = 0, max_delay: float = 2.0) -> np.ndarray:
     """Largest stable delay (s) of the theta_measured connection at each omega0 (rad/s) and
     step h (:func:`fmu_plant.analysis.sampled_loop.critical_delay_steps` less the scheme's implicit
-    delay; NaN where the loop is unstable at zero delay or has no equilibrium, inf if stable
-    up to max_delay)."""
+    delay; NaN where the loop is unstable at zero delay, has no equilibrium or omega0 is not
+    > 0, inf if stable up to max_delay)."""
     from fmu_plant.analysis import sampled_loop
     out = np.empty(len(omegas))
-    kw = theory_kwargs(params)
     for i, w in enumerate(omegas):
         try:
-            A, B, C = _loop_model(params, float(w))
+            law = replace(loop.law, omega0=float(w))
+            A, B, C = _loop_model(loop, law)
         except ValueError:
             out[i] = math.nan
             continue
         steps = max(1, math.ceil(max_delay / h))
         # stable with total delay extra + d for d = 0..d*: shift the critical total delay
-        d = sampled_loop.critical_delay_steps(A, B, C, params["c1"], h, kw["law"],
-                                              kw.get("eps", 0.0), kw.get("delta1", 0.1),
-                                              steps + extra_delay_steps)
+        d = sampled_loop.critical_delay_steps(A, B, C, law, h, steps + extra_delay_steps)
         d -= extra_delay_steps
         if d < 0:
             out[i] = math.nan

@@ -53,11 +53,10 @@ def tail_curvature(t, x, y, psi, tail: float) -> float:
 def intercept_error(scenario, intercept: float) -> float:
     """final_intercept_error (module docstring) for the controller's final intercept."""
     try:
-        p = loop_parameters(scenario)
-        if p["law"] == "modified":
-            _, _, target = equilibrium(p)
-            return float(intercept - target)
-        return float(intercept + p["c1"] * p["drift"] - p["c0"])
+        loop = loop_parameters(scenario)
+        if loop.law.law == "modified":
+            return float(intercept - equilibrium(loop).intercept)
+        return float(intercept + loop.law.c1 * loop.drift - loop.law.c0)
     except ValueError:
         return math.nan
 

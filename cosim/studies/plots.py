@@ -139,9 +139,9 @@ def latency_plot(rows: Sequence[Mapping[str, Any]], info: Mapping[str, Any],
     ax.margins(0.05)
     ax.set_xlabel("delay of theta_measured connection [s]")
     ax.set_ylabel("communication step h [ms]")
-    p = params
-    sub = (f"law {p['law']}, c1 = {p['c1']:g}, omega0 = {p['omega0']:g} rad/s, "
-           f"wn = {p['wn']:g}, zeta = {p['zeta']:g}, drift = {p['drift']:g} rad")
+    law, servo = params.law, params.servo
+    sub = (f"law {law.law}, c1 = {law.c1:g}, omega0 = {law.omega0:g} rad/s, "
+           f"wn = {servo.wn:g}, zeta = {servo.zeta:g}, drift = {params.drift:g} rad")
     ax.set_title(f"{title}\n{sub}" if title else sub, fontsize=9)
     ax.grid(True, alpha=0.3)
     fig.savefig(path, dpi=100)

@@ -42,6 +42,10 @@ K(s) = c1 (law 'linear') or c1 s / (s - eps/delta1) (law 'modified', the interce
 linear branch) and G(s) = C (sI - A)^-1 B, a root of 1 - K G e^{-s tau} crosses the imaginary
 axis at s = j w only where |K G(j w)| = 1, at tau = arg(K G(j w)) / w (mod 2 pi / w).
 
+The law is a :class:`~fmu_controller.laws.ControlLaw` (its omega0 is the prescribed wheel
+speed; its steer_limit is not used: no clip is active about the equilibrium), the servo a
+:class:`~fmu_plant.analysis.servo.SteerServo` (its rate_limit and travel are not used).
+
 Units: rad, rad/s, s.
 """
 
@@ -49,11 +53,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import expm
 from scipy.optimize import brentq
 
+from fmu_controller.laws import ControlLaw
+from fmu_plant.analysis.servo import DEFAULT_SERVO, SteerServo
 from fmu_plant.analysis.stability import equilibria, equilibria_modified
 from fmu_plant.model.generated import whipple as gen
 from fmu_plant.model.whipple import Bicycle, LeanRow, LeanRowPartials
@@ -62,25 +70,30 @@ from fmu_plant.model.whipple import Bicycle, LeanRow, LeanRowPartials
 #: before its input y_k is set, so the plant receives c1 y_{k-1} + c0)
 JACOBI_EXTRA_DELAY = 1
 
-LAWS = ("linear", "modified")
-
 #: |theta_ddot| (rad/s^2) at the linearisation point above which it is not an equilibrium
 EQUILIBRIUM_TOL = 1e-8
+
+
+class LoopEquilibrium(NamedTuple):
+    """The loop's relative equilibrium: lean theta, steer delta and the law's intercept
+    (rad)."""
+
+    theta: float
+    delta: float
+    intercept: float
 
 
 
 # -- continuous plant ---------------------------------------------------------------------------
 
 def servo_plant_linearisation(bike: Bicycle, theta0: float, delta0: float, omega0: float,
-                              wn: float, zeta: float, tol: float = EQUILIBRIUM_TOL):
+                              servo: SteerServo, tol: float = EQUILIBRIUM_TOL):
     """(A (4 x 4), B (4 x 1), C (1 x 4)) of the servo-mode plant about (theta0, delta0).
 
     State x = (theta, theta_dot, delta, delta_dot), input delta_c, output theta_measured
-    (module docstring).  Raises ValueError if (theta0, delta0) is not a relative equilibrium at
-    omega0: |P1 - c133 omega0^2| / m11 > tol.
+    (module docstring); the servo's wn and zeta (its limits are inactive).  Raises ValueError
+    if (theta0, delta0) is not a relative equilibrium at omega0: |P1 - c133 omega0^2| / m11 > tol.
     """
-    if not (math.isfinite(wn) and wn > 0.0 and math.isfinite(zeta) and zeta > 0.0):
-        raise ValueError(f"wn = {wn}, zeta = {zeta}: both must be finite and > 0")
     theta0, delta0, w = float(theta0), float(delta0), float(omega0)
     row = LeanRow._make(bike.lean_row(theta0, delta0))
     partials = LeanRowPartials._make(bike.lean_row_partials(theta0, delta0))
@@ -93,7 +106,7 @@ def servo_plant_linearisation(bike: Bicycle, theta0: float, delta0: float, omega
     n_theta = partials.P1_t - partials.c133_t * w * w
     n_delta = partials.P1_d - partials.c133_d * w * w
     r = m12 / m11
-    ref_gain, rate_gain = gen.servo_gains(float(wn), float(zeta), bike.K)
+    ref_gain, rate_gain = gen.servo_gains(servo.wn, servo.zeta, bike.K)
     A = np.zeros((4, 4))
     A[0, 1] = 1.0
     A[2, 3] = 1.0
@@ -110,30 +123,42 @@ def servo_plant_linearisation(bike: Bicycle, theta0: float, delta0: float, omega
     return A, B, C
 
 
-def upright_or_nearest_equilibrium(bike: Bicycle, c1: float, c0: float, omega0: float):
-    """(theta0, delta0) of the relative equilibrium nearest upright under delta = c1 theta + c0.
+def loop_equilibrium(bike: Bicycle, law: ControlLaw, drift: float = 0.0) -> LoopEquilibrium:
+    """The loop's relative equilibrium nearest upright at the law's speed omega0, with the
+    law acting on theta + drift (drift: the lean sensor's offset, rad).
 
-    With a sensor drift d pass c0 + c1 d (the law acts on theta + d).  Raises ValueError if
-    there is none (|theta| < 1 rad, |delta| < 1.5 rad).
+    Law 'linear': delta = c1 (theta + drift) + c0, the intercept is c0; law 'modified': the
+    equilibrium has delta = delta_star and the intercept is the value of c0~ there,
+    delta_star - c1 (theta + drift).  Raises ValueError if there is none (|theta| < 1 rad,
+    |delta| < 1.5 rad).
     """
-    eqs = equilibria(bike, float(c0), float(c1), float(omega0))
+    c1, omega0 = law.c1, law.omega0
+    if law.law == "modified":
+        # eps and delta1 only enter the equilibria's eigenvalues, not their location
+        eqs = equilibria_modified(bike, c1, omega0, 1.0, 1.0, law.delta_star)
+        if not eqs:
+            raise ValueError(f"no relative equilibrium with delta = {law.delta_star} at "
+                             f"omega0 = {omega0}")
+        theta, delta = float(eqs[0].theta), float(eqs[0].delta)
+        return LoopEquilibrium(theta, delta, delta - c1 * (theta + drift))
+    c0 = law.c0 + c1 * drift
+    eqs = equilibria(bike, c0, c1, omega0)
     if not eqs:
         raise ValueError(f"no relative equilibrium at c1 = {c1}, c0 = {c0}, omega0 = {omega0}")
-    return eqs[0].theta, eqs[0].delta
+    return LoopEquilibrium(float(eqs[0].theta), float(eqs[0].delta), law.c0)
 
 
-def continuous_closed_loop(A, B, C, c1: float, law: str = "linear", eps: float = 0.0,
-                           delta1: float = 0.1):
+def continuous_closed_loop(A, B, C, law: ControlLaw):
     """State matrix of the continuous loop u = c1 y + c0 (no delay, no sampling).
 
     Law 'modified' appends the intercept state: c0_dot = (eps/delta1) (c1 y + c0 - delta_star).
     """
-    _check_law(law, eps, delta1)
+    c1 = law.c1
     n = A.shape[0]
     Acl = A + c1 * B @ C
-    if law == "linear":
+    if law.law == "linear":
         return Acl
-    k = eps / delta1
+    k = law.eps / law.delta1
     out = np.zeros((n + 1, n + 1))
     out[:n, :n] = Acl
     out[:n, n] = B[:, 0]
@@ -154,22 +179,12 @@ def zoh(A, B, h: float):
     return E[:n, :n], E[:n, n:]
 
 
-def _check_law(law, eps, delta1):
-    if law not in LAWS:
-        raise ValueError(f"law = {law!r} is not allowed; allowed: one of {list(LAWS)}")
-    if law == "modified" and not (math.isfinite(eps) and eps > 0.0 and delta1 > 0.0):
-        raise ValueError(f"law 'modified' needs eps > 0 and delta1 > 0 (eps = {eps}, "
-                         f"delta1 = {delta1})")
-
-
-def closed_loop_matrix(A, B, C, c1: float, h: float, delay_steps: int = 0,
-                       law: str = "linear", eps: float = 0.0, delta1: float = 0.1):
+def closed_loop_matrix(A, B, C, law: ControlLaw, h: float, delay_steps: int = 0):
     """Transition matrix of the sampled closed loop (module docstring).
 
     State z_k = (x_k, y_{k-1}, ..., y_{k-d}, [c0_k]) (d = delay_steps registers; the intercept
     perturbation for law 'modified').
     """
-    _check_law(law, eps, delta1)
     d = int(delay_steps)
     if d != delay_steps or d < 0:
         raise ValueError(f"delay_steps = {delay_steps!r}: must be an integer >= 0")
@@ -177,7 +192,7 @@ def closed_loop_matrix(A, B, C, c1: float, h: float, delay_steps: int = 0,
         raise ValueError(f"h = {h!r}: must be finite and > 0")
     Ad, Bd = zoh(A, B, h)
     n = A.shape[0]
-    modified = law == "modified"
+    modified = law.law == "modified"
     N = n + d + (1 if modified else 0)
     T = np.zeros((N, N))
     T[:n, :n] = Ad
@@ -190,12 +205,12 @@ def closed_loop_matrix(A, B, C, c1: float, h: float, delay_steps: int = 0,
         T[n, :n] = C[0]  # y_{k} -> register 1
         for i in range(1, d):
             T[n + i, n + i - 1] = 1.0
-    u_row = c1 * y_row
+    u_row = law.c1 * y_row
     if modified:
         ic = N - 1
         u_row = u_row.copy()
         u_row[ic] += 1.0
-        g = math.expm1(eps * h / delta1)
+        g = math.expm1(law.eps * h / law.delta1)
         T[ic] = g * u_row
         T[ic, ic] += 1.0
     T[:n] += Bd @ u_row[None, :]
@@ -206,66 +221,55 @@ def spectral_radius(T) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(T))))
 
 
-def closed_loop_spectral_radius(A, B, C, c1: float, h: float, delay_steps: int = 0,
-                                law: str = "linear", eps: float = 0.0,
-                                delta1: float = 0.1) -> float:
+def closed_loop_spectral_radius(A, B, C, law: ControlLaw, h: float,
+                                delay_steps: int = 0) -> float:
     """Spectral radius of the sampled closed loop: < 1 iff the co-simulated loop is stable.
 
     h: communication step (s); delay_steps: loop delay in samples (add JACOBI_EXTRA_DELAY for a
     Jacobi master); law 'modified' includes the intercept with rate eps (rad/s), scale delta1.
     """
-    return spectral_radius(closed_loop_matrix(A, B, C, c1, h, delay_steps, law, eps, delta1))
+    return spectral_radius(closed_loop_matrix(A, B, C, law, h, delay_steps))
 
 
 # -- maps and critical delays -----------------------------------------------------------------
 
-def loop_model(bike: Bicycle, c1: float, omega0: float, c0: float = 0.0, wn: float = 50.0,
-               zeta: float = 1.0, law: str = "linear", delta_star: float = 0.0,
+def loop_model(bike: Bicycle, law: ControlLaw, servo: SteerServo = DEFAULT_SERVO,
                drift: float = 0.0):
-    """(A, B, C) about the loop's equilibrium nearest upright.
+    """(A, B, C) about the loop's equilibrium nearest upright (:func:`loop_equilibrium`) at the
+    law's speed omega0.
 
     Law 'linear': delta = c1 (theta + drift) + c0; law 'modified': the equilibrium has
-    delta = delta_star (c0 is then the intercept's equilibrium value, not an input).
+    delta = delta_star (the law's c0 is then not used).
     """
-    if law == "modified":
-        # eps and delta1 only enter the equilibria's eigenvalues, not their location
-        eqs = equilibria_modified(bike, c1, omega0, 1.0, 1.0, delta_star)
-        if not eqs:
-            raise ValueError(f"no relative equilibrium with delta = {delta_star} at "
-                             f"omega0 = {omega0}")
-        theta0, delta0 = eqs[0].theta, eqs[0].delta
-    else:
-        theta0, delta0 = upright_or_nearest_equilibrium(bike, c1, c0 + c1 * drift, omega0)
-    return servo_plant_linearisation(bike, theta0, delta0, omega0, wn, zeta)
+    theta0, delta0, _ = loop_equilibrium(bike, law, drift)
+    return servo_plant_linearisation(bike, theta0, delta0, law.omega0, servo)
 
 
-def stability_map(bike: Bicycle, c1: float, c0: float, omega0: float, wn: float, zeta: float,
-                  steps: Sequence[float], delays: Sequence[float], law: str = "linear",
-                  eps: float = 0.0, delta1: float = 0.1, delta_star: float = 0.0,
-                  drift: float = 0.0, extra_delay_steps: int = 0) -> np.ndarray:
+def stability_map(bike: Bicycle, law: ControlLaw, servo: SteerServo, steps: Sequence[float],
+                  delays: Sequence[float], drift: float = 0.0,
+                  extra_delay_steps: int = 0) -> np.ndarray:
     """Spectral radii rho[i, j] at communication step steps[i] (s) and loop delay delays[j] (s).
 
     The delay is rounded to a whole number of steps, d = round(delay / h), plus
     extra_delay_steps (JACOBI_EXTRA_DELAY for a Jacobi master).  Stable where rho < 1.
     """
-    A, B, C = loop_model(bike, c1, omega0, c0, wn, zeta, law, delta_star, drift)
+    A, B, C = loop_model(bike, law, servo, drift)
     rho = np.empty((len(steps), len(delays)))
     for i, h in enumerate(steps):
         for j, tau in enumerate(delays):
             d = round(tau / h) + int(extra_delay_steps)
-            rho[i, j] = closed_loop_spectral_radius(A, B, C, c1, h, d, law, eps, delta1)
+            rho[i, j] = closed_loop_spectral_radius(A, B, C, law, h, d)
     return rho
 
 
-def critical_delay_steps(A, B, C, c1: float, h: float, law: str = "linear", eps: float = 0.0,
-                         delta1: float = 0.1, max_steps: int = 4000) -> int:
+def critical_delay_steps(A, B, C, law: ControlLaw, h: float, max_steps: int = 4000) -> int:
     """Largest d such that the sampled loop is stable with delays 0..d found by doubling and
     bisection (the first stability loss; -1 if unstable at d = 0, max_steps if still stable).
 
     Bisection assumes stability is lost once; ``critical_delay`` checks the neighbours.
     """
     def stable(d):
-        return closed_loop_spectral_radius(A, B, C, c1, h, d, law, eps, delta1) < 1.0
+        return closed_loop_spectral_radius(A, B, C, law, h, d) < 1.0
 
     if not stable(0):
         return -1
@@ -284,18 +288,16 @@ def critical_delay_steps(A, B, C, c1: float, h: float, law: str = "linear", eps:
     return lo
 
 
-def critical_delay(bike: Bicycle, c1: float, omega0: float, h: float = 1e-3, c0: float = 0.0,
-                   wn: float = 50.0, zeta: float = 1.0, law: str = "linear", eps: float = 0.0,
-                   delta1: float = 0.1, delta_star: float = 0.0, drift: float = 0.0,
-                   max_delay: float = 2.0) -> float:
+def critical_delay(bike: Bicycle, law: ControlLaw, servo: SteerServo = DEFAULT_SERVO,
+                   h: float = 1e-3, drift: float = 0.0, max_delay: float = 2.0) -> float:
     """Largest stable loop delay (s) of the sampled loop at step h: d* h with d* from
     ``critical_delay_steps`` (the true boundary lies in [d* h, (d* + 1) h)).
 
     nan if the loop is unstable at zero delay, inf if it is stable up to max_delay.
     """
-    A, B, C = loop_model(bike, c1, omega0, c0, wn, zeta, law, delta_star, drift)
+    A, B, C = loop_model(bike, law, servo, drift)
     max_steps = max(1, math.ceil(max_delay / h))
-    d = critical_delay_steps(A, B, C, c1, h, law, eps, delta1, max_steps)
+    d = critical_delay_steps(A, B, C, law, h, max_steps)
     if d < 0:
         return math.nan
     if d >= max_steps:
@@ -303,24 +305,27 @@ def critical_delay(bike: Bicycle, c1: float, omega0: float, h: float = 1e-3, c0:
     return d * h
 
 
-def critical_delay_vs_speed(bike: Bicycle, omegas: Sequence[float], c1: float,
-                            h: float = 1e-3, **kwargs) -> np.ndarray:
-    """critical_delay at each rear-wheel speed in omegas (rad/s) (nan where unstable at d = 0)."""
-    return np.array([critical_delay(bike, c1, w, h, **kwargs) for w in omegas])
+def critical_delay_vs_speed(bike: Bicycle, law: ControlLaw, omegas: Sequence[float],
+                            servo: SteerServo = DEFAULT_SERVO, h: float = 1e-3,
+                            drift: float = 0.0, max_delay: float = 2.0) -> np.ndarray:
+    """critical_delay at each rear-wheel speed in omegas (rad/s, > 0; the law's omega0 is not
+    used) (nan where unstable at d = 0)."""
+    return np.array([critical_delay(bike, replace(law, omega0=float(w)), servo, h, drift,
+                                    max_delay) for w in omegas])
 
 
-def delay_margin_continuous(A, B, C, c1: float, law: str = "linear", eps: float = 0.0,
-                            delta1: float = 0.1, w_max: float = 1e3, n: int = 20000) -> float:
+def delay_margin_continuous(A, B, C, law: ControlLaw, w_max: float = 1e3,
+                            n: int = 20000) -> float:
     """Smallest continuous loop delay tau (s) at which a root of 1 - K(s) G(s) e^{-s tau}
     reaches the imaginary axis (module docstring); inf if |K G(j w)| never crosses 1 on
     (0, w_max].  The zero-delay loop must be stable (not checked here)."""
-    _check_law(law, eps, delta1)
-    k = eps / delta1 if law == "modified" else 0.0
+    c1, linear = law.c1, law.law == "linear"
+    k = 0.0 if linear else law.eps / law.delta1
 
     def L(w):
         s = 1j * w
         G = (C @ np.linalg.solve(s * np.eye(A.shape[0]) - A, B))[0, 0]
-        K = c1 if law == "linear" else c1 * s / (s - k)
+        K = c1 if linear else c1 * s / (s - k)
         return K * G
 
     ws = np.geomspace(1e-4, w_max, n)
