@@ -41,8 +41,8 @@ so a step changes ``c0~`` by at most ``eps * h``.
 This module is pure Python + numpy; it is also bundled (under another module name) inside the
 controller FMU, which imports the law from that copy.  Its scalar core (the end of the module:
 :func:`clipped_steer`, :func:`advanced_intercept`, the parameter predicates) is written in a
-restricted subset of Python that ``tools/gen_native_controller.py`` translates to C for the
-native controller FMU (``SteeringControllerNative.fmu``, no Python needed).
+restricted subset of Python that ``python -m fmu_controller.codegen.native_law`` translates to
+C for the native controller FMU (``SteeringControllerNative.fmu``, no Python needed).
 """
 
 from __future__ import annotations
@@ -214,10 +214,10 @@ def advance_intercept(law: ControlLaw, c0_tilde: float, theta_measured: float, h
 # --- the scalar core -------------------------------------------------------------------------
 # The functions below are written in a restricted subset of Python (float and bool arguments,
 # float arithmetic, comparisons, and/or/not, if/else, single assignments, return,
-# math.isfinite/fabs/copysign/expm1/log and calls of each other) so that
-# tools/gen_native_controller.py can translate them to C for the native controller FMU
-# (fmu_controller/native/controller_law.c); the Python FMU and the native FMU thus compute from
-# this one definition.  parameter_checks is not translated: the generator evaluates it.
+# math.isfinite/fabs/copysign/expm1/log and calls of each other) so that the generator
+# (python -m fmu_controller.codegen.native_law) can translate them to C for the native
+# controller FMU (fmu_controller/native/controller_law.c); the Python FMU and the native FMU
+# thus compute from this one definition.  parameter_checks is not translated: the generator evaluates it.
 
 def parameter_checks(law: str) -> dict[str, tuple[str, Any]]:
     """Real parameter name -> (allowed range as text, predicate) for the law named ``law``.
