@@ -162,15 +162,15 @@ def test_limit_cycle_paper(bike, info):
     published values): the validation is the normal-form test below and the Hopf analysis.
     """
     lc = H.limit_cycle(bike, modified(6.0))
-    assert lc["theta_amplitude"] == pytest.approx(0.1301, rel=2e-3)
-    assert lc["delta_amplitude"] == pytest.approx(0.4899, rel=2e-3)
-    assert lc["c0_amplitude"] == pytest.approx(0.07107, rel=2e-3)
-    assert lc["period"] == pytest.approx(29.03, rel=2e-3)
-    assert lc["delta_amplitude"] > DELTA1  # the saturation is active on this cycle
+    assert lc.theta_amplitude == pytest.approx(0.1301, rel=2e-3)
+    assert lc.delta_amplitude == pytest.approx(0.4899, rel=2e-3)
+    assert lc.c0_amplitude == pytest.approx(0.07107, rel=2e-3)
+    assert lc.period == pytest.approx(29.03, rel=2e-3)
+    assert lc.delta_amplitude > DELTA1  # the saturation is active on this cycle
     # the same attractor from the other side and after a longer transient
     other = H.limit_cycle(bike, modified(6.0), t_transient=600.0, initial=(-2e-3, 0, 0))
     for key in ("theta_amplitude", "delta_amplitude", "c0_amplitude", "period"):
-        assert other[key] == pytest.approx(lc[key], rel=2e-3)
+        assert getattr(other, key) == pytest.approx(getattr(lc, key), rel=2e-3)
 
 
 def _start_on_cycle(bike, omega0, eps, delta1, amplitude):
@@ -192,9 +192,9 @@ def test_limit_cycle_normal_form(bike, info):
         x0, mu = _start_on_cycle(bike, w_t - d, eps, delta1, pred)
         lc = H.limit_cycle(bike, modified(w_t - d, eps, delta1), t_transient=min(3.0 / mu, 400.0),
                            t_measure=60.0, initial=x0)
-        assert lc["delta_amplitude"] < delta1
-        ratios.append(lc["theta_amplitude"] ** 2 / pred**2)
-        periods.append(lc["period"])
+        assert lc.delta_amplitude < delta1
+        ratios.append(lc.theta_amplitude ** 2 / pred**2)
+        periods.append(lc.period)
     dev = np.array(ratios) - 1.0
     assert 0 < dev[0] < dev[1] < dev[2] < 0.03
     # the deviation is O(d): doubling d doubles it (amplitude^2 linear in d to leading order)
@@ -211,7 +211,7 @@ def test_limit_cycle_normal_form_study_parameters(bike, info):
     pred = H.normal_form_amplitude(bike, modified(w0), info)
     x0, _ = _start_on_cycle(bike, w0, EPS, DELTA1, pred)
     lc = H.limit_cycle(bike, modified(w0), t_transient=200.0, initial=x0)
-    assert lc["theta_amplitude"] == pytest.approx(pred, rel=2e-3)
+    assert lc.theta_amplitude == pytest.approx(pred, rel=2e-3)
 
 
 def test_limit_cycle_none_above_second_critical_speed(bike, info):

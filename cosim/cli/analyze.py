@@ -252,7 +252,7 @@ def _limit_cycle(args) -> int:
     if args.json:
         return _emit_json(_keys(result, "theta_amplitude", "delta_amplitude", "c0_amplitude",
                                 "period"))
-    _table([(k, _jsonable(v)) for k, v in result.items()])
+    _table([(k, _jsonable(v)) for k, v in dataclasses.asdict(result).items()])
     return 0
 
 

@@ -5,9 +5,9 @@ loop delay) against the sampled-data prediction of :mod:`fmu_plant.analysis.samp
 the plant -> controller ``theta_measured`` connection), classifies each run with
 :func:`cosim.studies.metrics.classify` and compares it with the theory: the loop is
 linearised about the equilibrium nearest upright, with every parameter taken from the
-components' start values (:func:`loop_parameters`, a :class:`Loop`), the delay rounded to whole steps plus the
-implicit delay of the coupling scheme (:func:`implicit_delay_steps`); predicted stable iff the
-spectral radius rho < 1.  The theory has no steer rate limit and no travel limit.
+components' start values (:func:`loop_parameters`, a :class:`Loop`), the delay rounded to
+whole steps plus the implicit delay of the coupling scheme (:func:`implicit_delay_steps`);
+predicted stable iff the spectral radius rho < 1.  The theory has no steer rate limit and no travel limit.
 """
 
 from __future__ import annotations

@@ -59,6 +59,19 @@ class HopfPoint:
     crossing_rate: float
 
 
+@dataclass(frozen=True)
+class LimitCycle:
+    """A limit cycle measured by :func:`limit_cycle`: the half peak-to-peak amplitudes of
+    theta, delta and c0~ (rad), the period (s, mean interval between upward zero crossings of
+    theta) and t_end (s), the end of the simulation."""
+
+    theta_amplitude: float
+    delta_amplitude: float
+    c0_amplitude: float
+    period: float
+    t_end: float
+
+
 def _upright_modified(law: ControlLaw) -> ControlLaw:
     """``law`` if it is the modified law about upright (delta_star = 0), else ValueError."""
     if not isinstance(law, ControlLaw):
@@ -327,7 +340,7 @@ def _amplitudes(sol, system: ModifiedLawSystem, t_measure: float):
 
 def limit_cycle(bike: Bicycle, law: ControlLaw, t_transient: float = 300.0, t_measure: float = 100.0, *,
                 initial=(1e-3, 0.0, 0.0), rtol_amplitude: float = 1e-3,
-                t_max: float = 5000.0, theta_fall: float = 1.2):
+                t_max: float = 5000.0, theta_fall: float = 1.2) -> LimitCycle:
     """Simulate the modified-law system at speed law.omega0 to its limit cycle and measure it.
 
     Integrates (solve_ivp DOP853, rtol 1e-8, atol 1e-10, the true saturation) from ``initial``
@@ -337,9 +350,7 @@ def limit_cycle(bike: Bicycle, law: ControlLaw, t_transient: float = 300.0, t_me
     ``t_max`` s.  Extrema and zero crossings are located by solve_ivp events (exact to the
     integration tolerance).
 
-    Returns {"theta_amplitude", "delta_amplitude", "c0_amplitude" (rad, half peak-to-peak),
-    "period" (s, mean interval between upward zero crossings of theta), "t_end" (s)}.
-    Raises NoLimitCycleError if the motion decays to upright, falls (|theta| > theta_fall)
+    Returns a :class:`LimitCycle`.  Raises NoLimitCycleError if the motion decays to upright, falls (|theta| > theta_fall)
     or does not converge by ``t_max``.
     """
     law = _upright_modified(law)
@@ -374,10 +385,5 @@ def limit_cycle(bike: Bicycle, law: ControlLaw, t_transient: float = 300.0, t_me
             raise NoLimitCycleError(f"omega0 = {omega0}: amplitudes not converged by "
                                     f"t = {t:.4g} s ({prev_amp} -> {amp})")
         prev_amp = amp
-    return {
-        "theta_amplitude": float(amp[0]),
-        "delta_amplitude": float(amp[1]),
-        "c0_amplitude": float(amp[2]),
-        "period": float(period),
-        "t_end": float(t),
-    }
+    return LimitCycle(theta_amplitude=float(amp[0]), delta_amplitude=float(amp[1]),
+                      c0_amplitude=float(amp[2]), period=float(period), t_end=float(t))
