@@ -217,7 +217,8 @@ def advance_intercept(law: ControlLaw, c0_tilde: float, theta_measured: float, h
 # math.isfinite/fabs/copysign/expm1/log and calls of each other) so that the generator
 # (python -m fmu_controller.codegen.native_law) can translate them to C for the native
 # controller FMU (fmu_controller/native/controller_law.c); the Python FMU and the native FMU
-# thus compute from this one definition.  parameter_checks is not translated: the generator evaluates it.
+# thus compute from this one definition.  parameter_checks is not translated: the generator
+# evaluates it.
 
 def parameter_checks(law: str) -> dict[str, tuple[str, Any]]:
     """Real parameter name -> (allowed range as text, predicate) for the law named ``law``.

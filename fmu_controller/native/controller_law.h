@@ -2,7 +2,7 @@
  *
  * Regenerate from the repository root with: python -m fmu_controller.codegen.native_law
  * Generated from fmu_controller/laws.py, variables.py and fmukit/table.py
- * (sha256 3c953432dd96ad0f).
+ * (sha256 02896632153edd18).
  */
 
 #ifndef BIKEFMU_CONTROLLER_LAW_H
