@@ -2,7 +2,7 @@
  *
  * Regenerate from the repository root with: python -m fmu_controller.codegen.native_law
  * Generated from fmu_controller/laws.py, variables.py and fmukit/table.py
- * (sha256 c7d0466711a70192).
+ * (sha256 ed1029ec7f398c80).
  */
 
 #include <math.h>
