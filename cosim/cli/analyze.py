@@ -27,18 +27,13 @@ import math
 import numpy as np
 
 from cosim.cli import analyze_figures as figures
-from cosim.cli.common import fail, subcommand
+from cosim.cli.common import ArgError, reports_errors, subcommand
 from fmu_controller.laws import ControlLaw
 from fmu_plant.analysis import stability
 from fmu_plant.model.params import get_parameters
 from fmu_plant.model.whipple import Bicycle
-from fmukit.errors import BikefmuError
 
 PROG = "bikefmu analyze"
-
-
-class UsageError(BikefmuError, ValueError):
-    """A bad command-line argument (reported on one line, exit status 2)."""
 
 
 def _jsonable(x):
@@ -69,18 +64,18 @@ def _emit_json(obj) -> int:
 
 def _positive(name: str, value):
     if value is None:
-        raise UsageError(f"the option --{name.replace('_', '-')} is required")
+        raise ArgError(f"the option --{name.replace('_', '-')} is required")
     if not (math.isfinite(value) and value > 0.0):
-        raise UsageError(f"--{name.replace('_', '-')} = {value} is out of range: must be > 0")
+        raise ArgError(f"--{name.replace('_', '-')} = {value} is out of range: must be > 0")
     return value
 
 
 def _speed(name: str, value):
     """A rear-wheel or forward speed: finite and nonzero (negative: running backward)."""
     if value is None:
-        raise UsageError(f"the option --{name.replace('_', '-')} is required")
+        raise ArgError(f"the option --{name.replace('_', '-')} is required")
     if not (math.isfinite(value) and value != 0.0):
-        raise UsageError(f"--{name.replace('_', '-')} = {value} is out of range: must be finite "
+        raise ArgError(f"--{name.replace('_', '-')} = {value} is out of range: must be finite "
                          "and nonzero (negative: backward running)")
     return value
 
@@ -88,9 +83,9 @@ def _speed(name: str, value):
 def _required(args, *names):
     for name in names:
         if getattr(args, name) is None:
-            raise UsageError(f"the option --{name.replace('_', '-')} is required")
+            raise ArgError(f"the option --{name.replace('_', '-')} is required")
         if not math.isfinite(getattr(args, name)):
-            raise UsageError(f"--{name.replace('_', '-')} must be finite")
+            raise ArgError(f"--{name.replace('_', '-')} must be finite")
 
 
 def _bike(args) -> Bicycle:
@@ -140,7 +135,7 @@ def _eigenvalues(args) -> int:
     elif args.speed is not None:
         speed = _speed("speed", args.speed)
     elif not args.plot:
-        raise UsageError("one of the options --omega or --speed is required")
+        raise ArgError("one of the options --omega or --speed is required")
     else:
         speed = None
     if args.plot:
@@ -173,12 +168,12 @@ def _equilibria(args) -> int:
         where = f"c1 = {args.c1}, omega0 = {args.omega0}, delta_star = {args.delta_star}"
         if args.plot:
             if args.delta_star_range is None:
-                raise UsageError("--plot with --law modified needs --delta-star-range A B")
+                raise ArgError("--plot with --law modified needs --delta-star-range A B")
             _plot_modified(bike, args)
     if args.law == "linear" and args.plot:
-        raise UsageError("--plot is available with --law modified --delta-star-range A B")
+        raise ArgError("--plot is available with --law modified --delta-star-range A B")
     if not result:
-        raise UsageError(f"no equilibrium with |theta| < {stability.THETA_MAX} rad and "
+        raise ArgError(f"no equilibrium with |theta| < {stability.THETA_MAX} rad and "
                          f"|delta| < {stability.DELTA_MAX} rad at {where}")
     if args.json:
         return _emit_json({"equilibria": result})
@@ -197,7 +192,7 @@ def _equilibria(args) -> int:
 def _plot_modified(bike, args):
     a, b = args.delta_star_range
     if not (math.isfinite(a) and math.isfinite(b) and a < b):
-        raise UsageError("--delta-star-range A B needs finite A < B")
+        raise ArgError("--delta-star-range A B needs finite A < B")
     rows = []
     for ds in np.linspace(a, b, 61):
         for eq in stability.equilibria_modified(bike, args.c1, args.omega0, args.eps,
@@ -205,7 +200,7 @@ def _plot_modified(bike, args):
             rows.append((ds, eq.theta, eq.c0, eq.curvature,
                          max(e[0] for e in eq.eigenvalues), eq.stable))
     if not rows:
-        raise UsageError(f"no equilibrium for delta_star in [{a}, {b}]")
+        raise ArgError(f"no equilibrium for delta_star in [{a}, {b}]")
     figures.modified_equilibria(rows, args.c1, args.omega0, args.plot)
 
 
@@ -280,10 +275,10 @@ def _regions(args) -> int:
     c1a, c1b = args.c1_range
     wa, wb = args.omega_range
     if not (c1a < c1b and wa < wb):
-        raise UsageError("--c1-range and --omega-range need A < B")
+        raise ArgError("--c1-range and --omega-range need A < B")
     n = args.points
     if n < 2:
-        raise UsageError("--points must be >= 2")
+        raise ArgError("--points must be >= 2")
     bike = _bike(args)
     result = stability.region_map(bike, np.linspace(c1a, c1b, n), np.linspace(wa, wb, n))
     region_ii = stability.region_ii(bike)
@@ -315,22 +310,6 @@ def _regions(args) -> int:
     return 0
 
 
-def _wrap(handler):
-    def run(args) -> int:
-        try:
-            return handler(args)
-        except ImportError as err:
-            msg = f"this analysis is not available ({err})"
-        except OverflowError:
-            msg = "a value is too large: the computation overflows (use smaller inputs)"
-        except (UsageError, ValueError, ArithmeticError, OSError) as err:
-            msg = str(err) or type(err).__name__
-        except Exception as err:  # noqa: BLE001 - one line, never a traceback
-            msg = f"{type(err).__name__}: {err}"
-        return fail(msg, f"{PROG} {args.what}")
-    return run
-
-
 def add_analyze_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register ``bikefmu analyze <what>``."""
     parser = subcommand(subparsers, "analyze", help="stability analysis (critical speed, "
@@ -346,7 +325,8 @@ def add_analyze_parser(subparsers: argparse._SubParsersAction) -> None:
         p.add_argument("--json", action="store_true", help="print one JSON object")
         if plot:
             p.add_argument("--plot", metavar="FILE.png", help="save a figure")
-        p.set_defaults(func=_wrap(handler), plot=None)
+        p.set_defaults(func=reports_errors(f"{PROG} {name}", computation=True)(handler),
+                       plot=None)
         return p
 
     def num(p, *names, required=False, **kw):

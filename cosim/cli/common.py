@@ -71,12 +71,27 @@ def _stop_signals_interrupt(caught: list[int]):
             signal.signal(s, h)
 
 
-def reports_errors(prog: str | None, interrupts: bool = False) -> Callable:
+def computation_error(err: Exception) -> str:
+    """The one line of an exception of a computation: a missing module says the command is
+    not available, an overflow that the inputs are too large, a bad value (ValueError,
+    ArithmeticError, OSError) its message, anything else its type and message."""
+    if isinstance(err, ImportError):
+        return f"this analysis is not available ({err})"
+    if isinstance(err, OverflowError):
+        return "a value is too large: the computation overflows (use smaller inputs)"
+    if isinstance(err, ValueError | ArithmeticError | OSError):
+        return str(err) or type(err).__name__
+    return f"{type(err).__name__}: {err}"
+
+
+def reports_errors(prog: str | None, interrupts: bool = False,
+                   computation: bool = False) -> Callable:
     """Decorator of a handler: an ArgError it raises is printed by :func:`fail` (prefix
     ``prog``) and the handler returns 2, and so does an UnfinishedJournal; a WriteError or
     SchedulerLost is one line and 1; with ``interrupts``, a KeyboardInterrupt, SIGTERM or
     SIGHUP is reported by :func:`interrupted` and the handler returns 128 + the signal's
-    number."""
+    number.  With ``computation`` (the analyses, whose errors are the computation's), any
+    other exception is one line and 2 too (:func:`computation_error`)."""
 
     def decorate(handler: Callable[[argparse.Namespace], int]):
         @functools.wraps(handler)
@@ -107,6 +122,10 @@ def reports_errors(prog: str | None, interrupts: bool = False) -> Callable:
                 fail(f"{err}; wrote the {err.total - err.not_run} finished rows and "
                      f"{err.not_run} 'not run' rows{where}", prog)
                 return 1
+            except Exception as err:
+                if not computation:
+                    raise
+                return fail(computation_error(err), prog)
         return run
     return decorate
 
