@@ -10,9 +10,9 @@ setup(
             # the plant's one C implementation (fmu_plant/fmu/native), also in BicyclePlantNative.fmu
             sources=["fmu_plant/model/_whipple_ext.c", "fmu_plant/fmu/native/plant_model.c",
                      "fmu_plant/fmu/native/noise.c"],
-            include_dirs=["fmu_plant/model/generated", "fmu_plant/fmu/native"],
+            include_dirs=["fmu_plant/model/generated", "fmu_plant/fmu/native", "fmukit/native"],
             depends=["fmu_plant/model/generated/whipple.h", "fmu_plant/fmu/native/plant_model.h",
-                     "fmu_plant/fmu/native/noise.h"],
+                     "fmu_plant/fmu/native/noise.h", "fmukit/native/fmu_symbol.h"],
             extra_compile_args=["-O2", "-ffp-contract=off"],
             optional=True,  # without a C compiler the pure-Python code is used
         ),

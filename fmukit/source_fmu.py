@@ -3,9 +3,11 @@
 A native FMU is an FMI 2.0 co-simulation source FMU:
 
 * ``sources/``: the FMI layer (``native/fmi2_common.{c,h}``, ``fmi2_instance.h``,
-  ``fmi2_variables.c``: :data:`FMI_LAYER`) and the model's own C files, the compiled ones
-  listed in ``<SourceFiles>`` so that users compile them for their platform or HIL target
-  (they need the FMI 2 headers and a C99 compiler);
+  ``fmi2_variables.c``, ``fmu_symbol.h``: :data:`FMI_LAYER`) and the model's own C files, the
+  compiled ones listed in ``<SourceFiles>`` so that users compile them for their platform or
+  HIL target (they need the FMI 2 headers and a C99 compiler; with the standard headers and
+  ``-DFMI2_FUNCTION_PREFIX=<model identifier>_`` every external name is prefixed, so that
+  several FMUs link into one program);
 * ``binaries/<platform>/<model identifier>.so``, compiled here with ``gcc`` (:data:`CFLAGS`)
   against the FMI 2 headers that FMPy ships (``fmpy/c-code``);
 * ``modelDescription.xml``: that of the model's Python FMU (the same variables, value
@@ -36,7 +38,7 @@ from . import archive
 NATIVE = Path(__file__).resolve().parent / "native"
 #: the FMI layer: compiled files, then headers (names in NATIVE and in an FMU's sources/)
 FMI_LAYER_SOURCES = ("fmi2_common.c", "fmi2_variables.c")
-FMI_LAYER_HEADERS = ("fmi2_common.h", "fmi2_instance.h")
+FMI_LAYER_HEADERS = ("fmi2_common.h", "fmi2_instance.h", "fmu_symbol.h")
 FMI_LAYER = FMI_LAYER_SOURCES + FMI_LAYER_HEADERS
 CFLAGS = ("-shared", "-fPIC", "-O2", "-std=c99", "-ffp-contract=off", "-fvisibility=hidden")
 #: the CoSimulation capabilities of the native FMUs (besides the model identifier)

@@ -146,11 +146,13 @@ def test_archive_holds_sources_and_a_python_free_binary(native_fmu):
         binary = zf.read("binaries/linux64/SteeringControllerNative.so")
         sources = {name: zf.read(f"sources/{name}") for name in
                    ("fmi2_common.c", "fmi2_common.h", "fmi2_instance.h", "fmi2_variables.c",
-                    "fmi2_steering_controller.c", "controller_law.c", "controller_law.h")}
+                    "fmu_symbol.h", "fmi2_steering_controller.c", "controller_law.c",
+                    "controller_law.h")}
     assert names == {"modelDescription.xml", "binaries/linux64/SteeringControllerNative.so",
                      *(f"sources/{name}" for name in sources)}
     for name, content in sources.items():
-        layer = name in ("fmi2_common.c", "fmi2_common.h", "fmi2_instance.h", "fmi2_variables.c")
+        layer = name in ("fmi2_common.c", "fmi2_common.h", "fmi2_instance.h", "fmi2_variables.c",
+                         "fmu_symbol.h")
         folder = ROOT / ("fmukit" if layer else "fmu_controller") / "native"
         assert content == (folder / name).read_bytes(), name
     assert b"libpython" not in binary and b"Py_Initialize" not in binary

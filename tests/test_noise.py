@@ -14,6 +14,7 @@ import pytest
 from conftest import require_tool
 
 from fmu_plant.fmu.noise import SEED_MAX, NoiseGenerator
+from fmukit.source_fmu import NATIVE as FMI_LAYER
 
 NATIVE = Path(__file__).resolve().parents[1] / "fmu_plant" / "fmu" / "native"
 SEEDS = (0, 1, 12345, 2**31 - 1, 2**64 - 1)
@@ -26,11 +27,13 @@ class CState(ctypes.Structure):
 
 @pytest.fixture(scope="module")
 def c_noise(tmp_path_factory):
-    """noise.c compiled as the FMU compiles it (C99, -O2, no fused multiply-adds)."""
+    """noise.c compiled as the FMU compiles it (C99, -O2, no fused multiply-adds; the FMI
+    layer's folder for fmu_symbol.h)."""
     gcc = require_tool("gcc", "apt-get install gcc")
     lib_path = tmp_path_factory.mktemp("noise") / "noise.so"
-    subprocess.run([gcc, "-std=c99", "-O2", "-ffp-contract=off", "-shared", "-fPIC", "-o",
-                    str(lib_path), str(NATIVE / "noise.c"), "-lm"], check=True)
+    subprocess.run([gcc, "-std=c99", "-O2", "-ffp-contract=off", "-shared", "-fPIC", "-I",
+                    str(FMI_LAYER), "-o", str(lib_path), str(NATIVE / "noise.c"), "-lm"],
+                   check=True)
     lib = ctypes.CDLL(str(lib_path))
     lib.noise_seed.argtypes = [ctypes.POINTER(CState), ctypes.c_uint64]
     lib.noise_next.argtypes = [ctypes.POINTER(CState)]

@@ -59,7 +59,11 @@ def generate() -> dict[Path, str]:
     core = [getattr(laws, name) for name in CORE]
 
     h = [header(H_OUTPUT), "#ifndef BIKEFMU_CONTROLLER_LAW_H", "#define BIKEFMU_CONTROLLER_LAW_H",
-         "", "/* value references of the controller FMU's variables */"]
+         "", '#include "fmu_symbol.h"', "",
+         "/* the external names, prefixed in a source FMU build (fmukit/native/fmu_symbol.h) */"]
+    h += [f"#define {name} FMU_SYMBOL({name})"
+          for name in ("law_names", "real_parameters", *(PREFIX + f for f in CORE))]
+    h += ["", "/* value references of the controller FMU's variables */"]
     h += [f"#define VR_{name.upper()} {vr}u" for name, vr in refs.items()]
     h += ["", "/* the values of the String parameter law; LAW_START is its start value */",
           f"#define N_LAWS {len(laws.LAWS)}",

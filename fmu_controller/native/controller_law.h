@@ -8,6 +8,18 @@
 #ifndef BIKEFMU_CONTROLLER_LAW_H
 #define BIKEFMU_CONTROLLER_LAW_H
 
+#include "fmu_symbol.h"
+
+/* the external names, prefixed in a source FMU build (fmukit/native/fmu_symbol.h) */
+#define law_names FMU_SYMBOL(law_names)
+#define real_parameters FMU_SYMBOL(real_parameters)
+#define law_is_finite FMU_SYMBOL(law_is_finite)
+#define law_is_finite_positive FMU_SYMBOL(law_is_finite_positive)
+#define law_is_finite_nonnegative FMU_SYMBOL(law_is_finite_nonnegative)
+#define law_is_positive FMU_SYMBOL(law_is_positive)
+#define law_clipped_steer FMU_SYMBOL(law_clipped_steer)
+#define law_advanced_intercept FMU_SYMBOL(law_advanced_intercept)
+
 /* value references of the controller FMU's variables */
 #define VR_THETA_MEASURED 0u
 #define VR_DELTA_MEASURED 1u

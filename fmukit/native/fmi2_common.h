@@ -25,6 +25,12 @@
  * Messages reach the host's logger only while logging is on (loggingOn of fmi2Instantiate,
  * or fmi2SetDebugLogging); categories are not filtered.  Nothing is allocated after
  * fmi2Instantiate except FMU states.
+ *
+ * Names: compiled with FMI2_FUNCTION_PREFIX (and the standard fmi2Functions.h) the FMI
+ * functions and every external name of the layer and of the model carry the prefix
+ * (fmu_symbol.h), so that several source FMUs link into one program; the shared library
+ * exports the FMI functions only (-fvisibility=hidden), under their standard names.  The
+ * layer has no global mutable state: everything lives in the instance.
  */
 #ifndef BIKEFMU_FMI2_COMMON_H
 #define BIKEFMU_FMI2_COMMON_H
@@ -32,6 +38,17 @@
 #include <stddef.h>
 
 #include "fmi2Functions.h"
+#include "fmu_symbol.h"
+
+/* the external names of the layer and of the model (fmu_symbol.h) */
+#define fmu_model FMU_SYMBOL(fmu_model)
+#define fmu_report FMU_SYMBOL(fmu_report)
+#define fmu_no_variable FMU_SYMBOL(fmu_no_variable)
+#define fmu_fixed FMU_SYMBOL(fmu_fixed)
+#define fmu_fixed_real FMU_SYMBOL(fmu_fixed_real)
+#define fmu_not_settable FMU_SYMBOL(fmu_not_settable)
+#define fmu_not_settable_real FMU_SYMBOL(fmu_not_settable_real)
+#define fmu_format_real FMU_SYMBOL(fmu_format_real)
 
 typedef struct FmuInstance FmuInstance;
 

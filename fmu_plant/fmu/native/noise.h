@@ -15,6 +15,13 @@
 
 #include <stdint.h>
 
+#include "fmu_symbol.h"
+
+/* the external names, prefixed in a source FMU build (fmu_symbol.h) */
+#define noise_seed FMU_SYMBOL(noise_seed)
+#define noise_next FMU_SYMBOL(noise_next)
+#define noise_normal FMU_SYMBOL(noise_normal)
+
 typedef struct {
     uint64_t s[4];
 } NoiseGenerator;

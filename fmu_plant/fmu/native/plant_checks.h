@@ -11,6 +11,11 @@
 
 #include <stddef.h>
 
+#include "fmu_symbol.h"
+
+/* the external name, prefixed in a source FMU build (fmu_symbol.h) */
+#define plant_check_parameters FMU_SYMBOL(plant_check_parameters)
+
 /* The parameters as the FMU holds them: p in the order of real_parameters. */
 typedef struct {
     const double *p;

@@ -15,7 +15,27 @@
 #ifndef BIKEFMU_PLANT_MODEL_H
 #define BIKEFMU_PLANT_MODEL_H
 
+#include "fmu_symbol.h"
 #include "noise.h"
+
+/* the external names, prefixed in a source FMU build (fmu_symbol.h) */
+#define plant_constants FMU_SYMBOL(plant_constants)
+#define plant_model_init FMU_SYMBOL(plant_model_init)
+#define plant_substeps FMU_SYMBOL(plant_substeps)
+#define plant_substep_refused FMU_SYMBOL(plant_substep_refused)
+#define plant_servo FMU_SYMBOL(plant_servo)
+#define plant_configuration FMU_SYMBOL(plant_configuration)
+#define plant_lean_row FMU_SYMBOL(plant_lean_row)
+#define plant_equations FMU_SYMBOL(plant_equations)
+#define plant_servo_derivative FMU_SYMBOL(plant_servo_derivative)
+#define plant_torque_derivative FMU_SYMBOL(plant_torque_derivative)
+#define plant_servo_torque FMU_SYMBOL(plant_servo_torque)
+#define plant_servo_rk4 FMU_SYMBOL(plant_servo_rk4)
+#define plant_servo_rk4_steps FMU_SYMBOL(plant_servo_rk4_steps)
+#define plant_advance FMU_SYMBOL(plant_advance)
+#define plant_steer_torque FMU_SYMBOL(plant_steer_torque)
+#define plant_state_init FMU_SYMBOL(plant_state_init)
+#define plant_step FMU_SYMBOL(plant_step)
 
 #define PLANT_N_PHYSICAL 26   /* the fields of BicycleParameters, in their order */
 #define PLANT_N_CONSTANTS 139 /* WHIPPLE_N_CONSTANTS of generated/whipple.h (checked there) */
