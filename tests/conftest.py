@@ -80,12 +80,6 @@ step = 0.02
 """
 
 
-def pytest_configure(config):
-    config.addinivalue_line(
-        "markers", "slow: takes about a minute (run by default; deselect with -m 'not slow')"
-    )
-
-
 def load_reference(name: str) -> dict:
     """The JSON reference file ``tests/data/name``."""
     return json.loads((REFERENCE / name).read_text(encoding="utf-8"))

@@ -173,6 +173,7 @@ def test_refused_step_of_the_native_plant():
     _same(a, b)
 
 
+@pytest.mark.fault_injection
 def test_ctrl_c_stops_the_compiled_loop_with_the_rows_so_far(sigint_after):
     outputs = {"outputs.variables": ["plant.theta", "plant.delta", "controller.steer_command"]}
     scenario = load_scenario(resolve_scenario("modified_straight_native"),

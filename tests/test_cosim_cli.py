@@ -88,6 +88,7 @@ def test_parse_value():
     assert parse_value("true") is True and parse_value('["a", "b"]') == ["a", "b"]
 
 
+@pytest.mark.fault_injection
 def test_ctrl_c_writes_partial_results_and_exits_130(tmp_path, capsys, sigint_after):
     # Ctrl-C 0.5 s into the stepping loop, long before the 2e6-step run could end
     sigint_after(0.5)

@@ -23,7 +23,7 @@ from fault_injection import KillWorker
 from cosim import project, studies
 from cosim.studies import Job, run_jobs
 
-pytestmark = pytest.mark.usefixtures("project_fmu_cache")
+pytestmark = [pytest.mark.usefixtures("project_fmu_cache"), pytest.mark.dask]
 
 C1 = "components.controller.start.c1"
 OMEGA0 = "components.controller.start.omega0"
@@ -201,6 +201,7 @@ def _busy_worker(client) -> str | None:
     return busy[0] if busy else None
 
 
+@pytest.mark.fault_injection
 def test_killed_worker_loses_no_run(cluster, scenario_dir, tmp_path):
     """Killing a worker while it runs a task loses no run and changes no byte of the result.
     Runs of 100 s (about 0.5 s each), and the worker killed is one seen busy after the first
@@ -240,6 +241,7 @@ def test_killed_worker_loses_no_run(cluster, scenario_dir, tmp_path):
     cluster.wait_for_workers(2)
 
 
+@pytest.mark.fault_injection
 def test_ctrl_c_exits_130_with_every_finished_row(cluster, scenario_dir, tmp_path):
     values = ",".join(f"{-4 + 0.05 * i:.2f}" for i in range(40))
     out = tmp_path / "out"
@@ -272,6 +274,7 @@ def test_ctrl_c_exits_130_with_every_finished_row(cluster, scenario_dir, tmp_pat
 
 # -- retries on the embedded cluster (ALLOWED_FAILURES = 1) -------------------------------------
 
+@pytest.mark.fault_injection
 def test_a_run_that_kills_its_worker_once_is_retried_and_one_that_always_does_is_a_failed_row(
         scenario_dir, tmp_path):
     values = [-4.0, -3.0, -2.0, -1.5]

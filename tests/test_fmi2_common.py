@@ -10,9 +10,12 @@ import random
 import struct
 import subprocess
 
+import pytest
 from conftest import require_tool
 
 from fmukit.source_fmu import NATIVE, fmi2_headers
+
+pytestmark = pytest.mark.compiler
 
 DRIVER = r"""
 #include <stdio.h>

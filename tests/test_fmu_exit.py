@@ -23,7 +23,11 @@ from hosts import fmpy_input, fmpy_rows, read_csv, run_edge, run_fmusim, write_i
 
 from cosim.project import CONTROLLER, NATIVE_CONTROLLER, NATIVE_PLANT, PLANT, project_fmu
 
-pytestmark = pytest.mark.usefixtures("project_fmu_cache")
+pytestmark = [
+    pytest.mark.usefixtures("project_fmu_cache"),
+    pytest.mark.native_host,
+    pytest.mark.compiler,
+]
 
 RUNS = 20
 STOP, INTERVAL = 2.0, 0.01

@@ -214,6 +214,7 @@ def test_a_fall_leaves_the_state_of_the_reported_time_in_both_plants(make):
 
 
 @pytest.mark.parametrize("name", PLANTS)
+@pytest.mark.native_host
 def test_fmusim_records_no_second_lean_at_the_fall(fmusim, tmp_path, name):
     out = tmp_path / "fall.csv"
     proc = run_fmusim(fmusim, project_fmu(name), out, stop=10.0, interval=0.02,

@@ -20,7 +20,7 @@ from fmu_controller.build_native import build_native_controller_fmu
 from fmu_plant.fmu.build_native import build_native_plant_fmu
 
 #: C compilers and two FMU builds: some minutes
-pytestmark = [pytest.mark.compiler, pytest.mark.slow]
+pytestmark = [pytest.mark.compiler, pytest.mark.slow, pytest.mark.native_host]
 
 HOSTS = Path(__file__).resolve().parent / "hosts"
 #: the standard FMI 2.0 headers (those of the Reference FMUs, which honour FMI2_FUNCTION_PREFIX)

@@ -112,6 +112,7 @@ except OSError as exc:
 """
 
 
+@pytest.mark.fault_injection
 def test_a_full_disk_keeps_the_previous_csv(tmp_path):
     path = tmp_path / "run.csv"
     path.write_text("the previous result\n")
@@ -123,6 +124,7 @@ def test_a_full_disk_keeps_the_previous_csv(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv"]
 
 
+@pytest.mark.fault_injection
 def test_a_kill_during_the_write_keeps_the_previous_csv(tmp_path):
     path = tmp_path / "run.csv"
     path.write_text("the previous result\n")
@@ -132,6 +134,7 @@ def test_a_kill_during_the_write_keeps_the_previous_csv(tmp_path):
     assert path.read_text() == "the previous result\n"
 
 
+@pytest.mark.fault_injection
 def test_run_on_a_full_disk_exits_1_and_keeps_the_previous_files(tmp_path):
     simulate(load_scenario(resolve_scenario("straight"), {"experiment.stop": 0.1}))  # unpack
     out = tmp_path / "out"
@@ -246,6 +249,7 @@ def test_row_store_chunks_and_strides():
         np.testing.assert_array_equal(store.data()["time"], np.arange(0, 10, stride))
 
 
+@pytest.mark.fault_injection
 def test_a_killed_run_leaves_a_readable_partial_csv(tmp_path):
     simulate(load_scenario(resolve_scenario("straight"), {"experiment.stop": 0.1}))  # unpack
     (tmp_path / "straight.csv").write_text("the previous result\n")
@@ -310,6 +314,7 @@ def test_run_refuses_a_plant_of_too_many_substeps_up_front(tmp_path):
 # --- Ctrl-C ------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("loop", LOOPS)
+@pytest.mark.fault_injection
 def test_ctrl_c_ends_the_run_with_complete_files(tmp_path, capsys, sigint_after, loop):
     sigint_after(0.5)
     code = main(["run", "modified_straight_native", "--set", "experiment.stop=20000",

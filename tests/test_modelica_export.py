@@ -114,6 +114,7 @@ def checked(tmp_path_factory):
 
 
 @pytest.mark.parametrize("mode", ["servo", "torque"])
+@pytest.mark.third_party_engine
 def test_model_is_balanced(checked, mode):
     _, answer = checked[mode]
     s = answer["structure"]
@@ -128,6 +129,7 @@ def test_model_is_balanced(checked, mode):
 
 
 @pytest.mark.parametrize("mode", ["servo", "torque"])
+@pytest.mark.third_party_engine
 def test_derivatives_equal_the_python_plant(checked, mode):
     points, answer = checked[mode]
     assert len(answer["points"]) == N_POINTS
@@ -144,6 +146,7 @@ SIMULATIONS = {  # mode: (settings, inputs) of a 0.5 s run from a 0.02 rad lean
 
 
 @pytest.mark.parametrize("mode", ["servo", "torque"])
+@pytest.mark.third_party_engine
 def test_simulation_in_rumoca_follows_the_python_plant(tmp_path, mode):
     """The model runs in a Modelica simulator: rumoca's BDF run (rtol 1e-10) against DOP853.
 
@@ -169,6 +172,7 @@ def test_simulation_in_rumoca_follows_the_python_plant(tmp_path, mode):
 
 
 @pytest.mark.parametrize("mode", ["servo", "torque"])
+@pytest.mark.third_party_engine
 def test_parameters_have_units_descriptions_and_the_sets_defaults(checked, mode):
     parameters = checked[mode][1]["parameters"]
     values = get_parameters(SET[mode]).to_dict()
@@ -185,6 +189,7 @@ def test_parameters_have_units_descriptions_and_the_sets_defaults(checked, mode)
         assert parameters[name]["description"]
 
 
+@pytest.mark.third_party_engine
 def test_msl_connectors_give_the_same_model(tmp_path, checked):
     """Without --standalone the connectors are the Modelica Standard Library's (a stub here)."""
     library = tmp_path / "lib" / "Modelica"
@@ -206,6 +211,7 @@ def delete_statement(text: str, name: str) -> str:
 
 
 @pytest.mark.parametrize("deleted", ["der(psi)", "m11", "front_height"])
+@pytest.mark.third_party_engine
 def test_a_deleted_equation_fails_the_balance_check(tmp_path, deleted):
     model = export(tmp_path, "torque")
     if deleted == "front_height":  # the constraint itself, not the height's definition
@@ -220,6 +226,7 @@ def test_a_deleted_equation_fails_the_balance_check(tmp_path, deleted):
     assert "points" not in answer
 
 
+@pytest.mark.third_party_engine
 def test_a_changed_equation_fails_the_comparison(tmp_path):
     """A sign error in one generated equation keeps the balance but not the derivatives."""
     model = export(tmp_path, "torque")

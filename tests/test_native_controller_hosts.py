@@ -114,6 +114,7 @@ print("modules", sorted(m for m in sys.modules if m.startswith("bikefmu")))
 """
 
 
+@pytest.mark.third_party_engine
 def test_runs_in_libcosim(native_fmu, tmp_path):
     check_reference_covers_the_law()
     n = round(STOP / STEP)
@@ -178,6 +179,7 @@ def ecos_cli(work: Path) -> Path:
     return copy / "ecos"
 
 
+@pytest.mark.third_party_engine
 def test_runs_in_the_ecos_cli_without_preload(native_fmu, tmp_path):
     check_reference_covers_the_law()
     system = tmp_path / "system"

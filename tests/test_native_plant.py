@@ -537,6 +537,7 @@ def _kernel_clones(library: Path) -> set[str]:
     return {line.split()[-1] for line in symbols.stdout.splitlines() if line.endswith(".avx2")}
 
 
+@pytest.mark.compiler
 def test_compiles_from_its_source_files(native_fmu, tmp_path):
     """A user's build: the <SourceFiles> list compiled with plain gcc, with FMPy (cmake), and
     with one version of the kernels (-DWHIPPLE_KERNEL=, no AVX2 clones): the same bits."""
@@ -572,6 +573,7 @@ def test_compiles_from_its_source_files(native_fmu, tmp_path):
 
 
 @pytest.mark.parametrize("compiler", ["gcc", "clang"])
+@pytest.mark.compiler
 def test_sources_compile_without_warnings(native_fmu, tmp_path, compiler):
     """Both native FMUs' sources with -Wall -Wextra -pedantic (C99)."""
     cc = require_tool(compiler, f"apt-get install {compiler}")

@@ -29,6 +29,8 @@ from fmu_instance import FmuInstance
 from cosim import ExportWarning, load_scenario, resolve_scenario, simulate, write_ssp
 from cosim.export.ssp import PARAMETER_SET
 
+pytestmark = pytest.mark.third_party_engine
+
 STOP, STEP = 2.0, 0.01
 N = round(STOP / STEP)
 COMPARED = ["plant.theta", "plant.delta", "plant.theta_measured", "controller.intercept"]

@@ -59,6 +59,7 @@ def test_reference_outputs():
 
 
 @pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.compiler
 def test_python_and_c_draw_the_same_samples(c_noise, seed):
     state = CState()
     c_noise.noise_seed(ctypes.byref(state), seed)

@@ -135,6 +135,7 @@ def fake_simulate(scenario):
     return fake_result(t, 0.02 * np.exp(c1 * t) * np.cos(6 * t))
 
 
+@pytest.mark.dask
 def test_run_grid_keeps_going_after_failures(scenario):
     key = "components.controller.start.c1"
     rows = studies.run_grid(scenario, {key: [-1.0, 1.0, 2.0, -0.5]}, workers=2,
@@ -147,6 +148,7 @@ def test_run_grid_keeps_going_after_failures(scenario):
     assert rows[3]["envelope_rate"] == pytest.approx(-0.5, rel=1e-3)
 
 
+@pytest.mark.dask
 def test_run_grid_end_to_end(scenario, tmp_path):
     """Real co-simulations: a stable run, a fall (c1 > 0 steers away from the fall) and an
     override the scenario rejects are three rows."""
@@ -235,6 +237,7 @@ def test_cli_bad_arguments_exit_2(scenario, capsys, argv, message):
     assert len(err.strip().splitlines()) == 1 and message in err
 
 
+@pytest.mark.dask
 def test_cli_grid_writes_csv_and_heatmap(scenario, tmp_path, capsys):
     out = tmp_path / "out"
     status = run_cli(["sweep", str(scenario), "--set", "components.controller.start.c1=-4,-3",
@@ -249,6 +252,7 @@ def test_cli_grid_writes_csv_and_heatmap(scenario, tmp_path, capsys):
     assert (out / "sweep_test_sweep_max_abs_theta.png").is_file()
 
 
+@pytest.mark.dask
 def test_cli_latency_writes_map_and_critical_delays(scenario, tmp_path, capsys):
     out = tmp_path / "out"
     status = run_cli(["sweep", "latency", str(scenario), "--steps", "0.05",
