@@ -21,7 +21,7 @@ from cosim.cli import main
 from cosim.engine import compiled
 from cosim.engine.master import LoopError, SimulationInterrupted
 
-pytestmark = pytest.mark.usefixtures("project_fmu_cache")
+pytestmark = [pytest.mark.usefixtures("project_fmu_cache"), pytest.mark.slow]
 
 
 @pytest.fixture(autouse=True)

@@ -23,7 +23,7 @@ from fault_injection import KillWorker
 from cosim import project, studies
 from cosim.studies import Job, run_jobs
 
-pytestmark = [pytest.mark.usefixtures("project_fmu_cache"), pytest.mark.dask]
+pytestmark = [pytest.mark.usefixtures("project_fmu_cache"), pytest.mark.dask, pytest.mark.slow]
 
 C1 = "components.controller.start.c1"
 OMEGA0 = "components.controller.start.omega0"

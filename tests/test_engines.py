@@ -33,7 +33,7 @@ from cosim.export.osp import write_osp
 from cosim.export.ssp import PARAMETER_SET, SSD_NAME, ExportWarning, write_ssp
 from fmukit.archive import write_deterministic_zip
 
-pytestmark = pytest.mark.third_party_engine
+pytestmark = [pytest.mark.third_party_engine, pytest.mark.slow]
 
 STOP, STEP = 2.0, 0.01
 N = round(STOP / STEP)

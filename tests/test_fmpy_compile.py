@@ -17,7 +17,7 @@ from fmpy import simulate_fmu
 
 from cosim import project_fmu
 
-pytestmark = [pytest.mark.usefixtures("project_fmu_cache"), pytest.mark.compiler]
+pytestmark = [pytest.mark.usefixtures("project_fmu_cache"), pytest.mark.compiler, pytest.mark.slow]
 
 RUNS = {
     "SteeringControllerNative": {

@@ -27,6 +27,7 @@ pytestmark = [
     pytest.mark.usefixtures("project_fmu_cache"),
     pytest.mark.native_host,
     pytest.mark.compiler,
+    pytest.mark.slow,
 ]
 
 RUNS = 20

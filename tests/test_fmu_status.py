@@ -36,7 +36,7 @@ from fmu_controller.variables import TABLE as CONTROLLER_TABLE
 from fmu_plant.fmu.variables import TABLE as PLANT_TABLE
 from fmukit.table import initial_dependencies
 
-pytestmark = pytest.mark.usefixtures("project_fmu_cache")
+pytestmark = [pytest.mark.usefixtures("project_fmu_cache"), pytest.mark.slow]
 
 FMI2_DISCARD, FMI2_ERROR = 2, 3
 PLANTS, CONTROLLERS = (PLANT, NATIVE_PLANT), (CONTROLLER, NATIVE_CONTROLLER)

@@ -224,6 +224,7 @@ def test_the_streamed_csv_is_the_written_csv(tmp_path, loop, case):
     assert len(_rows(streamed)) == len(res) and not (tmp_path / "streamed.csv.part").exists()
 
 
+@pytest.mark.slow
 def test_a_streamed_run_too_large_for_memory_keeps_every_stride_th_row(tmp_path, monkeypatch):
     monkeypatch.setattr(storage, "MEMORY_LIMIT", 40_000)
     scenario = load_scenario(resolve_scenario("modified_straight_native"),
@@ -292,6 +293,7 @@ def test_the_plant_refuses_a_step_of_more_than_a_million_substeps(fmu_instance, 
     assert inst.get("theta") != [0.02]
 
 
+@pytest.mark.slow
 def test_run_refuses_a_plant_of_too_many_substeps_up_front(tmp_path):
     proc = _python(f"""
     from cosim.cli import main

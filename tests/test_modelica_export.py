@@ -26,6 +26,8 @@ from fmu_plant.model.params import FIELD_INFO, get_parameters
 from fmu_plant.model.whipple import Bicycle
 from fmukit.table import named
 
+pytestmark = pytest.mark.slow
+
 pytest.importorskip("rumoca", reason="rumoca compiles the exported Modelica model")
 pytest.importorskip("pymoca", reason="pymoca evaluates the exported Modelica model")
 

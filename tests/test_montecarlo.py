@@ -151,6 +151,7 @@ def test_jobs_share_their_samples_across_grid_points_and_get_valid_bicycles(stud
 
 @pytest.mark.dask
 @pytest.mark.fault_injection
+@pytest.mark.slow
 def test_results_do_not_depend_on_workers_or_on_a_retried_run(study_file, tmp_path):
     """1 worker, 3 workers, and 2 workers with a run that kills its worker the first time:
     byte-identical CSVs."""
@@ -173,6 +174,7 @@ def test_results_do_not_depend_on_workers_or_on_a_retried_run(study_file, tmp_pa
 
 
 @pytest.mark.dask
+@pytest.mark.slow
 def test_cli_montecarlo(study_file, tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["montecarlo", str(study_file), "--samples", "2", "--workers", "2",

@@ -176,6 +176,7 @@ def test_compile_error_names_the_file(tmp_path):
         compile_shared_object(tmp_path, tmp_path / "x.so", files=("broken.c",))
 
 
+@pytest.mark.slow
 def test_build_cli_native(tmp_path, capsys):
     from cosim.cli import main
     assert main(["build", "--out", str(tmp_path), "--native"]) == 0

@@ -26,6 +26,8 @@ from cosim import load_scenario, simulate
 from cosim.project import NATIVE_CONTROLLER, project_fmu
 from fmu_controller.laws import ControlLaw, advance_intercept, steer_command
 
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 TIMEOUT = 120  # s per engine run
 

@@ -34,6 +34,8 @@ from fmukit.c_translate import TranslationError, translate
 from fmukit.source_fmu import CFLAGS, compile_shared_object, fmi2_headers
 from fmukit.source_fmu import NATIVE as FMI_LAYER
 
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 FMI2_DISCARD = 2
 FMI2_ERROR = 3

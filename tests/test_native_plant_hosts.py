@@ -29,7 +29,7 @@ from fmu_instance import FmuInstance
 from cosim import ExportWarning, load_scenario, resolve_scenario, simulate, write_ssp
 from cosim.export.ssp import PARAMETER_SET
 
-pytestmark = pytest.mark.third_party_engine
+pytestmark = [pytest.mark.third_party_engine, pytest.mark.slow]
 
 STOP, STEP = 2.0, 0.01
 N = round(STOP / STEP)

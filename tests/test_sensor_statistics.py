@@ -15,6 +15,8 @@ import pytest
 from fmu_plant.fmu.plant import Sensor
 from fmu_plant.fmu.variables import defaults
 
+pytestmark = pytest.mark.slow
+
 Z = 5.0  # standard errors
 
 

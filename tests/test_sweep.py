@@ -136,6 +136,7 @@ def fake_simulate(scenario):
 
 
 @pytest.mark.dask
+@pytest.mark.slow
 def test_run_grid_keeps_going_after_failures(scenario):
     key = "components.controller.start.c1"
     rows = studies.run_grid(scenario, {key: [-1.0, 1.0, 2.0, -0.5]}, workers=2,
@@ -149,6 +150,7 @@ def test_run_grid_keeps_going_after_failures(scenario):
 
 
 @pytest.mark.dask
+@pytest.mark.slow
 def test_run_grid_end_to_end(scenario, tmp_path):
     """Real co-simulations: a stable run, a fall (c1 > 0 steers away from the fall) and an
     override the scenario rejects are three rows."""
@@ -238,6 +240,7 @@ def test_cli_bad_arguments_exit_2(scenario, capsys, argv, message):
 
 
 @pytest.mark.dask
+@pytest.mark.slow
 def test_cli_grid_writes_csv_and_heatmap(scenario, tmp_path, capsys):
     out = tmp_path / "out"
     status = run_cli(["sweep", str(scenario), "--set", "components.controller.start.c1=-4,-3",
@@ -253,6 +256,7 @@ def test_cli_grid_writes_csv_and_heatmap(scenario, tmp_path, capsys):
 
 
 @pytest.mark.dask
+@pytest.mark.slow
 def test_cli_latency_writes_map_and_critical_delays(scenario, tmp_path, capsys):
     out = tmp_path / "out"
     status = run_cli(["sweep", "latency", str(scenario), "--steps", "0.05",
