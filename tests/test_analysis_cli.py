@@ -166,6 +166,7 @@ def test_hopf_speed_matches_alpha1():
     assert alpha1(bike, -4.0, omega) == pytest.approx(1.0, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_limit_cycle_json(capsys):
     data = run_json(capsys, "limit-cycle", "--c1", "-4", "--omega0", "7.5", "--eps", "0.1",
                     "--delta1", "0.1")

@@ -62,6 +62,7 @@ def test_zero_order_hold_converges_at_first_order(scenario):
     assert np.all(np.diff(errors) < 0.0)
 
 
+@pytest.mark.slow
 def test_latency_map_matches_the_sampled_data_prediction(scenario):
     """steps {10, 50} ms x delays {0, 0.1, 0.3} s: the co-simulation's classification equals
     the prediction (rho < 1) in every cell not adjacent to the predicted boundary."""
@@ -80,6 +81,7 @@ def test_latency_map_matches_the_sampled_data_prediction(scenario):
     assert rho[(0.01, 0.0)] < 1.0 < rho[(0.05, 0.3)]
 
 
+@pytest.mark.slow
 def test_latency_map_of_the_modified_law_from_its_equilibrium(scenario):
     """Law 'modified' (the intercept adapts to the drift), started at the equilibrium the
     theory linearises about with the lean perturbed by 0.01 rad; cells far from rho = 1."""

@@ -32,6 +32,7 @@ def test_list(capsys):
     assert all(len(ln.split(None, 1)) == 2 for ln in out)
 
 
+@pytest.mark.slow
 def test_shipped_scenario_end_to_end(tmp_path, capsys):
     code = main(["run", "modified_circle", "--set", "experiment.stop=0.5",
                  "--output-dir", str(tmp_path)])

@@ -12,6 +12,7 @@ import pytest
 from cosim import project
 
 
+@pytest.mark.slow
 def test_built_once_and_cached(tmp_path, monkeypatch):
     monkeypatch.setenv("BIKEFMU_CACHE", str(tmp_path))
     path = project.project_fmu("SteeringController")
@@ -53,6 +54,7 @@ def test_hash_changes_with_the_sources(monkeypatch, tmp_path):
         project.project_fmu("Bicycle")
 
 
+@pytest.mark.slow
 def test_concurrent_builds(tmp_path):
     code = (f"import sys; sys.path.insert(0, {str(project.ROOT)!r}); "
             "from cosim import project_fmu; print(project_fmu('SteeringController'))")

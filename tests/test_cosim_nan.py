@@ -98,6 +98,7 @@ def test_nan_run_exits_1_with_every_row_in_the_csv(scenario, tmp_path, capsys):
     assert (out / "faulty_sensor.png").exists()
 
 
+@pytest.mark.slow
 def test_sweep_records_the_nan_run_as_a_failed_row_and_carries_on(scenario):
     key = "components.sensor.start.nan_time"
     rows = studies.run_grid(scenario(), {key: [NAN_TIME, 100.0]}, workers=1, progress=False)

@@ -146,6 +146,7 @@ def test_unreadable_scenarios(tmp_path):
         load_scenario(bad)
 
 
+@pytest.mark.slow
 def test_shipped_scenarios_are_valid():
     from cosim import shipped_scenarios
     shipped = shipped_scenarios()

@@ -149,6 +149,7 @@ def test_lyapunov_step_sizes_agree(bike, info):
 
 
 # -- limit cycle --------------------------------------------------------------------------
+@pytest.mark.slow
 def test_limit_cycle_paper(bike, info):
     """The study's scenario: below omega_c (and omega~_c) the saturated law oscillates.
 
@@ -173,6 +174,7 @@ def _start_on_cycle(bike, omega0, eps, delta1, amplitude):
     return (q / q[0]).real * amplitude, eig[np.argmax(eig.imag)].real
 
 
+@pytest.mark.slow
 def test_limit_cycle_normal_form(bike, info):
     """amplitude^2 ~ linear in omega~_c - omega0, slope of the normal form, period -> 2pi/w.
 

@@ -90,6 +90,7 @@ def test_ideal_servo_limit_of_the_continuous_loop(bike):
 
 # -- sampled loop -----------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_zoh_is_exact(bike):
     A, B, _ = L.loop_model(bike, C1, 7.0, zeta=0.8)  # distinct servo poles (zeta = 1: defective)
     h = 0.01
@@ -167,6 +168,7 @@ def test_below_the_critical_speed_unstable_for_every_step(bike):
     assert math.isnan(L.critical_delay(bike, C1, omega0, 1e-3))
 
 
+@pytest.mark.slow
 def test_critical_delay_decreases_with_speed_and_matches_the_continuous_margin(bike):
     omegas = [6.5, 7.0, 8.0, 10.0]
     tau = L.critical_delay_vs_speed(bike, omegas, C1, h=1e-3)

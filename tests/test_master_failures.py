@@ -135,6 +135,7 @@ def test_a_kill_during_the_write_keeps_the_previous_csv(tmp_path):
 
 
 @pytest.mark.fault_injection
+@pytest.mark.slow
 def test_run_on_a_full_disk_exits_1_and_keeps_the_previous_files(tmp_path):
     simulate(load_scenario(resolve_scenario("straight"), {"experiment.stop": 0.1}))  # unpack
     out = tmp_path / "out"

@@ -10,11 +10,14 @@ import sys
 import zipfile
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = sorted(p.name for p in (ROOT / "scenarios").glob("*.toml"))
 STUDIES = sorted(p.name for p in (ROOT / "scenarios" / "studies").glob("*.toml"))
 
 
+@pytest.mark.slow
 def test_wheel_contains_the_shipped_scenarios(tmp_path):
     assert len(SHIPPED) == 8 and len(STUDIES) == 2
     src = tmp_path / "src"  # a copy, so that the build writes nothing into the source tree

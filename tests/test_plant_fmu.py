@@ -268,6 +268,7 @@ def _closed_loop(fmu_dir, fmu_instance, delta_star, stop, h):
     return plant, ctl, per_step
 
 
+@pytest.mark.slow
 def test_closed_loop_intercept_converges_to_drift_compensation(fmu_dir, fmu_instance):
     plant, ctl, per_step = _closed_loop(fmu_dir, fmu_instance, 0.0, 200.0, 0.05)
     theta, delta = plant.get("theta", "delta")
@@ -278,6 +279,7 @@ def test_closed_loop_intercept_converges_to_drift_compensation(fmu_dir, fmu_inst
     assert abs(delta) < 1e-3 and abs(theta) < 1e-3
 
 
+@pytest.mark.slow
 def test_closed_loop_steer_settles_to_delta_star(fmu_dir, fmu_instance):
     plant, _ctl, _ = _closed_loop(fmu_dir, fmu_instance, 0.5, 200.0, 0.05)
     delta, = plant.get("delta")
@@ -323,6 +325,7 @@ def _closed_loop_in_process(plant, h, stop, z0, gain=-4.0, omega=7.0):
 
 
 @pytest.mark.parametrize("h", [0.001, 0.01])
+@pytest.mark.slow
 def test_rk4_closed_loop_matches_dop853(h):
     """RK4 (1 ms substeps) against DOP853 (rtol 1e-10): closed loop, wn = 50 rad/s, 5 s."""
     z0 = [0.05, 0.0, 0.0, 0.0, 7.0, 0.0, 0.0, 0.0]

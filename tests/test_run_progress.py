@@ -52,6 +52,7 @@ def _run_on_terminal(args: list[str], out: Path) -> tuple[int, str]:
     return proc.wait(timeout=120), seen.decode("utf-8", "replace")
 
 
+@pytest.mark.slow
 def test_a_run_on_a_terminal_shows_its_rows_and_erases_the_bar(tmp_path):
     status, seen = _run_on_terminal(RUN, tmp_path)
     assert status == 0
@@ -60,6 +61,7 @@ def test_a_run_on_a_terminal_shows_its_rows_and_erases_the_bar(tmp_path):
     assert seen.endswith("\r") and seen.split("\r")[-2].strip() == ""  # erased at the end
 
 
+@pytest.mark.slow
 def test_quiet_shows_no_bar(tmp_path):
     status, seen = _run_on_terminal([*RUN, "--quiet"], tmp_path)
     assert status == 0 and seen == ""

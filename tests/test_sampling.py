@@ -65,6 +65,7 @@ def test_noise_seeds_fit_an_fmi_integer_and_come_from_the_seed_sequence():
     assert seeds[7] == int(child.generate_state(1, np.uint64)[0] >> np.uint64(33))
 
 
+@pytest.mark.slow
 def test_redrawn_samples_keep_the_others_and_meet_the_test():
     def valid(v):
         return v["a"] > 1.0  # a third of the first draws
