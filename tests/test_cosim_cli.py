@@ -46,6 +46,7 @@ def test_shipped_scenario_end_to_end(tmp_path, capsys):
     assert str(csv) in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_failed_run_exit_1_and_complete_csv(tmp_path, capsys):
     scen = tmp_path / "fall.toml"
     scen.write_text(FALLING_BICYCLE)

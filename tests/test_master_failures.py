@@ -278,6 +278,7 @@ def test_a_killed_run_leaves_a_readable_partial_csv(tmp_path):
 # --- substeps ----------------------------------------------------------------------------
 
 @pytest.mark.parametrize("name", ["BicyclePlant", "BicyclePlantNative"])
+@pytest.mark.slow
 def test_the_plant_refuses_a_step_of_more_than_a_million_substeps(fmu_instance, name):
     inst = fmu_instance(project_fmu(name), name="plant")
     inst.init({"integrator": "rk4", "max_substep": H / 1.5e6, "theta0": 0.02})
