@@ -21,7 +21,7 @@ from cosim.cli import main
 from cosim.engine import compiled
 from cosim.engine.master import LoopError, SimulationInterrupted
 
-pytestmark = pytest.mark.usefixtures("project_fmu_cache")
+pytestmark = [pytest.mark.usefixtures("project_fmu_cache"), pytest.mark.slow]
 
 
 @pytest.fixture(autouse=True)
@@ -173,6 +173,7 @@ def test_refused_step_of_the_native_plant():
     _same(a, b)
 
 
+@pytest.mark.fault_injection
 def test_ctrl_c_stops_the_compiled_loop_with_the_rows_so_far(sigint_after):
     outputs = {"outputs.variables": ["plant.theta", "plant.delta", "controller.steer_command"]}
     scenario = load_scenario(resolve_scenario("modified_straight_native"),

@@ -32,6 +32,7 @@ def test_list(capsys):
     assert all(len(ln.split(None, 1)) == 2 for ln in out)
 
 
+@pytest.mark.slow
 def test_shipped_scenario_end_to_end(tmp_path, capsys):
     code = main(["run", "modified_circle", "--set", "experiment.stop=0.5",
                  "--output-dir", str(tmp_path)])
@@ -45,6 +46,7 @@ def test_shipped_scenario_end_to_end(tmp_path, capsys):
     assert str(csv) in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_failed_run_exit_1_and_complete_csv(tmp_path, capsys):
     scen = tmp_path / "fall.toml"
     scen.write_text(FALLING_BICYCLE)
@@ -88,6 +90,7 @@ def test_parse_value():
     assert parse_value("true") is True and parse_value('["a", "b"]') == ["a", "b"]
 
 
+@pytest.mark.fault_injection
 def test_ctrl_c_writes_partial_results_and_exits_130(tmp_path, capsys, sigint_after):
     # Ctrl-C 0.5 s into the stepping loop, long before the 2e6-step run could end
     sigint_after(0.5)

@@ -36,7 +36,7 @@ from fmu_controller.variables import TABLE as CONTROLLER_TABLE
 from fmu_plant.fmu.variables import TABLE as PLANT_TABLE
 from fmukit.table import initial_dependencies
 
-pytestmark = pytest.mark.usefixtures("project_fmu_cache")
+pytestmark = [pytest.mark.usefixtures("project_fmu_cache"), pytest.mark.slow]
 
 FMI2_DISCARD, FMI2_ERROR = 2, 3
 PLANTS, CONTROLLERS = (PLANT, NATIVE_PLANT), (CONTROLLER, NATIVE_CONTROLLER)
@@ -214,6 +214,7 @@ def test_a_fall_leaves_the_state_of_the_reported_time_in_both_plants(make):
 
 
 @pytest.mark.parametrize("name", PLANTS)
+@pytest.mark.native_host
 def test_fmusim_records_no_second_lean_at_the_fall(fmusim, tmp_path, name):
     out = tmp_path / "fall.csv"
     proc = run_fmusim(fmusim, project_fmu(name), out, stop=10.0, interval=0.02,

@@ -96,6 +96,7 @@ def test_ideal_servo_limit_of_the_continuous_loop(bike):
 
 # -- sampled loop -----------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_zoh_is_exact(bike):
     # distinct servo poles (zeta = 1: defective)
     A, B, _ = L.loop_model(bike, lin(7.0), SteerServo(zeta=0.8))
@@ -177,6 +178,7 @@ def test_below_the_critical_speed_unstable_for_every_step(bike):
     assert math.isnan(L.critical_delay(bike, law, h=1e-3))
 
 
+@pytest.mark.slow
 def test_critical_delay_decreases_with_speed_and_matches_the_continuous_margin(bike):
     omegas = [6.5, 7.0, 8.0, 10.0]
     tau = L.critical_delay_vs_speed(bike, lin(7.0), omegas, h=1e-3)

@@ -113,6 +113,7 @@ except OSError as exc:
 """
 
 
+@pytest.mark.fault_injection
 def test_a_full_disk_keeps_the_previous_csv(tmp_path):
     path = tmp_path / "run.csv"
     path.write_text("the previous result\n")
@@ -124,6 +125,7 @@ def test_a_full_disk_keeps_the_previous_csv(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv"]
 
 
+@pytest.mark.fault_injection
 def test_a_kill_during_the_write_keeps_the_previous_csv(tmp_path):
     path = tmp_path / "run.csv"
     path.write_text("the previous result\n")
@@ -133,6 +135,8 @@ def test_a_kill_during_the_write_keeps_the_previous_csv(tmp_path):
     assert path.read_text() == "the previous result\n"
 
 
+@pytest.mark.fault_injection
+@pytest.mark.slow
 def test_run_on_a_full_disk_exits_1_and_keeps_the_previous_files(tmp_path):
     simulate(load_scenario(resolve_scenario("straight"), {"experiment.stop": 0.1}))  # unpack
     out = tmp_path / "out"
@@ -223,6 +227,7 @@ def test_the_streamed_csv_is_the_written_csv(tmp_path, loop, case):
     assert len(_rows(streamed)) == len(res) and not list(tmp_path.glob("streamed.csv.*part"))
 
 
+@pytest.mark.slow
 def test_a_streamed_run_too_large_for_memory_keeps_every_stride_th_row(tmp_path, monkeypatch):
     monkeypatch.setattr(storage, "MEMORY_LIMIT", 40_000)
     scenario = load_scenario(resolve_scenario("modified_straight_native"),
@@ -248,6 +253,7 @@ def test_row_store_chunks_and_strides():
         np.testing.assert_array_equal(store.data()["time"], np.arange(0, 10, stride))
 
 
+@pytest.mark.fault_injection
 def test_a_killed_run_leaves_a_readable_partial_csv(tmp_path):
     simulate(load_scenario(resolve_scenario("straight"), {"experiment.stop": 0.1}))  # unpack
     (tmp_path / "straight.csv").write_text("the previous result\n")
@@ -276,6 +282,7 @@ def test_a_killed_run_leaves_a_readable_partial_csv(tmp_path):
 # --- substeps ----------------------------------------------------------------------------
 
 @pytest.mark.parametrize("name", ["BicyclePlant", "BicyclePlantNative"])
+@pytest.mark.slow
 def test_the_plant_refuses_a_step_of_more_than_a_million_substeps(fmu_instance, name):
     inst = fmu_instance(project_fmu(name), name="plant")
     inst.init({"integrator": "rk4", "max_substep": H / 1.5e6, "theta0": 0.02})
@@ -292,6 +299,7 @@ def test_the_plant_refuses_a_step_of_more_than_a_million_substeps(fmu_instance, 
     assert inst.get("theta") != [0.02]
 
 
+@pytest.mark.slow
 def test_run_refuses_a_plant_of_too_many_substeps_up_front(tmp_path):
     proc = _python(f"""
     from cosim.cli import main
@@ -314,6 +322,7 @@ def test_run_refuses_a_plant_of_too_many_substeps_up_front(tmp_path):
 # --- Ctrl-C ------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("loop", LOOPS)
+@pytest.mark.fault_injection
 def test_ctrl_c_ends_the_run_with_complete_files(tmp_path, capsys, sigint_after, loop):
     sigint_after(0.5)
     code = main(["run", "modified_straight_native", "--set", "experiment.stop=20000",

@@ -26,6 +26,8 @@ from cosim import load_scenario, simulate
 from cosim.project import NATIVE_CONTROLLER, project_fmu
 from fmu_controller.laws import ControlLaw, advance_intercept, steer_command
 
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 TIMEOUT = 120  # s per engine run
 
@@ -114,6 +116,7 @@ print("modules", sorted(m for m in sys.modules if m.startswith("bikefmu")))
 """
 
 
+@pytest.mark.third_party_engine
 def test_runs_in_libcosim(native_fmu, tmp_path):
     check_reference_covers_the_law()
     n = round(STOP / STEP)
@@ -178,6 +181,7 @@ def ecos_cli(work: Path) -> Path:
     return copy / "ecos"
 
 
+@pytest.mark.third_party_engine
 def test_runs_in_the_ecos_cli_without_preload(native_fmu, tmp_path):
     check_reference_covers_the_law()
     system = tmp_path / "system"
