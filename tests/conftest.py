@@ -195,7 +195,8 @@ def probe_loop(probe_fmu: Path, start: dict, *, in_loop: bool = True,
                stop: float = 1.0, extra: str = "",
                order: tuple[str, ...] = ("probe", "controller", "plant")) -> str:
     """A scenario (TOML) of the plant under the linear law with the probe FMU reading the
-    lean: between the plant and the controller (``in_loop``) or only watching it.  ``start``:
+    lean: between the plant and the controller (``in_loop``) or only watching it, stopped by
+    the plant's fall as the shipped scenarios are.  ``start``:
     the probe's start values; ``outputs``: the recorded variables (default: every one);
     ``extra``: more components and connections (TOML); ``order``: the gauss-seidel order."""
     values = ", ".join(f"{k} = {v!r}" for k, v in start.items())
@@ -219,5 +220,6 @@ start = {{ law = "linear", c1 = -4.0, c0 = 0.0, omega0 = 7.0 }}
 [experiment]
 stop = {stop!r}
 step = 0.01
-coupling = "{coupling}"{visits}{recorded}
+coupling = "{coupling}"
+stop_when = ["plant.fallen"]{visits}{recorded}
 """)

@@ -162,6 +162,38 @@ def test_fall(tmp_path, coupling):
     _same(a, b)
 
 
+@pytest.mark.parametrize("plant", ["python", "native"])
+@pytest.mark.parametrize("coupling", COUPLINGS)
+def test_without_stop_rules_the_plant_ends_the_run_by_terminating(plant, coupling):
+    """No stop_when: the plant's fallen output is not checked; its refused step (fmi2Discard),
+    then fmi2Terminated, end the run at the end of that step with the rows of the stop rule's
+    run, in both loops."""
+    fall = {"components.controller.start.c1": 0.0, "experiment.stop": 3.0,
+            "experiment.coupling": coupling}
+    if plant == "native":
+        fall.update({"components.plant.type": "native_plant",
+                     "components.controller.type": "native_controller"})
+    ruled = load_scenario(resolve_scenario("straight"), fall)
+    assert ruled.experiment.stop_when  # the shipped scenario's rule: plant.fallen
+    r, _ = _both(ruled)
+    a, b = _both(load_scenario(resolve_scenario("straight"),
+                               {**fall, "experiment.stop_when": []}))
+    _same(a, b)
+    assert r.reason.startswith("plant fell (fallen = true) in the step from t = 1.01 s: ")
+    assert a.status == "failed" and a.reason.startswith(
+        "plant terminated the simulation (doStep fmi2Discard, fmi2Terminated) in the step from "
+        "t = 1.01 s: ")
+    assert "the bicycle fell" in a.reason
+    assert a.reason.split(" s: ", 1)[1] == r.reason.split(" s: ", 1)[1]  # the plant's message
+    assert (a.fail_time, len(a)) == (r.fail_time, len(r)) == (1.02, 102)
+    # gauss-seidel records the point after the steps: the rule's check after the refused step
+    # left plant.fallen = 1 in its last row; without it the plant's read before the step has 0
+    assert not a["plant.fallen"].any()
+    for name in a.data.dtype.names:
+        if name != "plant.fallen":
+            assert a[name].tobytes() == r[name].tobytes(), name
+
+
 def test_refused_step_of_the_native_plant():
     from cosim.engine import load_scenario as load_generic
     from cosim.project import COMPONENT_TYPES

@@ -9,6 +9,7 @@ import pytest
 from conftest import CLOSED_LOOP_CONNECTIONS
 
 from cosim import ScenarioError, load_scenario, project_fmu
+from cosim.engine.model import StopRule
 
 BASE = """
 description = "test loop"
@@ -53,6 +54,14 @@ def test_valid_scenario_and_overrides(base):
     assert s.components["controller"].feedthrough("steer_command") == ("theta_measured",)
     assert s.components["plant"].feedthrough("theta") == ()
     assert s.overrides["experiment.step"] == 0.02
+    assert s.experiment.stop_when == ()
+
+
+def test_stop_rules_are_boolean_outputs_by_component(base):
+    s = load_scenario(base, {"experiment.stop_when": ["plant.fallen"]})
+    assert s.experiment.stop_when == (StopRule("plant", "fallen"),)
+    assert s.experiment.stop_variables("plant") == ("fallen",)
+    assert s.experiment.stop_variables("controller") == ()
 
 
 CASES = [
@@ -93,6 +102,19 @@ CASES = [
     ("bad gauss-seidel order", {"experiment.coupling": "gauss-seidel",
                                 "experiment.order": ["plant"]},
      ["experiment.order", "every component exactly once"]),
+    ("stop rule of an unknown variable", {"experiment.stop_when": ["plant.falen"]},
+     ["experiment.stop_when[0]", "no variable 'falen'", "'fallen'"]),
+    ("stop rule of an unknown component", {"experiment.stop_when": ["plant.fallen", "bike.x"]},
+     ["experiment.stop_when[1]", "unknown component 'bike'", "plant, controller"]),
+    ("stop rule of a Real output", {"experiment.stop_when": ["plant.theta"]},
+     ["experiment.stop_when[0]", "plant.theta is a Real output", "a Boolean output of plant "
+      "(fallen)"]),
+    ("stop rule of an input", {"experiment.stop_when": ["controller.theta_measured"]},
+     ["experiment.stop_when[0]", "is a Real input", "a Boolean output of controller (none)"]),
+    ("stop rule twice", {"experiment.stop_when": ["plant.fallen", "plant.fallen"]},
+     ["experiment.stop_when[1]", "listed already"]),
+    ("stop rules not a list", {"experiment.stop_when": "plant.fallen"},
+     ["experiment.stop_when", "a list of 'component.variable' Boolean outputs"]),
     ("unknown key", {"experiment.stpo": 3.0}, ["experiment.stpo", "unknown key", "'stop'"]),
     ("unknown type", {"components.plant.type": "bike"},
      ["components.plant.type", "'plant'", "'controller'"]),

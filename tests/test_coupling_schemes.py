@@ -72,9 +72,10 @@ def test_a_sigint_ends_the_loop_after_the_point():
 class _Component:
     """What coupling.step needs of an Instance: a name, a step multiple, messages, a fall."""
 
-    def __init__(self, n: int = 1, status: int | None = None, falls: bool = False):
+    def __init__(self, n: int = 1, status: int | None = None, falls: bool = False,
+                 terminates: bool = False):
         self.name, self.N, self.fatal = "probe", n, False
-        self.status, self.falls = status, falls
+        self.status, self.falls, self.terminates = status, falls, terminates
         self.steps: list[tuple[float, float]] = []
         self.n_messages = 3
 
@@ -83,8 +84,11 @@ class _Component:
         if self.status is not None:
             raise FMICallException("fmi2DoStep", self.status)
 
-    def fallen(self) -> bool:
-        return self.falls
+    def stop_rule(self) -> str | None:
+        return "fallen" if self.falls else None
+
+    def terminated(self) -> bool:
+        return self.terminates
 
     def last_error(self, since: int = -1) -> str:
         return f"its message (since {since})"
@@ -109,8 +113,27 @@ def test_a_failed_step_names_the_component_time_and_status(status, falls, reason
     with pytest.raises(RunFailure) as info:
         step(comp, 4, 0.5, 0.25)
     assert (info.value.reason, info.value.time) == (reason, time)
-    direct = step_failure(comp, 4, 0.5, 0.25, 3, status, falls)
+    direct = step_failure(comp, 4, 0.5, 0.25, 3, status, "fallen" if falls else None)
     assert (direct.reason, direct.time) == (reason, time)
+
+
+@pytest.mark.parametrize("status, terminates, reason, time", [
+    (fmi2Discard, True, ("probe terminated the simulation (doStep fmi2Discard, "
+                         "fmi2Terminated) in the step from t = 1.5 s: its message (since 3)"),
+     2.25),
+    (fmi2Discard, False,
+     "probe: doStep from t = 1.5 s (h = 0.75 s) failed with status 2: its message (since 3)",
+     1.5),
+    (fmi2Error, True,  # fmi2Terminated is asked only after fmi2Discard
+     "probe: doStep from t = 1.5 s (h = 0.75 s) failed with status 3: its message (since 3)",
+     1.5),
+])
+def test_a_discarded_step_of_a_terminated_component_ends_at_its_end(status, terminates, reason,
+                                                                     time):
+    comp = _Component(n=3, status=status, terminates=terminates)
+    with pytest.raises(RunFailure) as info:
+        step(comp, 4, 0.5, 0.25)
+    assert (info.value.reason, info.value.time) == (reason, time)
 
 
 @pytest.mark.parametrize("fatal, status, after", [

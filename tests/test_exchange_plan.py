@@ -29,7 +29,8 @@ def planned():
     def make(coupling):
         sc = load_scenario(SCENARIO_DIR / "modified_straight.toml",
                            {"experiment.coupling": coupling, "experiment.stop": 1.0})
-        inst = {name: Instance(comp) for name, comp in sc.components.items()}
+        inst = {name: Instance(comp, sc.experiment.stop_variables(name))
+                for name, comp in sc.components.items()}
         made.extend(inst.values())
         for i in inst.values():
             i.initialize(0.0, 1.0)
@@ -46,7 +47,7 @@ def _calls(items):
 def test_feedthrough_reads_the_controller_once_after_its_input(planned):
     _, _, p = planned("feedthrough")
     assert _calls(p.sequence) == [
-        ("Read", "plant", PLANT_READS),  # fallen: read by the post-step check
+        ("Read", "plant", PLANT_READS),  # fallen: read by the stop check
         ("Write", "controller", ["theta_measured", "delta_measured"]),
         ("Read", "controller", ["steer_command", "wheel_speed_command", "intercept"]),
         ("Write", "plant", ["steer_command", "wheel_speed_command"]),
@@ -73,7 +74,7 @@ def test_rows_hold_the_tables_and_the_columns_map_to_them(planned):
         if isinstance(item, Read):
             item.batch.read()
     for i in inst.values():
-        i.fallen()
+        i.stop_rule()
     rows = Rows(p.tables)
     rows.append(0.5)
     table = rows.table()
@@ -102,7 +103,8 @@ def test_feedthrough_levels_follow_the_chain(tmp_path, probe_fmu):
     """Each value reaches its receivers within the point, through two hops (probe, then the
     controller) and from a variable of probe's level 0 while its y is read at level 1."""
     sc = _chain(tmp_path, probe_fmu)
-    inst = {name: Instance(comp) for name, comp in sc.components.items()}
+    inst = {name: Instance(comp, sc.experiment.stop_variables(name))
+            for name, comp in sc.components.items()}
     try:
         for i in inst.values():
             i.initialize(0.0, 0.1)

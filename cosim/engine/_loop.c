@@ -11,7 +11,7 @@
  * capsule holding the Loop: the program as Python sequences of tuples of integers (addresses)
  * and floats (compiled.py documents every field); run(loop, k, buffer) runs points k, k + 1,
  * ... into the writable float64 buffer (rows of 1 + len(columns) values: time, the recorded
- * columns) and returns (code, k, rows, component, status, fell, mark, exception): why it
+ * columns) and returns (code, k, rows, component, status, rule, mark, exception): why it
  * stopped (STOP_*), the point, the rows written, and the failure's details.  fatal[j] (the
  * address of C ints) is set when component j is left in fmi2Fatal as Instance.fatal would be:
  * by its doStep, or by a failed call of its ops.
@@ -91,10 +91,12 @@ static void parse_component(const Loop *L, PyObject *t, void *item, Py_ssize_t i
     c->do_step = (DoStep)function_at(ITEM(t, 0));
     c->component = address_of(ITEM(t, 1));
     c->N = PyLong_AsLong(ITEM(t, 2));
-    c->get_fallen = function_at(ITEM(t, 3));
-    c->fallen_vr = address_of(ITEM(t, 4));
-    c->fallen = address_of(ITEM(t, 5));
-    c->messages = address_of(ITEM(t, 6));
+    c->get_stop = function_at(ITEM(t, 3));
+    c->stop_vrs = address_of(ITEM(t, 4));
+    c->stop = address_of(ITEM(t, 5));
+    c->n_stop = (size_t)PyLong_AsSsize_t(ITEM(t, 6));
+    c->get_status = (GetBooleanStatus)function_at(ITEM(t, 7));
+    c->messages = address_of(ITEM(t, 8));
     if (!PyErr_Occurred() && c->N < 1)
         PyErr_SetString(PyExc_ValueError, "a step multiple is < 1");
 }
@@ -220,7 +222,7 @@ static PyObject *py_loop(PyObject *module, PyObject *args)
     double t0, h;
     long n;
     PyObject *sigint, *fatal, *objs[6], *seqs[6] = {NULL, NULL, NULL, NULL, NULL, NULL};
-    static const Py_ssize_t widths[6] = {7, 12, 7, 1, 2, 3};
+    static const Py_ssize_t widths[6] = {9, 12, 7, 1, 2, 3};
     static const char *const what[6] = {"components", "ops", "entries", "lines", "columns",
                                         "visits"};
     (void)module;
@@ -265,7 +267,7 @@ static PyObject *py_loop(PyObject *module, PyObject *args)
 
 static PyObject *stopped(const Stop *s, long k, Py_ssize_t rows, PyObject *exception)
 {
-    return Py_BuildValue("(ilniiilN)", s->code, k, rows, s->component, s->status, s->fell,
+    return Py_BuildValue("(ilniiilN)", s->code, k, rows, s->component, s->status, s->rule,
                          s->mark, exception);
 }
 
@@ -336,7 +338,7 @@ static PyMethodDef methods[] = {
      "visits) -> a "
      "capsule holding the Loop (module docstring)"},
     {"run", py_run, METH_VARARGS,
-     "run(loop, k, buffer) -> (code, k, rows, component, status, fell, mark, "
+     "run(loop, k, buffer) -> (code, k, rows, component, status, rule, mark, "
      "exception): the points from k into the rows of buffer (module docstring)"},
     {NULL, NULL, 0, NULL}};
 

@@ -17,8 +17,10 @@ typedef int (*GetInteger)(void *, const ValueReference *, size_t, int *); /* Boo
 typedef int (*SetReal)(void *, const ValueReference *, size_t, const double *);
 typedef int (*SetInteger)(void *, const ValueReference *, size_t, const int *);
 typedef int (*DoStep)(void *, double, double, int);
+typedef int (*GetBooleanStatus)(void *, int, int *);
 
-enum { FMI2_WARNING = 1, FMI2_FATAL = 4 };        /* a status above warning is a failure */
+enum { FMI2_WARNING = 1, FMI2_DISCARD = 2, FMI2_FATAL = 4 }; /* above warning: a failure */
+enum { FMI2_TERMINATED = 3 };                     /* the fmi2StatusKind fmi2Terminated */
 enum { YIELD_POINTS = 256 };                      /* points between two yields of the GIL */
 enum { SCHEME_SEQUENCED = 0, SCHEME_GAUSS_SEIDEL = 1 };
 enum { OP_READ = 0, OP_WRITE = 1, OP_ADVANCE = 2 };
@@ -28,20 +30,23 @@ enum {
     STOP_FULL = 1,        /* the row buffer is full before point k */
     STOP_INTERRUPTED = 2, /* SIGINT after point k */
     STOP_CALL = 3,        /* a get or set of component failed with status */
-    STOP_STEP = 4,        /* doStep of component failed with status (fell: its check) */
-    STOP_FELL = 5,        /* component's fallen check is true after its step */
+    STOP_STEP = 4,        /* doStep of component failed with status (rule: its check) */
+    STOP_RULE = 5,        /* stop variable `rule` of component is true after its step */
     STOP_NONFINITE = 6,   /* a recorded value of the last row is not finite */
-    STOP_FALLEN_READ = 7, /* the fallen check of component failed with status */
-    STOP_RAISED = 8       /* a Python exception (of a signal handler): exception */
+    STOP_CHECK_READ = 7,  /* the stop check of component failed with status */
+    STOP_RAISED = 8,      /* a Python exception (of a signal handler): exception */
+    STOP_TERMINATED = 9   /* doStep of component returned fmi2Discard, then fmi2Terminated */
 };
 
 typedef struct {
     DoStep do_step;
     void *component;
     long N;                    /* step multiple */
-    Function get_fallen;       /* fmi2GetBoolean, NULL without a fallen check */
-    const ValueReference *fallen_vr;
-    int *fallen;               /* the slot the check reads into */
+    Function get_stop;         /* fmi2GetBoolean, NULL without stop variables */
+    const ValueReference *stop_vrs;
+    size_t n_stop;
+    int *stop;                 /* the slots the check reads into */
+    GetBooleanStatus get_status; /* fmi2GetBooleanStatus, NULL if not asked (stop rules) */
     const long *messages;      /* the number of messages logged (Instance.message_count) */
 } Component;
 
@@ -82,9 +87,10 @@ typedef struct {
     Py_ssize_t first, count;
 } Visit;
 
-/* Why a point stopped the run (STOP_*; the fields of the result of run()). */
+/* Why a point stopped the run (STOP_*; the fields of the result of run()); rule: the index
+ * of the stop variable found true, -1 if none. */
 typedef struct {
-    int code, component, status, fell;
+    int code, component, status, rule;
     long mark;
 } Stop;
 

@@ -113,45 +113,58 @@ static int run_op(Loop *L, const Op *op)
     return 0;
 }
 
-/* The fallen check of c: 0 (*fell set), or the failing status of its read. */
-static int fallen_check(const Component *c, int *fell)
+/* The stop check of c: 0 (*rule set to the first true stop variable, -1 if none), or the
+ * failing status of its read. */
+static int stop_check(const Component *c, int *rule)
 {
-    *fell = 0;
-    if (!c->get_fallen)
+    *rule = -1;
+    if (!c->get_stop)
         return 0;
-    const int status = ((GetInteger)c->get_fallen)(c->component, c->fallen_vr, 1, c->fallen);
+    const int status = ((GetInteger)c->get_stop)(c->component, c->stop_vrs, c->n_stop, c->stop);
     if (status > FMI2_WARNING)
         return status;
-    *fell = *c->fallen != 0;
+    for (size_t v = 0; v < c->n_stop && *rule < 0; v++)
+        if (c->stop[v])
+            *rule = (int)v;
     return 0;
+}
+
+/* After doStep returned fmi2Discard: the component asks to end the simulation. */
+static int terminated(const Component *c)
+{
+    int value = 0;
+    return c->get_status(c->component, FMI2_TERMINATED, &value) <= FMI2_WARNING && value;
 }
 
 /* A failed get or set of component j's ops (coupling.call_failure): -1 with s. */
 static int call_failed(const Loop *L, int j, int status, Stop *s)
 {
-    const Stop call = {STOP_CALL, j, status, 0, 0};
+    const Stop call = {STOP_CALL, j, status, -1, 0};
     *s = call;
     if (status == FMI2_FATAL)
         L->fatal[j] = 1;
     return -1;
 }
 
-/* doStep of component j from t_k, then its fallen check (coupling.step): 0, or -1 with s. */
+/* doStep of component j from t_k, then its stop check (coupling.step): 0, or -1 with s. */
 static int step(const Loop *L, int j, long k, Stop *s)
 {
     const Component *c = &L->components[j];
     const double t = L->t0 + (double)k * L->h;
     const long mark = *c->messages;
     const int status = c->do_step(c->component, t, L->h * (double)c->N, 1);
-    int fell;
-    const int read = fallen_check(c, &fell);
+    int rule;
+    const int read = stop_check(c, &rule);
     const int failed = status > FMI2_WARNING;
-    if (!read && !failed && !fell)
+    if (!read && !failed && rule < 0)
         return 0;
-    s->code = read ? STOP_FALLEN_READ : failed ? STOP_STEP : STOP_FELL;
+    s->code = read ? STOP_CHECK_READ : !failed ? STOP_RULE
+              : status == FMI2_DISCARD && rule < 0 && c->get_status && terminated(c)
+              ? STOP_TERMINATED
+              : STOP_STEP;
     s->component = j;
     s->status = read ? read : failed ? status : 0;
-    s->fell = fell;
+    s->rule = rule;
     s->mark = mark;
     if (failed && status == FMI2_FATAL)
         L->fatal[j] = 1;
@@ -210,7 +223,7 @@ int loop_gauss_seidel_point(Loop *L, long k, int last, double *row, int *recorde
         if (status) {
             failed = call_failed(L, visit->component, status, s);
         } else if (!last && !failed && step(L, visit->component, k, s)) {
-            if (s->code == STOP_FALLEN_READ) /* an FMI call failure of the visit */
+            if (s->code == STOP_CHECK_READ) /* an FMI call failure of the visit */
                 call_failed(L, visit->component, s->status, s);
             failed = 1;
         }

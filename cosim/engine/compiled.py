@@ -12,8 +12,9 @@ messages from the FMUs' logs exactly as the Python loop does.
 
 The program handed to the extension (``_loop.loop``), tuples of addresses and numbers:
 
-* components ``(doStep, component, step multiple, fmi2GetBoolean or 0, fallen value
-  reference or 0, fallen slot or 0, message count)``, in the scenario's order; the extension
+* components ``(doStep, component, step multiple, fmi2GetBoolean or 0, stop value
+  references or 0, stop slots or 0, number of stop variables, fmi2GetBooleanStatus, message
+  count)``, in the scenario's order; the extension
   marks a component left in fmi2Fatal in an array of C ints (``Instance.fatal``);
 * ops ``(kind, owner, real, function, component, value references, n, values, first entry,
   entries, delay line, source)``: OP_READ and OP_WRITE a batch's call (its entries first),
@@ -51,8 +52,8 @@ except ImportError:  # built without a C compiler: the Python loop runs every sc
 SCHEMES = {"feedthrough": 0, "jacobi": 0, "gauss-seidel": 1}
 OP_READ, OP_WRITE, OP_ADVANCE = 0, 1, 2
 ENTRY_COPY, ENTRY_PEEK, ENTRY_SHIFT, ENTRY_GET = 0, 1, 2, 3
-(STOP_DONE, STOP_FULL, STOP_INTERRUPTED, STOP_CALL, STOP_STEP, STOP_FELL, STOP_NONFINITE,
- STOP_FALLEN_READ, STOP_RAISED) = range(9)
+(STOP_DONE, STOP_FULL, STOP_INTERRUPTED, STOP_CALL, STOP_STEP, STOP_RULE, STOP_NONFINITE,
+ STOP_CHECK_READ, STOP_RAISED, STOP_TERMINATED) = range(10)
 #: FMI type -> getter of one value (the FMPy method a Gauss-Seidel visit calls)
 _GETTERS = {"Real": "fmi2GetReal", "Integer": "fmi2GetInteger",
             "Enumeration": "fmi2GetInteger", "Boolean": "fmi2GetBoolean"}
@@ -76,7 +77,7 @@ class Stop:
     rows: int
     component: int
     status: int
-    fell: int
+    rule: int
     mark: int
     exception: BaseException | None
 
@@ -157,10 +158,11 @@ class _Program:
     def components(self) -> list[tuple]:
         out = []
         for i in self.scheme.instances.values():
-            fallen = i.fallen_call
+            stop = i.stop_call
             out.append((i.do_step_address, i.component.value, i.N,
-                        fallen.function if fallen else 0, fallen.vrs if fallen else 0,
-                        fallen.values if fallen else 0, ctypes.addressof(i.message_count)))
+                        stop.function if stop else 0, stop.vrs if stop else 0,
+                        stop.values if stop else 0, stop.n if stop else 0, i.status_address,
+                        ctypes.addressof(i.message_count)))
         return out
 
     def columns(self) -> list[tuple]:
@@ -213,7 +215,9 @@ def _failure(scheme: Scheme, stop: Stop, t: float, space) -> RunFailure:
     i = list(scheme.instances.values())[stop.component]
     if stop.code == STOP_CALL:
         return call_failure(i, stop.status, t)
-    if stop.code == STOP_FALLEN_READ:
+    if stop.code == STOP_CHECK_READ:
         raise FMICallException(function="fmi2GetBoolean", status=stop.status)
     return step_failure(i, stop.k, scheme.t0, scheme.h, stop.mark,
-                        stop.status if stop.code == STOP_STEP else None, bool(stop.fell))
+                        None if stop.code == STOP_RULE else stop.status,
+                        None if stop.rule < 0 else i.stop_variables[stop.rule],
+                        stop.code == STOP_TERMINATED)

@@ -25,8 +25,13 @@ Rows (:class:`~cosim.engine.recorder.Recorder`): one per communication point, re
 the exchange, i.e. each component's inputs are the values it steps with; under Gauss-Seidel
 each component's values are taken just before it steps.
 
-A failed FMI call, a failed step, a true Boolean output ``fallen`` after a step and a NaN or
-an inf in a recorded column raise :class:`~cosim.engine.model.RunFailure`.
+A failed FMI call, a failed step, a stop rule (``experiment.stop_when``: a Boolean output of
+the component true after its step) and a NaN or an inf in a recorded column raise
+:class:`~cosim.engine.model.RunFailure`.  A scenario without stop rules takes the FMI 2.0
+route: a step that returns fmi2Discard from a component that then answers
+fmi2GetBooleanStatus(fmi2Terminated) with true (it cannot go on) ends the run the same way, at
+the end of the refused step, with the component's message; with stop rules, and from a
+component that does not say so, a refused step is a failed step.
 """
 
 from __future__ import annotations
@@ -37,7 +42,7 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import fmi2Fatal
+from fmpy.fmi2 import fmi2Discard, fmi2Fatal
 
 from cosim.engine.exchange import Plan, Read, Write
 from cosim.engine.instance import Instance
@@ -47,31 +52,40 @@ from cosim.engine.results import Result
 
 
 def step(i: Instance, k: int, t0: float, h: float) -> None:
-    """fmi2DoStep of ``i`` from t_k over its own step N h, then its ``fallen`` check.
+    """fmi2DoStep of ``i`` from t_k over its own step N h, then its stop rules' check.
 
-    RunFailure (:func:`step_failure`) if the step fails or the component fell.
+    RunFailure (:func:`step_failure`) if the step fails or a stop variable is true.
     """
     t = t0 + k * h
     mark = i.n_messages
     try:
         i.do_step(t, h * i.N)
     except FMICallException as exc:
-        raise step_failure(i, k, t0, h, mark, exc.status, i.fallen()) from None
-    if i.fallen():
-        raise step_failure(i, k, t0, h, mark, None, True)
+        rule = i.stop_rule()
+        ended = exc.status == fmi2Discard and rule is None and i.terminated()
+        raise step_failure(i, k, t0, h, mark, exc.status, rule, ended) from None
+    rule = i.stop_rule()
+    if rule is not None:
+        raise step_failure(i, k, t0, h, mark, None, rule)
 
 
 def step_failure(i: Instance, k: int, t0: float, h: float, mark: int, status: int | None,
-                 fell: bool) -> RunFailure:
+                 rule: str | None, terminated: bool = False) -> RunFailure:
     """The RunFailure of the step of ``i`` from t_k: doStep returned ``status`` (None: it
-    succeeded) and ``fell`` is its ``fallen`` check after it; ``mark`` is the number of its
-    messages before the step.  At t_k if the step failed, at t_k + N h if it fell in it."""
+    succeeded), ``rule`` is the stop variable found true after it (None: none) and
+    ``terminated`` whether ``i`` then asked to end the simulation; ``mark`` is the number of
+    its messages before the step.  At t_k if the step failed, at t_k + N h if a stop rule
+    held or ``i`` terminated in it."""
     t, t_end = t0 + k * h, t0 + (k + i.N) * h
     if status is None:
-        return RunFailure(f"{i.name} fell (fallen = true) in the step from t = {t!r} s", t_end)
-    if fell:
-        return RunFailure(f"{i.name} fell (fallen = true) in the step from t = {t!r} s: "
+        return RunFailure(f"{i.name} fell ({rule} = true) in the step from t = {t!r} s", t_end)
+    if rule is not None:
+        return RunFailure(f"{i.name} fell ({rule} = true) in the step from t = {t!r} s: "
                           f"{i.last_error(mark)}", t_end)
+    if terminated:
+        return RunFailure(f"{i.name} terminated the simulation (doStep fmi2Discard, "
+                          f"fmi2Terminated) in the step from t = {t!r} s: {i.last_error(mark)}",
+                          t_end)
     return RunFailure(f"{i.name}: doStep from t = {t!r} s (h = {h * i.N!r} s) failed with "
                       f"status {status}: {i.last_error(mark)}", t)
 

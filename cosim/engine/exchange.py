@@ -11,8 +11,10 @@ depends on directly (ModelStructure/Outputs) is fed by an undelayed connection; 
 one more than the highest level of the sources of those inputs.  An input is set right after
 its source's level is read.  A component's variables that nothing read later depends on are
 moved to its highest level, so that a controller is read once, after its input was set.
-Delayed inputs are set first, from their ring buffers.  A component's Boolean output ``fallen``
-is read by the master's check after each of its steps, into its slot, not again.
+Delayed inputs are set first, from their ring buffers.  The stop variables of a component
+(``experiment.stop_when``) are read by the master's check after each of its steps
+(:meth:`~cosim.engine.instance.Instance.stop_rule`), into their slots, and by no batch, when
+all of them have slots (they are placed together at the end of the Boolean table).
 
 Coupling ``jacobi``: every component is read (level 0), every input is set, then the outputs
 that depend directly on a connected input are read again (the recorded values are those after
@@ -159,13 +161,15 @@ def _write_groups(scenario: Scenario, rgroup: dict[tuple, tuple]) -> dict[int, t
             for j, c in enumerate(scenario.connections)}
 
 
-def _slots(groups: dict, last: set = frozenset()) -> tuple[dict, dict[str, ctypes.Array]]:
-    """({key: slot}, {kind: table}): slots contiguous per group (group[0] is the kind), the
-    keys in ``last`` at the end of theirs, in the order of ``groups`` otherwise."""
+def _slots(groups: dict, last: list = ()) -> tuple[dict, dict[str, ctypes.Array]]:
+    """({key: slot}, {kind: table}): slots contiguous per group (group[0] is the kind), in the
+    order of ``groups``, then the keys of ``last`` at the end of their kind's table, in the
+    order of ``last``."""
     slot, tables = {}, {}
+    at_end = {key: n for n, key in enumerate(last)}
     for kind in KINDS:
-        members = sorted((g, key in last, i, key) for i, (key, g) in enumerate(groups.items())
-                         if g[0] == kind)
+        members = sorted(((key in at_end, at_end.get(key, 0)), g, i, key)
+                         for i, (key, g) in enumerate(groups.items()) if g[0] == kind)
         slot.update({key: n for n, (*_, key) in enumerate(members)})
         if members:
             tables[kind] = value_array(kind, len(members))
@@ -202,14 +206,18 @@ def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
                                + [(c.src, c.src_var) for c in conns]))
     rgroup = _read_groups(scenario, reads)
     wgroup = _write_groups(scenario, rgroup)
-    # a component's "fallen" output is read by its check after every step (Instance.fallen),
-    # into its slot: no batch reads it
-    checked = {(name, "fallen") for name, i in instances.items() if i.checks_fallen} & set(reads)
-    batched = [cv for cv in reads if cv not in checked]
+    # the stop variables of a component, all read, are read by its check after every step
+    # (Instance.stop_rule) into their slots: no batch reads them
+    checked = [(name, v) for name, i in instances.items()
+               if set(i.stop_variables) <= {var for comp, var in reads if comp == name}
+               for v in i.stop_variables]
+    batched = [cv for cv in reads if cv not in frozenset(checked)]
     slot, values = _slots(rgroup, checked)
     in_slot, inputs = _slots(wgroup)
-    for comp, var in checked:
-        instances[comp].fallen_into(view(values["Boolean"], slot[(comp, var)], 1))
+    for name, i in instances.items():
+        if i.stop_variables and (name, i.stop_variables[0]) in checked:
+            i.stop_into(view(values["Boolean"], slot[(name, i.stop_variables[0])],
+                             len(i.stop_variables)))
 
     tables, index = _row_layout(((values, slot, rgroup, lambda cv: cv),
                                  (inputs, in_slot, wgroup,

@@ -30,6 +30,7 @@ from fmpy import calloc, free
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
     FMU2Slave,
+    fmi2Boolean,
     fmi2CallbackAllocateMemoryTYPE,
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
@@ -40,6 +41,7 @@ from fmpy.fmi2 import (
     fmi2Integer,
     fmi2OK,
     fmi2Real,
+    fmi2Terminated,
     fmi2ValueReference,
     fmi2Warning,
 )
@@ -152,9 +154,12 @@ class InstantiationError(RuntimeError):
 
 class Instance:
     """One running FMU (instantiated on construction, InstantiationError if the FMU refuses;
-    :meth:`close` frees it)."""
+    :meth:`close` frees it); ``stop_variables``: its Boolean outputs named by
+    ``experiment.stop_when``; ``asks_terminated``: :meth:`terminated` asks the FMU (else it is
+    False without a call)."""
 
-    def __init__(self, comp: Component):
+    def __init__(self, comp: Component, stop_variables: tuple[str, ...] = (),
+                 asks_terminated: bool = False):
         self.comp = comp
         self.name = comp.name
         self.N = comp.step_multiple
@@ -185,10 +190,11 @@ class Instance:
         self._library = type(self.fmu.dll)(self.fmu.dll._name)
         self.component = ctypes.c_void_p(self.fmu.component)
         self._do_step = self.function("fmi2DoStep")
-        fallen = self.vars.get("fallen")
-        self._fallen = None
-        if fallen is not None and fallen.type == "Boolean" and fallen.causality == "output":
-            self._fallen = Batch(self, ["fallen"], value_array("Boolean", 1))
+        self._boolean_status = self.function("fmi2GetBooleanStatus") if asks_terminated else None
+        #: the Boolean outputs of the stop rules (read by :meth:`stop_rule` after each step)
+        self.stop_variables = tuple(stop_variables)
+        self._stop = (Batch(self, list(stop_variables), value_array("Boolean", len(stop_variables)))
+                      if stop_variables else None)
 
     # --- messages ---------------------------------------------------------------------------
 
@@ -290,25 +296,37 @@ class Instance:
         return address(self._do_step)
 
     @property
-    def fallen_call(self) -> Call | None:
-        """The read of :meth:`fallen` as a :class:`Call`, None for an FMU without one."""
-        return None if self._fallen is None else self._fallen.call(write=False)
+    def stop_call(self) -> Call | None:
+        """The read of :meth:`stop_rule` as a :class:`Call`, None without stop variables."""
+        return None if self._stop is None else self._stop.call(write=False)
+
+    def stop_into(self, values: ctypes.Array) -> None:
+        """Let :meth:`stop_rule` read into ``values`` (one element per stop variable, e.g. a
+        run of slots of a table)."""
+        self._stop.values = values
+
+    def stop_rule(self) -> str | None:
+        """The first stop variable that is true (all read now, in one call), None if none is
+        or the component has none (no call then)."""
+        if self._stop is None:
+            return None
+        self._stop.read()
+        return next((n for n, v in zip(self.stop_variables, self._stop.values) if v), None)
 
     @property
-    def checks_fallen(self) -> bool:
-        """The FMU has a Boolean output ``fallen`` (read by :meth:`fallen`)."""
-        return self._fallen is not None
+    def status_address(self) -> int:
+        """The address of the FMU's fmi2GetBooleanStatus, 0 unless ``asks_terminated``."""
+        return 0 if self._boolean_status is None else address(self._boolean_status)
 
-    def fallen_into(self, values: ctypes.Array) -> None:
-        """Let :meth:`fallen` read into ``values`` (one element, e.g. a slot of a table)."""
-        self._fallen.values = values
-
-    def fallen(self) -> bool:
-        """The Boolean output ``fallen`` (read now), False for an FMU without one."""
-        if self._fallen is None:
+    def terminated(self) -> bool:
+        """fmi2GetBooleanStatus(fmi2Terminated): the FMU asks to end the simulation (asked
+        after doStep returned fmi2Discard); False if the FMU does not answer, and without a
+        call unless ``asks_terminated``."""
+        if self._boolean_status is None:
             return False
-        self._fallen.read()
-        return bool(self._fallen.values[0])
+        value = fmi2Boolean(0)
+        status = self._boolean_status(self.component, ctypes.c_int(fmi2Terminated), byref(value))
+        return status <= fmi2Warning and bool(value.value)
 
     def close(self) -> None:
         if self.fmu is not None:

@@ -21,6 +21,8 @@ A scenario file::
     step = 0.01                     # communication step h (s)
     coupling = "feedthrough"        # "feedthrough" | "jacobi" | "gauss-seidel"
     order = ["controller", "plant"] # gauss-seidel only (default: declaration order)
+    stop_when = ["plant.done"]      # Boolean outputs: the run stops once one is true after
+                                    # its component's step (default: none)
 
     [outputs]
     variables = ["plant.theta", "controller.intercept"]  # default: every input and output
@@ -58,13 +60,14 @@ from cosim.engine.model import (
     Outputs,
     Scenario,
     ScenarioError,
+    StopRule,
 )
 
 _TOP_KEYS = ("description", "components", "connections", "experiment", "outputs")
 #: the most communication steps of a run
 MAX_STEPS = 10**9
 _CONNECTION_KEYS = ("from", "to", "delay", "delay_steps")
-_EXPERIMENT_KEYS = ("start", "stop", "step", "coupling", "order")
+_EXPERIMENT_KEYS = ("start", "stop", "step", "coupling", "order", "stop_when")
 _OUTPUT_KEYS = ("variables", "csv", "plot")
 #: relative tolerance when checking that times are multiples of a step
 _MULTIPLE_RTOL = 1e-9
@@ -208,6 +211,29 @@ def _load_order(ctx: Context, exp: dict, components: dict[str, Component]) -> tu
     return tuple(order)
 
 
+def _load_stop_when(ctx: Context, exp: dict,
+                    components: dict[str, Component]) -> tuple[StopRule, ...]:
+    """``experiment.stop_when``: distinct Boolean outputs, as 'component.variable'."""
+    items = exp.get("stop_when", [])
+    if not isinstance(items, list):
+        raise ctx.error("experiment.stop_when", f"{items!r} is not allowed; allowed: a list of "
+                                                "'component.variable' Boolean outputs")
+    rules: list[StopRule] = []
+    for i, text in enumerate(items):
+        key = f"experiment.stop_when[{i}]"
+        rule = StopRule(*_endpoint(ctx, key, text, components))
+        v = components[rule.component].variables[rule.variable]
+        if v.type != "Boolean" or v.causality != "output":
+            booleans = [n for n, b in components[rule.component].variables.items()
+                        if b.type == "Boolean" and b.causality == "output"]
+            raise ctx.error(key, f"{text} is a {v.type} {v.causality}; allowed: a Boolean "
+                                 f"output of {rule.component} ({', '.join(booleans) or 'none'})")
+        if rule in rules:
+            raise ctx.error(key, f"{text} is listed already; each variable once")
+        rules.append(rule)
+    return tuple(rules)
+
+
 def _load_connections(ctx: Context, raw: dict, components: dict[str, Component],
                       exp: dict) -> tuple[Connection, ...]:
     conns_raw = raw.get("connections", [])
@@ -314,6 +340,7 @@ def _scenario(raw: dict, path: Path, overrides: dict[str, Any], types: Component
     return Scenario(
         path=path.resolve(), name=path.stem, description=description, components=components,
         connections=connections,
-        experiment=Experiment(exp["start"], exp["stop"], exp["step"], exp["coupling"], order),
+        experiment=Experiment(exp["start"], exp["stop"], exp["step"], exp["coupling"], order,
+                              _load_stop_when(ctx, exp, components)),
         outputs=_load_outputs(ctx, raw, components), overrides=overrides,
     )

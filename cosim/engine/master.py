@@ -15,9 +15,9 @@ reference) and the compiled loop (:mod:`cosim.engine.compiled`, the C extension
 the scenario, else the Python loop; ``Result.loop`` says which loop ran (and, after a
 fallback, why).
 
-Failures during the run (an FMU error, e.g. fmi2Discard from doStep, a true ``fallen``
-output, a NaN or inf in a recorded value) stop it; every row up to that point is kept and the
-Result has ``status = "failed"``, ``reason`` and ``fail_time``.  SIGINT (Ctrl-C) stops the run
+Failures during the run (an FMU error, e.g. fmi2Discard from doStep, a component asking to
+terminate, a stop rule's output true, a NaN or inf in a recorded value) stop it; every row up
+to that point is kept and the Result has ``status = "failed"``, ``reason`` and ``fail_time``.  SIGINT (Ctrl-C) stops the run
 at the next communication point and raises :class:`SimulationInterrupted` carrying the partial
 Result (``status = "interrupted"``).  A component that cannot be instantiated (e.g. a Python
 FMU whose slave module does not import) or fails to initialise (a parameter out of range) and a
@@ -120,7 +120,8 @@ def _instantiate(scenario: Scenario, instances: dict[str, Instance]) -> None:
     exp = scenario.experiment
     for name, comp in scenario.components.items():
         try:
-            instances[name] = inst = Instance(comp)
+            instances[name] = inst = Instance(comp, exp.stop_variables(name),
+                                              asks_terminated=not exp.stop_when)
         except InstantiationError as exc:
             _forget_imports([exc.unzipdir])
             raise ScenarioError(f"{scenario.path}: components.{name}.fmu: {name} failed to "
@@ -178,7 +179,7 @@ def _read_all(scenario: Scenario, instances: dict[str, Instance], exchange: Plan
             for item in reads:
                 item.batch.read()
         for i in instances.values():
-            i.fallen()
+            i.stop_rule()
     except FMICallException as exc:
         raise ScenarioError(f"{scenario.path}: reading the initial values failed: {exc}") \
             from None

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 #: the coupling schemes of ``experiment.coupling`` (:mod:`cosim.engine.coupling`)
 COUPLINGS = ("feedthrough", "jacobi", "gauss-seidel")
@@ -80,6 +80,14 @@ class Connection:
         return f"{self.src}.{self.src_var} -> {self.dst}.{self.dst_var}"
 
 
+class StopRule(NamedTuple):
+    """``experiment.stop_when`` item: the run stops once this Boolean output is true after
+    a step of its component."""
+
+    component: str
+    variable: str
+
+
 @dataclass(frozen=True)
 class Experiment:
     start: float
@@ -87,6 +95,11 @@ class Experiment:
     step: float
     coupling: str
     order: tuple[str, ...]
+    stop_when: tuple[StopRule, ...] = ()
+
+    def stop_variables(self, component: str) -> tuple[str, ...]:
+        """The variables of the stop rules of ``component``, in the scenario's order."""
+        return tuple(r.variable for r in self.stop_when if r.component == component)
 
     @property
     def n_steps(self) -> int:
