@@ -32,12 +32,34 @@ from __future__ import annotations
 import collections
 import ctypes
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from cosim.engine.instance import Batch, Instance, value_array, view
 from cosim.engine.model import Connection, Scenario, ScenarioError
 
 #: FMI types a connection or a recorded column may have
 KINDS = ("Real", "Integer", "Enumeration", "Boolean")
+
+
+class ReadGroup(NamedTuple):
+    """Where a read variable goes: its FMI ``kind``, its component's ``position`` in the
+    scenario, its feedthrough ``level`` and ``after_set`` (1: an output that depends directly
+    on a connected input, read again after the inputs are set; jacobi, gauss-seidel).  The
+    variables of one group are read in one batch; groups sort by these fields in order."""
+
+    kind: str
+    position: int
+    level: int
+    after_set: int
+
+
+class WriteGroup(NamedTuple):
+    """Where a connection's input is set: its FMI ``kind``, its receiver's ``position`` in the
+    scenario and the ``level`` after whose reads it is set (-1: first, a delayed input)."""
+
+    kind: str
+    position: int
+    level: int
 
 
 @dataclass
@@ -123,8 +145,9 @@ def _read_levels(scenario: Scenario, reads: dict[str, list[str]]) -> dict[tuple[
     return levels
 
 
-def _read_groups(scenario: Scenario, reads: list[tuple[str, str]]) -> dict[tuple, tuple]:
-    """(kind, component position, level, after-set flag) of every read (component, variable).
+def _read_groups(scenario: Scenario,
+                 reads: list[tuple[str, str]]) -> dict[tuple[str, str], ReadGroup]:
+    """The ReadGroup of every read (component, variable).
 
     The level is the feedthrough level (module docstring) under feedthrough coupling, 0
     otherwise; the after-set flag (jacobi and gauss-seidel) marks an output that depends
@@ -144,32 +167,34 @@ def _read_groups(scenario: Scenario, reads: list[tuple[str, str]]) -> dict[tuple
         after = {(comp, var): int(comps[comp].variables[var].causality == "output" and any(
             (comp, d) in connected for d in comps[comp].feedthrough(var)))
             for comp, var in reads}
-    return {cv: (_kind(scenario, *cv), order[cv[0]], levels[cv], after[cv]) for cv in reads}
+    return {cv: ReadGroup(_kind(scenario, *cv), order[cv[0]], levels[cv], after[cv])
+            for cv in reads}
 
 
-def _write_groups(scenario: Scenario, rgroup: dict[tuple, tuple]) -> dict[int, tuple]:
-    """(kind, receiver position, level) of every connection (by index): under feedthrough a
-    delayed input is set first (level -1), an undelayed one at its source's level."""
+def _write_groups(scenario: Scenario,
+                  rgroup: dict[tuple[str, str], ReadGroup]) -> dict[int, WriteGroup]:
+    """The WriteGroup of every connection (by index): under feedthrough a delayed input is set
+    first (level -1), an undelayed one at its source's level."""
     order = {name: i for i, name in enumerate(scenario.components)}
     feedthrough = scenario.experiment.coupling == "feedthrough"
 
     def level(c: Connection) -> int:
         if not feedthrough:
             return 0
-        return -1 if c.delay_steps else rgroup[(c.src, c.src_var)][2]
-    return {j: (_kind(scenario, c.dst, c.dst_var), order[c.dst], level(c))
+        return -1 if c.delay_steps else rgroup[(c.src, c.src_var)].level
+    return {j: WriteGroup(_kind(scenario, c.dst, c.dst_var), order[c.dst], level(c))
             for j, c in enumerate(scenario.connections)}
 
 
 def _slots(groups: dict, last: list = ()) -> tuple[dict, dict[str, ctypes.Array]]:
-    """({key: slot}, {kind: table}): slots contiguous per group (group[0] is the kind), in the
+    """({key: slot}, {kind: table}): slots contiguous per group (ReadGroup, WriteGroup), in the
     order of ``groups``, then the keys of ``last`` at the end of their kind's table, in the
     order of ``last``."""
     slot, tables = {}, {}
     at_end = {key: n for n, key in enumerate(last)}
     for kind in KINDS:
         members = sorted(((key in at_end, at_end.get(key, 0)), g, i, key)
-                         for i, (key, g) in enumerate(groups.items()) if g[0] == kind)
+                         for i, (key, g) in enumerate(groups.items()) if g.kind == kind)
         slot.update({key: n for n, (*_, key) in enumerate(members)})
         if members:
             tables[kind] = value_array(kind, len(members))
@@ -177,11 +202,11 @@ def _slots(groups: dict, last: list = ()) -> tuple[dict, dict[str, ctypes.Array]
 
 
 def _grouped(groups: dict, members, key) -> dict[tuple, list]:
-    """{group: members in ``key`` order}, the groups by (level, component, kind)."""
+    """{group: members in ``key`` order}, the groups by (level, position, kind)."""
     out: dict[tuple, list] = {}
     for m in sorted(members, key=key):
         out.setdefault(groups[m], []).append(m)
-    return dict(sorted(out.items(), key=lambda kv: (kv[0][2], kv[0][1], kv[0][0])))
+    return dict(sorted(out.items(), key=lambda kv: (kv[0].level, kv[0].position, kv[0].kind)))
 
 
 def _row_layout(parts) -> tuple[list[ctypes.Array], dict[tuple[str, str], int]]:
@@ -192,7 +217,7 @@ def _row_layout(parts) -> tuple[list[ctypes.Array], dict[tuple[str, str], int]]:
         for kind, arr in table.items():
             tables.append(arr)
             index.update({name(key): row + n for key, n in keys.items()
-                          if groups[key][0] == kind})
+                          if groups[key].kind == kind})
             row += len(arr)
     return tables, index
 
@@ -227,10 +252,10 @@ def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
     def read(g: tuple, cvs: list[tuple[str, str]]) -> Read:
         comp, start = cvs[0][0], slot[cvs[0]]
         return Read(comp, Batch(instances[comp], [v for _, v in cvs],
-                                view(values[g[0]], start, len(cvs))))
+                                view(values[g.kind], start, len(cvs))))
 
     def write(g: tuple, js: list[int]) -> Write:
-        comp, kind, start = conns[js[0]].dst, g[0], in_slot[js[0]]
+        comp, kind, start = conns[js[0]].dst, g.kind, in_slot[js[0]]
         batch = Batch(instances[comp], [conns[j].dst_var for j in js],
                       view(inputs[kind], start, len(js)))
         pairs = [(in_slot[j] - start, slot[(conns[j].src, conns[j].src_var)])
@@ -239,13 +264,14 @@ def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
         return Write(comp, batch, values[kind], pairs, buffered,
                      [(in_slot[j] - start, j) for j in js])
 
-    source_of = {j: (values[rgroup[(c.src, c.src_var)][0]], slot[(c.src, c.src_var)])
+    source_of = {j: (values[rgroup[(c.src, c.src_var)].kind], slot[(c.src, c.src_var)])
                  for j, c in enumerate(conns)}
     wgroups = _grouped(wgroup, wgroup, in_slot.get)
     if scenario.experiment.coupling == "gauss-seidel":  # one read, one write per component, kind
         reads_of: dict[str, list[Read]] = collections.defaultdict(list)
         writes_of: dict[str, list[Write]] = collections.defaultdict(list)
-        for g, cvs in _grouped({cv: (k, o, 0) for cv, (k, o, _, _) in rgroup.items()},
+        for g, cvs in _grouped({cv: g._replace(level=0, after_set=0)
+                                for cv, g in rgroup.items()},
                                batched, slot.get).items():
             reads_of[cvs[0][0]].append(read(g, cvs))
         for g, js in wgroups.items():
@@ -253,11 +279,13 @@ def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
         return Plan(tables, columns, [], [], dict(reads_of), dict(writes_of), source_of)
 
     # the first reads of a component span both its after-set flags (adjacent slots)
-    first = _grouped({cv: (*g[:3], 0) for cv, g in rgroup.items()}, batched, slot.get)
+    first = _grouped({cv: g._replace(after_set=0) for cv, g in rgroup.items()}, batched,
+                     slot.get)
     sequence: list[Read | Write] = []
-    top = max([g[2] for g in first] + [g[2] for g in wgroups], default=0)
+    top = max([g.level for g in first] + [g.level for g in wgroups], default=0)
     for level in range(-1, top + 1):
-        sequence += [read(g, cvs) for g, cvs in first.items() if g[2] == level]
-        sequence += [write(g, js) for g, js in wgroups.items() if g[2] == level]
-    rereads = [read(g, cvs) for g, cvs in _grouped(rgroup, batched, slot.get).items() if g[3]]
+        sequence += [read(g, cvs) for g, cvs in first.items() if g.level == level]
+        sequence += [write(g, js) for g, js in wgroups.items() if g.level == level]
+    rereads = [read(g, cvs) for g, cvs in _grouped(rgroup, batched, slot.get).items()
+               if g.after_set]
     return Plan(tables, columns, sequence, rereads, {}, {}, source_of)
