@@ -16,7 +16,7 @@ from typing import Any
 from fmpy import read_model_description
 
 from cosim.engine.checks import Context, check_keys, closest, table_of
-from cosim.engine.model import Component, Variable
+from cosim.engine.model import BaseUnit, Component, Variable
 
 #: component type -> function returning the path of its FMU
 ComponentTypes = Mapping[str, Callable[[], Path]]
@@ -30,6 +30,19 @@ _PY_TYPES = {"Real": "a number", "Integer": "an integer", "Boolean": "true or fa
              "String": "a string", "Enumeration": "an integer"}
 
 
+def _start(kind: str, text: str | None) -> Any:
+    """A declared start value of FMI type ``kind`` as a Python value (None: none declared)."""
+    if text is None:
+        return None
+    if kind == "Real":
+        return float(text)
+    if kind in ("Integer", "Enumeration"):
+        return int(text)
+    if kind == "Boolean":
+        return str(text).lower() in ("true", "1")
+    return text
+
+
 def read_variables(fmu: Path) -> tuple[Any, dict[str, Variable]]:
     """(model description, {name: Variable}) of an FMI 2.0 co-simulation FMU."""
     md = read_model_description(str(fmu))
@@ -39,7 +52,10 @@ def read_variables(fmu: Path) -> tuple[Any, dict[str, Variable]]:
         deps[unknown.variable.name] = None if d is None else tuple(v.name for v in d)
     variables = {
         v.name: Variable(v.name, v.type, v.causality, v.variability, v.valueReference,
-                         deps.get(v.name) if v.causality == "output" else None)
+                         deps.get(v.name) if v.causality == "output" else None,
+                         _start(v.type, v.start),
+                         v.unit or (v.declaredType.unit if v.declaredType is not None
+                                    else None))
         for v in md.modelVariables
     }
     return md, variables
@@ -132,4 +148,7 @@ def load_component(ctx: Context, name: str, raw, types: ComponentTypes,
     return Component(name=name, fmu=fmu, type=raw.get("type"), start=start,
                      step_multiple=multiple, model_name=md.modelName,
                      model_identifier=md.coSimulation.modelIdentifier, guid=md.guid,
-                     variables=variables)
+                     variables=variables,
+                     base_units={u.name: BaseUnit(*(getattr(u.baseUnit, f)
+                                                    for f in BaseUnit._fields))
+                                 for u in md.unitDefinitions if u.baseUnit is not None})

@@ -37,6 +37,26 @@ class Variable:
     value_reference: int
     #: output only: names of the inputs it depends on directly (None: all inputs)
     dependencies: tuple[str, ...] | None = None
+    #: the declared start value (float, int, bool or str by ``type``), None without one
+    start: Any = None
+    #: the declared unit (or its declared type's), None without one
+    unit: str | None = None
+
+
+class BaseUnit(NamedTuple):
+    """A unit's BaseUnit in modelDescription.xml: the SI exponents, ``factor`` and
+    ``offset`` (value in the base unit = factor * value + offset)."""
+
+    kg: int = 0
+    m: int = 0
+    s: int = 0
+    A: int = 0
+    K: int = 0
+    mol: int = 0
+    cd: int = 0
+    rad: int = 0
+    factor: float = 1.0
+    offset: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -52,6 +72,9 @@ class Component:
     model_identifier: str
     guid: str
     variables: dict[str, Variable] = field(repr=False)
+    #: unit name -> its BaseUnit, for the units of modelDescription.xml's UnitDefinitions
+    #: that declare one
+    base_units: dict[str, BaseUnit] = field(default_factory=dict, repr=False)
 
     def inputs(self) -> list[str]:
         return [n for n, v in self.variables.items() if v.causality == "input"]

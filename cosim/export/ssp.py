@@ -32,8 +32,6 @@ import warnings
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from fmpy import read_model_description
-
 from cosim.engine.model import Component, Scenario
 from fmu_controller.fmi.archive import serialize_xml, write_deterministic_zip
 
@@ -127,19 +125,12 @@ def resource_names(scenario: Scenario) -> dict[str, str]:
 
 def _units(comp: Component) -> tuple[dict[str, str], dict[str, dict[str, str]]]:
     """({variable: unit}, {unit: ssc:BaseUnit attributes}) for units with a base-unit definition."""
-    md = read_model_description(str(comp.fmu))
-    base = {}
-    for unit in md.unitDefinitions:
-        if unit.baseUnit is not None:
-            base[unit.name] = {f: value_text("Real", getattr(unit.baseUnit, f)) if f in
-                               _BASE_UNIT_DEFAULT else str(getattr(unit.baseUnit, f))
-                               for f in _BASE_UNIT_FIELDS
-                               if getattr(unit.baseUnit, f) != _BASE_UNIT_DEFAULT.get(f, 0)}
-    units = {}
-    for v in md.modelVariables:
-        unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None)
-        if unit in base:
-            units[v.name] = unit
+    base = {name: {f: value_text("Real", getattr(unit, f)) if f in _BASE_UNIT_DEFAULT
+                   else str(getattr(unit, f))
+                   for f in _BASE_UNIT_FIELDS
+                   if getattr(unit, f) != _BASE_UNIT_DEFAULT.get(f, 0)}
+            for name, unit in comp.base_units.items()}
+    units = {name: v.unit for name, v in comp.variables.items() if v.unit in base}
     return units, base
 
 

@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from fmpy import read_model_description
 
 from cosim.engine.graph import loop_latencies
 from cosim.engine.model import Component, Scenario
@@ -45,19 +44,7 @@ def _find(scenario: Scenario, model: str, ctype: str) -> Component:
 def start_values(component: Component) -> dict[str, Any]:
     """The component's parameter/input start values: modelDescription defaults, then the
     scenario's ``start`` table."""
-    md = read_model_description(str(component.fmu))
-    values: dict[str, Any] = {}
-    for v in md.modelVariables:
-        if v.start is None:
-            continue
-        if v.type == "Real":
-            values[v.name] = float(v.start)
-        elif v.type in ("Integer", "Enumeration"):
-            values[v.name] = int(v.start)
-        elif v.type == "Boolean":
-            values[v.name] = str(v.start).lower() in ("true", "1")
-        else:
-            values[v.name] = v.start
+    values = {name: v.start for name, v in component.variables.items() if v.start is not None}
     values.update(component.start)
     return values
 
