@@ -107,8 +107,8 @@ CASES = [
     ("stop rule of an unknown component", {"experiment.stop_when": ["plant.fallen", "bike.x"]},
      ["experiment.stop_when[1]", "unknown component 'bike'", "plant, controller"]),
     ("stop rule of a Real output", {"experiment.stop_when": ["plant.theta"]},
-     ["experiment.stop_when[0]", "plant.theta is a Real output", "a Boolean output of plant "
-      "(fallen)"]),
+     ["experiment.stop_when[0]", "plant.theta is a Real output",
+      "a Boolean output of plant (fallen)"]),
     ("stop rule of an input", {"experiment.stop_when": ["controller.theta_measured"]},
      ["experiment.stop_when[0]", "is a Real input", "a Boolean output of controller (none)"]),
     ("stop rule twice", {"experiment.stop_when": ["plant.fallen", "plant.fallen"]},
