@@ -7,280 +7,188 @@
  * The FMI calls, their order and arguments, the delay lines and the rows are those of the
  * Python loop, bit for bit.
  *
- * loop(scheme, t0, h, n, sigint, fatal, components, ops, entries, lines, columns, visits) -> a
- * capsule holding the Loop: the program as Python sequences of tuples of integers (addresses)
- * and floats (compiled.py documents every field); run(loop, k, buffer) runs points k, k + 1,
- * ... into the writable float64 buffer (rows of 1 + len(columns) values: time, the recorded
- * columns) and returns (code, k, rows, component, status, rule, mark, exception): why it
- * stopped (STOP_*), the point, the rows written, and the failure's details.  fatal[j] (the
- * address of C ints) is set when component j is left in fmi2Fatal as Instance.fatal would be:
- * by its doStep, or by a failed call of its ops.
+ * The program is a Loop and its tables (_loop.h), built by compiled.py as ctypes structures
+ * whose layout it checks against layout() (every record's size, every field's offset and
+ * size) at import.  run(loop, k, buffer, stop) checks the
+ * program's indices, runs points k, k + 1, ... of the Loop at address `loop` into the writable
+ * float64 buffer (rows of 1 + n_columns values: time, the recorded columns), fills the Stop at
+ * address `stop` (why it stopped, STOP_*, the point, the rows written and the failure's
+ * details) and returns the Python exception of a signal handler (STOP_RAISED) or None.
+ * fatal[j] is set when component j is left in fmi2Fatal as Instance.fatal would be: by its
+ * doStep, or by a failed call of its ops.  The enums of _loop.h are the module's constants.
  *
  * The Python thread state (the GIL) is held, as Python-based FMUs and the FMUs' logger
  * callbacks run Python code in this thread, and given up for a moment every YIELD_POINTS
- * points so that other Python threads run.  Nothing is allocated after the constructor; no
- * global mutable state.
+ * points so that other Python threads run.  Nothing is allocated in run(); no global mutable
+ * state.
  */
 #include "_loop.h"
 
-/* --- the Python functions ----------------------------------------------------------------- */
+#include <stddef.h>
+
+/* --- the program's checks ----------------------------------------------------------------- */
+
+static int in_range(Py_ssize_t first, Py_ssize_t count, Py_ssize_t n)
+{
+    return first >= 0 && count >= 0 && first + count <= n;
+}
+
+/* Why the program L cannot run (a Python ValueError is set), or 0 if it can. */
+static int invalid(const Loop *L)
+{
+    if (L->scheme != SCHEME_SEQUENCED && L->scheme != SCHEME_GAUSS_SEIDEL) {
+        PyErr_SetString(PyExc_ValueError, "unknown scheme");
+        return -1;
+    }
+    for (Py_ssize_t j = 0; j < L->n_components; j++)
+        if (L->components[j].N < 1) {
+            PyErr_Format(PyExc_ValueError, "component %zd: a step multiple is < 1", j);
+            return -1;
+        }
+    for (Py_ssize_t i = 0; i < L->n_lines; i++)
+        if (L->lines[i].length < 1 || L->lines[i].head < 0 ||
+            L->lines[i].head >= L->lines[i].length) {
+            PyErr_Format(PyExc_ValueError, "delay line %zd is empty or its head is out of range",
+                         i);
+            return -1;
+        }
+    for (Py_ssize_t i = 0; i < L->n_entries; i++) {
+        const Entry *e = &L->entries[i];
+        const int lined = e->kind == ENTRY_PEEK || e->kind == ENTRY_SHIFT;
+        if (e->kind < ENTRY_COPY || e->kind > ENTRY_GET || e->index < 0 ||
+            e->line >= L->n_lines || (lined && e->line < 0)) {
+            PyErr_Format(PyExc_ValueError, "entry %zd is out of range", i);
+            return -1;
+        }
+    }
+    for (Py_ssize_t i = 0; i < L->n_ops; i++) {
+        const Op *op = &L->ops[i];
+        if (op->kind < OP_READ || op->kind > OP_ADVANCE || op->owner < 0 ||
+            op->owner >= L->n_components || !in_range(op->first, op->count, L->n_entries) ||
+            (op->kind == OP_ADVANCE && (op->line < 0 || op->line >= L->n_lines))) {
+            PyErr_Format(PyExc_ValueError, "op %zd is out of range", i);
+            return -1;
+        }
+    }
+    for (Py_ssize_t i = 0; i < L->n_visits; i++) {
+        const Visit *v = &L->visits[i];
+        if (v->component < 0 || v->component >= L->n_components ||
+            !in_range(v->first, v->count, L->n_ops)) {
+            PyErr_Format(PyExc_ValueError, "visit %zd is out of range", i);
+            return -1;
+        }
+    }
+    return 0;
+}
+
+/* --- the layout of the records ------------------------------------------------------------ */
+
+typedef struct {
+    const char *name;
+    size_t offset, size;
+} Field;
+
+#define FIELD(T, f) {#f, offsetof(T, f), sizeof(((T *)0)->f)}
+
+static const Field COMPONENT_FIELDS[] = {
+    FIELD(Component, do_step), FIELD(Component, component), FIELD(Component, N),
+    FIELD(Component, get_stop), FIELD(Component, stop_vrs), FIELD(Component, n_stop),
+    FIELD(Component, stop), FIELD(Component, get_status), FIELD(Component, messages)};
+static const Field OP_FIELDS[] = {
+    FIELD(Op, kind), FIELD(Op, owner), FIELD(Op, real), FIELD(Op, call), FIELD(Op, component),
+    FIELD(Op, vrs), FIELD(Op, n), FIELD(Op, values), FIELD(Op, first), FIELD(Op, count),
+    FIELD(Op, line), FIELD(Op, source)};
+static const Field ENTRY_FIELDS[] = {
+    FIELD(Entry, kind), FIELD(Entry, index), FIELD(Entry, source), FIELD(Entry, line),
+    FIELD(Entry, get), FIELD(Entry, component), FIELD(Entry, vr)};
+static const Field LINE_FIELDS[] = {FIELD(Line, values), FIELD(Line, length),
+                                    FIELD(Line, head)};
+static const Field COLUMN_FIELDS[] = {FIELD(Column, address), FIELD(Column, real)};
+static const Field VISIT_FIELDS[] = {FIELD(Visit, component), FIELD(Visit, first),
+                                     FIELD(Visit, count)};
+static const Field STOP_FIELDS[] = {
+    FIELD(Stop, code), FIELD(Stop, component), FIELD(Stop, status), FIELD(Stop, rule),
+    FIELD(Stop, mark), FIELD(Stop, k), FIELD(Stop, rows)};
+static const Field LOOP_FIELDS[] = {
+    FIELD(Loop, scheme), FIELD(Loop, t0), FIELD(Loop, h), FIELD(Loop, n), FIELD(Loop, sigint),
+    FIELD(Loop, fatal), FIELD(Loop, components), FIELD(Loop, ops), FIELD(Loop, entries),
+    FIELD(Loop, lines), FIELD(Loop, columns), FIELD(Loop, visits),
+    FIELD(Loop, n_components), FIELD(Loop, n_ops), FIELD(Loop, n_entries),
+    FIELD(Loop, n_lines), FIELD(Loop, n_columns), FIELD(Loop, n_visits)};
+
+typedef struct {
+    const char *name;
+    size_t size;
+    const Field *fields;
+    size_t n_fields;
+} Record;
+
+#define RECORD(T, fields) {#T, sizeof(T), fields, sizeof fields / sizeof fields[0]}
+
+static const Record RECORDS[] = {
+    RECORD(Component, COMPONENT_FIELDS), RECORD(Op, OP_FIELDS), RECORD(Entry, ENTRY_FIELDS),
+    RECORD(Line, LINE_FIELDS), RECORD(Column, COLUMN_FIELDS), RECORD(Visit, VISIT_FIELDS),
+    RECORD(Stop, STOP_FIELDS), RECORD(Loop, LOOP_FIELDS)};
+
+/* The fields of one record as {name: (offset, size)} (a new reference), or NULL. */
+static PyObject *offsets(const Record *r)
+{
+    PyObject *fields = PyDict_New();
+    for (size_t i = 0; fields && i < r->n_fields; i++) {
+        PyObject *field = Py_BuildValue("(nn)", (Py_ssize_t)r->fields[i].offset,
+                                        (Py_ssize_t)r->fields[i].size);
+        if (!field || PyDict_SetItemString(fields, r->fields[i].name, field) < 0)
+            Py_CLEAR(fields);
+        Py_XDECREF(field);
+    }
+    return fields;
+}
+
+static PyObject *py_layout(PyObject *module, PyObject *args)
+{
+    (void)module;
+    (void)args;
+    PyObject *layout = PyDict_New();
+    for (size_t i = 0; layout && i < sizeof RECORDS / sizeof RECORDS[0]; i++) {
+        PyObject *fields = offsets(&RECORDS[i]);
+        PyObject *record = fields ? Py_BuildValue("(nN)", (Py_ssize_t)RECORDS[i].size, fields)
+                                  : NULL;
+        if (!record || PyDict_SetItemString(layout, RECORDS[i].name, record) < 0)
+            Py_CLEAR(layout);
+        Py_XDECREF(record);
+    }
+    return layout;
+}
+
+/* --- running ------------------------------------------------------------------------------ */
 
 static void *address_of(PyObject *item)
 {
     return (void *)(uintptr_t)PyLong_AsUnsignedLongLong(item);
 }
 
-static Function function_at(PyObject *item)
+/* *s with the point and the rows into *out; returns exception (a new reference). */
+static PyObject *stopped(Stop *out, const Stop *s, long k, Py_ssize_t rows, PyObject *exception)
 {
-    return (Function)(uintptr_t)PyLong_AsUnsignedLongLong(item);
-}
-
-/* The sequence obj as a list of tuples of `width` items each (a new reference), or NULL. */
-static PyObject *records(PyObject *obj, Py_ssize_t width, const char *what)
-{
-    PyObject *seq = PySequence_Fast(obj, what);
-    if (!seq)
-        return NULL;
-    for (Py_ssize_t i = 0; i < PySequence_Fast_GET_SIZE(seq); i++) {
-        PyObject *item = PySequence_Fast_GET_ITEM(seq, i);
-        if (!PyTuple_Check(item) || PyTuple_GET_SIZE(item) != width) {
-            PyErr_Format(PyExc_TypeError, "%s: item %zd is not a tuple of %zd", what, i, width);
-            Py_DECREF(seq);
-            return NULL;
-        }
-    }
-    return seq;
-}
-
-#define ITEM(t, i) PyTuple_GET_ITEM((t), (i))
-
-/* A zeroed array of an element of `size` bytes per item of seq (one more: never empty); *n
- * is set to the number of items. */
-static void *array_for(PyObject *seq, Py_ssize_t *n, size_t size)
-{
-    *n = PySequence_Fast_GET_SIZE(seq);
-    return PyMem_Calloc((size_t)*n + 1, size);
-}
-
-/* Fills one element (`item`) from tuple t, the i-th of its table; sets a Python error if the
- * row is invalid. */
-typedef void (*RowParser)(const Loop *L, PyObject *t, void *item, Py_ssize_t i);
-
-/* The array of a table seq (array_for), its elements filled by `row` until the first error:
- * NULL if out of memory; a Python error is set if a row was invalid. */
-static void *parse_rows(const Loop *L, PyObject *seq, Py_ssize_t *n, size_t size,
-                        RowParser row)
-{
-    char *array = array_for(seq, n, size);
-    for (Py_ssize_t i = 0; array && i < *n && !PyErr_Occurred(); i++)
-        row(L, PySequence_Fast_GET_ITEM(seq, i), array + (size_t)i * size, i);
-    return array;
-}
-
-/* Parse table seq into L->field (L->count elements) with `row`: 0, or -1 (out of memory or
- * an invalid row). */
-#define PARSE_TABLE(L, field, count, seq, row)                                           \
-    (((L)->field = parse_rows((L), (seq), &(L)->count, sizeof *(L)->field, (row))) &&    \
-     !PyErr_Occurred() ? 0 : -1)
-
-static void parse_component(const Loop *L, PyObject *t, void *item, Py_ssize_t i)
-{
-    Component *c = item;
-    (void)L;
-    (void)i;
-    c->do_step = (DoStep)function_at(ITEM(t, 0));
-    c->component = address_of(ITEM(t, 1));
-    c->N = PyLong_AsLong(ITEM(t, 2));
-    c->get_stop = function_at(ITEM(t, 3));
-    c->stop_vrs = address_of(ITEM(t, 4));
-    c->stop = address_of(ITEM(t, 5));
-    c->n_stop = (size_t)PyLong_AsSsize_t(ITEM(t, 6));
-    c->get_status = (GetBooleanStatus)function_at(ITEM(t, 7));
-    c->messages = address_of(ITEM(t, 8));
-    if (!PyErr_Occurred() && c->N < 1)
-        PyErr_SetString(PyExc_ValueError, "a step multiple is < 1");
-}
-
-static void parse_op(const Loop *L, PyObject *t, void *item, Py_ssize_t i)
-{
-    Op *op = item;
-    op->kind = (int)PyLong_AsLong(ITEM(t, 0));
-    op->owner = (int)PyLong_AsLong(ITEM(t, 1));
-    op->real = PyObject_IsTrue(ITEM(t, 2));
-    op->call = function_at(ITEM(t, 3));
-    op->component = address_of(ITEM(t, 4));
-    op->vrs = address_of(ITEM(t, 5));
-    op->n = (size_t)PyLong_AsSsize_t(ITEM(t, 6));
-    op->values = address_of(ITEM(t, 7));
-    op->first = PyLong_AsSsize_t(ITEM(t, 8));
-    op->count = PyLong_AsSsize_t(ITEM(t, 9));
-    op->line = PyLong_AsSsize_t(ITEM(t, 10));
-    op->source = address_of(ITEM(t, 11));
-    if (PyErr_Occurred())
-        return;
-    if (op->kind < OP_READ || op->kind > OP_ADVANCE || op->owner < 0 ||
-        op->owner >= L->n_components || op->first < 0 || op->count < 0 ||
-        op->first + op->count > L->n_entries ||
-        (op->kind == OP_ADVANCE && (op->line < 0 || op->line >= L->n_lines)))
-        PyErr_Format(PyExc_ValueError, "op %zd is out of range", i);
-}
-
-static void parse_entry(const Loop *L, PyObject *t, void *item, Py_ssize_t i)
-{
-    Entry *e = item;
-    e->kind = (int)PyLong_AsLong(ITEM(t, 0));
-    e->index = PyLong_AsSsize_t(ITEM(t, 1));
-    e->source = address_of(ITEM(t, 2));
-    e->line = PyLong_AsSsize_t(ITEM(t, 3));
-    e->get = function_at(ITEM(t, 4));
-    e->component = address_of(ITEM(t, 5));
-    e->vr = address_of(ITEM(t, 6));
-    if (PyErr_Occurred())
-        return;
-    const int lined = e->kind == ENTRY_PEEK || e->kind == ENTRY_SHIFT;
-    if (e->kind < ENTRY_COPY || e->kind > ENTRY_GET || e->index < 0 ||
-        e->line >= L->n_lines || (lined && e->line < 0))
-        PyErr_Format(PyExc_ValueError, "entry %zd is out of range", i);
-}
-
-/* lines: (initial values, oldest first) per delay line. */
-static int parse_lines(Loop *L, PyObject *seq)
-{
-    Py_ssize_t total = 0;
-    L->n_lines = PySequence_Fast_GET_SIZE(seq);
-    for (Py_ssize_t i = 0; i < L->n_lines; i++) {
-        const Py_ssize_t n = PySequence_Size(ITEM(PySequence_Fast_GET_ITEM(seq, i), 0));
-        if (n < 1) {
-            if (!PyErr_Occurred())
-                PyErr_Format(PyExc_ValueError, "delay line %zd is empty", i);
-            return -1;
-        }
-        total += n;
-    }
-    L->lines = PyMem_Calloc((size_t)L->n_lines + 1, sizeof *L->lines);
-    L->line_values = PyMem_Calloc((size_t)total + 1, sizeof *L->line_values);
-    if (!L->lines || !L->line_values)
-        return -1;
-    double *next = L->line_values;
-    for (Py_ssize_t i = 0; i < L->n_lines; i++) {
-        PyObject *values = PySequence_Fast(ITEM(PySequence_Fast_GET_ITEM(seq, i), 0),
-                                           "a delay line");
-        if (!values)
-            return -1;
-        L->lines[i].values = next;
-        L->lines[i].length = PySequence_Fast_GET_SIZE(values);
-        for (Py_ssize_t j = 0; j < L->lines[i].length; j++)
-            *next++ = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(values, j));
-        Py_DECREF(values);
-    }
-    return PyErr_Occurred() ? -1 : 0;
-}
-
-static void parse_column(const Loop *L, PyObject *t, void *item, Py_ssize_t i)
-{
-    Column *column = item;
-    (void)L;
-    (void)i;
-    column->address = address_of(ITEM(t, 0));
-    column->real = PyObject_IsTrue(ITEM(t, 1));
-}
-
-static void parse_visit(const Loop *L, PyObject *t, void *item, Py_ssize_t i)
-{
-    Visit *v = item;
-    v->component = (int)PyLong_AsLong(ITEM(t, 0));
-    v->first = PyLong_AsSsize_t(ITEM(t, 1));
-    v->count = PyLong_AsSsize_t(ITEM(t, 2));
-    if (!PyErr_Occurred() && (v->component < 0 || v->component >= L->n_components ||
-                              v->first < 0 || v->count < 0 ||
-                              v->first + v->count > L->n_ops))
-        PyErr_Format(PyExc_ValueError, "visit %zd is out of range", i);
-}
-
-static const char LOOP_CAPSULE[] = "cosim.engine._loop.Loop";
-
-static void free_loop(Loop *L)
-{
-    PyMem_Free(L->components);
-    PyMem_Free(L->ops);
-    PyMem_Free(L->entries);
-    PyMem_Free(L->lines);
-    PyMem_Free(L->line_values);
-    PyMem_Free(L->columns);
-    PyMem_Free(L->visits);
-    PyMem_Free(L);
-}
-
-static void free_capsule(PyObject *capsule)
-{
-    free_loop(PyCapsule_GetPointer(capsule, LOOP_CAPSULE));
-}
-
-static PyObject *py_loop(PyObject *module, PyObject *args)
-{
-    int scheme;
-    double t0, h;
-    long n;
-    PyObject *sigint, *fatal, *objs[6], *seqs[6] = {NULL, NULL, NULL, NULL, NULL, NULL};
-    static const Py_ssize_t widths[6] = {9, 12, 7, 1, 2, 3};
-    static const char *const what[6] = {"components", "ops", "entries", "lines", "columns",
-                                        "visits"};
-    (void)module;
-    if (!PyArg_ParseTuple(args, "iddlOOOOOOOO", &scheme, &t0, &h, &n, &sigint, &fatal,
-                          &objs[0], &objs[1], &objs[2], &objs[3], &objs[4], &objs[5]))
-        return NULL;
-    Loop *L = PyMem_Calloc(1, sizeof *L);
-    if (!L)
-        return PyErr_NoMemory();
-    int failed = 0;
-    for (int i = 0; i < 6 && !failed; i++)
-        failed = !(seqs[i] = records(objs[i], widths[i], what[i]));
-    if (!failed) {
-        L->scheme = scheme;
-        L->t0 = t0;
-        L->h = h;
-        L->n = n;
-        L->sigint = address_of(sigint);
-        L->fatal = address_of(fatal);
-        /* lines and entries before the ops that refer to them */
-        failed = PARSE_TABLE(L, components, n_components, seqs[0], parse_component) ||
-                 parse_lines(L, seqs[3]) ||
-                 PARSE_TABLE(L, entries, n_entries, seqs[2], parse_entry) ||
-                 PARSE_TABLE(L, ops, n_ops, seqs[1], parse_op) ||
-                 PARSE_TABLE(L, columns, n_columns, seqs[4], parse_column) ||
-                 PARSE_TABLE(L, visits, n_visits, seqs[5], parse_visit);
-        if (!failed && scheme != SCHEME_SEQUENCED && scheme != SCHEME_GAUSS_SEIDEL) {
-            PyErr_SetString(PyExc_ValueError, "unknown scheme");
-            failed = 1;
-        }
-    }
-    for (int i = 0; i < 6; i++)
-        Py_XDECREF(seqs[i]);
-    PyObject *capsule = failed ? NULL : PyCapsule_New(L, LOOP_CAPSULE, free_capsule);
-    if (!capsule) {
-        if (!PyErr_Occurred())
-            PyErr_NoMemory();
-        free_loop(L);
-    }
-    return capsule;
-}
-
-static PyObject *stopped(const Stop *s, long k, Py_ssize_t rows, PyObject *exception)
-{
-    return Py_BuildValue("(ilniiilN)", s->code, k, rows, s->component, s->status, s->rule,
-                         s->mark, exception);
+    *out = *s;
+    out->k = k;
+    out->rows = rows;
+    return exception;
 }
 
 static PyObject *py_run(PyObject *module, PyObject *args)
 {
-    PyObject *capsule;
+    PyObject *loop, *stop;
     long k;
     Py_buffer buffer;
     (void)module;
-    if (!PyArg_ParseTuple(args, "Olw*", &capsule, &k, &buffer))
+    if (!PyArg_ParseTuple(args, "Olw*O", &loop, &k, &buffer, &stop))
         return NULL;
-    Loop *L = PyCapsule_GetPointer(capsule, LOOP_CAPSULE);
-    if (!L) {
+    Loop *L = address_of(loop);
+    Stop *out = address_of(stop);
+    if (PyErr_Occurred() || !L || !out || invalid(L)) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_ValueError, "a NULL loop or stop");
         PyBuffer_Release(&buffer);
         return NULL;
     }
@@ -290,6 +198,7 @@ static PyObject *py_run(PyObject *module, PyObject *args)
     Py_ssize_t n_rows = 0;
     Stop s;
     memset(&s, 0, sizeof s);
+    s.rule = -1;
     s.code = STOP_DONE;
     for (; k <= L->n; k++) {
         if (n_rows == capacity) {
@@ -316,7 +225,7 @@ static PyObject *py_run(PyObject *module, PyObject *args)
             Py_XDECREF(traceback);
             s.code = STOP_RAISED;
             PyBuffer_Release(&buffer);
-            return stopped(&s, k, n_rows, value);
+            return stopped(out, &s, k, n_rows, value);
         }
         if (*L->sigint) {
             s.code = STOP_INTERRUPTED;
@@ -329,24 +238,39 @@ static PyObject *py_run(PyObject *module, PyObject *args)
     }
     PyBuffer_Release(&buffer);
     Py_INCREF(Py_None);
-    return stopped(&s, k, n_rows, Py_None);
+    return stopped(out, &s, k, n_rows, Py_None);
 }
 
 static PyMethodDef methods[] = {
-    {"loop", py_loop, METH_VARARGS,
-     "loop(scheme, t0, h, n, sigint, fatal, components, ops, entries, lines, columns, "
-     "visits) -> a "
-     "capsule holding the Loop (module docstring)"},
+    {"layout", py_layout, METH_NOARGS,
+     "layout() -> {record: (sizeof, {field: (offsetof, sizeof)})} of the records of "
+     "_loop.h"},
     {"run", py_run, METH_VARARGS,
-     "run(loop, k, buffer) -> (code, k, rows, component, status, rule, mark, "
-     "exception): the points from k into the rows of buffer (module docstring)"},
+     "run(loop, k, buffer, stop) -> the exception of a signal handler or None: the points "
+     "from k into the rows of buffer, why they stopped into the Stop at address stop "
+     "(module docstring)"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module_def = {
     PyModuleDef_HEAD_INIT, "_loop", "The compiled stepping loop of the co-simulation master.",
     -1, methods, NULL, NULL, NULL, NULL};
 
+#define CONSTANT(m, name) PyModule_AddIntConstant((m), #name, (name))
+
 PyMODINIT_FUNC PyInit__loop(void)
 {
-    return PyModule_Create(&module_def);
+    PyObject *m = PyModule_Create(&module_def);
+    if (!m)
+        return NULL;
+    if (CONSTANT(m, SCHEME_SEQUENCED) || CONSTANT(m, SCHEME_GAUSS_SEIDEL) ||
+        CONSTANT(m, OP_READ) || CONSTANT(m, OP_WRITE) || CONSTANT(m, OP_ADVANCE) ||
+        CONSTANT(m, ENTRY_COPY) || CONSTANT(m, ENTRY_PEEK) || CONSTANT(m, ENTRY_SHIFT) ||
+        CONSTANT(m, ENTRY_GET) || CONSTANT(m, STOP_DONE) || CONSTANT(m, STOP_FULL) ||
+        CONSTANT(m, STOP_INTERRUPTED) || CONSTANT(m, STOP_CALL) || CONSTANT(m, STOP_STEP) ||
+        CONSTANT(m, STOP_RULE) || CONSTANT(m, STOP_NONFINITE) || CONSTANT(m, STOP_CHECK_READ) ||
+        CONSTANT(m, STOP_RAISED) || CONSTANT(m, STOP_TERMINATED)) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
 }

@@ -1,5 +1,10 @@
-/* _loop.h: the program of the compiled stepping loop (the tables _loop.c parses from
- * cosim/engine/compiled.py) and the communication point of each coupling (_loop_point.c). */
+/* _loop.h: the program of the compiled stepping loop and the communication point of each
+ * coupling (_loop_point.c).
+ *
+ * The records below are the one definition of the program: cosim/engine/compiled.py builds
+ * them as ctypes structures (arrays owned by Python) and checks at import that its layout is
+ * this one (sizeof and offsetof of every field, exported by _loop.layout(), _loop.c); the
+ * enums are exported as the module's integer constants. */
 #ifndef BIKEFMU_LOOP_H
 #define BIKEFMU_LOOP_H
 
@@ -73,7 +78,7 @@ typedef struct {
 } Entry;
 
 typedef struct {
-    double *values;            /* the ring buffer, oldest at head */
+    double *values;            /* the ring buffer (length values), oldest at head */
     Py_ssize_t length, head;
 } Line;
 
@@ -87,11 +92,13 @@ typedef struct {
     Py_ssize_t first, count;
 } Visit;
 
-/* Why a point stopped the run (STOP_*; the fields of the result of run()); rule: the index
- * of the stop variable found true, -1 if none. */
+/* Why run() returned (STOP_*): the point k, the rows written, and the failure's details
+ * (rule: the index of the stop variable found true, -1 if none). */
 typedef struct {
     int code, component, status, rule;
     long mark;
+    long k;
+    Py_ssize_t rows;
 } Stop;
 
 typedef struct {
@@ -104,7 +111,6 @@ typedef struct {
     Op *ops;
     Entry *entries;
     Line *lines;
-    double *line_values;
     Column *columns;
     Visit *visits;
     Py_ssize_t n_components, n_ops, n_entries, n_lines, n_columns, n_visits;

@@ -139,8 +139,11 @@ static int terminated(const Component *c)
 /* A failed get or set of component j's ops (coupling.call_failure): -1 with s. */
 static int call_failed(const Loop *L, int j, int status, Stop *s)
 {
-    const Stop call = {STOP_CALL, j, status, -1, 0};
-    *s = call;
+    s->code = STOP_CALL;
+    s->component = j;
+    s->status = status;
+    s->rule = -1;
+    s->mark = 0;
     if (status == FMI2_FATAL)
         L->fatal[j] = 1;
     return -1;

@@ -10,35 +10,34 @@ the row buffer of the :class:`~cosim.engine.storage.RowStore` is full and at a S
 (checked after every point, as the Python loop does), and Python makes the failure's
 messages from the FMUs' logs exactly as the Python loop does.
 
-The program handed to the extension (``_loop.loop``), tuples of addresses and numbers:
+The program handed to the extension is a :class:`~cosim.engine.program.Loop` and its arrays
+of records (:mod:`cosim.engine.program`, one definition with ``_loop.h``; its layout is
+checked at import), the codes (OP_*, ENTRY_*, STOP_*, SCHEME_*) the extension's constants:
 
-* components ``(doStep, component, step multiple, fmi2GetBoolean or 0, stop value
-  references or 0, stop slots or 0, number of stop variables, fmi2GetBooleanStatus, message
-  count)``, in the scenario's order; the extension
-  marks a component left in fmi2Fatal in an array of C ints (``Instance.fatal``);
-* ops ``(kind, owner, real, function, component, value references, n, values, first entry,
-  entries, delay line, source)``: OP_READ and OP_WRITE a batch's call (its entries first),
-  OP_ADVANCE a feedthrough delay line taking its source's value; an op runs at t_k when
-  its owner's step multiple divides k;
-* entries of a write ``(kind, index, source, delay line, getter, component, value
-  reference)``: ENTRY_COPY the source element, ENTRY_PEEK the oldest value of the line,
+* components, in the scenario's order: doStep, the stop check (fmi2GetBoolean of the stop
+  variables into their slots), fmi2GetBooleanStatus where fmi2Terminated is asked; the
+  extension marks a component left in fmi2Fatal in an array of C ints (``Instance.fatal``);
+* ops: OP_READ and OP_WRITE a batch's call (its entries first), OP_ADVANCE a feedthrough delay
+  line taking its source's value; an op runs at t_k when its owner's step multiple divides k;
+* entries of a write: ENTRY_COPY the source element, ENTRY_PEEK the oldest value of the line,
   ENTRY_SHIFT the line shifted by the source (Jacobi), ENTRY_GET one value got from the
   source component through the line if any (Gauss-Seidel);
-* delay lines ``(initial values, oldest first)``; recorded columns ``(address, real)``;
-* Gauss-Seidel visits ``(component, first op, ops)`` in ``experiment.order``.
+* delay lines (ring buffers of the initial values, oldest first); recorded columns;
+* Gauss-Seidel visits (component, its ops) in ``experiment.order``.
 """
 
 from __future__ import annotations
 
 import ctypes
-from dataclasses import dataclass
 
 from fmpy.fmi1 import FMICallException
 
+from cosim.engine import program as records
 from cosim.engine.coupling import Feedthrough, GaussSeidel, Scheme, call_failure, step_failure
 from cosim.engine.exchange import Read, Write
 from cosim.engine.instance import Batch, Instance, address, element
 from cosim.engine.model import Experiment, RunFailure, Scenario
+from cosim.engine.program import Column, Component, Entry, Line, Loop, Op, Stop, Visit, array
 from cosim.engine.recorder import nonfinite_failure
 from cosim.engine.results import Result
 from cosim.engine.storage import RowStore
@@ -47,13 +46,12 @@ try:
     from cosim.engine import _loop
 except ImportError:  # built without a C compiler: the Python loop runs every scenario
     _loop = None
+else:
+    records.check_layout(records.RECORDS, _loop.layout())
 
-#: the coupling schemes the compiled loop runs (experiment.coupling -> scheme code)
-SCHEMES = {"feedthrough": 0, "jacobi": 0, "gauss-seidel": 1}
-OP_READ, OP_WRITE, OP_ADVANCE = 0, 1, 2
-ENTRY_COPY, ENTRY_PEEK, ENTRY_SHIFT, ENTRY_GET = 0, 1, 2, 3
-(STOP_DONE, STOP_FULL, STOP_INTERRUPTED, STOP_CALL, STOP_STEP, STOP_RULE, STOP_NONFINITE,
- STOP_CHECK_READ, STOP_RAISED, STOP_TERMINATED) = range(10)
+#: the coupling schemes the compiled loop runs (experiment.coupling -> the extension's code)
+SCHEMES = {"feedthrough": "SCHEME_SEQUENCED", "jacobi": "SCHEME_SEQUENCED",
+           "gauss-seidel": "SCHEME_GAUSS_SEIDEL"}
 #: FMI type -> getter of one value (the FMPy method a Gauss-Seidel visit calls)
 _GETTERS = {"Real": "fmi2GetReal", "Integer": "fmi2GetInteger",
             "Enumeration": "fmi2GetInteger", "Boolean": "fmi2GetBoolean"}
@@ -68,37 +66,23 @@ def unavailable(scenario: Scenario) -> str | None:
     return None
 
 
-@dataclass(frozen=True)
-class Stop:
-    """Why ``_loop.run`` returned (its result tuple, named)."""
-
-    code: int
-    k: int
-    rows: int
-    component: int
-    status: int
-    rule: int
-    mark: int
-    exception: BaseException | None
-
-
 def _real(table: ctypes.Array) -> bool:
     return table._type_ is ctypes.c_double
 
 
 class _Program:
-    """The tuples of ``_loop.loop`` for a scheme and its experiment (module docstring);
-    keeps the ctypes objects they point into alive."""
+    """The records of a scheme and its experiment (module docstring), in arrays it keeps
+    alive with every ctypes object they point into."""
 
     def __init__(self, scheme: Scheme, exp: Experiment):
         self.scheme = scheme
         self.index = {name: j for j, name in enumerate(scheme.instances)}
-        self.ops: list[tuple] = []
-        self.entries: list[tuple] = []
+        self.ops: list[Op] = []
+        self.entries: list[Entry] = []
         self.line = {j: n for n, j in enumerate(scheme.lines)}
-        self.lines = [(list(scheme.lines[j]),) for j in scheme.lines]
-        self.visits: list[tuple] = []
         self._keep: list[ctypes.Array] = []
+        self.lines = [self._line(list(scheme.lines[j])) for j in scheme.lines]
+        self.visits: list[Visit] = []
         plan = scheme.plan
         if isinstance(scheme, GaussSeidel):
             for name in exp.order:
@@ -107,7 +91,7 @@ class _Program:
                     self._write(w, [self._get(slot, j) for slot, j in w.entries])
                 for r in plan.reads_of.get(name, ()):
                     self._read(r)
-                self.visits.append((self.index[name], first, len(self.ops) - first))
+                self.visits.append(Visit(self.index[name], first, len(self.ops) - first))
             return
         for item in plan.sequence:
             self._read(item) if isinstance(item, Read) else self._sequenced_write(item)
@@ -117,62 +101,83 @@ class _Program:
             for j, c in enumerate(scheme.connections):
                 if c.delay_steps:
                     table, slot = plan.source_of[j]
-                    self.ops.append((OP_ADVANCE, self.index[c.dst], _real(table), 0, 0, 0, 0,
-                                     0, 0, 0, self.line[j], element(table, slot)))
+                    self.ops.append(Op(kind=_loop.OP_ADVANCE, owner=self.index[c.dst],
+                                       real=_real(table), line=self.line[j],
+                                       source=element(table, slot)))
 
-    def _op(self, kind: int, owner: str, batch: Batch, entries: list[tuple]) -> None:
-        call = batch.call(write=kind == OP_WRITE)
-        self.ops.append((kind, self.index[owner], call.real, call.function, call.component,
-                         call.vrs, call.n, call.values, len(self.entries), len(entries), -1,
-                         0))
+    def _line(self, values: list[float]) -> Line:
+        ring = (ctypes.c_double * len(values))(*values)
+        self._keep.append(ring)
+        return Line(ctypes.addressof(ring), len(values), 0)
+
+    def _op(self, kind: int, owner: str, batch: Batch, entries: list[Entry]) -> None:
+        call = batch.call(write=kind == _loop.OP_WRITE)
+        self.ops.append(Op(kind=kind, owner=self.index[owner], real=call.real,
+                           call=call.function, component=call.component, vrs=call.vrs,
+                           n=call.n, values=call.values, first=len(self.entries),
+                           count=len(entries), line=-1))
         self.entries += entries
 
     def _read(self, item: Read) -> None:
-        self._op(OP_READ, item.component, item.batch, [])
+        self._op(_loop.OP_READ, item.component, item.batch, [])
 
-    def _write(self, item: Write, entries: list[tuple]) -> None:
-        self._op(OP_WRITE, item.component, item.batch, entries)
+    def _write(self, item: Write, entries: list[Entry]) -> None:
+        self._op(_loop.OP_WRITE, item.component, item.batch, entries)
 
     def _sequenced_write(self, item: Write) -> None:
         """The entries of Feedthrough's or Jacobi's write: the pairs, then the lines."""
-        entries = [(ENTRY_COPY, i, element(item.source, s), -1, 0, 0, 0)
-                   for i, s in item.pairs]
+        entries = [Entry(kind=_loop.ENTRY_COPY, index=i, source=element(item.source, s),
+                         line=-1) for i, s in item.pairs]
         for i, j in item.buffered:
             if isinstance(self.scheme, Feedthrough):
-                entries.append((ENTRY_PEEK, i, 0, self.line[j], 0, 0, 0))
+                entries.append(Entry(kind=_loop.ENTRY_PEEK, index=i, line=self.line[j]))
             else:
                 table, slot = self.scheme.plan.source_of[j]
-                entries.append((ENTRY_SHIFT, i, element(table, slot), self.line[j], 0, 0, 0))
+                entries.append(Entry(kind=_loop.ENTRY_SHIFT, index=i,
+                                     source=element(table, slot), line=self.line[j]))
         self._write(item, entries)
 
-    def _get(self, slot: int, j: int) -> tuple:
+    def _get(self, slot: int, j: int) -> Entry:
         """The Gauss-Seidel entry of connection j: its source's current value, one get."""
         c = self.scheme.connections[j]
         src: Instance = self.scheme.instances[c.src]
         var = src.vars[c.src_var]
         vr = (ctypes.c_uint * 1)(var.value_reference)
         self._keep.append(vr)
-        return (ENTRY_GET, slot, 0, self.line.get(j, -1), address(src.function(
-            _GETTERS[var.type])), src.component.value, ctypes.addressof(vr))
+        return Entry(kind=_loop.ENTRY_GET, index=slot, line=self.line.get(j, -1),
+                     get=address(src.function(_GETTERS[var.type])),
+                     component=src.component.value, vr=ctypes.addressof(vr))
 
-    def components(self) -> list[tuple]:
+    def components(self) -> list[Component]:
         out = []
         for i in self.scheme.instances.values():
             stop = i.stop_call
-            out.append((i.do_step_address, i.component.value, i.N,
-                        stop.function if stop else 0, stop.vrs if stop else 0,
-                        stop.values if stop else 0, stop.n if stop else 0, i.status_address,
-                        ctypes.addressof(i.message_count)))
+            out.append(Component(
+                do_step=i.do_step_address, component=i.component.value, N=i.N,
+                get_stop=stop.function if stop else None, stop_vrs=stop.vrs if stop else None,
+                n_stop=stop.n if stop else 0, stop=stop.values if stop else None,
+                get_status=i.status_address or None,
+                messages=ctypes.addressof(i.message_count)))
         return out
 
-    def columns(self) -> list[tuple]:
-        """(address, real) of every recorded column (row index -> table slot)."""
+    def columns(self) -> list[Column]:
+        """The address of every recorded column (row index -> table slot)."""
         at, row = {}, 1
         for table in self.scheme.plan.tables:
             for slot in range(len(table)):
-                at[row] = (element(table, slot), _real(table))
+                at[row] = Column(element(table, slot), _real(table))
                 row += 1
         return [at[r] for r in self.scheme.plan.columns]
+
+    def loop(self, exp: Experiment, sigint: ctypes.c_int, fatal: ctypes.Array) -> Loop:
+        """The Loop of the program (its arrays kept alive by this object)."""
+        tables = [array(r, items) for r, items in (
+            (Component, self.components()), (Op, self.ops), (Entry, self.entries),
+            (Line, self.lines), (Column, self.columns()), (Visit, self.visits))]
+        self._keep += tables
+        return Loop(getattr(_loop, SCHEMES[exp.coupling]), exp.start, exp.step, exp.n_steps,
+                    ctypes.addressof(sigint), ctypes.addressof(fatal),
+                    *(ctypes.addressof(t) for t in tables), *(len(t) for t in tables))
 
 
 def run(scheme: Scheme, exp: Experiment, result: Result, sigint, store: RowStore) -> None:
@@ -182,42 +187,42 @@ def run(scheme: Scheme, exp: Experiment, result: Result, sigint, store: RowStore
     program = _Program(scheme, exp)
     instances = list(scheme.instances.values())
     fatal = (ctypes.c_int * len(instances))()
-    loop = _loop.loop(SCHEMES[exp.coupling], exp.start, exp.step, exp.n_steps,
-                      ctypes.addressof(sigint.raised), ctypes.addressof(fatal),
-                      program.components(), program.ops, program.entries, program.lines,
-                      program.columns(), program.visits)
+    loop = program.loop(exp, sigint.raised, fatal)
+    stop = Stop()
     k = 0
     while True:
         space = store.space()
-        stop = Stop(*_loop.run(loop, k, space))
+        exception = _loop.run(ctypes.addressof(loop), k, space, ctypes.addressof(stop))
         store.commit(stop.rows)
-        if stop.code != STOP_FULL:
+        if stop.code != _loop.STOP_FULL:
             break
         k = stop.k
     for i, left_fatal in zip(instances, fatal):
         i.fatal = i.fatal or bool(left_fatal)
     t = exp.start + stop.k * exp.step
-    if stop.code == STOP_INTERRUPTED:
+    if stop.code == _loop.STOP_INTERRUPTED:
         result.status = "interrupted"
         result.reason = f"interrupted (SIGINT) at t = {t!r} s"
         result.fail_time = t
-    elif stop.code != STOP_DONE:
-        failure = _failure(scheme, stop, t, space)
+    elif stop.code != _loop.STOP_DONE:
+        failure = _failure(scheme, stop, exception, t, space)
         result.status, result.reason, result.fail_time = "failed", failure.reason, failure.time
 
 
-def _failure(scheme: Scheme, stop: Stop, t: float, space) -> RunFailure:
-    """The RunFailure the Python loop raises for ``stop`` (raises what it would raise)."""
-    if stop.code == STOP_RAISED:
-        raise stop.exception
-    if stop.code == STOP_NONFINITE:
+def _failure(scheme: Scheme, stop: Stop, exception: BaseException | None, t: float,
+             space) -> RunFailure:
+    """The RunFailure the Python loop raises for ``stop`` (raises what it would raise:
+    ``exception`` for STOP_RAISED)."""
+    if stop.code == _loop.STOP_RAISED:
+        raise exception
+    if stop.code == _loop.STOP_NONFINITE:
         return nonfinite_failure(scheme.recorder.columns, space[stop.rows - 1, 1:].tolist(), t)
     i = list(scheme.instances.values())[stop.component]
-    if stop.code == STOP_CALL:
+    if stop.code == _loop.STOP_CALL:
         return call_failure(i, stop.status, t)
-    if stop.code == STOP_CHECK_READ:
+    if stop.code == _loop.STOP_CHECK_READ:
         raise FMICallException(function="fmi2GetBoolean", status=stop.status)
     return step_failure(i, stop.k, scheme.t0, scheme.h, stop.mark,
-                        None if stop.code == STOP_RULE else stop.status,
+                        None if stop.code == _loop.STOP_RULE else stop.status,
                         None if stop.rule < 0 else i.stop_variables[stop.rule],
-                        stop.code == STOP_TERMINATED)
+                        stop.code == _loop.STOP_TERMINATED)
