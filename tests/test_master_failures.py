@@ -372,3 +372,46 @@ step = 0.01
         f"{path}: components.plant.start: plant failed to initialize: BicyclePlantNative: "
         "invalid parameter: theta0 = 2.0 rad is out of range: must satisfy |theta0| < "
         "fall_angle = 1.0 rad")
+
+
+def _fmi_calls(monkeypatch, overrides: dict) -> int:
+    """The batched FMI get/set calls and doSteps of a Python-loop run of ``straight`` over 0.5 s
+    (50 steps, 51 communication points), its first reads included."""
+    from cosim.engine import instance
+
+    calls = {"n": 0}
+    for cls, name in ((instance.Batch, "read"), (instance.Batch, "write"),
+                      (instance.Instance, "do_step")):
+        original = getattr(cls, name)
+
+        def counted(self, *args, _original=original):
+            calls["n"] += 1
+            return _original(self, *args)
+        monkeypatch.setattr(cls, name, counted)
+    res = simulate(load_scenario(resolve_scenario("straight"),
+                                 {"experiment.stop": 0.5, **overrides}), loop="python")
+    monkeypatch.undo()
+    assert res.status == "ok" and len(res) == 51
+    return calls["n"]
+
+
+PLANT_AND_LAW = ["plant.theta", "controller.steer_command"]
+
+
+@pytest.mark.parametrize("recorded, asked, exchange, step, first", [
+    # fallen recorded and asked: the stop check after the plant's step fills its slot
+    (None, ["plant.fallen"], 4, 3, 3),
+    # recorded, not asked: the plant's Boolean values are read with its others
+    (None, [], 5, 2, 3),
+    (PLANT_AND_LAW, ["plant.fallen"], 4, 3, 3),
+    # neither recorded nor asked for: one call per step less
+    (PLANT_AND_LAW, [], 4, 2, 2),
+])
+def test_a_step_pays_for_the_stop_check_only_where_it_is_asked(monkeypatch, recorded, asked,
+                                                               exchange, step, first):
+    """Calls at each of the 51 points (reads and writes), at each of the 50 steps (2 doSteps,
+    the stop check) and the first reads after initialization (one per read batch and check)."""
+    overrides = {"experiment.stop_when": asked}
+    if recorded:
+        overrides["outputs.variables"] = recorded
+    assert _fmi_calls(monkeypatch, overrides) == 51 * exchange + 50 * step + first
