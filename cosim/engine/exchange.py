@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import collections
 import ctypes
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -60,6 +61,13 @@ class WriteGroup(NamedTuple):
     kind: str
     position: int
     level: int
+
+
+class Slot(NamedTuple):
+    """Where a current value is kept: element ``index`` of ``table``."""
+
+    table: ctypes.Array
+    index: int
 
 
 @dataclass
@@ -105,8 +113,8 @@ class Plan:
     #: gauss-seidel: per component, the reads of all its variables and writes of all its inputs
     reads_of: dict[str, list[Read]]
     writes_of: dict[str, list[Write]]
-    #: connection index -> (table, slot) of its source value
-    source_of: dict[int, tuple[ctypes.Array, int]]
+    #: connection index -> the slot of its source value
+    source_of: dict[int, Slot]
 
 
 def _kind(scenario: Scenario, comp: str, var: str) -> str:
@@ -209,15 +217,26 @@ def _grouped(groups: dict, members, key) -> dict[tuple, list]:
     return dict(sorted(out.items(), key=lambda kv: (kv[0].level, kv[0].position, kv[0].kind)))
 
 
-def _row_layout(parts) -> tuple[list[ctypes.Array], dict[tuple[str, str], int]]:
+class _RowPart(NamedTuple):
+    """Tables of a row (one per kind), the slot of every key in them, every key's group and
+    the (component, variable) of a key."""
+
+    tables: dict[str, ctypes.Array]
+    slots: dict
+    groups: dict
+    name: Callable[[object], tuple[str, str]]
+
+
+def _row_layout(parts: tuple[_RowPart, ...]) -> tuple[list[ctypes.Array],
+                                                      dict[tuple[str, str], int]]:
     """(tables, {(component, variable): row index}) of a row: time, then the tables of each
-    part (tables by kind, {key: slot}, {key: group}, key -> (component, variable)) in order."""
+    part in order."""
     tables, index, row = [], {}, 1
-    for table, keys, groups, name in parts:
-        for kind, arr in table.items():
+    for part in parts:
+        for kind, arr in part.tables.items():
             tables.append(arr)
-            index.update({name(key): row + n for key, n in keys.items()
-                          if groups[key].kind == kind})
+            index.update({part.name(key): row + n for key, n in part.slots.items()
+                          if part.groups[key].kind == kind})
             row += len(arr)
     return tables, index
 
@@ -244,9 +263,9 @@ def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
             i.stop_into(view(values["Boolean"], slot[(name, i.stop_variables[0])],
                              len(i.stop_variables)))
 
-    tables, index = _row_layout(((values, slot, rgroup, lambda cv: cv),
-                                 (inputs, in_slot, wgroup,
-                                  lambda j: (conns[j].dst, conns[j].dst_var))))
+    tables, index = _row_layout((_RowPart(values, slot, rgroup, lambda cv: cv),
+                                 _RowPart(inputs, in_slot, wgroup,
+                                          lambda j: (conns[j].dst, conns[j].dst_var))))
     columns = [index[cv] for cv in wanted]
 
     def read(g: tuple, cvs: list[tuple[str, str]]) -> Read:
@@ -264,7 +283,7 @@ def plan(scenario: Scenario, instances: dict[str, Instance]) -> Plan:
         return Write(comp, batch, values[kind], pairs, buffered,
                      [(in_slot[j] - start, j) for j in js])
 
-    source_of = {j: (values[rgroup[(c.src, c.src_var)].kind], slot[(c.src, c.src_var)])
+    source_of = {j: Slot(values[rgroup[(c.src, c.src_var)].kind], slot[(c.src, c.src_var)])
                  for j, c in enumerate(conns)}
     wgroups = _grouped(wgroup, wgroup, in_slot.get)
     if scenario.experiment.coupling == "gauss-seidel":  # one read, one write per component, kind
