@@ -193,8 +193,10 @@ class Instance:
         self._boolean_status = self.function("fmi2GetBooleanStatus") if asks_terminated else None
         #: the Boolean outputs of the stop rules (read by :meth:`stop_rule` after each step)
         self.stop_variables = tuple(stop_variables)
-        self._stop = (Batch(self, list(stop_variables), value_array("Boolean", len(stop_variables)))
-                      if stop_variables else None)
+        self._stop = None
+        if stop_variables:
+            self._stop = Batch(self, list(stop_variables),
+                               value_array("Boolean", len(stop_variables)))
 
     # --- messages ---------------------------------------------------------------------------
 

@@ -17,13 +17,13 @@ fallback, why).
 
 Failures during the run (an FMU error, e.g. fmi2Discard from doStep, a component asking to
 terminate, a stop rule's output true, a NaN or inf in a recorded value) stop it; every row up
-to that point is kept and the Result has ``status = "failed"``, ``reason`` and ``fail_time``.  SIGINT (Ctrl-C) stops the run
-at the next communication point and raises :class:`SimulationInterrupted` carrying the partial
-Result (``status = "interrupted"``).  A component that cannot be instantiated (e.g. a Python
-FMU whose slave module does not import) or fails to initialise (a parameter out of range) and a
-failed first read raise :class:`~cosim.engine.model.ScenarioError` with the FMU's own last
-message, and so does a
-run whose rows cannot fit (:func:`cosim.engine.storage.data_stride`).  With ``csv=PATH`` the
+to that point is kept and the Result has ``status = "failed"``, ``reason`` and
+``fail_time``.  SIGINT (Ctrl-C) stops the run at the next communication point and raises
+:class:`SimulationInterrupted` carrying the partial Result (``status = "interrupted"``).  A
+component that cannot be instantiated (e.g. a Python FMU whose slave module does not import)
+or fails to initialise (a parameter out of range) and a failed first read raise
+:class:`~cosim.engine.model.ScenarioError` with the FMU's own last message, and so does a run
+whose rows cannot fit (:func:`cosim.engine.storage.data_stride`).  With ``csv=PATH`` the
 rows are streamed to PATH as the run goes (:mod:`cosim.engine.storage`), also those of a
 failed or interrupted run.  ``Result.loops`` holds the effective loop latencies
 (:func:`cosim.engine.graph.loop_latencies`).
