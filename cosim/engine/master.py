@@ -15,17 +15,17 @@ reference) and the compiled loop (:mod:`cosim.engine.compiled`, the C extension
 the scenario, else the Python loop; ``Result.loop`` says which loop ran (and, after a
 fallback, why).
 
-Failures during the run (an FMU error, e.g. fmi2Discard from doStep, a true ``fallen``
-output, a NaN or inf in a recorded value) stop it; every row up to that point is kept and the
-Result has ``status = "failed"``, ``reason`` and ``fail_time``.  SIGINT (Ctrl-C), SIGTERM
-(``kill``, ``timeout``, batch schedulers) and SIGHUP (a closed terminal) stop the run at the
-next communication point and raise :class:`SimulationInterrupted` carrying the partial Result
-(``status = "interrupted"``, the signal named in ``reason``) and the signal.  A component
-that cannot be instantiated (e.g. a Python FMU whose slave module does not import, or a binary
-that does not load) or fails to initialise (a parameter out of range) and a failed first read
-raise :class:`~cosim.engine.model.ScenarioError` with the FMU's own last
-message, and so does a
-run whose rows cannot fit (:func:`cosim.engine.storage.data_stride`).  With ``csv=PATH`` the
+Failures during the run (an FMU error, e.g. fmi2Discard from doStep, a component asking to
+terminate, a stop rule's output true, a NaN or inf in a recorded value) stop it; every row up
+to that point is kept and the Result has ``status = "failed"``, ``reason`` and
+``fail_time``.  SIGINT (Ctrl-C), SIGTERM (``kill``, ``timeout``, batch schedulers) and SIGHUP
+(a closed terminal) stop the run at the next communication point and raise
+:class:`SimulationInterrupted` carrying the partial Result (``status = "interrupted"``, the
+signal named in ``reason``) and the signal.  A component that cannot be instantiated (e.g. a
+Python FMU whose slave module does not import, or a binary that does not load) or fails to
+initialise (a parameter out of range) and a failed first read raise
+:class:`~cosim.engine.model.ScenarioError` with the FMU's own last message, and so does a run
+whose rows cannot fit (:func:`cosim.engine.storage.data_stride`).  With ``csv=PATH`` the
 rows are streamed to PATH as the run goes (:mod:`cosim.engine.storage`), also those of a
 failed or interrupted run.  ``Result.loops`` holds the effective loop latencies
 (:func:`cosim.engine.graph.loop_latencies`).
@@ -132,7 +132,8 @@ def _instantiate(scenario: Scenario, instances: dict[str, Instance]) -> None:
     exp = scenario.experiment
     for name, comp in scenario.components.items():
         try:
-            instances[name] = inst = Instance(comp)
+            instances[name] = inst = Instance(comp, exp.stop_variables(name),
+                                              asks_terminated=not exp.stop_when)
         except InstantiationError as exc:
             _forget_imports([exc.unzipdir])
             raise ScenarioError(f"{scenario.path}: components.{name}.fmu: {name} failed to "
@@ -190,7 +191,7 @@ def _read_all(scenario: Scenario, instances: dict[str, Instance], exchange: Plan
             for item in reads:
                 item.batch.read()
         for i in instances.values():
-            i.fallen()
+            i.stop_rule()
     except FMICallException as exc:
         raise ScenarioError(f"{scenario.path}: reading the initial values failed: {exc}") \
             from None

@@ -9,7 +9,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from fmukit.errors import BikefmuError
 
@@ -40,6 +40,26 @@ class Variable:
     value_reference: int
     #: output only: names of the inputs it depends on directly (None: all inputs)
     dependencies: tuple[str, ...] | None = None
+    #: the declared start value (float, int, bool or str by ``type``), None without one
+    start: Any = None
+    #: the declared unit (or its declared type's), None without one
+    unit: str | None = None
+
+
+class BaseUnit(NamedTuple):
+    """A unit's BaseUnit in modelDescription.xml: the SI exponents, ``factor`` and
+    ``offset`` (value in the base unit = factor * value + offset)."""
+
+    kg: int = 0
+    m: int = 0
+    s: int = 0
+    A: int = 0
+    K: int = 0
+    mol: int = 0
+    cd: int = 0
+    rad: int = 0
+    factor: float = 1.0
+    offset: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -55,6 +75,9 @@ class Component:
     model_identifier: str
     guid: str
     variables: dict[str, Variable] = field(repr=False)
+    #: unit name -> its BaseUnit, for the units of modelDescription.xml's UnitDefinitions
+    #: that declare one
+    base_units: dict[str, BaseUnit] = field(default_factory=dict, repr=False)
 
     @functools.cached_property
     def _inputs(self) -> tuple[str, ...]:
@@ -88,6 +111,14 @@ class Connection:
         return f"{self.src}.{self.src_var} -> {self.dst}.{self.dst_var}"
 
 
+class StopRule(NamedTuple):
+    """``experiment.stop_when`` item: the run stops once this Boolean output is true after
+    a step of its component."""
+
+    component: str
+    variable: str
+
+
 @dataclass(frozen=True)
 class Experiment:
     start: float
@@ -95,6 +126,11 @@ class Experiment:
     step: float
     coupling: str
     order: tuple[str, ...]
+    stop_when: tuple[StopRule, ...] = ()
+
+    def stop_variables(self, component: str) -> tuple[str, ...]:
+        """The variables of the stop rules of ``component``, in the scenario's order."""
+        return tuple(r.variable for r in self.stop_when if r.component == component)
 
     @property
     def n_steps(self) -> int:
