@@ -10,64 +10,39 @@ built on first use); the generic master is :mod:`cosim.engine`.  Sweeps, Monte-C
 and the latency study, on a Dask cluster (:func:`connect`): :func:`run_grid`,
 :func:`load_study` / :func:`run_study`, :func:`latency_sweep` (:mod:`cosim.studies`); export to
 other engines: :func:`write_ssp`, :func:`write_osp`.
+
+The names are imported on first use (``cosim.simulate`` imports :mod:`cosim.engine`), so that
+``import cosim`` and ``bikefmu --help`` stay fast.
 """
 
-from cosim.engine import (
-    Result,
-    Scenario,
-    ScenarioError,
-    SimulationInterrupted,
-    loop_latencies,
-    simulate,
-    write_csv,
-)
-from cosim.export import ExportWarning, write_osp, write_ssp
-from cosim.plot import plot_result
-from cosim.project import (
-    COMPONENT_TYPES,
-    load_scenario,
-    load_scenario_text,
-    project_fmu,
-    resolve_scenario,
-    shipped_scenarios,
-)
-from cosim.studies import (
-    connect,
-    latency_sweep,
-    load_study,
-    metrics,
-    resolve_study,
-    run_grid,
-    run_study,
-    shipped_studies,
-    write_rows_csv,
-)
+from __future__ import annotations
 
-__all__ = [
-    "COMPONENT_TYPES",
-    "ExportWarning",
-    "Result",
-    "Scenario",
-    "ScenarioError",
-    "SimulationInterrupted",
-    "connect",
-    "latency_sweep",
-    "load_scenario",
-    "load_scenario_text",
-    "load_study",
-    "loop_latencies",
-    "metrics",
-    "plot_result",
-    "project_fmu",
-    "resolve_scenario",
-    "resolve_study",
-    "run_grid",
-    "run_study",
-    "shipped_scenarios",
-    "shipped_studies",
-    "simulate",
-    "write_csv",
-    "write_osp",
-    "write_rows_csv",
-    "write_ssp",
-]
+import importlib
+
+#: public name -> the module that defines it
+_EXPORTS = {
+    **dict.fromkeys(("Result", "Scenario", "ScenarioError", "SimulationInterrupted",
+                     "loop_latencies", "simulate", "write_csv"), "cosim.engine"),
+    **dict.fromkeys(("ExportWarning", "write_osp", "write_ssp"), "cosim.export"),
+    "plot_result": "cosim.plot",
+    **dict.fromkeys(("COMPONENT_TYPES", "load_scenario", "load_scenario_text", "project_fmu",
+                     "resolve_scenario", "shipped_scenarios"), "cosim.project"),
+    **dict.fromkeys(("connect", "latency_sweep", "load_study", "metrics", "resolve_study",
+                     "run_grid", "run_study", "shipped_studies", "write_rows_csv"),
+                    "cosim.studies"),
+}
+
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name: str):
+    """The public name ``name``, imported from its module on first use."""
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'cosim' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_EXPORTS[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

@@ -26,7 +26,11 @@ import math
 import numpy as np
 
 from cosim.cli import analyze_figures as figures
-from cosim.cli.common import fail, subcommand
+from cosim.cli.common import (
+    SUMMARIES,
+    fail,
+    subcommand,
+)
 from fmu_plant import stability
 from fmu_plant.params import get_parameters
 from fmu_plant.whipple import Bicycle
@@ -322,8 +326,7 @@ def _wrap(handler):
 
 def add_analyze_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register ``bikefmu analyze <what>``."""
-    parser = subcommand(subparsers, "analyze", help="stability analysis (critical speed, "
-                        "equilibria, regions, ...)",
+    parser = subcommand(subparsers, "analyze", help=SUMMARIES["analyze"],
                         description="Stability analysis of the servo-controlled Whipple "
                         "bicycle (bikefmu analyze WHAT --help).")
     whats = parser.add_subparsers(dest="what", required=True, metavar="WHAT")

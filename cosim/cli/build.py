@@ -12,7 +12,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from cosim.cli.common import bicycle_parameters, reports_errors, subcommand
+from cosim.cli.common import (
+    SUMMARIES,
+    bicycle_parameters,
+    reports_errors,
+    subcommand,
+)
 
 #: the prefix of its error messages (as of the top-level command)
 PROG = "bikefmu"
@@ -42,7 +47,7 @@ def _build(args: argparse.Namespace) -> int:
 def add_build_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register ``bikefmu build``."""
     parser = subcommand(subparsers, "build",
-                        help="build BicyclePlant.fmu and SteeringController.fmu")
+                        help=SUMMARIES["build"])
     parser.add_argument("--out", default="dist", metavar="DIR",
                         help="output directory (default: dist)")
     parser.add_argument("--params", default="paper", metavar="SET",

@@ -18,16 +18,31 @@ A key may be given once per command: a second ``--set`` of the same key is an er
 from __future__ import annotations
 
 import argparse
+import difflib
 import functools
 import os
 import re
 import sys
 import tomllib
 from collections.abc import Callable, Iterable
+from pathlib import Path
 from typing import Any
 
 #: exit status after Ctrl-C (128 + SIGINT)
 INTERRUPTED = 130
+
+#: subcommand -> (its module in this package, the one-line summary of ``bikefmu --help``); a
+#: module is imported only when its subcommand runs (:func:`cosim.cli.build_parser`)
+SUMMARIES = {
+    "params": "show or check bicycle parameter sets",
+    "analyze": "stability analysis (critical speed, equilibria, regions, ...)",
+    "build": "build BicyclePlant.fmu and SteeringController.fmu",
+    "run": "run a co-simulation scenario (TOML)",
+    "sweep": "run a scenario over a grid of overrides, or map its stability over (step, "
+             "delay) against the sampled-data theory",
+    "montecarlo": "run a Monte-Carlo study (random parameters, outcome probabilities)",
+    "export": "export a scenario (SSP, OSP) or the plant (Modelica)",
+}
 
 
 class ArgError(Exception):
@@ -218,3 +233,28 @@ def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--output-dir", default=".", metavar="DIR",
                         help="where the CSV and PNG files go (default: .)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def did_you_mean(name: str, known: Iterable[str]) -> str:
+    """``"; did you mean 'X'?"`` for the closest of ``known`` to ``name`` (difflib), or ""."""
+    close = difflib.get_close_matches(name, list(known), n=1)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
+def shipped_path(name: str, kind: str = "scenario") -> Path:
+    """The file of SCENARIO (``kind`` "scenario") or STUDY (``kind`` "study"): a path, or the
+    name of a shipped one; ArgError ``NAME: KIND file does not exist; did you mean 'X'?`` for
+    a bare name that is neither but close to a shipped name (else the path, which the loader
+    reports)."""
+    if kind == "scenario":
+        from cosim.project import resolve_scenario as resolve
+        from cosim.project import shipped_scenarios as shipped
+    else:
+        from cosim.studies.montecarlo import resolve_study as resolve
+        from cosim.studies.montecarlo import shipped_studies as shipped
+    path = resolve(name)
+    if not path.exists() and not path.suffix:
+        hint = did_you_mean(name, shipped())
+        if hint:
+            raise ArgError(f"{name}: {kind} file does not exist{hint}")
+    return path

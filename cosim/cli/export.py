@@ -21,12 +21,14 @@ import warnings
 from pathlib import Path
 
 from cosim.cli.common import (
+    SUMMARIES,
     ArgError,
     add_set_option,
     bicycle_parameters,
     fail,
     parse_overrides,
     reports_errors,
+    shipped_path,
     subcommand,
 )
 
@@ -38,12 +40,12 @@ def _scenario_export(args: argparse.Namespace) -> int:
     from cosim.engine.model import ScenarioError
     from cosim.export.osp import write_osp
     from cosim.export.ssp import ExportWarning, write_ssp
-    from cosim.project import load_scenario, resolve_scenario
+    from cosim.project import load_scenario
 
     write = write_ssp if args.format == "ssp" else write_osp
     overrides = parse_overrides(args.set)
     try:
-        scenario = load_scenario(resolve_scenario(args.scenario), overrides)
+        scenario = load_scenario(shipped_path(args.scenario), overrides)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", ExportWarning)
             written = write(scenario, args.output)
@@ -86,8 +88,7 @@ def _scenario_parser(formats: argparse._SubParsersAction, name: str, help_text: 
 
 def add_export_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register ``bikefmu export ssp|osp|modelica``."""
-    parser = subcommand(subparsers, "export", help="export a scenario (SSP, OSP) or the plant "
-                                                   "(Modelica)")
+    parser = subcommand(subparsers, "export", help=SUMMARIES["export"])
     formats = parser.add_subparsers(dest="format", required=True, metavar="FORMAT")
     _scenario_parser(formats, "ssp", "write a scenario as an SSP 1.0 package (.ssp)",
                      "FILE", "the .ssp package to write")

@@ -31,11 +31,13 @@ import time
 from pathlib import Path
 
 from cosim.cli.common import (
+    SUMMARIES,
     ArgError,
     add_engine_arguments,
     check_engine_options,
     fail,
     reports_errors,
+    shipped_path,
     subcommand,
 )
 
@@ -145,7 +147,7 @@ def _run(args: argparse.Namespace) -> int:
         if value is not None and value < minimum:
             raise ArgError(f"{option} {value}: allowed: an integer >= {minimum}")
     try:
-        study = montecarlo.load_study(montecarlo.resolve_study(args.study), args.samples,
+        study = montecarlo.load_study(shipped_path(args.study, "study"), args.samples,
                                       args.seed)
         out = Path(args.output_dir)
         if study.kind == "critical-speed":
@@ -161,7 +163,7 @@ def add_montecarlo_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register ``bikefmu montecarlo`` (module docstring)."""
     parser = subcommand(
         subparsers, "montecarlo",
-        help="run a Monte-Carlo study (random parameters, outcome probabilities)",
+        help=SUMMARIES["montecarlo"],
         usage="bikefmu montecarlo STUDY [--samples N] [--seed S] "
               "[--scheduler ADDRESS | --workers N] [--batch-size N] [--output-dir DIR] "
               "[--quiet]\n       bikefmu montecarlo --list",

@@ -9,7 +9,13 @@ from __future__ import annotations
 import argparse
 import json
 
-from cosim.cli.common import bicycle_parameters, fail, reports_errors, subcommand
+from cosim.cli.common import (
+    SUMMARIES,
+    bicycle_parameters,
+    fail,
+    reports_errors,
+    subcommand,
+)
 
 #: the prefix of its error messages (as of the top-level command)
 PROG = "bikefmu"
@@ -45,7 +51,7 @@ def _check(args: argparse.Namespace) -> int:
 
 def add_params_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register ``bikefmu params show|check``."""
-    parser = subcommand(subparsers, "params", help="show or check bicycle parameter sets")
+    parser = subcommand(subparsers, "params", help=SUMMARIES["params"])
     actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
     show = subcommand(actions, "show", help="print a parameter set")
     show.add_argument(

@@ -29,10 +29,12 @@ import warnings
 from pathlib import Path
 
 from cosim.cli.common import (
+    SUMMARIES,
     add_set_option,
     fail,
     parse_overrides,
     reports_errors,
+    shipped_path,
     subcommand,
 )
 
@@ -114,12 +116,12 @@ def _simulate(args: argparse.Namespace) -> int:
     from cosim.engine.master import LoopError, SimulationInterrupted, simulate
     from cosim.engine.model import ScenarioError
     from cosim.plot import plot_result
-    from cosim.project import load_scenario, resolve_scenario
+    from cosim.project import load_scenario
 
     overrides = parse_overrides(args.set)
     out_dir = Path(args.output_dir)
     try:
-        scenario = load_scenario(resolve_scenario(args.scenario), overrides)
+        scenario = load_scenario(shipped_path(args.scenario), overrides)
         problem = _check_output_dir(out_dir)
         if problem:
             return fail(problem, PROG)
@@ -155,7 +157,7 @@ def _simulate(args: argparse.Namespace) -> int:
 
 def add_run_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register ``bikefmu run``."""
-    parser = subcommand(subparsers, "run", help="run a co-simulation scenario (TOML)",
+    parser = subcommand(subparsers, "run", help=SUMMARIES["run"],
                         description="Run a co-simulation scenario and write CSV + PNG.")
     parser.add_argument("scenario", nargs="?", metavar="SCENARIO",
                         help="scenario file, or the name of a shipped scenario")

@@ -59,6 +59,7 @@ import sys
 from pathlib import Path
 
 from cosim.cli.common import (
+    SUMMARIES,
     ArgError,
     add_engine_arguments,
     check_engine_options,
@@ -66,6 +67,7 @@ from cosim.cli.common import (
     once_each,
     parse_set,
     reports_errors,
+    shipped_path,
     split_values,
     subcommand,
 )
@@ -101,7 +103,7 @@ def _simulate(args: argparse.Namespace):
 def _grid(args: argparse.Namespace) -> int:
     from cosim import studies
     from cosim.engine.model import ScenarioError
-    from cosim.project import load_scenario, resolve_scenario
+    from cosim.project import load_scenario
 
     for option, value in (("--steps", args.steps), ("--delays", args.delays),
                           ("--critical-delay-omegas", args.critical_delay_omegas),
@@ -115,7 +117,7 @@ def _grid(args: argparse.Namespace) -> int:
     if args.metric not in studies.NUMERIC_METRICS:
         raise ArgError(f"--metric {args.metric!r}: allowed: "
                        f"{', '.join(studies.NUMERIC_METRICS)}")
-    path = resolve_scenario(args.scenario)
+    path = shipped_path(args.scenario)
     first = {k: v[0] for k, v in grid.items()}
     try:  # every value once (with the other keys' first values): bad keys/values exit 2
         load_scenario(path, first)
@@ -199,7 +201,6 @@ def _critical_delays(name: str, out: Path, params: dict, omegas: list[float],
 def _latency(args: argparse.Namespace) -> int:
     from cosim import studies
     from cosim.engine.model import ScenarioError
-    from cosim.project import resolve_scenario
 
     if args.steps is None or args.delays is None:
         raise ArgError("'sweep latency' needs --steps H1,H2,... and --delays D1,D2,...")
@@ -213,7 +214,7 @@ def _latency(args: argparse.Namespace) -> int:
     omegas = (parse_floats("--critical-delay-omegas", args.critical_delay_omegas, 0.0, True)
               if args.critical_delay_omegas is not None else None)
     fixed = _latency_fixed(args)
-    path = resolve_scenario(args.scenario)
+    path = shipped_path(args.scenario)
     try:
         params = _check_latency_scenario(path, fixed, steps, delays)
     except ScenarioError as err:
@@ -267,8 +268,7 @@ def _run(args: argparse.Namespace) -> int:
 def add_sweep_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register ``bikefmu sweep`` (module docstring)."""
     parser = subcommand(
-        subparsers, "sweep", help="run a scenario over a grid of overrides, or map its "
-        "stability over (step, delay) against the sampled-data theory",
+        subparsers, "sweep", help=SUMMARIES["sweep"],
         usage="bikefmu sweep SCENARIO --set KEY=V1,V2,... [--set ...] "
               "[--scheduler ADDRESS | --workers N] [--batch-size N] [--output-dir DIR] "
               "[--metric NAME]\n"
