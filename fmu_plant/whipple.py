@@ -7,7 +7,7 @@ sigma = (theta lean, delta steer, phi_r rear-wheel angle)):
 
 with c(r)(u, u)_a = c_abg(r) u^b u^g.  The coefficients come from the symbolic
 derivation ``fmu_plant.codegen`` (module ``fmu_plant.generated.whipple``).  Signs:
-lean positive to the right, steer positive to the left, z up (see the README).
+lean positive to the right, steer positive to the left, z up (docs/theory.md).
 Angles in rad, rates in rad/s, lengths in m, torques in N m.
 
 The functions accept floats, numpy arrays (batch evaluation over many states) and

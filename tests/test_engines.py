@@ -15,7 +15,7 @@ direct-feedthrough output ``steer_command`` at t_k is the value computed from th
 measured at t_(k-1), i.e. the value transferred to the plant at t_k, which the master records
 as ``plant.steer_command``.  ecos's ``get_real`` reads after the transfer, like the master.
 
-Tolerances are those the README states: libcosim within LIBCOSIM_ATOL (its steps
+Tolerances are those docs/tutorials/other-tools.md states: libcosim within LIBCOSIM_ATOL (its steps
 t(k+1) - t(k) from integer nanoseconds differ from h by an ulp; see tests/engines.py), ecos's
 Python API bit for bit, the ecos CLI to its 6 printed decimals.
 """

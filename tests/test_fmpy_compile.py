@@ -1,7 +1,7 @@
-"""``fmpy compile NATIVE.fmu``, as the README says, rebuilds each native FMU's binary from its
-``sources/`` (FMPy's CMake project): checked on a copy whose shipped binary was replaced by
-bytes that cannot load, so only a rebuilt library passes; the rebuilt FMU gives the shipped
-FMU's results bit for bit."""
+"""``fmpy compile NATIVE.fmu``, as docs/tutorials/other-tools.md says, rebuilds each native
+FMU's binary from its ``sources/`` (FMPy's CMake project): checked on a copy whose shipped
+binary was replaced by bytes that cannot load, so only a rebuilt library passes; the rebuilt
+FMU gives the shipped FMU's results bit for bit."""
 
 from __future__ import annotations
 

@@ -330,7 +330,7 @@ def test_rk4_closed_loop_matches_dop853(h):
     got = _closed_loop_in_process(_plant(integrator="rk4"), h, 5.0, z0)
     err = np.max(np.abs(got - ref), axis=0)
     print(f"h = {h}: rk4 - dop853 max errors {np.array2string(err, precision=1)}")
-    assert err[0] < 1e-10  # lean (the README's claim)
+    assert err[0] < 1e-10  # lean (the claim of docs/reference/fmus.md)
     assert np.all(err < 1e-6)
 
 
