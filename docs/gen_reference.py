@@ -36,8 +36,12 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 #: the first lines of every generated page
-HEADER = ("<!-- Generated from the code by docs/gen_reference.py: do not edit. Regenerate with "
-          "`python docs/gen_reference.py`; tests/test_docs.py checks that it is fresh. -->\n\n")
+#: the Python that formats the pages (argparse's help and the signatures differ between
+#: versions): named in every page's header
+PYTHON = f"Python {sys.version_info.major}.{sys.version_info.minor}"
+HEADER = ("<!-- Generated from the code by docs/gen_reference.py with " + PYTHON + ": do not "
+          "edit. Regenerate with `python docs/gen_reference.py`; tests/test_docs.py checks "
+          "that it is fresh. -->\n\n")
 NOTE = ("*This page is generated from the code (`python docs/gen_reference.py`); "
         "edit the code, not the page.*\n\n")
 

@@ -173,6 +173,12 @@ def test_reference_pages_are_fresh(monkeypatch):
     """The committed reference pages are what docs/gen_reference.py writes now."""
     monkeypatch.setenv("COLUMNS", "100")
     gen = _gen_reference()
+    committed = (DOCS / "reference" / "cli.md").read_text(encoding="utf-8")
+    python = re.search(r"docs/gen_reference.py with (Python \S+):", committed)
+    assert python, "reference/cli.md names no Python version in its header"
+    if python[1] != gen.PYTHON:
+        pytest.skip(f"the pages were generated with {python[1]}, this is {gen.PYTHON}: "
+                    "argparse's help and the signatures are formatted differently")
     stale = [path.relative_to(ROOT).as_posix() for path, text in gen.generate().items()
              if not path.exists() or path.read_text(encoding="utf-8") != text]
     assert not stale, f"{stale} are stale: regenerate with python docs/gen_reference.py"
