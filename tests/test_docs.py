@@ -204,6 +204,75 @@ def test_reference_names_every_loader_key_and_refuses_an_undocumented_one(monkey
         gen.scenario_page()
 
 
+def _defaults(page: str) -> dict[str, str]:
+    """{"SECTION KEY": the default column} of every key table of a generated format page
+    (SECTION: the heading of its table)."""
+    out, section = {}, ""
+    for line in page.splitlines():
+        if line.startswith("## "):
+            section = line[3:].replace("`", "")
+        cells = [c.strip() for c in line.strip("|").split(" | ")]
+        if line.startswith("| ") and len(cells) == 6 and cells[0] not in ("key", "---"):
+            out[f"{section} {cells[0]}"] = cells[3]
+    return out
+
+
+MINIMAL_SCENARIO = """\
+[components.plant]
+type = "plant"
+[components.controller]
+type = "controller"
+[[connections]]
+from = "plant.theta_measured"
+to = "controller.theta_measured"
+[experiment]
+stop = 1.0
+"""
+
+
+@pytest.mark.usefixtures("project_fmu_cache")
+def test_documented_scenario_defaults_are_the_loaders(tmp_path):
+    """A scenario with only the required keys, loaded: every default the reference states."""
+    from cosim import load_scenario_text
+
+    gen = _gen_reference()
+    d = _defaults(gen.scenario_page())
+    scenario = load_scenario_text(MINIMAL_SCENARIO, tmp_path / "minimal.toml")
+    exp, conn, out = scenario.experiment, scenario.connections[0], scenario.outputs
+    assert scenario.description == "" and d["top level description"] == '""'
+    assert (exp.start, exp.step, f'"{exp.coupling}"') == (
+        float(d["experiment start"]), float(d["experiment step"]), d["experiment coupling"])
+    assert exp.order == ("plant", "controller") and d["experiment order"] == "declaration order"
+    assert (conn.delay, conn.delay_steps) == (float(d["connections[i] delay"]),
+                                              int(d["connections[i] delay_steps"]))
+    assert scenario.components["plant"].step_multiple == int(d["components.NAME step_multiple"])
+    assert (out.csv, out.plot) == (None, None)  # NAME.csv, NAME.png in the output directory
+    assert d["outputs csv"] == '"NAME.csv"' and d["outputs plot"] == '"NAME.png"'
+    recorded = {f"{c.name}.{v.name}" for c in scenario.components.values()
+                for v in c.variables.values() if v.causality in ("input", "output")}
+    assert set(out.variables) == recorded and d["outputs variables"] == "every input and output"
+
+
+def test_documented_study_defaults_are_the_loaders(tmp_path):
+    from cosim import load_study
+
+    gen = _gen_reference()
+    d = _defaults(gen.study_page())
+    cosim_, critical = 'kind = "cosimulation"', 'kind = "critical-speed"'
+    path = tmp_path / "minimal.toml"
+    path.write_text('scenario = "modified_straight"\nsamples = 1\n', encoding="utf-8")
+    study = load_study(path)
+    assert (f'"{study.kind}"', study.seed, f'"{study.invalid}"') == (
+        d[f"{cosim_} kind"], int(d[f"{cosim_} seed"]), d[f"{cosim_} invalid"])
+    assert study.grid == {} and study.fixed == {} and study.random == {}
+    assert f'"{study.histogram}"' == d["[outcomes] and [plots] plots.histogram"]
+    path.write_text('kind = "critical-speed"\nsamples = 1\n', encoding="utf-8")
+    study = load_study(path)
+    assert (f'"{study.invalid}"', f'"{study.params}"', study.c1) == (
+        d[f"{critical} invalid"], d[f"{critical} params"], float(d[f"{critical} c1"]))
+    assert study.c1_scan == (study.c1,) and d[f"{critical} c1_scan"] == "[c1]"
+
+
 def test_variable_reference_has_every_variable_with_its_unit_and_start():
     import fmu_controller
     import fmu_plant
