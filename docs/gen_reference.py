@@ -135,7 +135,7 @@ def _scenario_keys() -> dict[str, tuple[tuple[str, ...], list[Key]]]:
                 "any FMU, relative to the scenario file's directory"),
             Key("start", "table", "", "{} (the FMU's start values)",
                 "variables of the FMU with causality parameter or input, each of its type "
-                "and allowed range (see FMU variables)",
+                "and allowed range ([FMU variables](variables.md))",
                 "start values and parameters, `{ theta0 = 0.02, gyro_drift = 0.03 }`"),
             Key("step_multiple", "integer", "", "1", ">= 1",
                 "the component steps every N communication steps (multi-rate)"),
@@ -273,7 +273,7 @@ def _outcome_rows() -> list[Key]:
     from cosim.studies.outcomes import Outcomes
 
     doc = inspect.getdoc(Outcomes)
-    units = dict(re.findall(r"(\w+) \(([^)]+)\)", doc))
+    units = dict(re.findall(r"(\w+)\s+\(([^)]+)\)", doc))
     return [Key(f"outcomes.{f.name}", "float", units.get(f.name, ""), repr(f.default), "> 0",
                 "classification threshold (below)") for f in dataclasses.fields(Outcomes)]
 
