@@ -2,6 +2,9 @@ site_name: bikefmu
 site_description: The Whipple bicycle and its steering control as FMI 2.0 co-simulation components
 docs_dir: docs
 strict: true
+# the generator of the reference pages is not a page
+exclude_docs: |
+  gen_reference.py
 theme:
   name: material
   features:
