@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from cosim.cli import analyze_figures as figures
-from cosim.cli.common import ArgError, reports_errors, subcommand
+from cosim.cli.common import SUMMARIES, ArgError, reports_errors, subcommand
 from fmu_controller.laws import ControlLaw
 from fmu_plant.analysis import stability
 from fmu_plant.model.params import get_parameters
@@ -312,8 +312,7 @@ def _regions(args) -> int:
 
 def add_analyze_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register ``bikefmu analyze <what>``."""
-    parser = subcommand(subparsers, "analyze", help="stability analysis (critical speed, "
-                        "equilibria, regions, ...)",
+    parser = subcommand(subparsers, "analyze", help=SUMMARIES["analyze"],
                         description="Stability analysis of the servo-controlled Whipple "
                         "bicycle (bikefmu analyze WHAT --help).")
     whats = parser.add_subparsers(dest="what", required=True, metavar="WHAT")

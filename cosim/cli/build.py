@@ -17,6 +17,7 @@ import tempfile
 from pathlib import Path
 
 from cosim.cli.common import (
+    SUMMARIES,
     bicycle_parameters,
     fail,
     output_dir_problem,
@@ -62,7 +63,7 @@ def _build(args: argparse.Namespace) -> int:
 def add_build_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register ``bikefmu build``."""
     parser = subcommand(subparsers, "build",
-                        help="build BicyclePlant.fmu and SteeringController.fmu")
+                        help=SUMMARIES["build"])
     parser.add_argument("--out", default="dist", metavar="DIR",
                         help="output directory (default: dist)")
     parser.add_argument("--params", default="paper", metavar="SET",
