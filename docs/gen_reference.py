@@ -164,6 +164,11 @@ def _scenario_keys() -> dict[str, tuple[tuple[str, ...], list[Key]]]:
             Key("order", "array of strings", "", "declaration order",
                 "every component once; only with coupling \"gauss-seidel\"",
                 "Gauss-Seidel stepping order"),
+            Key("stop_when", "array of strings", "", "none",
+                '"component.variable" Boolean outputs, each once',
+                "stop rules: read after each step of their component, the first one true "
+                "stops the run (failed); without any, a component that refuses a step and "
+                "reports fmi2Terminated ends it"),
         ]),
         "outputs": (loading._OUTPUT_KEYS, [
             Key("variables", "array of strings", "", "every input and output",
