@@ -2,12 +2,13 @@
 
 ``project_fmu(name)`` returns the path of ``BicyclePlant.fmu``, ``SteeringController.fmu``,
 ``SteeringControllerNative.fmu`` or ``BicyclePlantNative.fmu`` (the native FMUs are compiled from
-C; they need gcc), built on first use.  The FMU lives in ``<cache>/<name>-<hash>/<name>.fmu`` where ``<cache>`` is
+C; they need gcc), built on first use from its build spec (:data:`SPECS`, defined beside each
+builder).  The FMU lives in ``<cache>/<name>-<hash>/<name>.fmu`` where ``<cache>`` is
 :func:`cosim.engine.unpack.cache_dir` and ``<hash>`` is a SHA-256 (first 16 hex digits) of
-every source file that goes into that FMU (:func:`source_files`: slave module, bundled model
-files, build scripts, the shared build tools, slave support and export library) and of the
-installed pythonfmu version.  Editing any of them makes a new hash, hence a rebuild; a fresh
-clone needs no build step.  Concurrent builds are safe (:func:`cosim.engine.unpack.publish`).
+exactly the spec's inputs (:func:`source_files`: the bundled, carried and build files, and the
+spec's generated files) and of the installed pythonfmu version.  Editing any of them makes a new
+hash, hence a rebuild; a fresh clone needs no build step.  Concurrent builds are safe
+(:func:`cosim.engine.unpack.publish`).
 
 A scenario component ``type = "plant"``, ``"controller"``, ``"native_controller"`` or
 ``"native_plant"``
@@ -34,10 +35,13 @@ from cosim.engine.loading import load_scenario as load_with_types
 from cosim.engine.loading import load_scenario_text as load_text_with_types
 from cosim.engine.model import Scenario, ScenarioError
 from cosim.engine.unpack import cache_dir, publish
+from fmukit.spec import FmuSpec
 
 log = logging.getLogger(__name__)
 
 ROOT = Path(__file__).resolve().parent.parent
+#: the checkout the build specs name their files in (ROOT unless a test moves ROOT)
+_CHECKOUT = ROOT
 
 PLANT = "BicyclePlant"
 CONTROLLER = "SteeringController"
@@ -45,53 +49,40 @@ NATIVE_CONTROLLER = "SteeringControllerNative"
 NATIVE_PLANT = "BicyclePlantNative"
 NAMES = (PLANT, CONTROLLER, NATIVE_CONTROLLER, NATIVE_PLANT)
 
-_COMMON = ("fmukit/*.py",
-           # the sources of the export library the Python FMUs carry
-           "fmukit/pythonfmu_export/src/*/*")
-_PLANT_SOURCES = ("fmu_plant/fmu/*.py", "fmu_plant/model/*.py",
-                  "fmu_plant/model/generated/__init__.py", "fmu_plant/model/generated/whipple.py",
-                  "fmu_controller/build.py", *_COMMON, "fmu_plant/model/_whipple_ext*.so")
-_CONTROLLER_SOURCES = ("fmu_controller/bikefmu_steering_controller.py",
-                       "fmu_controller/laws.py", "fmu_controller/variables.py",
-                       "fmu_controller/build.py", *_COMMON)
-#: the native FMUs: the FMI layer and the build of source FMUs
-_NATIVE_COMMON = ("fmukit/native/*",)
-#: FMU name -> the source files (relative to ROOT; glob patterns allowed) whose content names
-#: its cached build
-SOURCES: dict[str, tuple[str, ...]] = {
-    PLANT: _PLANT_SOURCES,
-    CONTROLLER: _CONTROLLER_SOURCES,
-    # its modelDescription.xml is derived from the controller's
-    NATIVE_CONTROLLER: (*_CONTROLLER_SOURCES, *_NATIVE_COMMON, "fmu_controller/build_native.py",
-                        "fmu_controller/native/*"),
-    # its modelDescription.xml and its variable table: the plant's
-    NATIVE_PLANT: (*_PLANT_SOURCES, *_NATIVE_COMMON, "fmu_plant/model/generated/whipple.h",
-                   "fmu_plant/fmu/native/*"),
-}
-#: FMU name -> "module:function" building it into a given directory (returns its path)
-BUILDERS = {PLANT: "fmu_plant.fmu.build:build_plant_fmu",
-            CONTROLLER: "fmu_controller.build:build_controller_fmu",
-            NATIVE_CONTROLLER: "fmu_controller.build_native:build_native_controller_fmu",
-            NATIVE_PLANT: "fmu_plant.fmu.build_native:build_native_plant_fmu"}
+#: FMU name -> "module:attribute" of its build spec (:class:`fmukit.spec.FmuSpec`, or a function
+#: giving it for the default parameters)
+SPECS = {PLANT: "fmu_plant.fmu.build:plant_spec",
+         CONTROLLER: "fmu_controller.build:SPEC",
+         NATIVE_CONTROLLER: "fmu_controller.build_native:SPEC",
+         NATIVE_PLANT: "fmu_plant.fmu.build_native:native_plant_spec"}
 
 #: the shipped scenarios: the top-level scenarios/ directory, through the link cosim/scenarios
 #: in a checkout and as the package data cosim/scenarios of an installed wheel
 SCENARIO_DIR = (Path(__file__).resolve().parent / "scenarios").resolve()
 
 
-def source_files(name: str) -> list[Path]:
-    """The source files whose content determines the FMU ``name`` (a pattern: every match,
-    sorted)."""
-    if name not in SOURCES:
+@functools.cache
+def fmu_spec(name: str) -> FmuSpec:
+    """The build spec of the project FMU ``name`` (:data:`SPECS`).
+
+    Raises ValueError if ``name`` is not one of :data:`NAMES`.
+    """
+    if name not in SPECS:
         raise ValueError(f"unknown project FMU {name!r}: expected one of {', '.join(NAMES)}")
-    files = []
-    for pattern in SOURCES[name]:
-        files += sorted(ROOT.glob(pattern)) if "*" in pattern else [ROOT / pattern]
-    return files
+    module, attribute = SPECS[name].split(":")
+    spec = getattr(importlib.import_module(module), attribute)
+    return spec() if callable(spec) else spec
+
+
+def source_files(name: str) -> list[Path]:
+    """The files whose content determines the FMU ``name``: its spec's input files
+    (:meth:`fmukit.spec.FmuSpec.input_files`), under :data:`ROOT`, sorted."""
+    return [ROOT / path.relative_to(_CHECKOUT) for path in fmu_spec(name).input_files()]
 
 
 def source_hash(name: str) -> str:
-    """SHA-256 (16 hex digits) of the sources of ``name`` and the pythonfmu version."""
+    """SHA-256 (16 hex digits) of the spec inputs of ``name`` (:func:`source_files` and the
+    spec's generated files) and the pythonfmu version."""
     from importlib.metadata import PackageNotFoundError, version
     try:
         pythonfmu_version = version("pythonfmu")
@@ -102,12 +93,19 @@ def source_hash(name: str) -> str:
         digest.update(str(path.relative_to(ROOT)).encode() + b"\0")
         digest.update(path.read_bytes())
         digest.update(b"\0")
+    generated = fmu_spec(name).generated
+    for file_name in sorted(generated):
+        digest.update(f"generated/{file_name}".encode() + b"\0" + generated[file_name] + b"\0")
     return digest.hexdigest()[:16]
 
 
-def _builder(name: str) -> Callable[[Path], Path]:
-    module, function = BUILDERS[name].split(":")
-    return getattr(importlib.import_module(module), function)
+def _build(spec: FmuSpec, out_dir: Path) -> Path:
+    """Build the FMU of ``spec`` into ``out_dir``: pythonfmu or a native source FMU."""
+    if spec.kind == "python":
+        from fmukit.pythonfmu_build import build_python_fmu
+        return build_python_fmu(spec, out_dir)
+    from fmukit.source_fmu import write_source_fmu
+    return write_source_fmu(spec, out_dir)
 
 
 def _valid(fmu: Path) -> bool:
@@ -143,8 +141,10 @@ def project_fmu(name: str) -> Path:
     if final_dir.exists():
         log.warning("%s: the cached build is damaged: built again", fmu)
 
+    spec = fmu_spec(name)
+
     def build(tmp: Path) -> None:
-        built = _builder(name)(tmp)
+        built = _build(spec, tmp)
         if built.name != fmu.name:  # pragma: no cover - the build scripts fix the name
             raise RuntimeError(f"build of {name} produced {built.name}")
 

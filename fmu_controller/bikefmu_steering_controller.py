@@ -45,17 +45,6 @@ class SteeringController(Fmi2Slave):
     intercept c0~ exactly with theta_measured held over the step.
     """
 
-    description = (
-        "Bicycle steering controller (lean positive right, steer positive left). "
-        "steer_command = clip(c1*theta_measured + c0~, +-steer_limit), computed from the current "
-        "input whenever read (direct feedthrough); wheel_speed_command = omega0; intercept = c0~. "
-        "Law 'linear': c0~ = c0. Law 'modified': d c0~/dt = eps*sat((c1*theta_measured + c0~ - "
-        "delta_star)/delta1), c0~(start) = c0, advanced exactly over each communication step with "
-        "theta_measured held at its value at the step start. delta_measured is checked but unused "
-        "(ideal steer servo). Bad parameters fail initialization; non-finite inputs or h <= 0 make "
-        "doStep return fmi2Discard without changing the state."
-    )
-
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._law: ControlLaw | None = None

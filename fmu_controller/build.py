@@ -1,31 +1,72 @@
 """Build the steering-controller FMU (``SteeringController.fmu``) reproducibly.
 
-``build_controller_fmu(out_dir)`` bundles the slave module, copies of ``laws.py`` and
-``variables.py`` (the package ``bikefmu_controller_model``), of the FMU support
-``fmukit`` (the package ``bikefmu_controller_fmi``) and a ``requirements.txt``
-(numpy), and builds with :class:`fmukit.pythonfmu_build.PythonFmu`.  The same
-sources and the same installed pythonfmu give a byte-identical FMU.  Command line:
-``python -m fmu_controller.build OUT_DIR``.
+:data:`SPEC` is its build spec (:class:`fmukit.spec.FmuSpec`): the slave module, copies of
+``laws.py`` and ``variables.py`` (the package ``bikefmu_controller_model``), of the slave
+runtime of ``fmukit`` (the package ``bikefmu_controller_fmi``) and a ``requirements.txt``
+(numpy); ``build_controller_fmu(out_dir)`` builds it with
+:func:`fmukit.pythonfmu_build.build_python_fmu`.  The same sources and the same installed
+pythonfmu give a byte-identical FMU.  Command line: ``python -m fmu_controller.build OUT_DIR``.
 """
 
 from __future__ import annotations
 
 import argparse
+import uuid
 from pathlib import Path
 
-from fmu_controller.variables import TABLE
-from fmukit.pythonfmu_build import PythonFmu
+from fmu_controller import variables
+from fmukit import pythonfmu_build
+from fmukit.spec import Capabilities, FmuSpec, PythonPackaging
 
-FMU = PythonFmu(
-    model_name="SteeringController", slave_module="bikefmu_steering_controller",
-    source_package="fmu_controller", source_dir=Path(__file__).resolve().parent,
-    model_package="bikefmu_controller_model", fmi_package="bikefmu_controller_fmi",
-    model_files=("laws.py", "variables.py"), requirements=("numpy",))
+HERE = Path(__file__).resolve().parent
+MODEL_PACKAGE = "bikefmu_controller_model"
+FMI_PACKAGE = "bikefmu_controller_fmi"
+SLAVE_MODULE = "bikefmu_steering_controller"
+
+#: the description of the controller FMUs (Python and native)
+DESCRIPTION = (
+    "Bicycle steering controller (lean positive right, steer positive left). "
+    "steer_command = clip(c1*theta_measured + c0~, +-steer_limit), computed from the current "
+    "input whenever read (direct feedthrough); wheel_speed_command = omega0; intercept = c0~. "
+    "Law 'linear': c0~ = c0. Law 'modified': d c0~/dt = eps*sat((c1*theta_measured + c0~ - "
+    "delta_star)/delta1), c0~(start) = c0, advanced exactly over each communication step with "
+    "theta_measured held at its value at the step start. delta_measured is checked but unused "
+    "(ideal steer servo). Bad parameters fail initialization; non-finite inputs or h <= 0 make "
+    "doStep return fmi2Discard without changing the state."
+)
+
+
+def _spec() -> FmuSpec:
+    runtime, runtime_init = pythonfmu_build.runtime_files(FMI_PACKAGE, "SteeringController")
+    init = '"""Bundled copy of the bikefmu model (SteeringController.fmu)."""\n'
+    return FmuSpec(
+        model_identifier="SteeringController", kind="python", description=DESCRIPTION,
+        generation_tool=f"bikefmu fmu_controller/build.py ({pythonfmu_build.pythonfmu_version()})",
+        guid_namespace=uuid.uuid5(uuid.NAMESPACE_URL,
+                                  "bikefmu:fmu_controller:SteeringController"),
+        table=variables.TABLE,
+        capabilities=Capabilities(
+            needs_execution_tool=True, can_handle_variable_communication_step_size=True,
+            can_get_and_set_fmu_state=True, can_serialize_fmu_state=True),
+        python=PythonPackaging(
+            slave_module=SLAVE_MODULE,
+            renames={"fmukit": FMI_PACKAGE, "fmu_controller": MODEL_PACKAGE},
+            support_package=FMI_PACKAGE, requirements=("numpy",)),
+        python_files={f"{SLAVE_MODULE}.py": HERE / f"{SLAVE_MODULE}.py",
+                      **{f"{MODEL_PACKAGE}/{name}": HERE / name
+                         for name in ("laws.py", "variables.py")},
+                      **runtime},
+        generated={f"{MODEL_PACKAGE}/__init__.py": init.encode("utf-8"), **runtime_init},
+        build_files=(Path(__file__).resolve(), *pythonfmu_build.build_files()))
+
+
+#: the build spec of SteeringController.fmu
+SPEC = _spec()
 
 
 def build_controller_fmu(out_dir: Path) -> Path:
     """Build ``SteeringController.fmu`` into ``out_dir`` (created if needed); return its path."""
-    return FMU.build(out_dir, TABLE, canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+    return pythonfmu_build.build_python_fmu(SPEC, out_dir)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,14 +1,11 @@
 """Building the project's pythonfmu FMUs reproducibly.
 
-``build_fmu`` stages the slave module and its bundled sources (``{path in resources/: bytes}``),
-runs pythonfmu's ``FmuBuilder.build_FMU`` with ``sys.path``/``sys.modules`` restored
-afterwards, and post-processes the result:
+:func:`build_python_fmu` builds the Python FMU of an :class:`~fmukit.spec.FmuSpec`: it stages
+the bundled files (:func:`bundled_files`), runs pythonfmu's ``FmuBuilder.build_FMU`` with
+``sys.path``/``sys.modules`` restored afterwards, and rewrites the result:
 
-* ``modelDescription.xml``: ``unit`` on every Real and the ``UnitDefinitions`` they need, output
-  dependencies in ``ModelStructure/Outputs`` and the outputs (``initial = calculated``) with
-  the dependencies of their initial values in ``ModelStructure/InitialUnknowns`` (pythonfmu
-  writes neither), no ``generationDateAndTime``, and a GUID derived from the bundled sources
-  and the XML;
+* ``modelDescription.xml`` is the one written from the spec
+  (:mod:`fmukit.model_description`), pythonfmu's own is dropped;
 * the archive is rewritten with sorted entries, fixed timestamps and permissions, and without
   ``__pycache__``/``.pyc`` files;
 * its ``binaries/linux64`` library is the project's build of the export library
@@ -17,10 +14,13 @@ afterwards, and post-processes the result:
   :class:`~fmukit.export_library.ExportLibraryWarning`.  The support package
   records which library each platform's binary is (``export_library.MARKER``).
 
-The project's modules travel into an FMU as copies under names of the FMU's own
-(:func:`bundle`): their imports of the project's packages are rewritten to those names
-(:func:`vendored`), so the FMU needs nothing of this project at run time and two FMUs in one
-process do not share modules.
+:func:`build_fmu` builds a pythonfmu FMU whose slave declares its variables itself (no table),
+post-processing pythonfmu's modelDescription.xml (:func:`postprocess_model_description`: units,
+output dependencies, initial unknowns, no generation date, a content GUID).
+
+The project's modules travel into an FMU as copies under names of the FMU's own: their imports
+of the project's packages are rewritten to those names (:func:`vendored`), so the FMU needs
+nothing of this project at run time and two FMUs in one process do not share modules.
 """
 
 from __future__ import annotations
@@ -35,29 +35,16 @@ import warnings
 import zipfile
 from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from . import export_library
-from . import table as _table
+from . import archive, export_library, table
+from . import model_description as model_description_module
+from . import spec as spec_module
 from .archive import serialize_xml, set_content_guid, write_deterministic_zip
+from .model_description import UNIT_DEFINITIONS, model_description
+from .spec import FMUKIT, FmuSpec, export_library_sources, module_files
 
-#: unit name -> exponents of the SI base units (FMI 2 BaseUnit attributes)
-UNIT_DEFINITIONS: dict[str, dict[str, str] | None] = {
-    "1": {},
-    "rad": {"rad": "1"},
-    "rad/rad": {},
-    "rad/s": {"s": "-1", "rad": "1"},
-    "rad/s2": {"s": "-2", "rad": "1"},
-    "rad/sqrt(s)": None,  # not expressible with the integer exponents of FMI 2: no BaseUnit
-    "s": {"s": "1"},
-    "m": {"m": "1"},
-    "kg": {"kg": "1"},
-    "kg.m2": {"kg": "1", "m": "2"},
-    "m/s2": {"m": "1", "s": "-2"},
-    "N.m": {"kg": "1", "m": "2", "s": "-2"},
-}
 
 @contextmanager
 def isolated_import(module_names: Iterable[str]) -> Iterator[None]:
@@ -167,14 +154,6 @@ def vendored(source: bytes, renames: Mapping[str, str]) -> bytes:
     return text.encode("utf-8")
 
 
-def bundle(package: str, files: Mapping[str, Path], renames: Mapping[str, str]
-           ) -> dict[str, bytes]:
-    """{``package/relative path``: content} of ``files`` ({relative path: source file}) for an
-    FMU's ``resources/``: Python modules :func:`vendored`, other files as they are."""
-    return {f"{package}/{rel}": vendored(path.read_bytes(), renames) if rel.endswith(".py")
-            else path.read_bytes() for rel, path in files.items()}
-
-
 def _keep(name: str) -> bool:
     return "__pycache__" not in name.split("/") and not name.endswith(".pyc")
 
@@ -200,116 +179,120 @@ def install_export_library(entries: dict[str, bytes], fmu_name: str) -> dict[str
     return libraries
 
 
-def build_fmu(*, slave_module: str, slave_source: bytes, sources: Mapping[str, bytes],
-              fmu_name: str, out_dir: Path, guid_namespace: uuid.UUID, units: Mapping[str, str],
-              dependencies: Mapping[str, tuple[str, ...]],
-              initial_dependencies: Mapping[str, tuple[str, ...] | None] | None = None,
-              support_package: str | None = None, **options) -> Path:
-    """Build ``out_dir/fmu_name`` from the slave source and the bundled ``sources``.
-
-    ``sources`` maps paths relative to ``resources/`` (e.g. ``"x.py"``, ``"pkg/y.py"``) to
-    their content; ``units`` gives the unit of every Real variable and ``dependencies`` the
-    inputs each output depends on directly, ``initial_dependencies`` the inputs and parameters
-    the initial value of each output depends on (None, or an output missing: all; see
-    ``fmukit.table``); ``support_package`` is the bundled copy of ``fmukit``, if any (it gets the
-    marker of the export library); ``options`` go to ``FmuBuilder.build_FMU`` (e.g.
-    ``canGetAndSetFMUstate``).
-    """
+def _pythonfmu_archive(slave_module: str, sources: Mapping[str, bytes], fmu_name: str,
+                       support_package: str | None) -> tuple[dict[str, bytes], dict[str, bytes]]:
+    """Run pythonfmu on the staged ``sources`` ({path in resources/: content}, the slave module
+    ``<slave_module>.py`` among them) and install the export library; return the archive's
+    entries ({name: content}, pythonfmu's modelDescription.xml among them) and the bundled
+    files with the export library's marker in ``support_package`` (if given)."""
     from pythonfmu import FmuBuilder
 
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    all_sources = {f"{slave_module}.py": slave_source, **sources}
-    top_level = sorted({Path(p).parts[0] for p in sources})
+    sources = dict(sources)
+    top_level = sorted({Path(p).parts[0] for p in sources} - {f"{slave_module}.py"})
     module_names = [slave_module] + [Path(t).stem for t in top_level]
     with tempfile.TemporaryDirectory(prefix=f"{slave_module}_") as tmp:
         tmp_path = Path(tmp)
         stage = tmp_path / "src"
         stage.mkdir()
-        for rel, content in all_sources.items():
+        for rel, content in sources.items():
             path = stage / rel
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_bytes(content)
         with isolated_import(module_names):
             raw_fmu = FmuBuilder.build_FMU(
                 stage / f"{slave_module}.py", dest=tmp_path / "raw",
-                project_files=[stage / t for t in top_level], **options)
+                project_files=[stage / t for t in top_level])
         with zipfile.ZipFile(raw_fmu) as zf:
             entries = {info.filename: zf.read(info) for info in zf.infolist()
                        if not info.is_dir() and _keep(info.filename)}
-        libraries = install_export_library(entries, fmu_name)
-        if support_package is not None:
-            marker = f"{support_package}/{export_library.MARKER}"
-            all_sources[marker] = export_library.marker(libraries)
-            entries[f"resources/{marker}"] = all_sources[marker]
-        entries["modelDescription.xml"] = postprocess_model_description(
-            entries["modelDescription.xml"], units, dependencies,
-            collections.defaultdict(lambda: None, initial_dependencies or {}), all_sources,
-            guid_namespace)
-        dest = out_dir / fmu_name
-        write_deterministic_zip(entries, dest)
+    libraries = install_export_library(entries, fmu_name)
+    if support_package is not None:
+        marker = f"{support_package}/{export_library.MARKER}"
+        sources[marker] = export_library.marker(libraries)
+        entries[f"resources/{marker}"] = sources[marker]
+    return entries, sources
+
+
+def build_fmu(*, slave_module: str, slave_source: bytes, sources: Mapping[str, bytes],
+              fmu_name: str, out_dir: Path, guid_namespace: uuid.UUID, units: Mapping[str, str],
+              dependencies: Mapping[str, tuple[str, ...]],
+              initial_dependencies: Mapping[str, tuple[str, ...] | None] | None = None,
+              support_package: str | None = None) -> Path:
+    """Build ``out_dir/fmu_name``, a pythonfmu FMU whose slave registers its variables itself
+    (no table: the project's FMUs are built by :func:`build_python_fmu`), from the slave
+    source and the bundled ``sources``.
+
+    ``sources`` maps paths relative to ``resources/`` (e.g. ``"x.py"``, ``"pkg/y.py"``) to
+    their content; pythonfmu's modelDescription.xml gets ``units`` (of every Real variable),
+    the direct ``dependencies`` of the outputs and the ``initial_dependencies`` (None, or an
+    output missing: all) (:func:`postprocess_model_description`); ``support_package`` is the
+    bundled copy of ``fmukit``, if any (it gets the marker of the export library).
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    entries, all_sources = _pythonfmu_archive(
+        slave_module, {f"{slave_module}.py": slave_source, **sources}, fmu_name, support_package)
+    entries["modelDescription.xml"] = postprocess_model_description(
+        entries["modelDescription.xml"], units, dependencies,
+        collections.defaultdict(lambda: None, initial_dependencies or {}), all_sources,
+        guid_namespace)
+    dest = out_dir / fmu_name
+    write_deterministic_zip(entries, dest)
     return dest
 
 
-#: the slave runtime every Python FMU bundles (paths relative to fmukit/)
-FMI_FILES = ("errors.py", "slave.py", "table.py")
+#: the slave runtime every Python FMU bundles (files of fmukit)
+RUNTIME_FILES = ("errors.py", "slave.py", "table.py")
 
 
-@dataclass(frozen=True)
-class PythonFmu:
-    """One of the project's Python FMUs: its names and the modules it bundles.
+def runtime_files(package: str, model_name: str) -> tuple[dict[str, Path], dict[str, bytes]]:
+    """The slave runtime of fmukit bundled as ``package``: ({path in resources/: file} for
+    ``python_files``, {its ``__init__.py``: content} for ``generated``)."""
+    init = f'"""Bundled copy of the fmukit slave runtime ({model_name}.fmu)."""\n'
+    return ({f"{package}/{name}": FMUKIT / name for name in RUNTIME_FILES},
+            {f"{package}/__init__.py": init.encode("utf-8")})
 
-    The slave module ``slave_dir/slave_module.py`` (``slave_dir``: ``source_dir`` unless
-    given) and the ``model_files`` (relative to ``source_dir``, the directory of the package
-    ``source_package``) are bundled as the package ``model_package``, the slave runtime of
-    ``fmukit`` (:data:`FMI_FILES`) as ``fmi_package`` (:func:`bundle`).
-    """
 
-    model_name: str
-    slave_module: str
-    source_package: str
-    source_dir: Path
-    model_package: str
-    fmi_package: str
-    model_files: tuple[str, ...]
-    requirements: tuple[str, ...]
-    slave_dir: Path | None = None
+def build_files() -> tuple[Path, ...]:
+    """The files of fmukit every Python FMU's build reads: its modules and the sources of the
+    export library (for ``build_files``)."""
+    modules = (sys.modules[__name__], spec_module, table, model_description_module, archive,
+               export_library)
+    return module_files(modules) + export_library_sources()
 
-    @property
-    def renames(self) -> dict[str, str]:
-        return {"fmukit": self.fmi_package, self.source_package: self.model_package}
 
-    @property
-    def slave_path(self) -> Path:
-        return (self.slave_dir or self.source_dir) / f"{self.slave_module}.py"
+def pythonfmu_version() -> str:
+    """``pythonfmu <version>`` of the installed pythonfmu."""
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return f"pythonfmu {version('pythonfmu')}"
+    except PackageNotFoundError:  # pragma: no cover
+        return "pythonfmu unknown"
 
-    def sources(self, extra: Mapping[str, bytes] | None = None) -> dict[str, bytes]:
-        """{path inside resources/: content} of everything bundled besides the slave module;
-        ``extra``: more files of the model package ({path in the package: content})."""
-        init = f'"""Bundled copy of the bikefmu model ({self.model_name}.fmu)."""\n'
-        runtime = f'"""Bundled copy of the fmukit slave runtime ({self.model_name}.fmu)."""\n'
-        fmi_dir = Path(__file__).resolve().parent
-        return {
-            f"{self.model_package}/__init__.py": init.encode("utf-8"),
-            **bundle(self.model_package, {f: self.source_dir / f for f in self.model_files},
-                     self.renames),
-            **{f"{self.model_package}/{name}": data for name, data in (extra or {}).items()},
-            f"{self.fmi_package}/__init__.py": runtime.encode("utf-8"),
-            **bundle(self.fmi_package, {f: fmi_dir / f for f in FMI_FILES}, self.renames),
-            "requirements.txt": "".join(f"{r}\n" for r in self.requirements).encode("utf-8"),
-        }
 
-    def build(self, out_dir: Path, variables: Iterable[_table.Variable],
-              extra: Mapping[str, bytes] | None = None, **options) -> Path:
-        """Build ``out_dir/<model_name>.fmu`` (:func:`build_fmu`) with the units and output
-        dependencies of ``variables``; ``options`` go to pythonfmu (capability flags)."""
-        variables = tuple(variables)
-        return build_fmu(
-            slave_module=self.slave_module,
-            slave_source=vendored(self.slave_path.read_bytes(), self.renames),
-            sources=self.sources(extra), fmu_name=f"{self.model_name}.fmu", out_dir=Path(out_dir),
-            guid_namespace=uuid.uuid5(uuid.NAMESPACE_URL,
-                                      f"bikefmu:{self.source_package}:{self.model_name}"),
-            units=_table.units(variables), dependencies=_table.dependencies(variables),
-            initial_dependencies=_table.initial_dependencies(variables),
-            support_package=self.fmi_package, **options)
+def bundled_files(spec: FmuSpec) -> dict[str, bytes]:
+    """{path in resources/: content} of everything a Python FMU bundles: its ``python_files``
+    (Python modules :func:`vendored` with the spec's renames), its ``generated`` files and
+    ``requirements.txt``."""
+    renames = spec.python.renames
+    files = {rel: vendored(path.read_bytes(), renames) if rel.endswith(".py")
+             else path.read_bytes() for rel, path in spec.python_files.items()}
+    requirements = "".join(f"{r}\n" for r in spec.python.requirements).encode("utf-8")
+    return {**files, **spec.generated, "requirements.txt": requirements}
+
+
+def build_python_fmu(spec: FmuSpec, out_dir: Path) -> Path:
+    """Build ``out_dir/<model identifier>.fmu`` (created if needed) from the Python FMU
+    ``spec``: pythonfmu's archive of :func:`bundled_files` with the project's export library
+    and the modelDescription.xml written from the spec
+    (:func:`fmukit.model_description.model_description`); return its path."""
+    if spec.kind != "python":
+        raise ValueError(f"{spec.model_identifier}: kind {spec.kind!r}: a Python FMU expected")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    entries, sources = _pythonfmu_archive(spec.python.slave_module, bundled_files(spec),
+                                          spec.fmu_name, spec.python.support_package)
+    entries["modelDescription.xml"] = model_description(spec, sources)
+    dest = out_dir / spec.fmu_name
+    write_deterministic_zip(entries, dest)
+    return dest

@@ -29,7 +29,6 @@ from typing import Any
 
 from pythonfmu import (
     Boolean,
-    DefaultExperiment,
     Fmi2Causality,
     Fmi2Initial,
     Fmi2Variability,
@@ -41,10 +40,6 @@ from pythonfmu.enums import Fmi2Status
 
 from .errors import BikefmuError
 from .table import Variable
-
-#: the author and default experiment of every FMU of the project
-AUTHOR = "bikefmu contributors"
-DEFAULT_EXPERIMENT = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
 
 _CLASSES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 
@@ -122,7 +117,7 @@ def register_table(slave, table: Iterable[Variable], getter: Callable[[Variable]
     value references are the table positions), with the accessors ``getter(v)``, ``setter(v)``.
     Outputs are ``initial = calculated``: in initialization mode the slave's getters give those
     of the initial state; the model description gets no start value for them and lists them in
-    ``ModelStructure/InitialUnknowns`` (``pythonfmu_build``)."""
+    ``ModelStructure/InitialUnknowns`` (``fmukit.model_description``)."""
     for v in table:
         extra = {"initial": Fmi2Initial.calculated} if v.causality == "output" else {}
         slave.register_variable(_CLASSES[v.type](
@@ -378,15 +373,15 @@ def guard_entry_points(cls: type) -> type:
 
     The generic ones (``ENTRY_POINTS`` that it does not define itself) are the base's
     :func:`guarded`, get and set being :func:`get_values` and :func:`set_values`; every method
-    of :data:`LIFE_CYCLE` is :func:`in_life_cycle`; the class gets the project's ``AUTHOR`` and
-    ``DEFAULT_EXPERIMENT``.  The slave keeps its :class:`TableValues` in ``_values`` and its
-    time (the last communication point, s; 0, then :func:`setup_experiment`'s) in ``_time``.
+    of :data:`LIFE_CYCLE` is :func:`in_life_cycle`.  The slave keeps its :class:`TableValues`
+    in ``_values`` and its time (the last communication point, s; 0, then
+    :func:`setup_experiment`'s) in ``_time``.
 
     pythonfmu finds the slave class by its ``class Name(Fmi2Slave):`` line, which a decorator
     leaves as it is.
     """
     base = cls.__bases__[0]
-    cls.author, cls.default_experiment, cls._time = AUTHOR, DEFAULT_EXPERIMENT, 0.0
+    cls._time = 0.0
     if "setup_experiment" not in vars(cls):
         cls.setup_experiment = guarded(setup_experiment)
     accessors = {"get": get_values, "set": set_values}

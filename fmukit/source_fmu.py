@@ -1,17 +1,16 @@
 """Native source FMUs: the FMI 2.0 layer every native FMU compiles, and the build of an archive.
 
-A native FMU is an FMI 2.0 co-simulation source FMU:
+A native FMU is an FMI 2.0 co-simulation source FMU, built from its
+:class:`~fmukit.spec.FmuSpec` (:func:`write_source_fmu`):
 
-* ``sources/``: the FMI layer (``native/fmi2_common.{c,h}``, ``fmi2_instance.h``,
-  ``fmi2_variables.c``: :data:`FMI_LAYER`) and the model's own C files, the compiled ones
-  listed in ``<SourceFiles>`` so that users compile them for their platform or HIL target
-  (they need the FMI 2 headers and a C99 compiler);
+* ``sources/``: the spec's ``c_files`` and generated files: the FMI layer
+  (``native/fmi2_common.{c,h}``, ``fmi2_instance.h``, ``fmi2_variables.c``: :func:`fmi_layer_files`)
+  and the model's own C files, the compiled ones listed in ``<SourceFiles>`` so that users
+  compile them for their platform or HIL target (they need the FMI 2 headers and a C99
+  compiler);
 * ``binaries/<platform>/<model identifier>.so``, compiled here with ``gcc`` (:data:`CFLAGS`)
   against the FMI 2 headers that FMPy ships (``fmpy/c-code``);
-* ``modelDescription.xml``: that of the model's Python FMU (the same variables, value
-  references, units, descriptions, start values, output dependencies and default experiment)
-  with its own ``modelName``, ``generationTool``, a ``CoSimulation`` element for the model
-  identifier (:data:`CAPABILITIES`, the source files) and a GUID derived from the content.
+* ``modelDescription.xml`` written from the spec (:mod:`fmukit.model_description`).
 
 ``-ffp-contract=off`` keeps the compiler from fusing multiply-adds, so the C code computes bit
 for bit what the Python code computes.  The archive is deterministic
@@ -20,18 +19,19 @@ for bit what the Python code computes.  The archive is deterministic
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
+import sys
 import tempfile
-import uuid
-import zipfile
-from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
-from xml.etree import ElementTree as ET
 
-from . import archive
+from . import archive, table
+from . import model_description as model_description_module
+from . import spec as spec_module
 from .errors import BikefmuError
+from .model_description import model_description
+from .spec import Capabilities, FmuSpec, module_files
 
 #: the folder of the FMI layer's C sources
 NATIVE = Path(__file__).resolve().parent / "native"
@@ -40,36 +40,25 @@ FMI_LAYER_SOURCES = ("fmi2_common.c", "fmi2_variables.c")
 FMI_LAYER_HEADERS = ("fmi2_common.h", "fmi2_instance.h")
 FMI_LAYER = FMI_LAYER_SOURCES + FMI_LAYER_HEADERS
 CFLAGS = ("-shared", "-fPIC", "-O2", "-std=c99", "-ffp-contract=off", "-fvisibility=hidden")
-#: the CoSimulation capabilities of the native FMUs (besides the model identifier)
-CAPABILITIES = {
-    "needsExecutionTool": "false",
-    "canHandleVariableCommunicationStepSize": "true",
-    "canInterpolateInputs": "false",
-    "canBeInstantiatedOnlyOncePerProcess": "false",
-    "canNotUseMemoryManagementFunctions": "true",
-    "canGetAndSetFMUstate": "true",
-    "canSerializeFMUstate": "true",
-}
+#: the CoSimulation capabilities of the native FMUs
+CAPABILITIES = Capabilities(
+    needs_execution_tool=False, can_handle_variable_communication_step_size=True,
+    can_get_and_set_fmu_state=True, can_serialize_fmu_state=True)
 
 
 class NativeBuildError(BikefmuError, RuntimeError):
     """The C compiler is missing or failed (the message says which and why)."""
 
 
-@dataclass(frozen=True)
-class SourceFmu:
-    """A native source FMU whose model description is derived from a Python FMU's."""
-
-    model_identifier: str
-    generation_tool: str                # the generationTool attribute
-    source_files: tuple[str, ...]       # the compiled files, the <SourceFiles> list
-    sources: dict[str, bytes] = field(repr=False)  # name in sources/: content (with headers)
-    guid_namespace: uuid.UUID
-
-
 def fmi_layer_files() -> dict[str, Path]:
     """{name in sources/: path} of the FMI layer every native FMU carries."""
     return {name: NATIVE / name for name in FMI_LAYER}
+
+
+def build_files() -> tuple[Path, ...]:
+    """The files of fmukit every native FMU's build reads (its modules, for ``build_files``)."""
+    modules = (sys.modules[__name__], spec_module, table, model_description_module, archive)
+    return module_files(modules)
 
 
 def fmi2_headers() -> Path:
@@ -79,66 +68,62 @@ def fmi2_headers() -> Path:
     return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
-def compile_shared_object(sources_dir: Path, dest: Path, files: tuple[str, ...]) -> Path:
-    """``gcc CFLAGS -I<FMI 2 headers> -o dest files -lm`` run in ``sources_dir``; return ``dest``."""
+def compile_shared_object(sources_dir: Path, dest: Path, files: tuple[str, ...],
+                          dependencies: Path | None = None) -> Path:
+    """``gcc CFLAGS -I<FMI 2 headers> -o dest files -lm`` run in ``sources_dir``; return ``dest``.
+
+    ``dependencies``: a file gcc writes the headers it read into (make rules, one per compiled
+    file: ``SUNPRO_DEPENDENCIES``, the ``-MD -MF`` output appended for every file).
+    """
     gcc = shutil.which("gcc")
     if gcc is None:
         raise NativeBuildError("gcc not found on PATH: building a native FMU needs a C "
                                "compiler (e.g. apt-get install gcc)")
     command = [gcc, *CFLAGS, "-I", str(fmi2_headers()), "-o", str(dest), *files, "-lm"]
-    proc = subprocess.run(command, cwd=sources_dir, capture_output=True, text=True, check=False)
+    env = None if dependencies is None else \
+        {**os.environ, "SUNPRO_DEPENDENCIES": str(Path(dependencies).resolve())}
+    proc = subprocess.run(command, cwd=sources_dir, capture_output=True, text=True,
+                          check=False, env=env)
     if proc.returncode != 0:
         raise NativeBuildError(f"gcc failed (exit {proc.returncode}) compiling {', '.join(files)}"
                                f" in {sources_dir}:\n{proc.stderr.strip()}")
     return Path(dest)
 
 
-def python_model_description(build: Callable[[Path], Path]) -> bytes:
-    """The modelDescription.xml of the Python FMU that ``build(out_dir)`` writes (built into a
-    temporary directory)."""
-    with tempfile.TemporaryDirectory(prefix="bikefmu_python_") as tmp, \
-            zipfile.ZipFile(build(Path(tmp))) as zf:
-        return zf.read("modelDescription.xml")
+def source_files(spec: FmuSpec) -> dict[str, bytes]:
+    """{name in sources/: content}: the spec's C files and generated files, sorted."""
+    files = {name: path.read_bytes() for name, path in spec.c_files.items()}
+    return dict(sorted({**files, **spec.generated}.items()))
 
 
-def native_model_description(python_xml: bytes, fmu: SourceFmu) -> bytes:
-    """The Python FMU's modelDescription.xml turned into that of ``fmu`` (module doc)."""
-    root = ET.fromstring(python_xml)
-    root.set("modelName", fmu.model_identifier)
-    root.set("generationTool", fmu.generation_tool)
-    cosim = root.find("CoSimulation")
-    cosim.clear()
-    cosim.attrib.update({"modelIdentifier": fmu.model_identifier, **CAPABILITIES})
-    files = ET.SubElement(cosim, "SourceFiles")
-    for name in fmu.source_files:
-        ET.SubElement(files, "File", {"name": name})
-    sources = {f"sources/{name}": content for name, content in fmu.sources.items()}
-    archive.set_content_guid(root, sources, fmu.guid_namespace)
-    return archive.serialize_xml(root)
-
-
-def write_source_fmu(fmu: SourceFmu, python_xml: bytes, out_dir: Path) -> Path:
-    """Compile ``fmu``'s sources for this platform and write ``<model_identifier>.fmu`` (its
-    sources, the binary, the model description) into ``out_dir``; return its path.
+def write_source_fmu(spec: FmuSpec, out_dir: Path, dependencies: Path | None = None) -> Path:
+    """Compile the native FMU ``spec``'s sources for this platform and write
+    ``<model_identifier>.fmu`` (its sources, the binary, the model description) into
+    ``out_dir``; return its path.  ``dependencies``: see :func:`compile_shared_object`.
 
     Raises:
         NativeBuildError: if gcc is missing or fails.
+        ValueError: if ``spec`` is not a native FMU's.
     """
     from fmpy import platform, sharedLibraryExtension
 
+    if spec.kind != "native":
+        raise ValueError(f"{spec.model_identifier}: kind {spec.kind!r}: a native FMU expected")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    entries = {f"sources/{name}": content for name, content in fmu.sources.items()}
+    sources = source_files(spec)
+    entries = {f"sources/{name}": content for name, content in sources.items()}
     with tempfile.TemporaryDirectory(prefix="bikefmu_native_") as tmp:
         stage = Path(tmp) / "sources"
         stage.mkdir()
-        for name, content in fmu.sources.items():
+        for name, content in sources.items():
             (stage / name).write_bytes(content)
         library = compile_shared_object(
-            stage, Path(tmp) / f"{fmu.model_identifier}{sharedLibraryExtension}",
-            files=fmu.source_files)
+            stage, Path(tmp) / f"{spec.model_identifier}{sharedLibraryExtension}",
+            files=spec.compiled, dependencies=dependencies)
         entries[f"binaries/{platform}/{library.name}"] = library.read_bytes()
-    entries["modelDescription.xml"] = native_model_description(python_xml, fmu)
-    dest = out_dir / f"{fmu.model_identifier}.fmu"
+    entries["modelDescription.xml"] = model_description(  # the GUID: of the sources
+        spec, {name: entries[name] for name in entries if name.startswith("sources/")})
+    dest = out_dir / spec.fmu_name
     archive.write_deterministic_zip(entries, dest)
     return dest

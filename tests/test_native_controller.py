@@ -23,7 +23,7 @@ from fmpy.fmi2 import fmi2Discard, fmi2Error
 from fmpy.validation import validate_fmu
 
 from fmu_controller.build import build_controller_fmu
-from fmu_controller.build_native import SOURCE_FILES, build_native_controller_fmu
+from fmu_controller.build_native import SPEC, build_native_controller_fmu
 from fmu_controller.laws import ControlLaw, advance_intercept, steer_command
 from fmukit.c_translate import TranslationError, Translator
 from fmukit.export_library import ExportLibraryWarning
@@ -136,7 +136,7 @@ def test_model_description_equals_the_python_controllers(native_fmu, python_fmu,
     assert cs.modelIdentifier == "SteeringControllerNative"
     assert not cs.needsExecutionTool
     assert cs.canGetAndSetFMUstate and cs.canSerializeFMUstate
-    assert source_files(md) == list(SOURCE_FILES)
+    assert source_files(md) == list(SPEC.compiled)
     assert native.get("guid") != python.get("guid")
 
 

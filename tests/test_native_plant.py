@@ -26,7 +26,7 @@ from cosim import load_scenario, shipped_scenarios, simulate
 from cosim.project import NATIVE_PLANT, project_fmu, source_files
 from fmu_plant.fmu import variables
 from fmu_plant.fmu.build import build_plant_fmu
-from fmu_plant.fmu.build_native import FIXED_SOURCES, SOURCE_FILES, build_native_plant_fmu
+from fmu_plant.fmu.build_native import build_native_plant_fmu, native_plant_spec
 from fmu_plant.fmu.native_table import plant_variables
 from fmu_plant.fmu.plant import Plant
 from fmu_plant.model.params import FIELD_INFO, get_parameters, paper
@@ -41,6 +41,10 @@ STATE = ("theta", "delta", "theta_dot", "delta_dot", "phi_r_dot", "x", "y", "psi
 OUTPUTS = STATE + ("theta_measured", "delta_measured", "steer_torque")
 RK4 = {"integrator": "rk4"}
 NOISY = {"noise_std": 0.002, "bias_walk_std": 0.001, "steer_noise_std": 0.001, "seed": 4711}
+
+#: the compiled files (the <SourceFiles> list) and the files of the repository in sources/
+SOURCE_FILES = native_plant_spec().compiled
+FIXED_SOURCES = native_plant_spec().c_files
 
 
 @pytest.fixture(scope="module")
@@ -575,12 +579,11 @@ def test_compiles_from_its_source_files(native_fmu, tmp_path):
 def test_sources_compile_without_warnings(native_fmu, tmp_path, compiler):
     """Both native FMUs' sources with -Wall -Wextra -pedantic (C99)."""
     cc = require_tool(compiler, f"apt-get install {compiler}")
-    from fmu_controller.build_native import SOURCE_FILES as CONTROLLER_SOURCES
-    from fmu_controller.build_native import source_paths
+    from fmu_controller.build_native import SPEC as CONTROLLER
     plant = Path(extract(str(native_fmu), unzipdir=str(tmp_path / "plant"))) / "sources"
-    controller = source_paths()
+    controller = CONTROLLER.c_files
     builds = {"plant": (plant, SOURCE_FILES),
-              "controller": (tmp_path, [str(controller[f]) for f in CONTROLLER_SOURCES])}
+              "controller": (tmp_path, [str(controller[f]) for f in CONTROLLER.compiled])}
     for name, (folder, files) in builds.items():
         proc = subprocess.run(
             [cc, "-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-pedantic",

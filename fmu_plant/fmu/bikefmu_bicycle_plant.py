@@ -94,17 +94,6 @@ def starting_motion(values: dict[str, Any], inputs: Inputs) -> Motion:
 class BicyclePlant(Fmi2Slave):
     """Nonlinear Whipple bicycle with a steer servo (mode 'servo') or torque inputs."""
 
-    description = (
-        "Nonlinear Whipple bicycle (lean positive right, steer positive left). Mode 'servo': "
-        "rate-limited second-order steer servo following steer_command and prescribed rear-wheel "
-        "speed; mode 'torque': full 5-D model driven by steer and drive torques. Each "
-        "communication step is integrated with scipy solve_ivp DOP853 (rtol 1e-10, atol 1e-12) "
-        "or, with integrator 'rk4', fixed-step RK4 (substeps <= max_substep). "
-        "Lean sensor with drift, white noise and random-walk bias. A step in which |theta| "
-        "would exceed fall_angle is refused (fmi2Discard, the state kept at the step's start) "
-        "and sets 'fallen'."
-    )
-
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._fallen = False
