@@ -19,7 +19,6 @@ for bit what the Python code computes.  The archive is deterministic
 
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 import sys
@@ -68,22 +67,19 @@ def fmi2_headers() -> Path:
     return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
-def compile_shared_object(sources_dir: Path, dest: Path, files: tuple[str, ...],
-                          dependencies: Path | None = None) -> Path:
+def compile_shared_object(sources_dir: Path, dest: Path, files: tuple[str, ...]) -> Path:
     """``gcc CFLAGS -I<FMI 2 headers> -o dest files -lm`` run in ``sources_dir``; return ``dest``.
 
-    ``dependencies``: a file gcc writes the headers it read into (make rules, one per compiled
-    file: ``SUNPRO_DEPENDENCIES``, the ``-MD -MF`` output appended for every file).
+    gcc runs in this process's environment: with ``SUNPRO_DEPENDENCIES=<file>`` it appends to
+    ``<file>`` the make rule of every compiled file (the ``-MD -MF`` output, which with several
+    files would keep the last one's only), as the build-spec test reads it.
     """
     gcc = shutil.which("gcc")
     if gcc is None:
         raise NativeBuildError("gcc not found on PATH: building a native FMU needs a C "
                                "compiler (e.g. apt-get install gcc)")
     command = [gcc, *CFLAGS, "-I", str(fmi2_headers()), "-o", str(dest), *files, "-lm"]
-    env = None if dependencies is None else \
-        {**os.environ, "SUNPRO_DEPENDENCIES": str(Path(dependencies).resolve())}
-    proc = subprocess.run(command, cwd=sources_dir, capture_output=True, text=True,
-                          check=False, env=env)
+    proc = subprocess.run(command, cwd=sources_dir, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise NativeBuildError(f"gcc failed (exit {proc.returncode}) compiling {', '.join(files)}"
                                f" in {sources_dir}:\n{proc.stderr.strip()}")
@@ -96,10 +92,10 @@ def source_files(spec: FmuSpec) -> dict[str, bytes]:
     return dict(sorted({**files, **spec.generated}.items()))
 
 
-def write_source_fmu(spec: FmuSpec, out_dir: Path, dependencies: Path | None = None) -> Path:
+def write_source_fmu(spec: FmuSpec, out_dir: Path) -> Path:
     """Compile the native FMU ``spec``'s sources for this platform and write
     ``<model_identifier>.fmu`` (its sources, the binary, the model description) into
-    ``out_dir``; return its path.  ``dependencies``: see :func:`compile_shared_object`.
+    ``out_dir``; return its path.
 
     Raises:
         NativeBuildError: if gcc is missing or fails.
@@ -120,7 +116,7 @@ def write_source_fmu(spec: FmuSpec, out_dir: Path, dependencies: Path | None = N
             (stage / name).write_bytes(content)
         library = compile_shared_object(
             stage, Path(tmp) / f"{spec.model_identifier}{sharedLibraryExtension}",
-            files=spec.compiled, dependencies=dependencies)
+            files=spec.compiled)
         entries[f"binaries/{platform}/{library.name}"] = library.read_bytes()
     entries["modelDescription.xml"] = model_description(  # the GUID: of the sources
         spec, {name: entries[name] for name in entries if name.startswith("sources/")})

@@ -10,6 +10,7 @@ from __future__ import annotations
 import ast
 import math
 import re
+import warnings
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -162,9 +163,11 @@ def test_reproducible_build(native_fmu, tmp_path):
 
 def test_missing_gcc_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.setenv("PATH", str(tmp_path))  # an empty folder: no gcc (nor g++) on PATH
-    with pytest.warns(ExportLibraryWarning, match=r"no C\+\+ compiler \(g\+\+\) on PATH"), \
-            pytest.raises(NativeBuildError, match="gcc not found on PATH"):
-        build_native_controller_fmu(tmp_path / "out")
+    with warnings.catch_warnings():
+        # no Python FMU is built on the way (it would warn that g++ is missing)
+        warnings.simplefilter("error", ExportLibraryWarning)
+        with pytest.raises(NativeBuildError, match="gcc not found on PATH"):
+            build_native_controller_fmu(tmp_path / "out")
     assert not (tmp_path / "out" / "SteeringControllerNative.fmu").exists()
 
 

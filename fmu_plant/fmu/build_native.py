@@ -53,9 +53,11 @@ def native_plant_spec(params: BicycleParameters | None = None) -> FmuSpec:
                  "whipple.h": EQUATIONS},
         compiled=(*source_fmu.FMI_LAYER_SOURCES, *MODEL_SOURCES, native_table.SOURCE),
         generated={name: text.encode("ascii") for name, text in generated.items()},
+        # the Python plant's spec (pythonfmu_build makes it) gives the table and the XML the C
+        # table is checked against
         build_files=(Path(__file__).resolve(), *module_files((
-            build, build.variables, build.params_module, plant, native_table, c_translate)),
-            *source_fmu.build_files()))
+            build, build.variables, build.params_module, build.pythonfmu_build, plant,
+            native_table, c_translate)), *source_fmu.build_files()))
 
 
 def build_native_plant_fmu(out_dir: Path, params: BicycleParameters | None = None) -> Path:
