@@ -10,6 +10,7 @@ from __future__ import annotations
 import ast
 import math
 import re
+import warnings
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -23,7 +24,7 @@ from fmpy.fmi2 import fmi2Discard, fmi2Error
 from fmpy.validation import validate_fmu
 
 from fmu_controller.build import build_controller_fmu
-from fmu_controller.build_native import SOURCE_FILES, build_native_controller_fmu
+from fmu_controller.build_native import SPEC, build_native_controller_fmu
 from fmu_controller.laws import ControlLaw, advance_intercept, steer_command
 from fmukit.c_translate import TranslationError, Translator
 from fmukit.export_library import ExportLibraryWarning
@@ -136,7 +137,7 @@ def test_model_description_equals_the_python_controllers(native_fmu, python_fmu,
     assert cs.modelIdentifier == "SteeringControllerNative"
     assert not cs.needsExecutionTool
     assert cs.canGetAndSetFMUstate and cs.canSerializeFMUstate
-    assert source_files(md) == list(SOURCE_FILES)
+    assert source_files(md) == list(SPEC.compiled)
     assert native.get("guid") != python.get("guid")
 
 
@@ -164,9 +165,11 @@ def test_reproducible_build(native_fmu, tmp_path):
 
 def test_missing_gcc_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.setenv("PATH", str(tmp_path))  # an empty folder: no gcc (nor g++) on PATH
-    with pytest.warns(ExportLibraryWarning, match=r"no C\+\+ compiler \(g\+\+\) on PATH"), \
-            pytest.raises(NativeBuildError, match="gcc not found on PATH"):
-        build_native_controller_fmu(tmp_path / "out")
+    with warnings.catch_warnings():
+        # no Python FMU is built on the way (it would warn that g++ is missing)
+        warnings.simplefilter("error", ExportLibraryWarning)
+        with pytest.raises(NativeBuildError, match="gcc not found on PATH"):
+            build_native_controller_fmu(tmp_path / "out")
     assert not (tmp_path / "out" / "SteeringControllerNative.fmu").exists()
 
 
