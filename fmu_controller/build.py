@@ -16,7 +16,7 @@ from pathlib import Path
 
 from fmu_controller import variables
 from fmukit import pythonfmu_build
-from fmukit.spec import Capabilities, FmuSpec, PythonPackaging
+from fmukit.spec import FmuSpec, PythonPackaging
 
 HERE = Path(__file__).resolve().parent
 MODEL_PACKAGE = "bikefmu_controller_model"
@@ -45,9 +45,7 @@ def _spec() -> FmuSpec:
         guid_namespace=uuid.uuid5(uuid.NAMESPACE_URL,
                                   "bikefmu:fmu_controller:SteeringController"),
         table=variables.TABLE,
-        capabilities=Capabilities(
-            needs_execution_tool=True, can_handle_variable_communication_step_size=True,
-            can_get_and_set_fmu_state=True, can_serialize_fmu_state=True),
+        capabilities=pythonfmu_build.CAPABILITIES,
         python=PythonPackaging(
             slave_module=SLAVE_MODULE,
             renames={"fmukit": FMI_PACKAGE, "fmu_controller": MODEL_PACKAGE},

@@ -14,10 +14,6 @@ the bundled files (:func:`bundled_files`), runs pythonfmu's ``FmuBuilder.build_F
   :class:`~fmukit.export_library.ExportLibraryWarning`.  The support package
   records which library each platform's binary is (``export_library.MARKER``).
 
-:func:`build_fmu` builds a pythonfmu FMU whose slave declares its variables itself (no table),
-post-processing pythonfmu's modelDescription.xml (:func:`postprocess_model_description`: units,
-output dependencies, initial unknowns, no generation date, a content GUID).
-
 The project's modules travel into an FMU as copies under names of the FMU's own: their imports
 of the project's packages are rewritten to those names (:func:`vendored`), so the FMU needs
 nothing of this project at run time and two FMUs in one process do not share modules.
@@ -26,24 +22,27 @@ nothing of this project at run time and two FMUs in one process do not share mod
 from __future__ import annotations
 
 import ast
-import collections
 import re
 import sys
 import tempfile
-import uuid
 import warnings
 import zipfile
 from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
-from xml.etree import ElementTree as ET
 
 from . import archive, export_library, table
 from . import model_description as model_description_module
 from . import spec as spec_module
-from .archive import serialize_xml, set_content_guid, write_deterministic_zip
-from .model_description import UNIT_DEFINITIONS, model_description
-from .spec import FMUKIT, FmuSpec, export_library_sources, module_files
+from .archive import write_deterministic_zip
+from .model_description import model_description
+from .spec import FMUKIT, Capabilities, FmuSpec, export_library_sources, module_files
+
+#: the CoSimulation capabilities of the Python FMUs (a pythonfmu slave with its own state
+#: get/set/serialize)
+CAPABILITIES = Capabilities(
+    needs_execution_tool=True, can_handle_variable_communication_step_size=True,
+    can_get_and_set_fmu_state=True, can_serialize_fmu_state=True)
 
 
 @contextmanager
@@ -71,65 +70,6 @@ def isolated_import(module_names: Iterable[str]) -> Iterator[None]:
         for m in [m for m in sys.modules if ours(m)]:
             del sys.modules[m]
         sys.modules.update(saved_modules)
-
-
-def postprocess_model_description(xml: bytes, units: Mapping[str, str],
-                                  dependencies: Mapping[str, tuple],
-                                  initial_dependencies: Mapping[str, tuple | None],
-                                  sources: Mapping[str, bytes],
-                                  guid_namespace: uuid.UUID) -> bytes:
-    """Units, output dependencies, initial unknowns, no generation date, content-derived GUID
-    (module doc).  ``initial_dependencies``: {output: the inputs and parameters its initial
-    value depends on, None for all}."""
-    root = ET.fromstring(xml)
-    root.attrib.pop("generationDateAndTime", None)
-    root.set("guid", "")
-
-    variables = root.find("ModelVariables")
-    index_of: dict[str, int] = {}
-    used_units = set()
-    for i, sv in enumerate(variables.findall("ScalarVariable"), start=1):
-        name = sv.get("name")
-        index_of[name] = i
-        real = sv.find("Real")
-        if real is None:
-            continue
-        unit = units[name]  # every Real must have a unit: KeyError otherwise
-        used_units.add(unit)
-        attrib = {"unit": unit, **{k: v for k, v in real.attrib.items() if k != "unit"}}
-        real.attrib.clear()
-        real.attrib.update(attrib)
-
-    unit_defs = ET.Element("UnitDefinitions")
-    for unit in sorted(used_units):
-        element = ET.SubElement(unit_defs, "Unit", {"name": unit})
-        if UNIT_DEFINITIONS[unit] is not None:
-            ET.SubElement(element, "BaseUnit", UNIT_DEFINITIONS[unit])
-    for old in root.findall("UnitDefinitions"):
-        root.remove(old)
-    # FMI 2 order: ModelExchange, CoSimulation, UnitDefinitions, TypeDefinitions, ...
-    position = list(root).index(root.find("CoSimulation")) + 1
-    root.insert(position, unit_defs)
-
-    name_of = {i: n for n, i in index_of.items()}
-    outputs = root.find("ModelStructure/Outputs")
-    for unknown in outputs.findall("Unknown"):
-        name = name_of[int(unknown.get("index"))]
-        deps = [str(index_of[d]) for d in dependencies[name]]
-        unknown.set("dependencies", " ".join(deps))
-        unknown.set("dependenciesKind", " ".join("dependent" for _ in deps))
-    structure = root.find("ModelStructure")
-    for old in structure.findall("InitialUnknowns"):
-        structure.remove(old)
-    initial = ET.SubElement(structure, "InitialUnknowns")  # after Outputs (no Derivatives)
-    for unknown in outputs.findall("Unknown"):
-        element = ET.SubElement(initial, "Unknown", {"index": unknown.get("index")})
-        deps = initial_dependencies[name_of[int(unknown.get("index"))]]
-        if deps is not None:
-            element.set("dependencies", " ".join(str(index_of[d]) for d in deps))
-
-    set_content_guid(root, sources, guid_namespace)
-    return serialize_xml(root)
 
 
 #: the project's top-level packages: a bundled module may not import them
@@ -179,7 +119,7 @@ def install_export_library(entries: dict[str, bytes], fmu_name: str) -> dict[str
     return libraries
 
 
-def _pythonfmu_archive(slave_module: str, sources: Mapping[str, bytes], fmu_name: str,
+def pythonfmu_archive(slave_module: str, sources: Mapping[str, bytes], fmu_name: str,
                        support_package: str | None) -> tuple[dict[str, bytes], dict[str, bytes]]:
     """Run pythonfmu on the staged ``sources`` ({path in resources/: content}, the slave module
     ``<slave_module>.py`` among them) and install the export library; return the archive's
@@ -211,34 +151,6 @@ def _pythonfmu_archive(slave_module: str, sources: Mapping[str, bytes], fmu_name
         sources[marker] = export_library.marker(libraries)
         entries[f"resources/{marker}"] = sources[marker]
     return entries, sources
-
-
-def build_fmu(*, slave_module: str, slave_source: bytes, sources: Mapping[str, bytes],
-              fmu_name: str, out_dir: Path, guid_namespace: uuid.UUID, units: Mapping[str, str],
-              dependencies: Mapping[str, tuple[str, ...]],
-              initial_dependencies: Mapping[str, tuple[str, ...] | None] | None = None,
-              support_package: str | None = None) -> Path:
-    """Build ``out_dir/fmu_name``, a pythonfmu FMU whose slave registers its variables itself
-    (no table: the project's FMUs are built by :func:`build_python_fmu`), from the slave
-    source and the bundled ``sources``.
-
-    ``sources`` maps paths relative to ``resources/`` (e.g. ``"x.py"``, ``"pkg/y.py"``) to
-    their content; pythonfmu's modelDescription.xml gets ``units`` (of every Real variable),
-    the direct ``dependencies`` of the outputs and the ``initial_dependencies`` (None, or an
-    output missing: all) (:func:`postprocess_model_description`); ``support_package`` is the
-    bundled copy of ``fmukit``, if any (it gets the marker of the export library).
-    """
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    entries, all_sources = _pythonfmu_archive(
-        slave_module, {f"{slave_module}.py": slave_source, **sources}, fmu_name, support_package)
-    entries["modelDescription.xml"] = postprocess_model_description(
-        entries["modelDescription.xml"], units, dependencies,
-        collections.defaultdict(lambda: None, initial_dependencies or {}), all_sources,
-        guid_namespace)
-    dest = out_dir / fmu_name
-    write_deterministic_zip(entries, dest)
-    return dest
 
 
 #: the slave runtime every Python FMU bundles (files of fmukit)
@@ -290,7 +202,7 @@ def build_python_fmu(spec: FmuSpec, out_dir: Path) -> Path:
         raise ValueError(f"{spec.model_identifier}: kind {spec.kind!r}: a Python FMU expected")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    entries, sources = _pythonfmu_archive(spec.python.slave_module, bundled_files(spec),
+    entries, sources = pythonfmu_archive(spec.python.slave_module, bundled_files(spec),
                                           spec.fmu_name, spec.python.support_package)
     entries["modelDescription.xml"] = model_description(spec, sources)
     dest = out_dir / spec.fmu_name

@@ -59,9 +59,9 @@ def build_faulty_sensor(out_dir: Path) -> Path:
     """``out_dir/FaultySensor.fmu`` built from :data:`SENSOR_SOURCE`."""
     import uuid
 
-    from fmukit import pythonfmu_build
+    from slave_fmus import build_fmu
 
-    return pythonfmu_build.build_fmu(
+    return build_fmu(
         slave_module=SENSOR_SOURCE.stem, slave_source=SENSOR_SOURCE.read_bytes(), sources={},
         fmu_name="FaultySensor.fmu", out_dir=out_dir,
         guid_namespace=uuid.uuid5(uuid.NAMESPACE_URL, "bikefmu:tests:FaultySensor"),
@@ -147,10 +147,10 @@ def fmi_edge(tmp_path_factory) -> Path:
 def probe_fmu(tmp_path_factory):
     """Probe.fmu (tests/fmus/bikefmu_probe.py): Real, Integer and Boolean variables, faults
     on demand."""
-    from fmukit import pythonfmu_build
+    from slave_fmus import build_fmu
 
     source = Path(__file__).with_name("fmus") / "bikefmu_probe.py"
-    return pythonfmu_build.build_fmu(
+    return build_fmu(
         slave_module=source.stem, slave_source=source.read_bytes(), sources={},
         fmu_name="Probe.fmu", out_dir=tmp_path_factory.mktemp("probe"),
         guid_namespace=uuid.uuid5(uuid.NAMESPACE_URL, "bikefmu:tests:Probe"),

@@ -24,7 +24,7 @@ from fmu_plant.fmu import variables
 from fmu_plant.model import params as params_module
 from fmu_plant.model.params import BicycleParameters, get_parameters, paper
 from fmukit import pythonfmu_build
-from fmukit.spec import Capabilities, FmuSpec, PythonPackaging
+from fmukit.spec import FmuSpec, PythonPackaging
 
 HERE = Path(__file__).resolve().parent
 #: the package fmu_plant: the bundled files are named relative to it
@@ -67,9 +67,7 @@ def plant_spec(params: BicycleParameters | None = None) -> FmuSpec:
         generation_tool=f"bikefmu fmu_plant/fmu/build.py ({pythonfmu_build.pythonfmu_version()})",
         guid_namespace=uuid.uuid5(uuid.NAMESPACE_URL, "bikefmu:fmu_plant:BicyclePlant"),
         table=variables.table(params),
-        capabilities=Capabilities(
-            needs_execution_tool=True, can_handle_variable_communication_step_size=True,
-            can_get_and_set_fmu_state=True, can_serialize_fmu_state=True),
+        capabilities=pythonfmu_build.CAPABILITIES,
         python=PythonPackaging(
             slave_module=SLAVE_MODULE,
             renames={"fmukit": FMI_PACKAGE, "fmu_plant": MODEL_PACKAGE},
