@@ -32,8 +32,8 @@ def run_bare_fmpy(scenario) -> float:
                 calls.append((False, get, vrs, tables[id(item.table)], item.start, None))
             else:
                 calls.append((True, i.fmu.setReal, vrs, tables[id(item.source)], 0, item.pairs))
-        steppers = [(i.fmu.doStep, i.fmu.getBoolean if i.checks_fallen else None,
-                     [i.vars["fallen"].value_reference] if i.checks_fallen else None)
+        steppers = [(i.fmu.doStep, i.fmu.getBoolean if i.stop_variables else None,
+                     [i.vars[v].value_reference for v in i.stop_variables])
                     for i in inst.values()]
         start_time = time.perf_counter()
         for k in range(n + 1):
@@ -47,10 +47,10 @@ def run_bare_fmpy(scenario) -> float:
                     table[start:start + len(vrs)] = call(vrs)
             if k < n:
                 t = t0 + k * h
-                for do_step, fallen, fallen_vr in steppers:
+                for do_step, stop_rule, stop_vrs in steppers:
                     do_step(currentCommunicationPoint=t, communicationStepSize=h)
-                    if fallen is not None:
-                        fallen(fallen_vr)
+                    if stop_rule is not None:
+                        stop_rule(stop_vrs)
         return time.perf_counter() - start_time
 
 
@@ -65,7 +65,7 @@ def run_bare_ctypes(scenario) -> float:
                 calls.append((item.batch.read, None, None, None))
             else:
                 calls.append((item.batch.write, item.batch.values, item.source, item.pairs))
-        steppers = [(i.do_step, i.fallen) for i in inst.values()]
+        steppers = [(i.do_step, i.stop_rule) for i in inst.values()]
         start_time = time.perf_counter()
         for k in range(n + 1):
             for call, dst, src, pairs in calls:
@@ -75,9 +75,9 @@ def run_bare_ctypes(scenario) -> float:
                 call()
             if k < n:
                 t = t0 + k * h
-                for do_step, fallen in steppers:
+                for do_step, stop_rule in steppers:
                     do_step(t, h)
-                    fallen()
+                    stop_rule()
         return time.perf_counter() - start_time
 
 
@@ -132,10 +132,11 @@ def run_bare_c(scenario, bare: ctypes.CDLL) -> float:
                     ctypes.addressof(src)
         steppers = (_Stepper * len(inst))()
         for x, i in zip(steppers, inst.values()):
-            fallen = i.fallen_call
+            stop = i.stop_call  # bare_loop.c reads one stop variable, as the shipped rule
             x.do_step, x.component = i.do_step_address, i.component.value
-            if fallen is not None:
-                x.get_fallen, x.fallen_vr, x.fallen = fallen.function, fallen.vrs, fallen.values
+            if stop is not None:
+                assert stop.n == 1, "bare_loop.c reads one stop variable per component"
+                x.get_fallen, x.fallen_vr, x.fallen = stop.function, stop.vrs, stop.values
         slots = [(t, s) for t in p.tables for s in range(len(t))]
         recorded = (ctypes.c_void_p * len(p.columns))(
             *(element(*slots[r - 1]) for r in p.columns))
