@@ -33,6 +33,8 @@ from fmu_plant.fmu import build_native as plant_native
 from fmukit import NativeBuildError, build_python_fmu, write_source_fmu
 from fmukit.spec import FMUKIT, FmuSpec
 
+pytestmark = [pytest.mark.slow, pytest.mark.compiler]  # builds every FMU, recording what it reads
+
 ROOT = Path(__file__).resolve().parents[1]
 THIS = Path(__file__).resolve()
 

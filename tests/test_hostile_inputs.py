@@ -28,6 +28,8 @@ import pytest
 
 from cosim.project import load_scenario, resolve_scenario
 
+pytestmark = [pytest.mark.slow, pytest.mark.fault_injection]
+
 ROOT = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
 #: seconds any child process of these tests may take
