@@ -110,10 +110,6 @@ def reports_errors(prog: str | None, interrupts: bool = False,
     def decorate(handler: Callable[[argparse.Namespace], int]):
         @functools.wraps(handler)
         def run(args: argparse.Namespace) -> int:
-            from cosim.engine.files import WriteError
-            from cosim.studies.distributed import SchedulerLost
-            from cosim.studies.rows import UnfinishedJournal
-
             caught: list[int] = []
             try:
                 if not interrupts:
@@ -126,22 +122,39 @@ def reports_errors(prog: str | None, interrupts: bool = False,
                 if not interrupts:
                     raise
                 return interrupted(str(prog), exc, caught[0] if caught else signal.SIGINT)
-            except UnfinishedJournal as err:
-                return fail(str(err), prog)
-            except WriteError as err:
-                fail(str(err), prog)
-                return 1
-            except SchedulerLost as err:
-                where = f" to {err.csv}" if err.csv is not None else ""
-                fail(f"{err}; wrote the {err.total - err.not_run} finished rows and "
-                     f"{err.not_run} 'not run' rows{where}", prog)
-                return 1
             except Exception as err:
+                status = _result_error_status(err, prog)
+                if status is not None:
+                    return status
                 if not computation:
                     raise
                 return fail(computation_error(err), prog)
         return run
     return decorate
+
+
+def _result_error_status(err: Exception, prog: str | None) -> int | None:
+    """Report a result-file or cluster error on one line and return its exit status (2 for an
+    UnfinishedJournal, 1 for a WriteError or SchedulerLost); None for any other error.  The
+    classes are imported here, on the error path, so that no command pays for importing the
+    studies at start-up."""
+    if not isinstance(err, BikefmuError):
+        return None
+    from cosim.engine.files import WriteError
+    from cosim.studies.distributed import SchedulerLost
+    from cosim.studies.rows import UnfinishedJournal
+
+    if isinstance(err, UnfinishedJournal):
+        return fail(str(err), prog)
+    if isinstance(err, WriteError):
+        fail(str(err), prog)
+        return 1
+    if isinstance(err, SchedulerLost):
+        where = f" to {err.csv}" if err.csv is not None else ""
+        fail(f"{err}; wrote the {err.total - err.not_run} finished rows and "
+             f"{err.not_run} 'not run' rows{where}", prog)
+        return 1
+    return None
 
 
 #: what argparse takes for a negative number (the value of an option, not an option): its own
