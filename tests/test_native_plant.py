@@ -397,8 +397,9 @@ def test_physical_and_other_checks_equal_the_python_plants(make, name, value):
 
 def test_dop853_is_refused_naming_rk4(make):
     inst = make("native")
+    inst.set(integrator="dop853")
     with pytest.raises(FMICallException):
-        inst.init()  # the default integrator, 'dop853'
+        inst.init()
     (message,) = errors(inst)
     assert "integrator = 'dop853' is not available" in message and "'rk4'" in message
     inst.set(integrator="rk4")  # the instance stays in initialization mode

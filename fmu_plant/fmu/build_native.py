@@ -10,8 +10,8 @@ the Python plant's variables (:mod:`fmu_plant.fmu.native_table`).  Its variables
 description are those of ``BicyclePlant.fmu`` built with the same ``params``
 (:func:`fmu_plant.fmu.build.plant_spec`).
 
-Only the integrator 'rk4' is compiled: the FMU refuses 'dop853' at initialization (set
-``integrator = "rk4"``).  The archive is deterministic.  Command line: ``bikefmu build
+Only the integrator 'rk4' (the default) is compiled: the FMU refuses 'dop853' at
+initialization.  The archive is deterministic.  Command line: ``bikefmu build
 --native``.
 """
 

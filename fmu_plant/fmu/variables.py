@@ -23,7 +23,7 @@ from fmukit.table import (
 from ..model.params import FIELD_INFO, BicycleParameters, paper
 
 MODES = ("servo", "torque")  # in the order of PLANT_SERVO, PLANT_TORQUE of native/plant_model.h
-INTEGRATORS = ("dop853", "rk4")
+INTEGRATORS = ("rk4", "dop853")
 DEFAULT_MAX_SUBSTEP = 1e-3  # s
 
 #: FMI unit names of the parameter file units
@@ -89,9 +89,10 @@ _SETTINGS = (
     Variable("mode", "parameter", "'servo' (steer servo + prescribed wheel speed) or 'torque' "
              "(torques)", type="String", start="servo",
              allowed="one of " + ", ".join(repr(m) for m in MODES), check=MODES.__contains__),
-    Variable("integrator", "parameter", "Integrator of each communication step: 'dop853' "
-             "(scipy solve_ivp, rtol 1e-10) or 'rk4' (classical RK4, substeps <= max_substep)",
-             type="String", start="dop853",
+    Variable("integrator", "parameter", "Integrator of each communication step: 'rk4' "
+             "(classical RK4, substeps <= max_substep) or 'dop853' (scipy solve_ivp, rtol "
+             "1e-10; BicyclePlant.fmu only, BicyclePlantNative.fmu refuses it)",
+             type="String", start="rk4",
              allowed="one of " + ", ".join(repr(m) for m in INTEGRATORS),
              check=INTEGRATORS.__contains__),
 )

@@ -9,7 +9,7 @@
  *   setting one, or an output, is refused with fmi2Error and the value kept).
  * - fmi2ExitInitializationMode checks the parameters (plant_checks.c, the Python plant's
  *   checks and messages; fmi2Error, the instance stays in initialization mode) and refuses
- *   integrator 'dop853' (only 'rk4' is compiled); then the state starts from the initial
+ *   integrator 'dop853' (only 'rk4', the default, is compiled); then the state starts from the initial
  *   values (the ideal servo wheel at wheel_speed_command) and the first noise is drawn.
  * - fmi2DoStep(t, h) refuses with fmi2Discard, a logged error and the state unchanged: a step
  *   after a fall, h <= 0, non-finite t or h, a non-finite input, an integration failure (no
