@@ -1,9 +1,15 @@
-"""The wheel carries the shipped scenarios and studies and the sources of the export library:
-``pip wheel`` of a copy of the source tree, then ``bikefmu run --list`` and ``bikefmu
-montecarlo --list`` from the unpacked wheel (no checkout on the path) list all of them."""
+"""The wheel: ``pip wheel`` of a copy of the source tree.
+
+It carries the shipped scenarios and studies, the sources of the export library and the
+licenses: ``bikefmu run --list`` and ``bikefmu montecarlo --list`` from the unpacked wheel (no
+checkout on the path) list all of them.  ``auditwheel`` finds its compiled extensions within a
+manylinux policy and repairs it into a manylinux wheel, which installs in a fresh virtual
+environment and runs the main job there from another directory."""
 
 from __future__ import annotations
 
+import os
+import re
 import shutil
 import subprocess
 import sys
@@ -17,20 +23,41 @@ SHIPPED = sorted(p.name for p in (ROOT / "scenarios").glob("*.toml"))
 STUDIES = sorted(p.name for p in (ROOT / "scenarios" / "studies").glob("*.toml"))
 
 
-@pytest.mark.slow
-def test_wheel_contains_the_shipped_scenarios(tmp_path):
-    assert len(SHIPPED) == 8 and len(STUDIES) == 2
-    src = tmp_path / "src"  # a copy, so that the build writes nothing into the source tree
+#: the files of the source tree a wheel is built from
+SOURCE_FILES = ("pyproject.toml", "setup.py", "README.md", "LICENSE", "THIRD_PARTY_NOTICES.md")
+SOURCE_DIRS = ("fmukit", "fmu_plant", "fmu_controller", "cosim", "scenarios")
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory) -> Path:
+    """The wheel ``pip wheel`` builds from a copy of the source tree (so that the build writes
+    nothing into it)."""
+    tmp = tmp_path_factory.mktemp("wheel")
+    src = tmp / "src"
     src.mkdir()
-    for name in ("pyproject.toml", "setup.py", "README.md"):
+    for name in SOURCE_FILES:
         shutil.copy2(ROOT / name, src / name)
-    for name in ("fmukit", "fmu_plant", "fmu_controller", "cosim", "scenarios"):
+    for name in SOURCE_DIRS:
         shutil.copytree(ROOT / name, src / name, symlinks=True, ignore=shutil.ignore_patterns(
             "__pycache__", "*.so", "*.fmu"))
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", str(src), "-w",
-                    str(tmp_path / "dist")], check=True, timeout=600, capture_output=True)
-    wheel, = (tmp_path / "dist").glob("bikefmu-*.whl")
+                    str(tmp / "dist")], check=True, timeout=600, capture_output=True)
+    built, = (tmp / "dist").glob("bikefmu-*.whl")
+    return built
+
+
+@pytest.mark.slow
+def test_wheel_contains_the_shipped_scenarios_and_the_licenses(wheel, tmp_path):
+    assert len(SHIPPED) == 8 and len(STUDIES) == 2
     with zipfile.ZipFile(wheel) as zf:
+        info = next(n for n in zf.namelist() if n.endswith(".dist-info/METADATA"))
+        metadata = zf.read(info).decode()
+        assert "License-Expression: BSD-2-Clause" in metadata
+        licenses = info.rpartition("/")[0] + "/licenses/"
+        for name in ("LICENSE", "THIRD_PARTY_NOTICES.md", "fmukit/pythonfmu_export/LICENSE"):
+            assert zf.read(licenses + name) == (ROOT / name).read_bytes(), name
+        pins = re.findall(r"^Requires-Dist: ([^;\n]*)$", metadata, re.MULTILINE)
+        assert pins and not [p for p in pins if "==" in p], pins  # ranges, never exact pins
         names = zf.namelist()
         for directory, shipped in (("scenarios", SHIPPED), ("scenarios/studies", STUDIES)):
             packaged = sorted(n.split("/")[-1] for n in names
@@ -54,3 +81,43 @@ def test_wheel_contains_the_shipped_scenarios(tmp_path):
     scenarios, studies = out[1:out.index("--")], out[out.index("--") + 1:]
     assert sorted(line.split()[0] + ".toml" for line in scenarios) == SHIPPED
     assert sorted(line.split(":")[0] + ".toml" for line in studies) == STUDIES
+
+
+def _auditwheel(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "auditwheel", *args], capture_output=True,
+                          text=True, timeout=300, check=True)
+
+
+@pytest.mark.slow
+def test_the_repaired_manylinux_wheel_runs_the_main_job_in_a_fresh_venv(wheel, tmp_path):
+    shown = _auditwheel("show", str(wheel))
+    policy = re.search(r'platform tag:\s*"(manylinux_(\d+)_(\d+)_x86_64)"', shown.stdout)
+    assert policy, shown.stdout
+    print(f"auditwheel show: {policy.group(1)}")
+    assert (int(policy.group(2)), int(policy.group(3))) <= (2, 17)  # manylinux2014 or older
+    assert "requires no external shared libraries" in shown.stdout
+    _auditwheel("repair", str(wheel), "-w", str(tmp_path / "repaired"))
+    repaired, = (tmp_path / "repaired").glob("bikefmu-*.whl")
+    assert f"{policy.group(1)}" in repaired.name
+    venv = tmp_path / "venv"  # the dependencies from this environment, bikefmu from the wheel
+    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)],
+                   check=True, timeout=120)
+    python = venv / "bin" / "python"
+    subprocess.run([str(python), "-m", "pip", "install", "-q", "--no-deps", "--no-index",
+                    str(repaired)], check=True, timeout=300, capture_output=True)
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "BIKEFMU_CACHE")}
+    env["BIKEFMU_CACHE"] = str(tmp_path / "cache")
+    located = subprocess.run(
+        [str(python), "-c", "import cosim, fmu_plant.model._whipple_ext as x, "
+         "cosim.engine._loop as y; print(cosim.__file__, x.__file__, y.__file__)"],
+        cwd=work, env=env, capture_output=True, text=True, timeout=120, check=True).stdout.split()
+    assert all(path.startswith(str(venv)) for path in located), located
+    run = subprocess.run([str(venv / "bin" / "bikefmu"), "run", "modified_straight",
+                          "--output-dir", str(work)], cwd=work, env=env, capture_output=True,
+                         text=True, timeout=900, check=False)
+    assert run.returncode == 0, (run.stdout + run.stderr)[-3000:]
+    rows = [line for line in (work / "modified_straight.csv").read_text().splitlines()
+            if not line.startswith("#")]
+    assert len(rows) == 1 + 6001  # header and t = 0, 0.01, ..., 60 s
