@@ -108,16 +108,19 @@ class ControlLaw:
         steer_limit: the steer command is clipped to ``[-steer_limit, steer_limit]`` (rad);
             > 0, ``inf`` allowed (no clipping).
 
+    The defaults are the main job's law (``scenarios/modified_straight.toml``), the start values
+    of the controller FMUs.
+
     Raises:
         ValueError: on construction, naming the field, its value and the allowed range.
     """
 
-    law: str = "linear"
-    c1: float = -1.0
-    c0: float = 0.0
-    omega0: float = 15.0
-    eps: float = 0.1
-    delta1: float = 0.1
+    law: str = "modified"
+    c1: float = -4.0
+    c0: float = -0.1
+    omega0: float = 7.0
+    eps: float = 0.01
+    delta1: float = 0.05
     delta_star: float = 0.0
     steer_limit: float = 1.5
 

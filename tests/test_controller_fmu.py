@@ -78,7 +78,7 @@ def test_interface(md):
             assert v.initial == "calculated" and v.start is None
         if v.causality == "parameter":
             assert v.variability == "fixed"
-    assert by_name["law"].type == "String" and by_name["law"].start == "linear"
+    assert by_name["law"].type == "String" and by_name["law"].start == ControlLaw().law
     assert by_name["wheel_speed_command"].unit == "rad/s"
     assert by_name["omega0"].unit == "rad/s" and by_name["eps"].unit == "rad/s"
     assert by_name["c1"].unit == "rad/rad"

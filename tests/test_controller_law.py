@@ -220,7 +220,7 @@ def test_advance_intercept_rejects_non_finite(theta, c0):
         ({"c1": math.nan}, "c1 = nan is out of range; allowed: a finite real number"),
         ({"c0": math.inf}, "c0 = inf is out of range; allowed: a finite real number"),
         ({"omega0": 0.0}, "omega0 = 0.0 is out of range; allowed: finite and > 0"),
-        ({"eps": -0.1}, "eps = -0.1 is out of range; allowed: finite and >= 0"),
+        ({"law": "linear", "eps": -0.1}, "eps = -0.1 is out of range; allowed: finite and >= 0"),
         ({"law": "modified", "eps": -0.1},
          "eps = -0.1 is out of range; allowed: finite and > 0 for law 'modified'"),
         ({"law": "modified", "eps": 0.0},
@@ -243,7 +243,7 @@ def test_scalar_results_are_python_floats():
     law = MODIFIED
     for value in (laws.sat(np.float32(0.5)), laws.linear_steer(law, 0.1, 0.0),
                   laws.steer_command(law, np.float64(0.1), 0.0), laws.intercept_rate(law, 0.1),
-                  laws.intercept_rate(laws.ControlLaw(), 0.1)):
+                  laws.intercept_rate(laws.ControlLaw(law="linear"), 0.1)):
         assert type(value) is float
     assert laws.sat(np.float32(0.5)) == 0.5
 
@@ -253,7 +253,7 @@ def test_array_results_are_double_arrays_of_the_input_shape():
     ints = np.array([2, -3, 0])
     assert laws.sat(ints).dtype == np.float64
     np.testing.assert_array_equal(laws.sat(ints), [1.0, -1.0, 0.0])
-    zeros = laws.intercept_rate(laws.ControlLaw(), np.array([0.1, 0.2]))
+    zeros = laws.intercept_rate(laws.ControlLaw(law="linear"), np.array([0.1, 0.2]))
     assert zeros.shape == (2,) and zeros.dtype == np.float64 and not zeros.any()
     assert laws.steer_command(law, ints, 0.0).dtype == np.float64
 

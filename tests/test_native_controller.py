@@ -273,13 +273,13 @@ def test_feedthrough_and_outputs_before_initialization(make):
 
 def test_law_string_parameter(make, vr):
     inst = make()
+    assert inst.fmu.getString([vr["law"]]) == [b"modified"]  # the start value
+    inst.init(LINEAR)
     assert inst.fmu.getString([vr["law"]]) == [b"linear"]
-    inst.init(MODIFIED)
-    assert inst.fmu.getString([vr["law"]]) == [b"modified"]
     with pytest.raises(FMICallException) as info:
-        inst.fmu.setString([vr["law"]], ["linear"])
+        inst.fmu.setString([vr["law"]], ["modified"])
     assert info.value.status == fmi2Error
-    assert inst.fmu.getString([vr["law"]]) == [b"modified"]
+    assert inst.fmu.getString([vr["law"]]) == [b"linear"]
     assert "law is fixed" in errors(inst)
 
 

@@ -80,7 +80,7 @@ def test_torque_mode_with_torques_matches_the_full_system(fmu_path, fmu_instance
     dt, n = 0.01, 100
     z0 = [0.02, 0.01, 0.0, 0.0, 15.0]
     inst = fmu_instance(fmu_path).init({"mode": "torque", "theta0": 0.02, "delta0": 0.01,
-                                        "phi_r_dot0": 15.0})
+                                        "phi_r_dot0": 15.0, "integrator": "dop853"})
     system = FullSystem(Bicycle())
     names = ("theta", "delta", "theta_dot", "delta_dot", "phi_r_dot")
     z, worst, swapped = list(z0), 0.0, list(z0)
@@ -105,7 +105,8 @@ def test_torque_mode_with_torques_matches_the_full_system(fmu_path, fmu_instance
 
 def test_torque_mode_matches_full_system(fmu_path):
     dt, stop = 0.01, 2.0
-    start = {"mode": "torque", "theta0": 0.02, "delta0": 0.01, "phi_r_dot0": 15.0}
+    start = {"mode": "torque", "theta0": 0.02, "delta0": 0.01, "phi_r_dot0": 15.0,
+             "integrator": "dop853"}
     res = simulate_fmu(str(fmu_path), stop_time=stop, output_interval=dt, start_values=start,
                        output=["theta", "delta", "theta_dot", "delta_dot", "phi_r_dot"])
     system = FullSystem(Bicycle())
@@ -136,7 +137,7 @@ def test_servo_mode_matches_in_process_servo(fmu_path):
     cmd = 0.2 * np.sin(3.0 * t)
     signal = np.array(list(zip(t, cmd)), dtype=[("time", float), ("steer_command", float)])
     start = {"theta0": 0.01, "actuator_frequency": 20.0, "actuator_damping": 0.7,
-             "steer_rate_limit": 0.5}
+             "steer_rate_limit": 0.5, "integrator": "dop853", "wheel_speed_command": 15.0}
     res = simulate_fmu(str(fmu_path), stop_time=stop, output_interval=dt, start_values=start,
                        input=signal, output=["theta", "theta_dot", "delta", "delta_dot"])
     bike = Bicycle()

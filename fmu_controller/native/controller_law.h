@@ -2,7 +2,7 @@
  *
  * Regenerate from the repository root with: python -m fmu_controller.codegen.native_law
  * Generated from fmu_controller/laws.py, variables.py and fmukit/table.py
- * (sha256 ed1029ec7f398c80).
+ * (sha256 230e03cf2e4dbe83).
  */
 
 #ifndef BIKEFMU_CONTROLLER_LAW_H
@@ -38,7 +38,7 @@
 /* the values of the String parameter law; LAW_START is its start value */
 #define N_LAWS 2
 #define LAW_MODIFIED 1
-#define LAW_START "linear"
+#define LAW_START "modified"
 extern const char *const law_names[N_LAWS];
 
 /* the Real parameters, in the order of ControlLaw's fields */

@@ -3,6 +3,11 @@
 :func:`table` gives the table with the physical parameters starting at a given parameter set;
 :func:`validate` checks a complete set of parameter values (each against its variable, then
 the conditions between them) before the plant starts.
+
+The start values are the plant settings of the main job (``scenarios/modified_straight.toml``:
+0.02 rad initial lean, 0.03 rad lean-sensor drift, RK4 with substeps <= 2.5 ms, the wheel at
+7 rad/s), and the controller's are its law (:class:`fmu_controller.laws.ControlLaw`): a host
+that connects the two FMUs and sets no start value runs the main job (tests/test_defaults_only.py).
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ from ..model.params import FIELD_INFO, BicycleParameters, paper
 
 MODES = ("servo", "torque")  # in the order of PLANT_SERVO, PLANT_TORQUE of native/plant_model.h
 INTEGRATORS = ("rk4", "dop853")
-DEFAULT_MAX_SUBSTEP = 1e-3  # s
+DEFAULT_MAX_SUBSTEP = 2.5e-3  # s
 
 #: FMI unit names of the parameter file units
 _FMI_UNIT = {"m": "m", "rad": "rad", "kg": "kg", "kg m^2": "kg.m2", "m/s^2": "m/s2"}
@@ -48,7 +53,7 @@ _INPUTS = (
     Variable("steer_command", "input", "Steer angle command of the servo (mode 'servo')",
              unit="rad", start=0.0),
     Variable("wheel_speed_command", "input", "Rear-wheel spin rate command (mode 'servo')",
-             unit="rad/s", start=15.0),
+             unit="rad/s", start=7.0),
     Variable("steer_torque_input", "input", "Steer torque applied (mode 'torque')",
              unit="N.m", start=0.0),
     Variable("drive_torque", "input", "Rear-wheel drive torque applied (mode 'torque')",
@@ -111,13 +116,13 @@ def _setting(name, start, unit, allowed, text, check=None) -> Variable:
 
 
 _OTHER_PARAMETERS = (
-    _setting("theta0", 0.0, "rad", "finite and |theta0| < fall_angle", "Initial lean angle",
+    _setting("theta0", 0.02, "rad", "finite and |theta0| < fall_angle", "Initial lean angle",
              is_finite),
     _setting("theta_dot0", 0.0, "rad/s", "finite", "Initial lean rate"),
     _setting("delta0", 0.0, "rad", "finite (|delta0| <= steer_travel in mode 'servo')",
              "Initial steer angle", is_finite),
     _setting("delta_dot0", 0.0, "rad/s", "finite", "Initial steer rate"),
-    _setting("phi_r_dot0", 15.0, "rad/s", "finite",
+    _setting("phi_r_dot0", 7.0, "rad/s", "finite",
              "Initial rear-wheel spin rate (mode 'torque', or servo with a wheel lag; the ideal "
              "servo sets it to wheel_speed_command at each step start)"),
     _setting("psi0", 0.0, "rad", "finite", "Initial heading (yaw) angle"),
@@ -136,7 +141,7 @@ _OTHER_PARAMETERS = (
              "ceil(h / max_substep) equal substeps"),
     _setting("wheel_speed_time_constant", 0.0, "s", "finite and >= 0",
              "Time constant of the rear-wheel speed lag (0: ideal)"),
-    _setting("gyro_drift", 0.0, "rad", "finite", "Constant offset of theta_measured"),
+    _setting("gyro_drift", 0.03, "rad", "finite", "Constant offset of theta_measured"),
     _setting("noise_std", 0.0, "rad", "finite and >= 0",
              "Standard deviation of the white noise on theta_measured (per doStep)"),
     _setting("bias_walk_std", 0.0, "rad/sqrt(s)", "finite and >= 0",
