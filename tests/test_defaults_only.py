@@ -119,7 +119,7 @@ def test_the_ecos_cli_needs_no_parameter_set(tmp_path):
     runs = {pset: run_engine("ecos-cli", ssp, compared, tmp_path / (pset or "none"), stop=stop,
                              step=scenario.experiment.step, parameter_set=pset)
             for pset in (None, PARAMETER_SET)}
-    csvs = {pset: sorted((tmp_path / (pset or "none")).glob("*.csv"))[-1].read_text()
+    csvs = {pset: max((tmp_path / (pset or "none")).glob("*.csv")).read_text()
             for pset in runs}
     assert csvs[None] == csvs[PARAMETER_SET]
     with_defaults = runs[None]

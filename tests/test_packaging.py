@@ -109,10 +109,10 @@ def test_the_repaired_manylinux_wheel_runs_the_main_job_in_a_fresh_venv(wheel, t
     work.mkdir()
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "BIKEFMU_CACHE")}
     env["BIKEFMU_CACHE"] = str(tmp_path / "cache")
-    located = subprocess.run(
-        [str(python), "-c", "import cosim, fmu_plant.model._whipple_ext as x, "
-         "cosim.engine._loop as y; print(cosim.__file__, x.__file__, y.__file__)"],
-        cwd=work, env=env, capture_output=True, text=True, timeout=120, check=True).stdout.split()
+    code = ("import cosim, fmu_plant.model._whipple_ext as x, cosim.engine._loop as y; "
+            "print(cosim.__file__, x.__file__, y.__file__)")
+    located = subprocess.run([str(python), "-c", code], cwd=work, env=env, capture_output=True,
+                             text=True, timeout=120, check=True).stdout.split()
     assert all(path.startswith(str(venv)) for path in located), located
     run = subprocess.run([str(venv / "bin" / "bikefmu"), "run", "modified_straight",
                           "--output-dir", str(work)], cwd=work, env=env, capture_output=True,
