@@ -520,7 +520,7 @@ def test_messages_only_while_logging_is_on(make):
 
 
 def test_life_cycle_phases(make):
-    inst = make("native").init({**RK4, "theta0": 0.02})
+    inst = make("native").init({**RK4, "theta0": 0.05})  # not the start value (0.02)
     first = closed_loop(inst, 5, 0.01)
     with pytest.raises(FMICallException) as info:
         inst.fmu.setupExperiment(startTime=1.0)  # not after initialization
@@ -530,8 +530,8 @@ def test_life_cycle_phases(make):
         inst.step(0.05, 0.01)
     assert "not allowed when the instance is terminated" in errors(inst)[-1]
     inst.fmu.reset()  # back to the defaults: initialize again
-    assert inst.get("theta", "actuator_frequency") == [0.0, 50.0]
-    inst.init({**RK4, "theta0": 0.02})
+    assert inst.get("theta", "actuator_frequency") == [0.02, 50.0]
+    inst.init({**RK4, "theta0": 0.05})
     assert closed_loop(inst, 5, 0.01) == first
 
 

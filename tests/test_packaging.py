@@ -4,10 +4,14 @@ It carries the shipped scenarios and studies, the sources of the export library 
 licenses: ``bikefmu run --list`` and ``bikefmu montecarlo --list`` from the unpacked wheel (no
 checkout on the path) list all of them.  ``auditwheel`` finds its compiled extensions within a
 manylinux policy and repairs it into a manylinux wheel, which installs in a fresh virtual
-environment and runs the main job there from another directory."""
+environment and runs the main job there from another directory.  The extensions use only the
+stable ABI of CPython 3.11 (``abi3``): every later CPython on the machine loads them and gets
+the same numbers."""
 
 from __future__ import annotations
 
+import glob
+import json
 import os
 import re
 import shutil
@@ -98,7 +102,7 @@ def test_the_repaired_manylinux_wheel_runs_the_main_job_in_a_fresh_venv(wheel, t
     assert "requires no external shared libraries" in shown.stdout
     _auditwheel("repair", str(wheel), "-w", str(tmp_path / "repaired"))
     repaired, = (tmp_path / "repaired").glob("bikefmu-*.whl")
-    assert f"{policy.group(1)}" in repaired.name
+    assert "-cp311-abi3-" in repaired.name and policy.group(1) in repaired.name
     venv = tmp_path / "venv"  # the dependencies from this environment, bikefmu from the wheel
     subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)],
                    check=True, timeout=120)
@@ -121,3 +125,54 @@ def test_the_repaired_manylinux_wheel_runs_the_main_job_in_a_fresh_venv(wheel, t
     rows = [line for line in (work / "modified_straight.csv").read_text().splitlines()
             if not line.startswith("#")]
     assert len(rows) == 1 + 6001  # header and t = 0, 0.01, ..., 60 s
+
+
+#: loads the two extensions by path (no package, no numpy) and prints the kernel constants of a
+#: parameter set and the lean row at one point, as hex floats
+_EXTENSION_PROBE = """
+import array, importlib.util, json, sys
+def load(name, path):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+ext, loop = load("_whipple_ext", sys.argv[1]), load("_loop", sys.argv[2])
+K = ext.constants(json.loads(sys.argv[3]))
+row = ext.lean_row(0.1, -0.2, 0.0, array.array("d", K))
+print(json.dumps([[x.hex() for x in K], [x.hex() for x in row], loop.ENTRY_GET]))
+"""
+
+
+def _later_cpythons() -> list[str]:
+    """The CPython >= 3.12 interpreters on this machine (pyenv's and those on PATH)."""
+    found = {os.path.realpath(p) for p in glob.glob(os.path.expanduser(
+        "~/.pyenv/versions/3.1[2-9]*/bin/python3"))}
+    found |= {os.path.realpath(p) for minor in range(12, 20)
+              if (p := shutil.which(f"python3.{minor}")) and "/shims/" not in p}
+    return sorted(found)
+
+
+def test_the_extensions_load_in_every_later_cpython():
+    from dataclasses import astuple
+
+    from fmu_plant.model import _whipple_ext
+    from fmu_plant.model.params import paper
+    from cosim.engine import _loop
+
+    for module in (_whipple_ext, _loop):
+        assert module.__file__.endswith(".abi3.so"), module.__file__
+    later = _later_cpythons()
+    if not later:
+        pytest.skip("no CPython >= 3.12 on this machine (e.g. pyenv install 3.12)")
+    args = [_whipple_ext.__file__, _loop.__file__, json.dumps(list(astuple(paper())))]
+
+    def probe(python: str) -> list:
+        proc = subprocess.run([python, "-c", _EXTENSION_PROBE, *args], capture_output=True,
+                              text=True, timeout=60, check=True, env={"PATH": os.defpath})
+        return json.loads(proc.stdout)
+
+    expected = probe(sys.executable)
+    assert len(expected[0]) > 10 and len(expected[1]) == 10
+    for python in later:
+        assert probe(python) == expected, python
+    print(f"the abi3 extensions give the same bits in {len(later)} later CPythons: {later}")

@@ -9,10 +9,13 @@
  * K is a contiguous float64 buffer holding generated.whipple.constants(*parameters).
  * Over 400 lines as one module: its method table and the thin wrappers it lists, each entry
  * point parsing its arguments and calling plant_model.h or the kernels.
+ * Only the stable ABI of Python 3.11 is used (Py_LIMITED_API, set by setup.py): one build runs
+ * in every later CPython.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "plant_model.h"
@@ -51,8 +54,10 @@ static PyObject *py_set_pitch_error(PyObject *Py_UNUSED(self), PyObject *cls)
         PyErr_SetString(PyExc_TypeError, "expected an exception class");
         return NULL;
     }
+    PyObject *old = pitch_error_type;
     Py_INCREF(cls);
-    Py_XSETREF(pitch_error_type, cls);
+    pitch_error_type = cls;
+    Py_XDECREF(old);
     Py_RETURN_NONE;
 }
 
@@ -113,7 +118,7 @@ static int evaluate_kernels(PyObject *const *args, Py_ssize_t nargs, kernel f, d
 static void set_floats(PyObject *tuple, Py_ssize_t start, const double *x, int n)
 {
     for (int i = 0; i < n; i++)
-        PyTuple_SET_ITEM(tuple, start + i, PyFloat_FromDouble(x[i]));
+        PyTuple_SetItem(tuple, start + i, PyFloat_FromDouble(x[i]));
 }
 
 /* (mu, x[0], ..., x[n - 1]): the pitch and n results. */
@@ -149,17 +154,22 @@ static PyObject *py_equations(PyObject *Py_UNUSED(self), PyObject *const *args, 
 /* Parse a sequence of n floats into x: 0, or -1 with a Python error set. */
 static int parse_floats(PyObject *obj, int n, double *x, const char *what)
 {
-    PyObject *seq = PySequence_Fast(obj, what);
-    if (!seq)
-        return -1;
-    if (PySequence_Fast_GET_SIZE(seq) != n) {
-        Py_DECREF(seq);
-        PyErr_SetString(PyExc_ValueError, what);
+    if (!PySequence_Check(obj)) {
+        PyErr_SetString(PyExc_TypeError, what);
         return -1;
     }
-    for (int i = 0; i < n; i++)
-        x[i] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(seq, i));
-    Py_DECREF(seq);
+    if (PySequence_Size(obj) != n) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_ValueError, what);
+        return -1;
+    }
+    for (int i = 0; i < n; i++) {
+        PyObject *item = PySequence_GetItem(obj, i);
+        if (!item)
+            return -1;
+        x[i] = PyFloat_AsDouble(item);
+        Py_DECREF(item);
+    }
     return PyErr_Occurred() ? -1 : 0;
 }
 
@@ -295,7 +305,7 @@ static PyObject *py_servo_rk4_steps(PyObject *Py_UNUSED(self),
     if (!result)
         return NULL;
     set_floats(result, 0, &c.mu, 1);
-    PyTuple_SET_ITEM(result, 1, PyLong_FromLong(k));
+    PyTuple_SetItem(result, 1, PyLong_FromLong(k));
     set_floats(result, 2, c.z, PLANT_N_STATES);
     return result;
 }
@@ -398,7 +408,7 @@ static PyObject *py_plant_advance(PyObject *Py_UNUSED(self),
         PyObject *state = PyList_New(PLANT_N_STATES);
         if (state) {
             for (int i = 0; i < PLANT_N_STATES; i++)
-                PyList_SET_ITEM(state, i, PyFloat_FromDouble(failure.z[i]));
+                PyList_SetItem(state, i, PyFloat_FromDouble(failure.z[i]));
             PyErr_Format(PyExc_RuntimeError, "RK4 produced a non-finite state %R", state);
             Py_DECREF(state);
         }
