@@ -155,9 +155,9 @@ def _later_cpythons() -> list[str]:
 def test_the_extensions_load_in_every_later_cpython():
     from dataclasses import astuple
 
+    from cosim.engine import _loop
     from fmu_plant.model import _whipple_ext
     from fmu_plant.model.params import paper
-    from cosim.engine import _loop
 
     for module in (_whipple_ext, _loop):
         assert module.__file__.endswith(".abi3.so"), module.__file__
