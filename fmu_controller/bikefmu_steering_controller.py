@@ -9,13 +9,17 @@ the law is ``fmu_controller.laws`` (both bundled into the FMU, see ``fmu_control
   omega0`` and ``intercept = c0~`` depend on no input.  Before initialization ``intercept``
   reads ``c0``.
 * ``fmi2DoStep(t, h)`` advances ``c0~`` exactly over the step with ``theta_measured`` held
-  (``laws.advance_intercept``); the linear law keeps ``c0~ = c0``.  ``delta_measured`` is
+  (``laws.advance_intercept``); the linear law keeps ``c0~ = c0``.
+* Tunable parameters (``c1``, ``omega0``, ``eps``, ``delta1``, ``delta_star``,
+  ``steer_limit``) set between steps are used from then on: by the outputs at their next read
+  and by the next ``fmi2DoStep``; ``c0~`` keeps its value.  ``delta_measured`` is
   checked (finite) but unused: the steer servo is taken as ideal.
 * Errors (the status contract of ``fmukit.slave``): a parameter out of range
   makes ``fmi2ExitInitializationMode`` fail (fmi2Error) with a message naming the variable,
   its value and the allowed range, the instance staying in initialization mode; setting a
-  parameter after initialization or an output, an unknown value reference and a call out of
-  the FMI life cycle are refused (fmi2Error); ``fmi2DoStep`` refuses (``fmi2Discard``, state
+  fixed parameter (``law``, ``c0``) after initialization or an output, a tunable one out of
+  its range (the same message), an unknown value reference and a call out of the FMI life
+  cycle are refused (fmi2Error, the value kept); ``fmi2DoStep`` refuses (``fmi2Discard``, state
   unchanged) ``h <= 0`` and non-finite ``t``/``h`` or inputs.  Messages reach the host only
   with ``loggingOn``.
 * FMU state (get/set/serialize): ``c0~``, the time, the inputs, the parameters and the
@@ -50,8 +54,14 @@ class SteeringController(Fmi2Slave):
         self._law: ControlLaw | None = None
         self._values = _slave.TableValues(self, TABLE, {
             "steer_command": self._get_steer_command, "intercept": self._intercept_value,
-            "wheel_speed_command": lambda: float(self._values.parameters["omega0"])})
+            "wheel_speed_command": lambda: float(self._values.parameters["omega0"])},
+            tune=self._tune)
         self._c0_tilde = float(self._values.parameters["c0"])
+
+    def _tune(self, name: str, value: Any) -> None:
+        """A tunable parameter set after initialization: the law of the new values (its
+        ValueError refuses the set), used from then on; c0~ keeps its value."""
+        self._law = ControlLaw(**{**self._values.parameters, name: value})
 
     def _current_law(self) -> ControlLaw | None:
         """The validated law (cached after initialization); None if parameters are invalid."""

@@ -2,6 +2,12 @@
 
 The allowed ranges of the Real parameters depend on the law and are checked by
 :class:`fmu_controller.laws.ControlLaw` (``laws.parameter_checks``); the texts here describe them.
+
+Tunable (may be set between steps; the controller uses the value from then on): the gain
+``c1``, ``omega0``, the adaptation ``eps``, ``delta1``, ``delta_star`` and ``steer_limit``.
+Fixed: ``law`` (it selects the equations and the ranges of the others) and ``c0``, the
+initial value of the state ``c0~`` of law 'modified' (changing it mid-run would reset a
+state, not tune a parameter; one variable cannot be tunable for one law only).
 """
 
 from __future__ import annotations
@@ -28,20 +34,20 @@ TABLE: tuple[Variable, ...] = (
              "(adapted intercept c0~)", type="String", start=_DEFAULTS.law,
              allowed=" or ".join(repr(law) for law in LAWS)),
     Variable("c1", "parameter", "Lean-to-steer gain; c1 < 0 steers toward the fall",
-             unit="rad/rad", start=_DEFAULTS.c1, allowed="any finite value"),
+             unit="rad/rad", start=_DEFAULTS.c1, allowed="any finite value", tunable=True),
     Variable("c0", "parameter", "Steer intercept: constant for law 'linear', initial value of "
              "the adapted intercept c0~ for law 'modified'", unit="rad", start=_DEFAULTS.c0,
              allowed="any finite value"),
     Variable("omega0", "parameter", "Commanded rear-wheel spin rate", unit="rad/s",
-             start=_DEFAULTS.omega0, allowed="finite and > 0"),
+             start=_DEFAULTS.omega0, allowed="finite and > 0", tunable=True),
     Variable("eps", "parameter", "Intercept adaptation rate of law 'modified': d c0~/dt = "
              "eps*sat((delta - delta_star)/delta1)", unit="rad/s", start=_DEFAULTS.eps,
-             allowed="finite and > 0 for 'modified', >= 0 for 'linear'"),
+             allowed="finite and > 0 for 'modified', >= 0 for 'linear'", tunable=True),
     Variable("delta1", "parameter", "Steer-error scale of the saturation in law 'modified'",
-             unit="rad", start=_DEFAULTS.delta1, allowed="finite and > 0"),
+             unit="rad", start=_DEFAULTS.delta1, allowed="finite and > 0", tunable=True),
     Variable("delta_star", "parameter", "Target steer angle of law 'modified'", unit="rad",
-             start=_DEFAULTS.delta_star, allowed="finite"),
+             start=_DEFAULTS.delta_star, allowed="finite", tunable=True),
     Variable("steer_limit", "parameter", "The steer command is clipped to [-steer_limit, "
              "steer_limit]", unit="rad", start=_DEFAULTS.steer_limit,
-             allowed="> 0, inf allowed"),
+             allowed="> 0, inf allowed", tunable=True),
 )

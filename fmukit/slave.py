@@ -5,9 +5,9 @@ Bundled into every Python FMU (as part of its copy of ``fmukit``), so that the F
 needs nothing from this project at run time.
 
 Status contract (the same as the native FMUs'): a call that is refused and leaves the instance
-usable (a fixed parameter or an output set, an unknown value reference, invalid parameters at
-fmi2ExitInitializationMode, a call out of the FMI 2.0 life cycle, doStep from another time than
-the instance's) raises :class:`RefusedCall`, which the project's export library
+usable (a fixed parameter or an output set, a tunable parameter set out of its range, an
+unknown value reference, invalid parameters at fmi2ExitInitializationMode, a call out of the
+FMI 2.0 life cycle, doStep from another time than the instance's) raises :class:`RefusedCall`, which the project's export library
 (``export_library.py``) reports as fmi2Error with the message; any other exception is
 fmi2Fatal.  An FMU that carries pythonfmu's own library (:data:`PATCHED_LIBRARY` false; it
 reports every exception as fmi2Fatal and ends the instance) logs the refusals of sets and of
@@ -134,12 +134,19 @@ class TableValues:
     and its phase of the FMI life cycle (:data:`PHASES`).
 
     Inputs (``inputs``, in table order) may be set at any time; parameters (``parameters``)
-    only until :attr:`initialized` (a later set is refused); setting an output is refused.
-    Outputs are read through ``outputs`` ({name: getter}).
+    until :attr:`initialized`, then only the tunable ones (a set of a fixed one is refused);
+    setting an output is refused.  Outputs are read through ``outputs`` ({name: getter}).
+
+    A tunable parameter set after initialization is passed to ``tune(name, value)`` first
+    (the slave's model checks it and takes it, from then on); its ValueError or TypeError
+    refuses the set (the message of the initialization's check, the value kept), otherwise
+    the value is stored.
     """
 
-    def __init__(self, slave, table: Iterable[Variable], outputs: Mapping[str, Callable]):
+    def __init__(self, slave, table: Iterable[Variable], outputs: Mapping[str, Callable],
+                 tune: Callable[[str, Any], None] | None = None):
         self.slave = slave
+        self._tune = tune
         table = tuple(table)
         self.input_names = tuple(v.name for v in table if v.causality == "input")
         self.inputs = [float(v.start) for v in table if v.causality == "input"]
@@ -243,10 +250,18 @@ class TableValues:
         if v.causality == "output":
             return lambda value: f"Output {name} cannot be set (value {value!r} ignored)."
 
+        tunable = v.tunable and self._tune is not None
+
         def set_parameter(value):
-            if self.initialized:
+            if self.initialized and not tunable:
                 return (f"Parameter {name} is fixed: setting it to {value!r} after "
                         f"initialization is refused (value kept: {self.parameters[name]!r}).")
+            if self.initialized:
+                try:
+                    self._tune(name, value)
+                except (ValueError, TypeError) as exc:
+                    return (f"invalid parameter: {exc} (value kept: "
+                            f"{self.parameters[name]!r})")
             self.parameters[name] = value
             return None
         return set_parameter

@@ -68,18 +68,21 @@ class Variable:
     check: Callable[[Any], bool] | None = None
     depends_on: tuple[str, ...] = ()
     initial_depends_on: tuple[str, ...] | None = None
+    tunable: bool = False
 
     def __post_init__(self) -> None:
         if self.causality not in CAUSALITIES or self.type not in TYPES:
             raise ValueError(f"{self.name}: causality {self.causality!r} / type {self.type!r}")
+        if self.tunable and self.causality != "parameter":
+            raise ValueError(f"{self.name}: only a parameter can be tunable")
         if (self.type == "Real") != bool(self.unit):
             raise ValueError(f"{self.name}: a unit is required on Real variables only")
 
     @property
     def variability(self) -> str:
-        """FMI variability: fixed parameters, continuous Reals, discrete otherwise."""
+        """FMI variability: tunable or fixed parameters, continuous Reals, discrete otherwise."""
         if self.causality == "parameter":
-            return "fixed"
+            return "tunable" if self.tunable else "fixed"
         return "continuous" if self.type == "Real" else "discrete"
 
     @property

@@ -76,8 +76,8 @@ def test_interface(md):
             assert v.unit in {"rad", "rad/s", "rad/rad"}, v.name
         if v.causality == "output":  # computed from the parameters and inputs
             assert v.initial == "calculated" and v.start is None
-        if v.causality == "parameter":
-            assert v.variability == "fixed"
+        if v.causality == "parameter":  # law and the initial intercept are fixed
+            assert v.variability == ("fixed" if v.name in ("law", "c0") else "tunable"), v.name
     assert by_name["law"].type == "String" and by_name["law"].start == "linear"
     assert by_name["wheel_speed_command"].unit == "rad/s"
     assert by_name["omega0"].unit == "rad/s" and by_name["eps"].unit == "rad/s"
@@ -422,10 +422,10 @@ def test_non_positive_step_refused(make, h):
 def test_fixed_parameter_not_changed_after_initialization(make):
     inst = make().init(MODIFIED)
     with pytest.raises(FMICallException) as info:
-        inst.fmu.setReal([inst.vr["c1"]], [5.0])
+        inst.fmu.setReal([inst.vr["c0"]], [5.0])
     assert info.value.status == fmi2Error
-    assert inst.get("c1") == [MODIFIED["c1"]]
-    assert any("c1 is fixed" in m for _, m in inst.messages)
+    assert inst.get("c0") == [MODIFIED["c0"]]
+    assert any("c0 is fixed" in m for _, m in inst.messages)
 
 
 def test_law_imported_from_the_packaged_copy(make):

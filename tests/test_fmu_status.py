@@ -46,8 +46,8 @@ PARAMETERS = {PLANT: {"integrator": "rk4", "theta0": 0.02},
               NATIVE_PLANT: {"integrator": "rk4", "theta0": 0.02},
               CONTROLLER: {"law": "modified"}, NATIVE_CONTROLLER: {"law": "modified"}}
 #: per FMU: a fixed parameter, an output, a Real output to watch, an invalid parameter value
-FIXED = {PLANT: "actuator_frequency", NATIVE_PLANT: "actuator_frequency",
-         CONTROLLER: "c1", NATIVE_CONTROLLER: "c1"}
+FIXED = {PLANT: "max_substep", NATIVE_PLANT: "max_substep",
+         CONTROLLER: "c0", NATIVE_CONTROLLER: "c0"}
 OUTPUT = {PLANT: "theta", NATIVE_PLANT: "theta", CONTROLLER: "intercept",
           NATIVE_CONTROLLER: "intercept"}
 INVALID = {PLANT: ("actuator_frequency", -1.0), NATIVE_PLANT: ("actuator_frequency", -1.0),

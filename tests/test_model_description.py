@@ -45,7 +45,8 @@ def test_variables_are_the_table(built):
     for position, (sv, v) in enumerate(zip(md.modelVariables, spec.table, strict=True)):
         assert (sv.name, sv.valueReference, sv.type, sv.causality) == (
             v.name, position, v.type, v.causality)
-        assert sv.variability == ("fixed" if v.causality == "parameter" else
+        assert sv.variability == (("tunable" if v.tunable else "fixed")
+                                  if v.causality == "parameter" else
                                   "continuous" if v.type == "Real" else "discrete"), v.name
         assert sv.description == v.fmi_description
         assert sv.unit == (v.unit or None), v.name

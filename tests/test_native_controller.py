@@ -387,12 +387,12 @@ def test_step_before_initialization_is_refused(make):
 
 def test_fixed_parameters_and_outputs_cannot_be_set(make):
     inst = make().init(MODIFIED)
-    for name, value in (("c1", 5.0), ("intercept", 1.0)):
+    for name, value in (("c0", 5.0), ("intercept", 1.0)):
         with pytest.raises(FMICallException) as info:
             inst.set(**{name: value})
         assert info.value.status == fmi2Error
-    assert inst.get("c1", "intercept") == [MODIFIED["c1"], MODIFIED["c0"]]
-    assert "c1 is fixed" in errors(inst) and "intercept cannot be set" in errors(inst)
+    assert inst.get("c0", "intercept") == [MODIFIED["c0"], MODIFIED["c0"]]
+    assert "c0 is fixed" in errors(inst) and "intercept cannot be set" in errors(inst)
 
 
 def test_messages_only_while_logging_is_on(make):

@@ -495,16 +495,16 @@ def test_fixed_parameters_and_outputs_cannot_be_set(make):
     for kind in ("native", "python"):
         inst = make(kind).init({**RK4, "theta0": 0.01})
         inst.messages.clear()
-        for name, value in (("actuator_frequency", 5.0), ("theta", 1.0), ("seed", 3),
+        for name, value in (("max_substep", 5.0), ("theta", 1.0), ("seed", 3),
                             ("integrator", "dop853")):
             with pytest.raises(FMICallException) as info:
                 inst.set(**{name: value})
             assert info.value.status == FMI2_ERROR
-        found[kind] = (errors(inst), inst.get("actuator_frequency", "theta"),
+        found[kind] = (errors(inst), inst.get("max_substep", "theta"),
                        inst.fmu.getInteger([inst.vr["seed"]]),
                        inst.fmu.getString([inst.vr["integrator"]]))
     assert found["native"] == found["python"]
-    assert "actuator_frequency is fixed" in found["native"][0][0]
+    assert "max_substep is fixed" in found["native"][0][0]
 
 
 def test_messages_only_while_logging_is_on(make):

@@ -10,8 +10,8 @@ predicates of ``fmukit.table``) is written in the subset of Python that
 
 The tables are evaluated, not translated: the value references of the controller's variables
 (their positions in ``fmu_controller.variables.TABLE``), the law names (``laws.LAWS``), and for every Real
-parameter its start value (``ControlLaw()``) and, per law, the allowed range text and predicate
-of ``laws.parameter_checks``.
+parameter its start value (``ControlLaw()``), per law the allowed range text and predicate
+of ``laws.parameter_checks``, and whether it is tunable (its variable's ``tunable``).
 """
 
 from __future__ import annotations
@@ -79,6 +79,7 @@ def generate() -> dict[Path, str]:
           "    double start;",
           "    const char *allowed[N_LAWS];     /* allowed range per law, as text */",
           "    int (*valid[N_LAWS])(double v);  /* its predicate per law */",
+          "    int tunable;                     /* may be set after initialization */",
           "} RealParameter;", "",
           "extern const RealParameter real_parameters[N_REAL_PARAMETERS];", ""]
     h += [c_prototype(f, PREFIX, CORE) for f in core]
@@ -88,6 +89,7 @@ def generate() -> dict[Path, str]:
          "const char *const law_names[N_LAWS] = {"
          + ", ".join(c_string(law) for law in laws.LAWS) + "};", "",
          "const RealParameter real_parameters[N_REAL_PARAMETERS] = {"]
+    table_of = table.named(variables.TABLE)
     for name in names:
         for law in laws.LAWS:
             if checks[law][name][1].__name__ not in CORE:
@@ -95,7 +97,7 @@ def generate() -> dict[Path, str]:
         allowed = ", ".join(c_string(checks[law][name][0]) for law in laws.LAWS)
         valid = ", ".join(PREFIX + checks[law][name][1].__name__ for law in laws.LAWS)
         c.append(f"    {{{c_string(name)}, {refs[name]}u, {c_double(getattr(defaults, name))}, "
-                 f"{{{allowed}}}, {{{valid}}}}},")
+                 f"{{{allowed}}}, {{{valid}}}, {int(table_of[name].tunable)}}},")
     c += ["};", ""]
     c += [translate(f, PREFIX, CORE) for f in core]
     return {H_OUTPUT: "\n".join(h), C_OUTPUT: "\n".join(c)}

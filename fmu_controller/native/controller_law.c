@@ -2,7 +2,7 @@
  *
  * Regenerate from the repository root with: python -m fmu_controller.codegen.native_law
  * Generated from fmu_controller/laws.py, variables.py and fmukit/table.py
- * (sha256 ed1029ec7f398c80).
+ * (sha256 b0a24fc032e938d1).
  */
 
 #include <math.h>
@@ -12,13 +12,13 @@
 const char *const law_names[N_LAWS] = {"linear", "modified"};
 
 const RealParameter real_parameters[N_REAL_PARAMETERS] = {
-    {"c1", 6u, -1.0, {"a finite real number", "a finite real number"}, {law_is_finite, law_is_finite}},
-    {"c0", 7u, 0.0, {"a finite real number", "a finite real number"}, {law_is_finite, law_is_finite}},
-    {"omega0", 8u, 15.0, {"finite and > 0", "finite and > 0"}, {law_is_finite_positive, law_is_finite_positive}},
-    {"eps", 9u, 0.1, {"finite and >= 0", "finite and > 0 for law 'modified'"}, {law_is_finite_nonnegative, law_is_finite_positive}},
-    {"delta1", 10u, 0.1, {"finite and > 0", "finite and > 0"}, {law_is_finite_positive, law_is_finite_positive}},
-    {"delta_star", 11u, 0.0, {"a finite real number", "a finite real number"}, {law_is_finite, law_is_finite}},
-    {"steer_limit", 12u, 1.5, {"> 0 (inf allowed)", "> 0 (inf allowed)"}, {law_is_positive, law_is_positive}},
+    {"c1", 6u, -1.0, {"a finite real number", "a finite real number"}, {law_is_finite, law_is_finite}, 1},
+    {"c0", 7u, 0.0, {"a finite real number", "a finite real number"}, {law_is_finite, law_is_finite}, 0},
+    {"omega0", 8u, 15.0, {"finite and > 0", "finite and > 0"}, {law_is_finite_positive, law_is_finite_positive}, 1},
+    {"eps", 9u, 0.1, {"finite and >= 0", "finite and > 0 for law 'modified'"}, {law_is_finite_nonnegative, law_is_finite_positive}, 1},
+    {"delta1", 10u, 0.1, {"finite and > 0", "finite and > 0"}, {law_is_finite_positive, law_is_finite_positive}, 1},
+    {"delta_star", 11u, 0.0, {"a finite real number", "a finite real number"}, {law_is_finite, law_is_finite}, 1},
+    {"steer_limit", 12u, 1.5, {"> 0 (inf allowed)", "> 0 (inf allowed)"}, {law_is_positive, law_is_positive}, 1},
 };
 
 /* ``v`` is a finite real number. */

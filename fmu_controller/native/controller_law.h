@@ -2,7 +2,7 @@
  *
  * Regenerate from the repository root with: python -m fmu_controller.codegen.native_law
  * Generated from fmu_controller/laws.py, variables.py and fmukit/table.py
- * (sha256 ed1029ec7f398c80).
+ * (sha256 b0a24fc032e938d1).
  */
 
 #ifndef BIKEFMU_CONTROLLER_LAW_H
@@ -57,6 +57,7 @@ typedef struct {
     double start;
     const char *allowed[N_LAWS];     /* allowed range per law, as text */
     int (*valid[N_LAWS])(double v);  /* its predicate per law */
+    int tunable;                     /* may be set after initialization */
 } RealParameter;
 
 extern const RealParameter real_parameters[N_REAL_PARAMETERS];

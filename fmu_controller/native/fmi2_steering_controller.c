@@ -12,8 +12,10 @@
  *   returns fmi2Discard, logs an error and changes nothing for h <= 0, non-finite t or h or a
  *   non-finite input (fmi2_common.c refuses calls out of the life cycle or from another time).
  * - Parameters are validated in fmi2ExitInitializationMode (fmi2Error naming the variable, its
- *   value and the allowed range; the instance stays in initialization mode) and are fixed after
- *   it: setting one, or an output, is refused with fmi2Error and the value kept.
+ *   value and the allowed range; the instance stays in initialization mode).  After it the
+ *   tunable ones (real_parameters[].tunable) may be set between steps, checked the same way
+ *   (refused with fmi2Error, the value kept) and used from then on; setting a fixed one (law,
+ *   c0), or an output, is refused with fmi2Error and the value kept.
  * - FMU state: ControllerState (serialized by fmi2_common.c, valid on the platform that wrote
  *   it).
  *
@@ -172,6 +174,18 @@ static fmi2Status get_real(FmuInstance *fmu, void *data, fmi2ValueReference vr, 
     return fmi2OK;
 }
 
+/* The tunable parameter p set to v after initialization: checked as at initialization
+ * (refused with the value kept), then used from the next output read and step on. */
+static fmi2Status tune(FmuInstance *fmu, ControllerState *s, int p, double v)
+{
+    char message[MESSAGE_CAPACITY];
+    const double kept = s->p[p];
+    s->p[p] = v;
+    if (check_parameters(s, message, sizeof message) == 0) return fmi2OK;
+    s->p[p] = kept;
+    return fmu_invalid_tuned(fmu, message, kept);
+}
+
 static fmi2Status set_real(FmuInstance *fmu, void *data, fmi2ValueReference vr, fmi2Real v)
 {
     ControllerState *s = data;
@@ -179,6 +193,7 @@ static fmi2Status set_real(FmuInstance *fmu, void *data, fmi2ValueReference vr, 
     if (vr == VR_THETA_MEASURED) s->theta_measured = v;
     else if (vr == VR_DELTA_MEASURED) s->delta_measured = v;
     else if (p >= 0 && !s->initialized) s->p[p] = v;
+    else if (p >= 0 && real_parameters[p].tunable) return tune(fmu, s, p, v);
     else if (p >= 0) return fmu_fixed_real(fmu, real_parameters[p].name, v, s->p[p]);
     else if (output_name(vr)) return fmu_not_settable_real(fmu, output_name(vr), v);
     else return fmu_no_variable(fmu, vr);

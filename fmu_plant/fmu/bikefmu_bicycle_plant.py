@@ -13,13 +13,19 @@ variables of ``fmu_plant.fmu.variables``, both bundled into the FMU (``fmu_plant
 * Errors (the status contract of ``fmukit.slave``): a parameter out of range makes
   ``fmi2ExitInitializationMode`` fail (fmi2Error) with a message naming the variable, its
   value and the allowed range, the instance staying in initialization mode; setting a
-  parameter after initialization or an output, an unknown value reference and a call out of
-  the FMI life cycle are refused (fmi2Error); ``fmi2DoStep`` refuses (``fmi2Discard``, message
+  fixed parameter after initialization or an output, a tunable one out of its range (the
+  message of initialization), an unknown value reference and a call out of the FMI life cycle
+  are refused (fmi2Error, the value kept); ``fmi2DoStep`` refuses (``fmi2Discard``, message
   logged, state unchanged) h <= 0, non-finite t/h or inputs, a call after a fall, and an
   integration failure.  A step in which |theta| would exceed ``fall_angle`` is refused too:
   ``fallen`` becomes true, the time and lean are logged, the state and time stay those of the
   step's start (fmi2LastSuccessfulTime) and doStep returns ``fmi2Discard``.  Messages reach
   the host only with ``loggingOn``.
+* Tunable parameters (``fmu_plant.fmu.variables.TUNABLE``: the servo, the sensor's drift and
+  noise, ``fall_angle``) set between steps are used from then on: ``theta_measured`` shows a
+  new ``gyro_drift`` at its next read, ``steer_torque`` is computed again with the new servo,
+  the next ``fmi2DoStep`` integrates with the new servo and ends with the new fall check, and
+  its noise draw has the new deviations.
 * FMU state (get/set/serialize, JSON): time, state, inputs and held inputs, parameters, the
   sensor's state, the steer torque (null until computed), the pitch warm start, ``fallen`` and
   the initialization flag.
@@ -97,10 +103,22 @@ class BicyclePlant(Fmi2Slave):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._fallen = False
-        self._values = _slave.TableValues(self, TABLE, self._output_getters())
+        self._values = _slave.TableValues(self, TABLE, self._output_getters(),
+                                          tune=self._tune)
         self._p = self._values.parameters
         self._motion: Motion | None = None  # set in fmi2ExitInitializationMode
         self._start: tuple[tuple, Motion] | None = None  # (values, their starting motion)
+
+    def _tune(self, name: str, value: Any) -> None:
+        """A tunable parameter set after initialization (``_variables.validate_tuned``: its
+        RangeError refuses it): the plant and the sensor take it; the steer torque is computed
+        again at its next read."""
+        _variables.validate_tuned(name, value)
+        values = {**self._p, name: value}
+        m = self._motion
+        m.plant.configure(values)
+        m.sensor.configure(values)
+        m.steer_torque = None
 
     # --- outputs ------------------------------------------------------------------------------
 

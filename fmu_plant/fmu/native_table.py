@@ -7,7 +7,8 @@ build time, never kept by hand), from:
 * ``fmu_plant.fmu.variables``: every variable (its position is its value reference), the input
   order (that of ``plant_model.h``), the state outputs, the mode and integrator names, the seed
   range, and for each Real setting its start value, unit, allowed-range text and predicate,
-  whose Python source is translated to C (:func:`fmukit.c_translate.translate`);
+  whose Python source is translated to C (:func:`fmukit.c_translate.translate`), and whether
+  it is tunable;
 * ``params``: the physical parameter set the Python FMU was built with (its defaults), and
   ``fmu_plant.model.params.FIELD_INFO``: their keys and units (of their messages);
 * the Python plant FMU's ``modelDescription.xml``, checked to have exactly the table's
@@ -86,7 +87,8 @@ def _header(variables, physical, others) -> list[str]:
     named = {v.name: v for v in variables}
     h += ["typedef struct {", "    const char *name;", "    unsigned int value_reference;",
           "    double start;", "    const char *unit;", "    const char *allowed;",
-          "    int (*valid)(double v);", "} RealParameter;",
+          "    int (*valid)(double v);", "    int tunable; /* may be set after initialization */",
+          "} RealParameter;",
           "extern const RealParameter real_parameters[N_REAL_PARAMETERS];", "",
           "/* the String parameters mode and integrator: allowed values and start value */",
           f"#define N_MODES {len(MODES)}", "extern const char *const mode_names[N_MODES];",
@@ -117,9 +119,10 @@ def _source(variables, physical, others) -> list[str]:
           for v in variables if v.causality == "output" and v.type == "Real"]
     c += ["};", "", "const RealParameter real_parameters[N_REAL_PARAMETERS] = {"]
     c += [f"    {{{c_string(v.name)}, {vr[v.name]}, {c_double(v.start)}, "
-          f"{c_string(units[v.name])}, NULL, NULL}}," for v in physical]
+          f"{c_string(units[v.name])}, NULL, NULL, {int(v.tunable)}}}," for v in physical]
     c += [f"    {{{c_string(v.name)}, {vr[v.name]}, {c_double(v.start)}, {c_string(v.unit)}, "
-          f"{c_string(v.allowed)}, {PREFIX}{v.check.__name__}}}," for v in others]
+          f"{c_string(v.allowed)}, {PREFIX}{v.check.__name__}, {int(v.tunable)}}},"
+          for v in others]
     c += ["};", "",
           "const char *const mode_names[N_MODES] = {"
           + ", ".join(c_string(m) for m in MODES) + "};",

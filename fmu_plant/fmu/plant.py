@@ -106,12 +106,18 @@ class Plant:
     ``values``: the physical parameters (file keys) and the settings of ``variables.SETTINGS``
     (checked beforehand with ``variables.validate``); ``compiled=False`` evaluates the
     generated Python code instead of the compiled kernels.  The only state kept is the pitch
-    warm start of ``bike``.
+    warm start of ``bike``; :meth:`configure` takes new values of the tunable settings.
     """
 
     def __init__(self, values: Mapping[str, Any], compiled: bool = True):
-        physical = tuple(float(values[info.key]) for info in FIELD_INFO)
-        self.bike = Bicycle(BicycleParameters(*physical), compiled=compiled)
+        self._physical = tuple(float(values[info.key]) for info in FIELD_INFO)
+        self.bike = Bicycle(BicycleParameters(*self._physical), compiled=compiled)
+        self.configure(values)
+
+    def configure(self, values: Mapping[str, Any]) -> None:
+        """The settings of ``values`` (the physical parameters are those of the construction):
+        the servo, the wheel, the substep and the fall angle; the pitch warm start is kept."""
+        physical = self._physical
         self.mode = values["mode"]
         self.integrator = values["integrator"]
         self.max_substep = float(values["max_substep"])
@@ -333,12 +339,17 @@ class Sensor:
     """
 
     def __init__(self, values: Mapping[str, Any]):
-        self.drift = float(values["gyro_drift"])
-        self.stds = (float(values["noise_std"]), float(values["steer_noise_std"]),
-                     float(values["bias_walk_std"]))
+        self.configure(values)
         self.generator = NoiseGenerator.from_seed(int(values["seed"]))
         self.bias = 0.0
         self.noise = [0.0, 0.0]
+
+    def configure(self, values: Mapping[str, Any]) -> None:
+        """The drift and the standard deviations of ``values``: the drift in the next reading,
+        the deviations from the next :meth:`draw` (the samples drawn are kept)."""
+        self.drift = float(values["gyro_drift"])
+        self.stds = (float(values["noise_std"]), float(values["steer_noise_std"]),
+                     float(values["bias_walk_std"]))
 
     def draw(self, h: float) -> None:
         """New noise samples and the bias walk over a step of h (s)."""

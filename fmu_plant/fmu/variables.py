@@ -2,7 +2,17 @@
 
 :func:`table` gives the table with the physical parameters starting at a given parameter set;
 :func:`validate` checks a complete set of parameter values (each against its variable, then
-the conditions between them) before the plant starts.
+the conditions between them) before the plant starts; :func:`validate_tuned` a tunable one set
+after it.
+
+Tunable (may be set between steps, :data:`TUNABLE`): what can change on a real bicycle or rig
+during a run, the servo (``actuator_frequency``, ``actuator_damping``, ``steer_rate_limit``,
+``steer_travel``), the sensor's faults (``gyro_drift``, ``noise_std``, ``bias_walk_std``,
+``steer_noise_std``) and the fall threshold ``fall_angle``.  Fixed: the physical parameters
+(the constant pool of the equations), the initial state (it is used once), ``mode`` and
+``wheel_speed_time_constant`` (they choose the state equations: the ideal wheel is not a
+lag of time constant 0 mid-run), ``integrator`` and ``max_substep`` (the numerics, not the
+bicycle), ``seed`` (the noise sequence is one realisation).
 """
 
 from __future__ import annotations
@@ -104,10 +114,10 @@ _CHECK = {"finite": is_finite, "finite and > 0": is_finite_positive,
           "0 < fall_angle <= pi/2": is_fall_angle}
 
 
-def _setting(name, start, unit, allowed, text, check=None) -> Variable:
+def _setting(name, start, unit, allowed, text, check=None, tunable=False) -> Variable:
     """A Real parameter, checked by ``check`` or else by the check of ``allowed``."""
     return Variable(name, "parameter", text, unit=unit, start=start, allowed=allowed,
-                    check=check or _CHECK[allowed])
+                    check=check or _CHECK[allowed], tunable=tunable)
 
 
 _OTHER_PARAMETERS = (
@@ -124,27 +134,27 @@ _OTHER_PARAMETERS = (
     _setting("x0", 0.0, "m", "finite", "Initial rear contact x (ground frame)"),
     _setting("y0", 0.0, "m", "finite", "Initial rear contact y (ground frame)"),
     _setting("actuator_frequency", 50.0, "rad/s", "finite and > 0",
-             "Natural frequency wn of the steer servo (mode 'servo')"),
+             "Natural frequency wn of the steer servo (mode 'servo')", tunable=True),
     _setting("actuator_damping", 1.0, "1", "finite and > 0",
-             "Damping ratio zeta of the steer servo (mode 'servo')"),
+             "Damping ratio zeta of the steer servo (mode 'servo')", tunable=True),
     _setting("steer_rate_limit", 1.047, "rad/s", "> 0 (inf allowed)",
-             "Steer rate limit of the servo (mode 'servo'); inf: none"),
+             "Steer rate limit of the servo (mode 'servo'); inf: none", tunable=True),
     _setting("steer_travel", 1.5, "rad", "> 0 (inf allowed)",
-             "Steer travel: the servo command is clipped to +-steer_travel"),
+             "Steer travel: the servo command is clipped to +-steer_travel", tunable=True),
     _setting("max_substep", DEFAULT_MAX_SUBSTEP, "s", "finite and > 0",
              "Largest RK4 substep (integrator 'rk4'): each communication step h is split into "
              "ceil(h / max_substep) equal substeps"),
     _setting("wheel_speed_time_constant", 0.0, "s", "finite and >= 0",
              "Time constant of the rear-wheel speed lag (0: ideal)"),
-    _setting("gyro_drift", 0.0, "rad", "finite", "Constant offset of theta_measured"),
+    _setting("gyro_drift", 0.0, "rad", "finite", "Constant offset of theta_measured", tunable=True),
     _setting("noise_std", 0.0, "rad", "finite and >= 0",
-             "Standard deviation of the white noise on theta_measured (per doStep)"),
+             "Standard deviation of the white noise on theta_measured (per doStep)", tunable=True),
     _setting("bias_walk_std", 0.0, "rad/sqrt(s)", "finite and >= 0",
-             "Intensity of the random-walk bias on theta_measured"),
+             "Intensity of the random-walk bias on theta_measured", tunable=True),
     _setting("steer_noise_std", 0.0, "rad", "finite and >= 0",
-             "Standard deviation of the white noise on delta_measured (per doStep)"),
+             "Standard deviation of the white noise on delta_measured (per doStep)", tunable=True),
     _setting("fall_angle", 1.0, "rad", "0 < fall_angle <= pi/2",
-             "The bicycle has fallen when |theta| > fall_angle"),
+             "The bicycle has fallen when |theta| > fall_angle", tunable=True),
 )
 
 _SEED = Variable("seed", "parameter", "Seed of the sensor noise generator (xoshiro256**, "
@@ -180,6 +190,20 @@ def defaults(params: BicycleParameters | None = None) -> dict[str, Any]:
 INPUTS = tuple(v.name for v in _INPUTS)
 #: the names of the actuator, sensor, integrator and initial-state settings
 SETTINGS = tuple(v.name for v in (*_SETTINGS, *_OTHER_PARAMETERS, _SEED))
+
+
+#: the names of the tunable parameters, in table order
+TUNABLE = tuple(v.name for v in _OTHER_PARAMETERS if v.tunable)
+
+
+def validate_tuned(name: str, value: Any) -> None:
+    """Raise RangeError unless ``value`` is allowed for the tunable parameter ``name`` after
+    initialization: the range of its variable, the message of :func:`validate`.  The
+    conditions between parameters are those of the start (|theta0| < fall_angle, |delta0| <=
+    steer_travel): they do not apply to a later value (a state beyond a smaller fall_angle is
+    a fall at the end of the next step; the servo drives a steer beyond a smaller travel back
+    to it)."""
+    named(TABLE)[name].validate(value)
 
 
 def validate(values: Mapping[str, Any]) -> None:

@@ -19,7 +19,8 @@
  *
  * Status contract (that of the Python FMUs too): fmi2Error for a call that is refused and
  * leaves the instance usable (out of the life cycle, an unknown value reference, a fixed
- * parameter or an output set, invalid parameters, bytes that are not a state of this FMU);
+ * parameter or an output set, invalid parameters, a tunable one set out of its range, bytes
+ * that are not a state of this FMU);
  * fmi2Discard for a step that is not taken (the model's reasons), the state unchanged.
  *
  * Messages reach the host's logger only while logging is on (loggingOn of fmi2Instantiate,
@@ -46,6 +47,7 @@
 #define fmu_no_variable FMU_SYMBOL(fmu_no_variable)
 #define fmu_fixed FMU_SYMBOL(fmu_fixed)
 #define fmu_fixed_real FMU_SYMBOL(fmu_fixed_real)
+#define fmu_invalid_tuned FMU_SYMBOL(fmu_invalid_tuned)
 #define fmu_not_settable FMU_SYMBOL(fmu_not_settable)
 #define fmu_not_settable_real FMU_SYMBOL(fmu_not_settable_real)
 #define fmu_format_real FMU_SYMBOL(fmu_format_real)
@@ -114,6 +116,11 @@ fmi2Status fmu_no_variable(FmuInstance *fmu, fmi2ValueReference vr);
  * text (fmu_fixed) or as numbers written by fmu_format_real (fmu_fixed_real). */
 fmi2Status fmu_fixed(FmuInstance *fmu, const char *name, const char *value, const char *kept);
 fmi2Status fmu_fixed_real(FmuInstance *fmu, const char *name, double value, double kept);
+
+/* Refuse a tunable parameter set after initialization out of its range (fmi2Error): "NAME:
+ * invalid parameter: <message> (value kept: <kept>)", message that of the initialization's
+ * check (the Python FMUs' text). */
+fmi2Status fmu_invalid_tuned(FmuInstance *fmu, const char *message, double kept);
 
 /* Refuse setting the output `name` (fmi2Error); the value as text or as a number. */
 fmi2Status fmu_not_settable(FmuInstance *fmu, const char *name, const char *value);

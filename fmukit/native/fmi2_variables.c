@@ -29,6 +29,14 @@ fmi2Status fmu_fixed_real(FmuInstance *fmu, const char *name, double value, doub
     return fmu_fixed(fmu, name, v, k);
 }
 
+fmi2Status fmu_invalid_tuned(FmuInstance *fmu, const char *message, double kept)
+{
+    char k[32];
+    fmu_format_real(k, sizeof k, kept);
+    return fmu_report(fmu, fmi2Error, "%s: invalid parameter: %s (value kept: %s)",
+                      fmu_model.name, message, k);
+}
+
 fmi2Status fmu_not_settable(FmuInstance *fmu, const char *name, const char *value)
 {
     return fmu_report(fmu, fmi2Error, "Output %s cannot be set (value %s ignored).", name,

@@ -5,8 +5,10 @@
  * plant's compiled accelerator runs too, the variable table plant_variables.{h,c} is generated
  * from the Python plant's variables at build time (fmu_plant/fmu/native_table.py).
  *
- * - Inputs may be set at any time; parameters until initialization (then they are fixed:
- *   setting one, or an output, is refused with fmi2Error and the value kept).
+ * - Inputs may be set at any time; parameters until initialization, then only the tunable
+ *   ones (real_parameters[].tunable: the servo, the sensor's drift and noise, fall_angle; see
+ *   tune), checked as at initialization; setting a fixed one, or an output, is refused with
+ *   fmi2Error and the value kept.
  * - fmi2ExitInitializationMode checks the parameters (plant_checks.c, the Python plant's
  *   checks and messages; fmi2Error, the instance stays in initialization mode) and refuses
  *   integrator 'dop853' (only 'rk4', the default, is compiled); then the state starts from the initial
@@ -365,6 +367,26 @@ static fmi2Status get_real(FmuInstance *fmu, void *data, fmi2ValueReference vr, 
     return fmi2OK;
 }
 
+/* The tunable parameter i set to v after initialization: checked as at initialization
+ * (refused with the value kept), then the model's settings are those of the new value (the
+ * next step, the fall check and the noise draw use it; theta_measured and steer_torque show
+ * it at their next read). */
+static fmi2Status tune(FmuInstance *fmu, PlantData *d, int i, double v)
+{
+    PlantFmuState *s = &d->s;
+    char message[MESSAGE_CAPACITY];
+    const double kept = s->p[i];
+    s->p[i] = v;
+    if (plant_check_tuned(s->p, i, message, sizeof message)) {
+        s->p[i] = kept;
+        return fmu_invalid_tuned(fmu, message, kept);
+    }
+    const PlantSettings plant_settings = settings(s, s->mode_index);
+    plant_model_init(&d->model, s->p, &plant_settings);
+    s->steer_torque_known = 0;
+    return fmi2OK;
+}
+
 static fmi2Status set_real(FmuInstance *fmu, void *data, fmi2ValueReference vr, fmi2Real v)
 {
     PlantFmuState *s = &((PlantData *)data)->s;
@@ -377,6 +399,7 @@ static fmi2Status set_real(FmuInstance *fmu, void *data, fmi2ValueReference vr, 
         s->p[i] = v;
         return fmi2OK;
     }
+    if (i >= 0 && real_parameters[i].tunable) return tune(fmu, data, i, v);
     if (i >= 0) return fmu_fixed_real(fmu, real_parameters[i].name, v, s->p[i]);
     if ((i = output_at(vr)) >= 0) return fmu_not_settable_real(fmu, real_outputs[i].name, v);
     return fmu_no_variable(fmu, vr);

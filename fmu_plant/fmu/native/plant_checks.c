@@ -140,6 +140,12 @@ static int check_physical(const double *p, char *message, size_t size)
     return 0;
 }
 
+int plant_check_tuned(const double *p, int i, char *message, size_t size)
+{
+    if (real_parameters[i].valid(p[i])) return 0;
+    return out_of_range(message, size, p, i, "must be %s", real_parameters[i].allowed);
+}
+
 int plant_check_parameters(const PlantParameters *parameters, int *mode_index,
                            int *integrator_index, char *message, size_t size)
 {

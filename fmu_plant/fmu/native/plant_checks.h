@@ -13,8 +13,9 @@
 
 #include "fmu_symbol.h"
 
-/* the external name, prefixed in a source FMU build (fmu_symbol.h) */
+/* the external names, prefixed in a source FMU build (fmu_symbol.h) */
 #define plant_check_parameters FMU_SYMBOL(plant_check_parameters)
+#define plant_check_tuned FMU_SYMBOL(plant_check_tuned)
 
 /* The parameters as the FMU holds them: p in the order of real_parameters. */
 typedef struct {
@@ -28,5 +29,10 @@ typedef struct {
  * the message of the first failing check in message (the Python plant's text). */
 int plant_check_parameters(const PlantParameters *parameters, int *mode_index,
                            int *integrator_index, char *message, size_t size);
+
+/* 0 if p[i], a tunable parameter set after initialization, is in its range (variables.py
+ * validate_tuned: the conditions between parameters apply at the start only), else -1 with
+ * the message of the initialization's check. */
+int plant_check_tuned(const double *p, int i, char *message, size_t size);
 
 #endif
