@@ -180,20 +180,52 @@ def check_plant_substeps(scenario: Scenario) -> None:
                                 f"plant would refuse every step: {refusal}")
 
 
+def check_event_values(scenario: Scenario) -> None:
+    """ScenarioError naming ``events[i].set.COMPONENT.VARIABLE`` and the allowed range if an
+    event sets a tunable parameter of a project plant or controller out of its range: the
+    FMU's own check (:func:`fmu_plant.fmu.variables.validate_tuned`; for a controller its law
+    with the start values and the earlier events' values, :class:`fmu_controller.laws.ControlLaw`),
+    which would refuse it during the run."""
+    from dataclasses import fields
+
+    from fmu_controller.laws import ControlLaw
+    from fmu_plant.fmu.variables import TUNABLE, validate_tuned
+
+    law_fields = {f.name for f in fields(ControlLaw)}
+    laws = {name: {k: v for k, v in comp.start.items() if k in law_fields}
+            for name, comp in scenario.components.items()
+            if comp.type in ("controller", "native_controller")}
+    for event in scenario.events:
+        for s in event.settings:
+            comp = scenario.components[s.component]
+            try:
+                if comp.type in ("plant", "native_plant") and s.variable in TUNABLE:
+                    validate_tuned(s.variable, s.value)
+                elif s.component in laws and s.variable in law_fields:
+                    ControlLaw(**{**laws[s.component], s.variable: s.value})
+                    laws[s.component][s.variable] = s.value
+            except ValueError as exc:
+                raise ScenarioError(f"{scenario.path}: events[{event.index}].set."
+                                    f"{s.component}.{s.variable}: {exc}") from None
+
+
 def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None,
                   fmu_resolver: FmuResolver | None = None) -> Scenario:
     """:func:`cosim.engine.loading.load_scenario` with the project's :data:`COMPONENT_TYPES`,
-    then :func:`check_plant_substeps`."""
+    then :func:`check_plant_substeps` and :func:`check_event_values`."""
     scenario = load_with_types(path, overrides, COMPONENT_TYPES, fmu_resolver)
     check_plant_substeps(scenario)
+    check_event_values(scenario)
     return scenario
 
 
 def load_scenario_text(text: str, path: str | Path, overrides: dict[str, Any] | None = None,
                        fmu_resolver: FmuResolver | None = None) -> Scenario:
     """:func:`cosim.engine.loading.load_scenario_text` with the project's
-    :data:`COMPONENT_TYPES`."""
-    return load_text_with_types(text, path, overrides, COMPONENT_TYPES, fmu_resolver)
+    :data:`COMPONENT_TYPES`, then :func:`check_event_values`."""
+    scenario = load_text_with_types(text, path, overrides, COMPONENT_TYPES, fmu_resolver)
+    check_event_values(scenario)
+    return scenario
 
 
 def resolve_scenario(name: str, directory: Path = SCENARIO_DIR) -> Path:

@@ -21,7 +21,9 @@ pytestmark = pytest.mark.usefixtures("project_fmu_cache")
 
 class _Points:
     """A scheme that records its points; RunFailure at point ``fail_at``, SIGINT after
-    ``hit_at``."""
+    ``hit_at``; no events."""
+
+    events, instances = (), {}
 
     def __init__(self, sigint, fail_at: int = -1, hit_at: int = -1):
         self.sigint, self.fail_at, self.hit_at = sigint, fail_at, hit_at

@@ -10,7 +10,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from cosim.engine.model import ScenarioError
+from cosim.engine.model import Component, ScenarioError
 
 
 class Context:
@@ -42,6 +42,21 @@ def number(ctx: Context, value, key: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise ctx.error(key, f"{value!r} is not a finite number")
     return float(value)
+
+
+def endpoint(ctx: Context, key: str, text, components: dict[str, Component]) -> tuple[str, str]:
+    """(component, variable) of the text ``component.variable`` at ``key``: a variable of a
+    component of ``components``."""
+    if not isinstance(text, str) or text.count(".") < 1:
+        raise ctx.error(key, f"{text!r} is not 'component.variable'")
+    comp, var = text.split(".", 1)
+    if comp not in components:
+        raise ctx.error(key, f"unknown component {comp!r}{closest(comp, components)}; "
+                             f"components: {', '.join(components)}")
+    if var not in components[comp].variables:
+        raise ctx.error(key, f"{comp} ({components[comp].model_name}) has no variable {var!r}"
+                             f"{closest(var, components[comp].variables)}")
+    return comp, var
 
 
 def table_of(ctx: Context, value, key: str) -> dict:

@@ -6,9 +6,11 @@ with the same arguments (the plan's batches of :mod:`cosim.engine.exchange`, the
 :mod:`cosim.engine.coupling`), the same delay lines, the same rows and the same failures
 (reason, time, rows up to the failure), on the master's own tables.  The extension calls the
 FMUs' functions through their addresses; it returns to Python at the end, at a failure, when
-the row buffer of the :class:`~cosim.engine.storage.RowStore` is full and at a SIGINT
-(checked after every point, as the Python loop does), and Python makes the failure's
-messages from the FMUs' logs exactly as the Python loop does.
+the row buffer of the :class:`~cosim.engine.storage.RowStore` is full, at a SIGINT
+(checked after every point, as the Python loop does) and before a point with events (its
+row buffer ends there), and Python makes the failure's messages from the FMUs' logs exactly
+as the Python loop does and sets the events' values (:func:`cosim.engine.events.apply`, the
+Python loop's calls) before the extension goes on with that point.
 
 The program handed to the extension is a :class:`~cosim.engine.program.Loop` and its arrays
 of records (:mod:`cosim.engine.program`, one definition with ``_loop.h``; its layout is
@@ -32,6 +34,7 @@ import ctypes
 
 from fmpy.fmi1 import FMICallException
 
+from cosim.engine import events
 from cosim.engine import program as records
 from cosim.engine.coupling import Feedthrough, GaussSeidel, Scheme, call_failure, step_failure
 from cosim.engine.exchange import Read, Write
@@ -190,15 +193,26 @@ def run(scheme: Scheme, exp: Experiment, result: Result, sigint, store: RowStore
     loop = program.loop(exp, sigint.raised, fatal)
     stop = Stop()
     k = 0
-    while True:
-        space = store.space()
-        exception = _loop.run(ctypes.addressof(loop), k, space, ctypes.addressof(stop))
-        store.commit(stop.rows)
-        if stop.code != _loop.STOP_FULL:
-            break
-        k = stop.k
-    for i, left_fatal in zip(instances, fatal):
-        i.fatal = i.fatal or bool(left_fatal)
+    at = events.points(scheme.events)  # the loop returns before each of them
+    try:
+        while True:
+            if at and at[0] == k:
+                events.apply(scheme.events, at.pop(0), exp.start + k * exp.step,
+                             scheme.instances)
+            space = store.space()
+            if at:
+                space = space[:at[0] - k]
+            exception = _loop.run(ctypes.addressof(loop), k, space, ctypes.addressof(stop))
+            store.commit(stop.rows)
+            if stop.code != _loop.STOP_FULL:
+                break
+            k = stop.k
+    except RunFailure as f:  # an event refused: the Python loop's failure
+        result.status, result.reason, result.fail_time = "failed", f.reason, f.time
+        return
+    finally:
+        for i, left_fatal in zip(instances, fatal):
+            i.fatal = i.fatal or bool(left_fatal)
     t = exp.start + stop.k * exp.step
     if stop.code == _loop.STOP_INTERRUPTED:
         result.status = "interrupted"

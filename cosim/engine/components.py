@@ -117,15 +117,21 @@ def _check_start(ctx: Context, key: str, start: dict, model_name: str,
         if v.causality not in ("parameter", "input"):
             raise ctx.error(vkey, f"{var!r} is an {v.causality}; start values are allowed for "
                                   "parameters and inputs only")
-        if not _type_ok(v.type, value):
-            raise ctx.error(vkey, f"{value!r} has the wrong type: {var} is {v.type}, "
-                                  f"expected {_PY_TYPES.get(v.type, v.type)}")
-        if v.type == "Real" and math.isnan(value):
-            raise ctx.error(vkey, f"nan is not allowed: {var} needs a number (inf and -inf are "
-                                  "passed on to the FMU, which checks its own range)")
-        if v.type in ("Integer", "Enumeration") and not INT32_MIN <= value <= INT32_MAX:
-            raise ctx.error(vkey, f"{value!r} is out of range: an FMI Integer is in "
-                                  f"[{INT32_MIN}, {INT32_MAX}]")
+        check_value(ctx, vkey, v, value)
+
+
+def check_value(ctx: Context, key: str, v: Variable, value) -> None:
+    """``value`` (at ``key``) has the type of the variable ``v``, is not nan and fits an FMI
+    Integer; the FMU checks its own range."""
+    if not _type_ok(v.type, value):
+        raise ctx.error(key, f"{value!r} has the wrong type: {v.name} is {v.type}, "
+                             f"expected {_PY_TYPES.get(v.type, v.type)}")
+    if v.type == "Real" and math.isnan(value):
+        raise ctx.error(key, f"nan is not allowed: {v.name} needs a number (inf and -inf are "
+                             "passed on to the FMU, which checks its own range)")
+    if v.type in ("Integer", "Enumeration") and not INT32_MIN <= value <= INT32_MAX:
+        raise ctx.error(key, f"{value!r} is out of range: an FMI Integer is in "
+                             f"[{INT32_MIN}, {INT32_MAX}]")
 
 
 def load_component(ctx: Context, name: str, raw, types: ComponentTypes,

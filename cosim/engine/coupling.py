@@ -25,6 +25,10 @@ Rows (:class:`~cosim.engine.recorder.Recorder`): one per communication point, re
 the exchange, i.e. each component's inputs are the values it steps with; under Gauss-Seidel
 each component's values are taken just before it steps.
 
+Events (``[[events]]``, :mod:`cosim.engine.events`): the values of the events of t_k are set
+at the start of point k, before its exchange, so the row at t_k and the steps from t_k see
+them.
+
 A failed FMI call, a failed step, a stop rule (``experiment.stop_when``: a Boolean output of
 the component true after its step) and a NaN or an inf in a recorded column raise
 :class:`~cosim.engine.model.RunFailure`.  A scenario without stop rules takes the FMI 2.0
@@ -44,6 +48,7 @@ from typing import Any, NamedTuple
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2Discard, fmi2Fatal
 
+from cosim.engine import events
 from cosim.engine.exchange import Plan, Read, Write
 from cosim.engine.instance import Instance
 from cosim.engine.model import Experiment, RunFailure, Scenario
@@ -142,6 +147,7 @@ class Scheme:
         self.t0, self.h = exp.start, exp.step
         self.instances, self.plan, self.recorder = instances, plan, recorder
         self.connections = list(scenario.connections)
+        self.events = scenario.events
         #: connection index -> delay line, the oldest value first
         self.lines: dict[int, collections.deque] = {}
         for j, c in enumerate(self.connections):
@@ -305,15 +311,19 @@ SCHEMES: dict[str, type[Scheme]] = {"feedthrough": Feedthrough, "jacobi": Jacobi
 
 
 def run(scheme: Scheme, exp: Experiment, result: Result, sigint: Any) -> None:
-    """The Python stepping loop: every communication point of ``exp`` by ``scheme``; a failure,
-    or a SIGINT (``sigint.hit`` true, checked after every point but the last), ends it and is
+    """The Python stepping loop: every communication point of ``exp`` by ``scheme``, the
+    scenario's events of a point set first (:func:`cosim.engine.events.apply`); a failure, or
+    a SIGINT (``sigint.hit`` true, checked after every point but the last), ends it and is
     written into ``result`` (``status``, ``reason``, ``fail_time``)."""
     h, n, t0 = exp.step, exp.n_steps, exp.start
     point = scheme.point
+    at = set(events.points(scheme.events))
     try:
         for k in range(n + 1):
             last = k == n
             t = t0 + k * h
+            if k in at:
+                events.apply(scheme.events, k, t, scheme.instances)
             point(k, t, last)
             if sigint.hit and not last:
                 result.status = "interrupted"

@@ -29,6 +29,10 @@ A scenario file::
     csv = "run.csv"                 # default: <scenario name>.csv
     plot = "run.png"                # default: <scenario name>.png
 
+    [[events]]                      # default: none (cosim.engine.events)
+    at = 5.0                        # a communication point (s)
+    set = { "plant.gyro_drift" = -0.02 }  # tunable parameters, unconnected inputs
+
 ``load_scenario(path, overrides, component_types)`` applies ``overrides`` ({dotted key: value},
 e.g. ``{"experiment.step": 0.01, "components.controller.start.c1": -3}``; list items by index,
 ``connections.0.delay``) to the file's table, then validates everything against the FMUs'
@@ -49,8 +53,17 @@ import tomllib
 from pathlib import Path, PurePath
 from typing import Any
 
-from cosim.engine.checks import Context, apply_overrides, check_keys, closest, number, table_of
+from cosim.engine.checks import (
+    Context,
+    apply_overrides,
+    check_keys,
+    closest,
+    endpoint,
+    number,
+    table_of,
+)
 from cosim.engine.components import ComponentTypes, FmuResolver, load_component
+from cosim.engine.events import load_events
 from cosim.engine.graph import feedthrough_loop
 from cosim.engine.model import (
     COUPLINGS,
@@ -63,7 +76,7 @@ from cosim.engine.model import (
     StopRule,
 )
 
-_TOP_KEYS = ("description", "components", "connections", "experiment", "outputs")
+_TOP_KEYS = ("description", "components", "connections", "experiment", "outputs", "events")
 #: the most communication steps of a run
 MAX_STEPS = 10**9
 _CONNECTION_KEYS = ("from", "to", "delay", "delay_steps")
@@ -71,19 +84,6 @@ _EXPERIMENT_KEYS = ("start", "stop", "step", "coupling", "order", "stop_when")
 _OUTPUT_KEYS = ("variables", "csv", "plot")
 #: relative tolerance when checking that times are multiples of a step
 _MULTIPLE_RTOL = 1e-9
-
-
-def _endpoint(ctx: Context, key: str, text, components: dict[str, Component]) -> tuple[str, str]:
-    if not isinstance(text, str) or text.count(".") < 1:
-        raise ctx.error(key, f"{text!r} is not 'component.variable'")
-    comp, var = text.split(".", 1)
-    if comp not in components:
-        raise ctx.error(key, f"unknown component {comp!r}{closest(comp, components)}; "
-                             f"components: {', '.join(components)}")
-    if var not in components[comp].variables:
-        raise ctx.error(key, f"{comp} ({components[comp].model_name}) has no variable {var!r}"
-                             f"{closest(var, components[comp].variables)}")
-    return comp, var
 
 
 def _nearest_multiples(value: float, unit: float) -> str:
@@ -136,8 +136,8 @@ def _load_connection(ctx: Context, i: int, raw, components, step: float,
     for k in ("from", "to"):
         if k not in raw:
             raise ctx.error(f"{key}.{k}", "missing")
-    src, src_var = _endpoint(ctx, f"{key}.from", raw["from"], components)
-    dst, dst_var = _endpoint(ctx, f"{key}.to", raw["to"], components)
+    src, src_var = endpoint(ctx, f"{key}.from", raw["from"], components)
+    dst, dst_var = endpoint(ctx, f"{key}.to", raw["to"], components)
     sv, dv = components[src].variables[src_var], components[dst].variables[dst_var]
     if sv.causality != "output":
         raise ctx.error(f"{key}.from", f"{raw['from']} is an {sv.causality}; 'from' must be an "
@@ -227,7 +227,7 @@ def _load_stop_when(ctx: Context, exp: dict,
     rules: list[StopRule] = []
     for i, text in enumerate(items):
         key = f"experiment.stop_when[{i}]"
-        rule = StopRule(*_endpoint(ctx, key, text, components))
+        rule = StopRule(*endpoint(ctx, key, text, components))
         v = components[rule.component].variables[rule.variable]
         if v.type != "Boolean" or v.causality != "output":
             booleans = [n for n, b in components[rule.component].variables.items()
@@ -274,7 +274,7 @@ def _load_outputs(ctx: Context, raw: dict, components: dict[str, Component]) -> 
             raise ctx.error("outputs.variables", "expected a list of 'component.variable'")
         variables: dict[str, int] = {}  # {column: its index}, in order
         for i, text in enumerate(out["variables"]):
-            comp, var = _endpoint(ctx, f"outputs.variables[{i}]", text, components)
+            comp, var = endpoint(ctx, f"outputs.variables[{i}]", text, components)
             if f"{comp}.{var}" in variables:
                 raise ctx.error(f"outputs.variables[{i}]", f"{text} is listed already "
                                 f"(outputs.variables[{variables[f'{comp}.{var}']}]); "
@@ -350,4 +350,6 @@ def _scenario(raw: dict, path: Path, overrides: dict[str, Any], types: Component
         experiment=Experiment(exp["start"], exp["stop"], exp["step"], exp["coupling"], order,
                               _load_stop_when(ctx, exp, components)),
         outputs=_load_outputs(ctx, raw, components), overrides=overrides,
+        events=load_events(ctx, raw.get("events", []), components, connections, exp["start"],
+                           exp["stop"], exp["step"]),
     )

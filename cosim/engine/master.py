@@ -5,8 +5,9 @@ Every component is an FMI 2.0 co-simulation FMU run with ``fmpy.fmi2.FMU2Slave``
 by :func:`~cosim.engine.exchange.plan`, in the order of the scenario's coupling scheme
 (:mod:`cosim.engine.coupling`).  Start values are set in initialization mode, then every
 connected input gets its source's value (:func:`_initial_exchange`); every value is read once
-after initialization.  The communication points are ``t_k = start + k h``, k = 0
-.. n, the last at ``stop``, with one row of the result each.
+after initialization.  The communication points are ``t_k = start + k h``, k = 0 .. n, the
+last at ``stop``, with one row of the result each.  The scenario's events set their values at
+the start of their point, before its exchange, in both loops (:mod:`cosim.engine.events`).
 
 Two stepping loops run a scenario, with the same FMI calls in the same order and the same
 rows bit for bit: the Python loop (:func:`cosim.engine.coupling.run` on the scheme, the
@@ -227,7 +228,8 @@ def simulate(scenario: Scenario, *, loop: str = "auto", csv: str | Path | None =
         data=make_data(scenario.outputs.variables, []), scenario=str(scenario.path),
         overrides=scenario.overrides, coupling=exp.coupling, step=exp.step,
         delays={c.label: c.delay for c in scenario.connections},
-        loops=loop_latencies(scenario), loop=loop_text)
+        loops=loop_latencies(scenario), loop=loop_text,
+        events=[str(e) for e in scenario.events])
     instances: dict[str, Instance] = {}
     store: RowStore | None = None
     stream: CsvStream | None = None

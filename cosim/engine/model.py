@@ -144,6 +144,29 @@ class Outputs:
     plot: str | None
 
 
+class Setting(NamedTuple):
+    """One value an event sets: ``component.variable = value``."""
+
+    component: str
+    variable: str
+    value: Any
+
+
+@dataclass(frozen=True)
+class Event:
+    """``events[index]``: at the communication point ``k`` (``at``: its time as given, s),
+    before its exchange, the ``settings`` are set, in order (:mod:`cosim.engine.events`)."""
+
+    index: int
+    at: float
+    k: int
+    settings: tuple[Setting, ...]
+
+    def __str__(self) -> str:
+        values = ", ".join(f"{s.component}.{s.variable} = {s.value!r}" for s in self.settings)
+        return f"t = {self.at!r} s: {values}"
+
+
 @dataclass(frozen=True)
 class Scenario:
     path: Path
@@ -154,3 +177,5 @@ class Scenario:
     experiment: Experiment
     outputs: Outputs
     overrides: dict[str, Any]
+    #: ``[[events]]``, by time (those of one time in file order)
+    events: tuple[Event, ...] = ()

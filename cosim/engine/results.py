@@ -52,6 +52,8 @@ class Result:
     loop: str = "python"
     #: the number of rows of the run (None: those of ``data``)
     rows: int | None = None
+    #: the scenario's events, each as text (``Event.__str__``), in the order they are set
+    events: list[str] = field(default_factory=list)
     #: ``data`` holds the rows 0, stride, 2 stride, ... of the run
     stride: int = 1
     versions: dict[str, str] = field(default_factory=versions)
@@ -83,6 +85,8 @@ class Result:
         meta["loop"] = self.loop
         for label, delay in self.delays.items():
             meta[f"delay {label}"] = repr(delay)
+        for i, event in enumerate(self.events):
+            meta[f"event {i}"] = event
         for label, latency in self.loops.items():
             meta[f"loop latency {label}"] = repr(latency)
         meta["loop latency"] = repr(self.loop_latency)
