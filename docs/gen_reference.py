@@ -110,7 +110,7 @@ KEY_HEADER = ("key", "type", "unit", "default", "allowed", "meaning")
 
 def _scenario_keys() -> dict[str, tuple[tuple[str, ...], list[Key]]]:
     """{section: (the keys the loader accepts there, their descriptions)}."""
-    from cosim.engine import components, loading
+    from cosim.engine import components, events, loading
     from cosim.engine.model import COUPLINGS
     from cosim.project import COMPONENT_TYPES
 
@@ -126,6 +126,8 @@ def _scenario_keys() -> dict[str, tuple[tuple[str, ...], list[Key]]]:
                 "`[[connections]]`: output -> input links, in order (index 0, 1, ...)"),
             Key("experiment", "table", "", "(required: stop)", "", "times, step, coupling"),
             Key("outputs", "table", "", "{}", "", "recorded variables and file names"),
+            Key("events", "array of tables", "", "[]", "",
+                "`[[events]]`: values set during the run (index 0, 1, ...; Events below)"),
         ]),
         "components.NAME": (components._COMPONENT_KEYS, [
             Key("type", "string", "", "(type or fmu)", types,
@@ -181,6 +183,16 @@ def _scenario_keys() -> dict[str, tuple[tuple[str, ...], list[Key]]]:
                 "a .png file name relative to the output directory, without ..",
                 "the figure"),
         ]),
+        "events[i]": (events._EVENT_KEYS, [
+            Key("at", "float", "s", "(required)",
+                "a communication point start + k step in [start, stop]",
+                "when: at the start of that point, before its exchange"),
+            Key("set", "table", "", "(required)",
+                '`"component.variable" = value` or `component = { variable = value }`: '
+                "parameters with variability tunable ([FMU variables](variables.md)) and "
+                "inputs no connection feeds, each once, of its type and allowed range",
+                "the values, set in order, e.g. `{ \"plant.gyro_drift\" = -0.02 }`"),
+        ]),
     }
 
 
@@ -216,12 +228,25 @@ def scenario_page() -> str:
                "by index: `experiment.stop=5`, `components.controller.start.c1=-3`, "
                "`connections.0.delay=0.02`, `outputs.variables=[\"plant.theta\"]`. VALUE is "
                "read as a TOML value (number, boolean, quoted string, array) and as a plain "
-               "string if it is not one; each key once per command.\n")
+               "string if it is not one; each key once per command. Events too: "
+               "`events.0.at=25`, or all of them, `events=[{at = 30.0, set = "
+               "{\"plant.gyro_drift\" = -0.02}}]` (in Python: `{\"events\": [{\"at\": 30.0, "
+               "\"set\": {\"plant.gyro_drift\": -0.02}}]}`).\n")
+    out.append("## Events\n")
+    out.append("The values of the events of t_k are set at the start of the communication "
+               "point k, before its exchange, in file order, by both stepping loops alike (the "
+               "rows are the same bit for bit): the values exchanged and recorded at t_k (the "
+               "row of t_k) and the steps from t_k see them; a multi-rate component idle at t_k "
+               "takes them at its next step. An FMU that refuses a value (an FMU given by "
+               "`fmu`, whose ranges the loader does not know) fails the run at t_k with its "
+               "message. The CSV header lists them (`# event N: t = ... s: ...`).\n")
     example = loading.__doc__.split("A scenario file::", 1)[1].split("\n\n``", 1)[0]
     out.append("## Example: every key\n")
     out.append(fenced(inspect.cleandoc(example), "toml"))
     out.append("## Example: the shipped `modified_straight`\n")
     out.append(fenced(_shipped(SCENARIO_DIR, "modified_straight"), "toml"))
+    out.append("## Example: an event, the shipped `modified_drift_jump`\n")
+    out.append(fenced(_shipped(SCENARIO_DIR, "modified_drift_jump"), "toml"))
     return page("Scenario file", "\n".join(out))
 
 
@@ -334,15 +359,29 @@ def variables_page() -> str:
     out = [("The variables of every FMU, in value-reference order, from the tables the FMUs "
            "are built from. The native FMUs (`BicyclePlantNative.fmu`, "
            "`SteeringControllerNative.fmu`) have the same variables, value references, "
-           "units and start values. Parameters are `variability = fixed`; a value outside "
-           "its allowed range is refused at `fmi2ExitInitializationMode` with a message "
-           "naming both. Outputs have no start value (`initial = calculated`). The plant's "
+           "units and start values. A parameter value outside its allowed range is refused "
+           "at `fmi2ExitInitializationMode` with a message naming both. Parameters are "
+           "`fixed` or `tunable` (column variability): a tunable one may also be set between "
+           "steps, after initialization (a HIL rig, fault injection, scenario events), is "
+           "checked with the same range and message (refused with fmi2Error, the value kept; "
+           "the conditions between parameters, such as |theta0| < fall_angle, apply at "
+           "the start only) and is used from then on: by the outputs at their next read and "
+           "by the next `fmi2DoStep`; setting a fixed one after initialization is refused "
+           "with fmi2Error. Tunable: what can change on a real bicycle or rig during a run "
+           "(the plant's servo, the lean sensor's drift and noise, the fall threshold; the "
+           "controller's gain, speed command, adaptation and steer limit). Fixed: the "
+           "physical parameters, the initial state, what chooses the equations (`mode`, "
+           "`wheel_speed_time_constant`, `law`), the numerics (`integrator`, `max_substep`), "
+           "the noise realisation (`seed`), and `c0`, the initial value of the modified law's "
+           "state c0~. Outputs have no start value (`initial = calculated`). The plant's "
            "physical parameters start at the `paper` set.\n")]
-    header = ("name", "causality", "type", "unit", "start", "allowed", "description")
+    header = ("name", "causality", "type", "unit", "start", "variability", "allowed",
+              "description")
     for title, variables in (("BicyclePlant.fmu", fmu_plant.VARIABLES),
                              ("SteeringController.fmu", fmu_controller.VARIABLES)):
         out.append(f"## `{title}`\n")
-        rows = [(f"`{v.name}`", v.causality, v.type, v.unit, _start(v.start), v.allowed,
+        rows = [(f"`{v.name}`", v.causality, v.type, v.unit, _start(v.start), v.variability,
+                 v.allowed,
                  v.description + (f" (depends on {', '.join(v.depends_on)})"
                                   if v.depends_on else ""))
                 for v in variables]

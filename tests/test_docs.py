@@ -291,6 +291,7 @@ def test_variable_reference_has_every_variable_with_its_unit_and_start():
             assert cells[1:4] == [variable.causality, variable.type, variable.unit or ""]
             if isinstance(variable.start, float):
                 assert float(cells[4]) == variable.start
+            assert cells[5] == variable.variability  # tunable or fixed; of an output, its own
 
 
 # --- the examples -------------------------------------------------------------------------

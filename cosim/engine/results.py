@@ -52,10 +52,10 @@ class Result:
     loop: str = "python"
     #: the number of rows of the run (None: those of ``data``)
     rows: int | None = None
-    #: the scenario's events, each as text (``Event.__str__``), in the order they are set
-    events: list[str] = field(default_factory=list)
     #: ``data`` holds the rows 0, stride, 2 stride, ... of the run
     stride: int = 1
+    #: the scenario's events, each as text (``Event.__str__``), in the order they are set
+    events: list[str] = field(default_factory=list)
     versions: dict[str, str] = field(default_factory=versions)
 
     @property
