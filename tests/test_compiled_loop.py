@@ -74,7 +74,11 @@ def _both(scenario):
 
 @pytest.mark.parametrize("name", sorted(shipped_scenarios()))
 def test_every_shipped_scenario(name):
-    scenario = load_scenario(resolve_scenario(name), {"experiment.stop": 3.0})
+    """The first 3 s of each; its events (if any) moved into them, to t = 1.5 s."""
+    path = resolve_scenario(name)
+    events = {f"events.{i}.at": 1.5 for i in range(len(load_scenario(path).events))}
+    scenario = load_scenario(path, {"experiment.stop": 3.0, **events})
+    assert len(scenario.events) == len(events)
     a, b = _both(scenario)
     assert a.status == "ok" and len(a) == 301
     _same(a, b)

@@ -28,7 +28,8 @@ def test_list(capsys):
     names = [ln.split()[0] for ln in out]
     assert names == sorted(shipped_scenarios())
     assert {"straight", "circle_below_critical", "turn_right", "turn_left", "modified_straight",
-            "modified_circle", "modified_limit_cycle", "modified_straight_native"} == set(names)
+            "modified_circle", "modified_limit_cycle", "modified_straight_native",
+            "modified_drift_jump", "linear_drift_jump"} == set(names)
     assert all(len(ln.split(None, 1)) == 2 for ln in out)
 
 

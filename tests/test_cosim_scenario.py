@@ -172,7 +172,7 @@ def test_unreadable_scenarios(tmp_path):
 def test_shipped_scenarios_are_valid():
     from cosim import shipped_scenarios
     shipped = shipped_scenarios()
-    assert len(shipped) == 8
+    assert len(shipped) == 10
     for name, (path, description) in shipped.items():
         s = load_scenario(path)
         assert description and s.experiment.step == 0.01, name

@@ -207,14 +207,20 @@ def test_values_equal_the_python_plants_before_and_after_initialization(make):
 
 
 #: (scenario, overrides): every shipped scenario with a Python plant as shipped, and
-#: modified_straight with noise and bias walk, at h = 1 ms, with a wheel lag and 10 substeps
+#: modified_straight with noise and bias walk, at h = 1 ms, with a wheel lag and 10 substeps,
+#: and linear_drift_jump whose event also turns the noise on and changes the servo
 CLOSED_LOOPS = [(name, {}) for name in sorted(shipped_scenarios())
                 if name != "modified_straight_native"] + [
     ("modified_straight", {f"components.plant.start.{k}": v for k, v in NOISY.items()}),
     ("modified_straight", {"experiment.step": 0.001, "experiment.stop": 5.0}),
     ("modified_straight", {"components.plant.start.wheel_speed_time_constant": 0.05,
                            "components.plant.start.max_substep": 0.001,
-                           "experiment.stop": 20.0})]
+                           "experiment.stop": 20.0}),
+    ("linear_drift_jump", {"events.0.set": {"plant.gyro_drift": 0.03, "plant.noise_std": 0.002,
+                                            "plant.bias_walk_std": 0.001,
+                                            "plant.steer_rate_limit": 0.5,
+                                            "plant.actuator_frequency": 30.0},
+                           "components.plant.start.seed": 4711})]
 
 
 @pytest.mark.parametrize("name, overrides", CLOSED_LOOPS,

@@ -264,3 +264,11 @@ def test_cli_bad_input_is_one_line_and_status_2(project_fmu_cache, tmp_path, arg
     assert err.startswith("bikefmu export: error: ") and err.count("\n") == 1
     assert message.replace("{tmp}", str(tmp_path)) in err
     assert not (tmp_path / "x.ssp").exists()
+
+
+def test_an_event_is_warned_and_not_exported(scenario_of, tmp_path):
+    scenario = scenario_of(events=[{"at": 0.5, "set": {"plant.gyro_drift": -0.02}}])
+    for write, target in ((write_ssp, "SSP"), (write_osp, "OSP")):
+        with pytest.warns(ExportWarning, match=rf"events\[0\] \(t = 0\.5 s: plant\.gyro_drift = "
+                                               rf"-0\.02\): {target} has no events"):
+            write(scenario, tmp_path / f"events.{target.lower()}")

@@ -97,6 +97,9 @@ def limitations(scenario: Scenario, target: str) -> list[str]:
             out.append(f"components.{comp.name}.step_multiple = {comp.step_multiple}: {how}; "
                        "the engines step it at that size but exchange its values at other "
                        "times than bikefmu's master, so multi-rate runs differ")
+    for event in scenario.events:
+        out.append(f"events[{event.index}] ({event}): {target} has no events during a run; "
+                   "not exported (the engines run without it)")
     if scenario.experiment.coupling != "jacobi":
         engines = "libcosim and ecos step" if target == "SSP" else "libcosim steps"
         out.append(f"experiment.coupling = {scenario.experiment.coupling!r}: {engines} "
