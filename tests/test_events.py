@@ -160,6 +160,19 @@ def test_both_loops_set_the_events_before_the_exchange_of_their_point(tmp_path, 
     assert not np.array_equal(plain.data[k:], python.data[k:])
 
 
+def test_an_idle_component_takes_an_event_at_its_next_step(tmp_path):
+    """The plant steps every 2 points: the drift set at t = 0.51 s (it is idle) is in its
+    outputs from its step at t = 0.52 s on; both loops alike."""
+    events = "[[events]]\nat = 0.51\nset = { \"plant.gyro_drift\" = -0.02 }"
+    scenario = _scenario(tmp_path, events, multiple=2)
+    python, compiled = (simulate(scenario, loop=loop) for loop in ("python", "compiled"))
+    assert _rows(python) == _rows(compiled)
+    t = python["time"]
+    k = int(np.searchsorted(t, 0.51 - 1e-9))
+    offset = python["plant.theta_measured"] - python["plant.theta"]
+    assert (offset[k], offset[k + 1]) == (0.0, -0.02)
+
+
 def test_the_csv_header_lists_the_events(tmp_path):
     result = simulate(_scenario(tmp_path))
     header = csv_header(result).decode()
