@@ -25,7 +25,7 @@ description = "closed loop, events"
 
 [components.plant]
 type = "{{plant}}"
-start = {{{{ theta0 = 0.02, integrator = "rk4", max_substep = 0.0025 }}}}
+start = {{{{ theta0 = 0.02, gyro_drift = 0.0, integrator = "rk4", max_substep = 0.0025 }}}}
 step_multiple = {{multiple}}
 
 [components.controller]

@@ -52,7 +52,7 @@ def wheel(tmp_path_factory) -> Path:
 
 @pytest.mark.slow
 def test_wheel_contains_the_shipped_scenarios_and_the_licenses(wheel, tmp_path):
-    assert len(SHIPPED) == 8 and len(STUDIES) == 2
+    assert len(SHIPPED) == 10 and len(STUDIES) == 2
     with zipfile.ZipFile(wheel) as zf:
         info = next(n for n in zf.namelist() if n.endswith(".dist-info/METADATA"))
         metadata = zf.read(info).decode()
