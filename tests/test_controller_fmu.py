@@ -88,7 +88,7 @@ def test_interface(md):
         if name != "law":
             assert float(by_name[name].start) == value, name
     assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
-    assert md.defaultExperiment.startTime == "0.0"
+    assert float(md.defaultExperiment.startTime) == 0.0
     assert float(md.defaultExperiment.stopTime) == 10.0
     assert float(md.defaultExperiment.stepSize) == 0.01
 
