@@ -13,7 +13,8 @@ a C compiler are used lazily, by the builds).
   (:func:`build_python_fmu`), with the patched export library (``export_library``, sources in
   ``pythonfmu_export/``);
 * ``source_fmu``: the FMI 2.0 layer of the native FMUs (``native/``) and the build of a source
-  FMU from its spec (:func:`write_source_fmu`);
+  FMU from its spec (:func:`write_source_fmu`); ``platforms``: the platforms of its binaries
+  and their cross compilation with zig;
 * ``archive``: deterministic archives and content GUIDs;
 * ``c_translate``: the Python-subset-to-C translator; ``codegen``: the command line of every
   code generator (write, or ``--check`` freshness).
@@ -21,8 +22,9 @@ a C compiler are used lazily, by the builds).
 
 from .archive import serialize_xml, set_content_guid, write_deterministic_zip
 from .c_translate import TranslationError, c_double, c_string, translate
+from .platforms import NativeBuildError
 from .pythonfmu_build import build_python_fmu
-from .source_fmu import NativeBuildError, fmi2_headers, write_source_fmu
+from .source_fmu import fmi2_headers, write_source_fmu
 from .spec import Capabilities, FmuSpec, PythonPackaging
 from .table import RangeError, Variable
 

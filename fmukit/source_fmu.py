@@ -10,8 +10,10 @@ A native FMU is an FMI 2.0 co-simulation source FMU, built from its
   FMI 2 headers and a C99 compiler; with the standard headers and
   ``-DFMI2_FUNCTION_PREFIX=<model identifier>_`` every external name is prefixed, so that
   several FMUs link into one program);
-* ``binaries/<platform>/<model identifier>.so``, compiled here with ``gcc`` (:data:`CFLAGS`)
-  against the FMI 2 headers that FMPy ships (``fmpy/c-code``);
+* ``binaries/<platform>/<model identifier>.<so|dll|dylib>`` for every platform of
+  :data:`fmukit.platforms.PLATFORMS` (x86-64 and aarch64 GNU/Linux, x86-64 Windows, macOS),
+  cross-compiled here with zig (:func:`fmukit.platforms.compile_platforms`) against the FMI 2
+  headers that FMPy ships (``fmpy/c-code``);
 * ``modelDescription.xml`` written from the spec (:mod:`fmukit.model_description`).
 
 ``-ffp-contract=off`` keeps the compiler from fusing multiply-adds, so the C code computes bit
@@ -21,17 +23,14 @@ for bit what the Python code computes.  The archive is deterministic
 
 from __future__ import annotations
 
-import shutil
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
-from . import archive, table
+from . import archive, platforms, table
 from . import model_description as model_description_module
 from . import spec as spec_module
-from .errors import BikefmuError
 from .model_description import model_description
+from .platforms import NativeBuildError  # noqa: F401 - what write_source_fmu raises
 from .spec import Capabilities, FmuSpec, module_files
 
 #: the folder of the FMI layer's C sources
@@ -40,15 +39,10 @@ NATIVE = Path(__file__).resolve().parent / "native"
 FMI_LAYER_SOURCES = ("fmi2_common.c", "fmi2_variables.c")
 FMI_LAYER_HEADERS = ("fmi2_common.h", "fmi2_instance.h", "fmu_symbol.h")
 FMI_LAYER = FMI_LAYER_SOURCES + FMI_LAYER_HEADERS
-CFLAGS = ("-shared", "-fPIC", "-O2", "-std=c99", "-ffp-contract=off", "-fvisibility=hidden")
 #: the CoSimulation capabilities of the native FMUs
 CAPABILITIES = Capabilities(
     needs_execution_tool=False, can_handle_variable_communication_step_size=True,
     can_get_and_set_fmu_state=True, can_serialize_fmu_state=True)
-
-
-class NativeBuildError(BikefmuError, RuntimeError):
-    """The C compiler is missing or failed (the message says which and why)."""
 
 
 def fmi_layer_files() -> dict[str, Path]:
@@ -58,8 +52,9 @@ def fmi_layer_files() -> dict[str, Path]:
 
 def build_files() -> tuple[Path, ...]:
     """The files of fmukit every native FMU's build reads (its modules, for ``build_files``)."""
-    modules = (sys.modules[__name__], spec_module, table, model_description_module, archive)
-    return module_files(modules)
+    modules = (sys.modules[__name__], spec_module, table, model_description_module, archive,
+               platforms)
+    return (*module_files(modules), platforms.GLIBC_VERSIONS)
 
 
 def fmi2_headers() -> Path:
@@ -69,25 +64,6 @@ def fmi2_headers() -> Path:
     return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
-def compile_shared_object(sources_dir: Path, dest: Path, files: tuple[str, ...]) -> Path:
-    """``gcc CFLAGS -I<FMI 2 headers> -o dest files -lm`` run in ``sources_dir``; return ``dest``.
-
-    gcc runs in this process's environment: with ``SUNPRO_DEPENDENCIES=<file>`` it appends to
-    ``<file>`` the make rule of every compiled file (the ``-MD -MF`` output, which with several
-    files would keep the last one's only), as the build-spec test reads it.
-    """
-    gcc = shutil.which("gcc")
-    if gcc is None:
-        raise NativeBuildError("gcc not found on PATH: building a native FMU needs a C "
-                               "compiler (e.g. apt-get install gcc)")
-    command = [gcc, *CFLAGS, "-I", str(fmi2_headers()), "-o", str(dest), *files, "-lm"]
-    proc = subprocess.run(command, cwd=sources_dir, capture_output=True, text=True, check=False)
-    if proc.returncode != 0:
-        raise NativeBuildError(f"gcc failed (exit {proc.returncode}) compiling {', '.join(files)}"
-                               f" in {sources_dir}:\n{proc.stderr.strip()}")
-    return Path(dest)
-
-
 def source_files(spec: FmuSpec) -> dict[str, bytes]:
     """{name in sources/: content}: the spec's C files and generated files, sorted."""
     files = {name: path.read_bytes() for name, path in spec.c_files.items()}
@@ -95,31 +71,22 @@ def source_files(spec: FmuSpec) -> dict[str, bytes]:
 
 
 def write_source_fmu(spec: FmuSpec, out_dir: Path) -> Path:
-    """Compile the native FMU ``spec``'s sources for this platform and write
-    ``<model_identifier>.fmu`` (its sources, the binary, the model description) into
+    """Compile the native FMU ``spec``'s sources for every platform and write
+    ``<model_identifier>.fmu`` (its sources, the binaries, the model description) into
     ``out_dir``; return its path.
 
     Raises:
-        NativeBuildError: if gcc is missing or fails.
+        NativeBuildError: if zig is missing or fails (the message names the target).
         ValueError: if ``spec`` is not a native FMU's.
     """
-    from fmpy import platform, sharedLibraryExtension
-
     if spec.kind != "native":
         raise ValueError(f"{spec.model_identifier}: kind {spec.kind!r}: a native FMU expected")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     sources = source_files(spec)
     entries = {f"sources/{name}": content for name, content in sources.items()}
-    with tempfile.TemporaryDirectory(prefix="bikefmu_native_") as tmp:
-        stage = Path(tmp) / "sources"
-        stage.mkdir()
-        for name, content in sources.items():
-            (stage / name).write_bytes(content)
-        library = compile_shared_object(
-            stage, Path(tmp) / f"{spec.model_identifier}{sharedLibraryExtension}",
-            files=spec.compiled)
-        entries[f"binaries/{platform}/{library.name}"] = library.read_bytes()
+    entries.update(platforms.compile_platforms(
+        sources, spec.compiled, spec.model_identifier, (fmi2_headers(),)))
     entries["modelDescription.xml"] = model_description(  # the GUID: of the sources
         spec, {name: entries[name] for name in entries if name.startswith("sources/")})
     dest = out_dir / spec.fmu_name

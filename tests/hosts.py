@@ -20,6 +20,21 @@ from engines import libpython
 
 HOSTS = Path(__file__).resolve().with_name("hosts")
 TIMEOUT = 120  # s
+#: a user's build of a native FMU's <SourceFiles> into a shared library with the system gcc
+#: (the flags of the shipped binaries, fmukit.platforms.CFLAGS, for this host)
+GCC_FLAGS = ("-shared", "-fPIC", "-O2", "-std=c99", "-ffp-contract=off", "-fvisibility=hidden")
+
+
+def gcc_shared_object(sources_dir: Path, dest: Path, files: Iterable[str],
+                      *flags: str) -> Path:
+    """``gcc GCC_FLAGS flags -I<FMI 2 headers> -o dest files -lm`` run in ``sources_dir``."""
+    from fmukit.source_fmu import fmi2_headers
+
+    gcc = shutil.which("gcc")
+    assert gcc is not None, "gcc is not installed (apt-get install gcc)"
+    subprocess.run([gcc, *GCC_FLAGS, *flags, "-I", str(fmi2_headers()), "-o", str(dest),
+                    *files, "-lm"], cwd=sources_dir, check=True, capture_output=True, text=True)
+    return Path(dest)
 
 
 def build_fmusim(script: Path, out: Path) -> Path:

@@ -50,7 +50,7 @@ def test_every_exception_derives_from_the_project_bases():
     ("cosim.engine.files.WriteError", OSError),
     ("fmu_plant.model.params.ParameterError", ValueError),
     ("fmu_plant.model.whipple.PitchError", ArithmeticError),
-    ("fmukit.source_fmu.NativeBuildError", RuntimeError),
+    ("fmukit.platforms.NativeBuildError", RuntimeError),
     ("fmukit.table.RangeError", ValueError),
     ("cosim.engine.master.SimulationInterrupted", KeyboardInterrupt),
 ])

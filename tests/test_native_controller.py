@@ -22,13 +22,14 @@ from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2Discard, fmi2Error
 from fmpy.validation import validate_fmu
+from hosts import gcc_shared_object
 
 from fmu_controller.build import build_controller_fmu
 from fmu_controller.build_native import SPEC, build_native_controller_fmu
 from fmu_controller.laws import ControlLaw, advance_intercept, steer_command
 from fmukit.c_translate import TranslationError, Translator
 from fmukit.export_library import ExportLibraryWarning
-from fmukit.source_fmu import NativeBuildError, compile_shared_object
+from fmukit.platforms import NativeBuildError, compile_platforms
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -144,39 +145,50 @@ def test_model_description_equals_the_python_controllers(native_fmu, python_fmu,
 def test_archive_holds_sources_and_a_python_free_binary(native_fmu):
     with zipfile.ZipFile(native_fmu) as zf:
         names = set(zf.namelist())
-        binary = zf.read("binaries/linux64/SteeringControllerNative.so")
+        binaries = {n: zf.read(n) for n in names if n.startswith("binaries/")}
         sources = {name: zf.read(f"sources/{name}") for name in
                    ("fmi2_common.c", "fmi2_common.h", "fmi2_instance.h", "fmi2_variables.c",
                     "fmu_symbol.h", "fmi2_steering_controller.c", "controller_law.c",
                     "controller_law.h")}
-    assert names == {"modelDescription.xml", "binaries/linux64/SteeringControllerNative.so",
-                     *(f"sources/{name}" for name in sources)}
+    assert set(binaries) == {
+        "binaries/linux64/SteeringControllerNative.so",
+        "binaries/aarch64-linux/SteeringControllerNative.so",
+        "binaries/win64/SteeringControllerNative.dll",
+        "binaries/darwin64/SteeringControllerNative.dylib",
+        "binaries/aarch64-darwin/SteeringControllerNative.dylib"}
+    assert names == {"modelDescription.xml", *binaries, *(f"sources/{name}" for name in sources)}
     for name, content in sources.items():
         layer = name in ("fmi2_common.c", "fmi2_common.h", "fmi2_instance.h", "fmi2_variables.c",
                          "fmu_symbol.h")
         folder = ROOT / ("fmukit" if layer else "fmu_controller") / "native"
         assert content == (folder / name).read_bytes(), name
-    assert b"libpython" not in binary and b"Py_Initialize" not in binary
+    for binary in binaries.values():
+        assert b"libpython" not in binary and b"Py_Initialize" not in binary
 
 
 def test_reproducible_build(native_fmu, tmp_path):
     assert build_native_controller_fmu(tmp_path).read_bytes() == native_fmu.read_bytes()
 
 
-def test_missing_gcc_is_a_clear_error(tmp_path, monkeypatch):
+def test_missing_zig_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setenv("BIKEFMU_ZIG", str(tmp_path / "zig"))  # no such file
     monkeypatch.setenv("PATH", str(tmp_path))  # an empty folder: no gcc (nor g++) on PATH
     with warnings.catch_warnings():
         # no Python FMU is built on the way (it would warn that g++ is missing)
         warnings.simplefilter("error", ExportLibraryWarning)
-        with pytest.raises(NativeBuildError, match="gcc not found on PATH"):
+        with pytest.raises(NativeBuildError, match=r"^linux64 \(x86_64-linux-gnu\.2\.17\): "
+                           r"zig not found at .*zig \(pip install ziglang"):
             build_native_controller_fmu(tmp_path / "out")
     assert not (tmp_path / "out" / "SteeringControllerNative.fmu").exists()
 
 
-def test_compile_error_names_the_file(tmp_path):
-    (tmp_path / "broken.c").write_text("int f(void) { return }\n")
-    with pytest.raises(NativeBuildError, match=r"gcc failed .*broken\.c"):
-        compile_shared_object(tmp_path, tmp_path / "x.so", files=("broken.c",))
+def test_compile_error_is_one_line_naming_the_target_and_file():
+    with pytest.raises(NativeBuildError) as info:
+        compile_platforms({"broken.c": b"int f(void) { return }\n"}, ("broken.c",), "X", ())
+    message = str(info.value)
+    assert "\n" not in message
+    assert re.match(r"linux64 \(x86_64-linux-gnu\.2\.17\) building X\.so from broken\.c: zig cc "
+                    r"failed \(exit 1\): .*error", message), message
 
 
 @pytest.mark.slow
@@ -423,7 +435,7 @@ def _rebuilt(native_fmu, md, tmp_path, how):
     library = unzip / "binaries" / "linux64" / "SteeringControllerNative.so"
     library.unlink()
     if how == "gcc":
-        compile_shared_object(unzip / "sources", library, files=tuple(source_files(md)))
+        gcc_shared_object(unzip / "sources", library, source_files(md))
     else:
         from fmpy.build import build_platform_binary
         build_platform_binary(unzip)

@@ -21,6 +21,7 @@ from conftest import require_tool
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
+from hosts import gcc_shared_object
 
 from cosim import load_scenario, shipped_scenarios, simulate
 from cosim.project import NATIVE_PLANT, project_fmu, source_files
@@ -31,8 +32,8 @@ from fmu_plant.fmu.native_table import plant_variables
 from fmu_plant.fmu.plant import Plant
 from fmu_plant.model.params import FIELD_INFO, get_parameters, paper
 from fmukit.c_translate import TranslationError, translate
-from fmukit.source_fmu import CFLAGS, compile_shared_object, fmi2_headers
 from fmukit.source_fmu import NATIVE as FMI_LAYER
+from fmukit.source_fmu import fmi2_headers
 
 pytestmark = pytest.mark.slow
 
@@ -119,18 +120,22 @@ def test_model_description_equals_the_python_plants(native_fmu, python_fmu):
 def test_archive_holds_the_sources_and_a_python_free_binary(native_fmu, python_fmu):
     with zipfile.ZipFile(native_fmu) as zf:
         names = set(zf.namelist())
-        binary = zf.read("binaries/linux64/BicyclePlantNative.so")
+        binaries = {n: zf.read(n) for n in names if n.startswith("binaries/")}
         sources = {n[len("sources/"):]: zf.read(n) for n in names if n.startswith("sources/")}
     with zipfile.ZipFile(python_fmu) as zf:
         generated = plant_variables(zf.read("modelDescription.xml"), paper())
-    assert names == {"modelDescription.xml", "binaries/linux64/BicyclePlantNative.so",
-                     *(f"sources/{n}" for n in sources)}
+    assert set(binaries) == {
+        "binaries/linux64/BicyclePlantNative.so", "binaries/aarch64-linux/BicyclePlantNative.so",
+        "binaries/win64/BicyclePlantNative.dll", "binaries/darwin64/BicyclePlantNative.dylib",
+        "binaries/aarch64-darwin/BicyclePlantNative.dylib"}
+    assert names == {"modelDescription.xml", *binaries, *(f"sources/{n}" for n in sources)}
     assert set(sources) == set(FIXED_SOURCES) | set(generated)
     for name, path in FIXED_SOURCES.items():
         assert sources[name] == path.read_bytes(), name
     for name, text in generated.items():
         assert sources[name] == text.encode(), name
-    assert b"libpython" not in binary and b"Py_Initialize" not in binary
+    for binary in binaries.values():
+        assert b"libpython" not in binary and b"Py_Initialize" not in binary
 
 
 def test_reproducible_build(native_fmu, tmp_path):
@@ -538,16 +543,19 @@ def test_life_cycle_phases(make):
 # --- compiled from its sources ---------------------------------------------------------------
 
 def _kernel_clones(library: Path) -> set[str]:
-    """The names of the AVX2 clones of the generated kernels in a shared library (nm)."""
+    """The names of the AVX2 clones of the generated kernels in a shared library (nm), as gcc
+    names them (``servo_field.avx2``; clang's ``servo_field.avx2.0`` without its number)."""
     nm = require_tool("nm", "apt-get install binutils")
     symbols = subprocess.run([nm, str(library)], capture_output=True, text=True, check=True)
-    return {line.split()[-1] for line in symbols.stdout.splitlines() if line.endswith(".avx2")}
+    names = {re.sub(r"\.\d+$", "", line.split()[-1]) for line in symbols.stdout.splitlines()}
+    return {name for name in names if name.endswith(".avx2")}
 
 
 @pytest.mark.compiler
 def test_compiles_from_its_source_files(native_fmu, tmp_path):
     """A user's build: the <SourceFiles> list compiled with plain gcc, with FMPy (cmake), and
-    with one version of the kernels (-DWHIPPLE_KERNEL=, no AVX2 clones): the same bits."""
+    with one version of the kernels (-DWHIPPLE_KERNEL=, no AVX2 clones): the same bits as the
+    shipped linux64 binary (zig's)."""
     from fmpy.build import build_platform_binary
 
     start = {**RK4, **NOISY, "theta0": 0.05, "steer_command": 0.05, "wheel_speed_command": 15.0}
@@ -563,11 +571,9 @@ def test_compiles_from_its_source_files(native_fmu, tmp_path):
         library = unzip / "binaries" / "linux64" / "BicyclePlantNative.so"
         library.unlink()
         if how == "gcc":
-            compile_shared_object(unzip / "sources", library, files=SOURCE_FILES)
+            gcc_shared_object(unzip / "sources", library, SOURCE_FILES)
         elif how == "one version":
-            subprocess.run(["gcc", *CFLAGS, "-DWHIPPLE_KERNEL=", "-I", str(fmi2_headers()), "-o",
-                            str(library), *SOURCE_FILES, "-lm"], cwd=unzip / "sources",
-                           check=True)
+            gcc_shared_object(unzip / "sources", library, SOURCE_FILES, "-DWHIPPLE_KERNEL=")
             assert not _kernel_clones(library)
         else:
             require_tool("cmake", "pip install cmake: FMPy's build needs it")
