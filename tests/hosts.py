@@ -54,6 +54,24 @@ def build_edge_driver(out: Path, headers: Path) -> Path:
     return binary
 
 
+#: component of the scenario modified_straight_native -> the prefix of its macros in
+#: hil_variables.h (closed_loop.h)
+COMPONENTS = {"plant": "PLANT", "controller": "CONTROLLER"}
+
+
+def variables_header(fmus: Mapping[str, Path]) -> str:
+    """hil_variables.h: the GUID and value references of each component's FMU."""
+    from fmpy import read_model_description
+
+    lines = ["/* hil_variables.h: written by tests/hosts.py from the FMUs' XML */"]
+    for component, macro in COMPONENTS.items():
+        md = read_model_description(str(fmus[component]))
+        lines.append(f'#define {macro}_GUID "{md.guid}"')
+        lines += [f"#define {macro}_VR_{v.name.upper()} {v.valueReference}u"
+                  for v in md.modelVariables]
+    return "\n".join(lines) + "\n"
+
+
 def host_env(python: bool) -> dict[str, str]:
     """The environment of a native host: libpython preloaded for Python-based FMUs, and no
     preload at all otherwise."""

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from conftest import require_tool
 from fmpy import extract, read_model_description
+from hosts import variables_header
 
 from cosim import load_scenario, shipped_scenarios, simulate
 from fmu_controller.build_native import build_native_controller_fmu
@@ -28,8 +29,6 @@ STANDARD_HEADERS = HOSTS / "fmusim" / "include"
 #: the flags of the native FMUs' shared libraries (fmukit.source_fmu.CFLAGS) for an object file
 OBJECT_FLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-c")
 WARNINGS = ("-Wall", "-Wextra", "-pedantic", "-Werror")
-#: component of the scenario -> the prefix of its macros in hil_variables.h
-COMPONENTS = {"plant": "PLANT", "controller": "CONTROLLER"}
 #: the FMI 2.0 functions of a co-simulation FMU (the common ones and those of co-simulation)
 FMI2_CO_SIMULATION = {
     "fmi2GetTypesPlatform", "fmi2GetVersion", "fmi2SetDebugLogging", "fmi2Instantiate",
@@ -113,37 +112,27 @@ def test_shared_libraries_export_only_the_fmi_functions(native_fmus, tmp_path):
         assert {name for _, name in exported} == FMI2_CO_SIMULATION
 
 
-def _variables_header(fmus: dict[str, Path]) -> str:
-    """hil_variables.h: the GUID and value references of each component's FMU."""
-    lines = ["/* hil_variables.h: written by tests/test_hil_image.py from the FMUs' XML */"]
-    for component, macro in COMPONENTS.items():
-        md = read_model_description(str(fmus[component]))
-        lines.append(f'#define {macro}_GUID "{md.guid}"')
-        lines += [f"#define {macro}_VR_{v.name.upper()} {v.valueReference}u"
-                  for v in md.modelVariables]
-    return "\n".join(lines) + "\n"
-
-
 @pytest.mark.parametrize("compiler", ["gcc", "clang"])
 def test_hil_image_compiles_without_warnings(native_fmus, tmp_path, compiler):
     cc = require_tool(compiler, f"apt-get install {compiler}")
-    (tmp_path / "hil_variables.h").write_text(_variables_header(native_fmus))
-    proc = subprocess.run([cc, *OBJECT_FLAGS, *WARNINGS, "-I", str(STANDARD_HEADERS), "-I",
-                           str(tmp_path), "-o", str(tmp_path / "hil_image.o"),
-                           str(HOSTS / "hil_image.c")], capture_output=True, text=True,
-                          check=False)
-    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    (tmp_path / "hil_variables.h").write_text(variables_header(native_fmus))
+    for source in ("hil_image.c", "closed_loop.c"):
+        proc = subprocess.run([cc, *OBJECT_FLAGS, *WARNINGS, "-I", str(STANDARD_HEADERS), "-I",
+                               str(tmp_path), "-o", str(tmp_path / f"{source}.o"),
+                               str(HOSTS / source)], capture_output=True, text=True,
+                              check=False)
+        assert proc.returncode == 0 and proc.stderr == "", (source, proc.stderr)
 
 
 def test_hil_image_runs_the_closed_loop_bit_identical(native_fmus, prefixed_objects, tmp_path,
                                                      project_fmu_cache):
     gcc = require_tool("gcc", "apt-get install gcc")
     objects = [obj for objs in prefixed_objects.values() for obj in objs]
-    (tmp_path / "hil_variables.h").write_text(_variables_header(native_fmus))
+    (tmp_path / "hil_variables.h").write_text(variables_header(native_fmus))
     image = tmp_path / "hil_image"
     subprocess.run([gcc, *OBJECT_FLAGS[:-1], *WARNINGS, "-static", "-I", str(STANDARD_HEADERS),
                     "-I", str(tmp_path), "-o", str(image), str(HOSTS / "hil_image.c"),
-                    *map(str, objects), "-lm"], check=True)
+                    str(HOSTS / "closed_loop.c"), *map(str, objects), "-lm"], check=True)
     # static: no symbol left for a loader
     assert [name for kind, name in _nm("--undefined-only", str(image)) if kind == "U"] == []
     proc = subprocess.run([str(image)], capture_output=True, text=True, check=False)
