@@ -2,7 +2,7 @@
 
 ``project_fmu(name)`` returns the path of ``BicyclePlant.fmu``, ``SteeringController.fmu``,
 ``SteeringControllerNative.fmu`` or ``BicyclePlantNative.fmu`` (the native FMUs are compiled from
-C; they need gcc), built on first use from its build spec (:data:`SPECS`, defined beside each
+C with zig, the ``ziglang`` dependency, for every platform of :mod:`fmukit.platforms`), built on first use from its build spec (:data:`SPECS`, defined beside each
 builder).  The FMU lives in ``<cache>/<name>-<hash>/<name>.fmu`` where ``<cache>`` is
 :func:`cosim.engine.unpack.cache_dir` and ``<hash>`` is a SHA-256 (first 16 hex digits) of
 exactly the spec's inputs (:func:`source_files`: the bundled, carried and build files, and the

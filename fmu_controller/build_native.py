@@ -26,7 +26,7 @@ MODEL_HEADERS = ("controller_law.h",)
 SPEC = FmuSpec(
     model_identifier="SteeringControllerNative", kind="native",
     description=build.SPEC.description,
-    generation_tool="bikefmu fmu_controller/build_native.py (gcc)",
+    generation_tool="bikefmu fmu_controller/build_native.py (zig cc)",
     guid_namespace=uuid.uuid5(uuid.NAMESPACE_URL,
                               "bikefmu:fmu_controller:SteeringControllerNative"),
     table=build.SPEC.table, capabilities=source_fmu.CAPABILITIES,
@@ -41,6 +41,6 @@ def build_native_controller_fmu(out_dir: Path) -> Path:
     """Build ``SteeringControllerNative.fmu`` into ``out_dir`` (created if needed); return its path.
 
     Raises:
-        fmukit.source_fmu.NativeBuildError: if gcc is missing or fails.
+        fmukit.platforms.NativeBuildError: if zig is missing or fails.
     """
     return source_fmu.write_source_fmu(SPEC, out_dir)

@@ -2,7 +2,7 @@
 
 BicyclePlant.fmu and SteeringController.fmu; with ``--native`` also
 SteeringControllerNative.fmu and BicyclePlantNative.fmu (the controller and the plant compiled
-from C with gcc, no Python needed).  Each FMU is built in a temporary directory and written
+from C with zig for every platform of :mod:`fmukit.platforms`, no Python needed).  Each FMU is built in a temporary directory and written
 into DIR atomically (:func:`cosim.engine.files.write_atomic`): DIR holds the previous FMU or
 the complete new one, never a part.  Exit status 2 for a bad parameter set or a DIR that is
 (or is under) a file, 1 if a native build fails or an FMU cannot be written (a full disk; one
@@ -72,5 +72,6 @@ def add_build_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--native", action="store_true",
                         help="also build SteeringControllerNative.fmu and "
                              "BicyclePlantNative.fmu: the controller and the plant as C source "
-                             "FMUs with binaries compiled by gcc (no Python needed)")
+                             "FMUs with binaries for Linux, Windows and macOS (no "
+                             "Python needed)")
     parser.set_defaults(func=_build)

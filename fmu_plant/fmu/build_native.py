@@ -45,7 +45,7 @@ def native_plant_spec(params: BicycleParameters | None = None) -> FmuSpec:
     generated = plant_variables(model_description(python, {}), params)
     return FmuSpec(
         model_identifier="BicyclePlantNative", kind="native", description=python.description,
-        generation_tool="bikefmu fmu_plant/fmu/build_native.py (gcc)",
+        generation_tool="bikefmu fmu_plant/fmu/build_native.py (zig cc)",
         guid_namespace=uuid.uuid5(uuid.NAMESPACE_URL, "bikefmu:fmu_plant:BicyclePlantNative"),
         table=python.table, capabilities=source_fmu.CAPABILITIES,
         c_files={**source_fmu.fmi_layer_files(),
@@ -67,6 +67,6 @@ def build_native_plant_fmu(out_dir: Path, params: BicycleParameters | None = Non
     ``build_plant_fmu``.
 
     Raises:
-        fmukit.source_fmu.NativeBuildError: if gcc is missing or fails.
+        fmukit.platforms.NativeBuildError: if zig is missing or fails.
     """
     return source_fmu.write_source_fmu(native_plant_spec(params), out_dir)
