@@ -1,9 +1,11 @@
 """Co-simulation of the bicycle's FMUs: what a script needs.
 
-    from cosim import load_scenario, resolve_scenario, simulate, write_csv, plot_result
+    from cosim import (load_scenario, plot_result, read_result, resolve_scenario, simulate,
+                       write_csv)
     result = simulate(load_scenario(resolve_scenario("modified_straight"),
                                     {"experiment.stop": 5.0}))
-    write_csv(result, "run.csv"); plot_result(result, "run.png")
+    write_csv(result, "run.csv"); plot_result(result, "run.png")  # and run.json, the sidecar
+    again = read_result("run.csv")  # the same Result, from run.csv and run.json
 
 :func:`load_scenario` knows the project's component types (``type = "plant"`` etc., the FMUs
 built on first use); the generic master is :mod:`cosim.engine`.  Sweeps, Monte-Carlo studies
@@ -21,8 +23,9 @@ import importlib
 
 #: public name -> the module that defines it
 _EXPORTS = {
-    **dict.fromkeys(("Result", "Scenario", "ScenarioError", "SimulationInterrupted",
-                     "loop_latencies", "simulate", "write_csv"), "cosim.engine"),
+    **dict.fromkeys(("Result", "ResultFileError", "Scenario", "ScenarioError",
+                     "SimulationInterrupted", "loop_latencies", "read_result", "simulate",
+                     "write_csv"), "cosim.engine"),
     **dict.fromkeys(("ExportWarning", "write_osp", "write_ssp"), "cosim.export"),
     "plot_result": "cosim.plot",
     **dict.fromkeys(("COMPONENT_TYPES", "load_scenario", "load_scenario_text", "project_fmu",

@@ -9,6 +9,7 @@ import threading
 import uuid
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 #: published reference data, in this project's sign convention (each file names its source)
@@ -95,6 +96,43 @@ def meijaard_reference() -> dict:
 def basu_mandal_reference() -> dict:
     """Basu-Mandal et al. (2007) Table 1 state, converted to this project's convention."""
     return load_reference("basu_mandal_2007_table1.json")
+
+
+def read_sidecar(csv: Path) -> dict:
+    """The JSON sidecar ``NAME.json`` of a result CSV ``NAME.csv`` (of a ``.part`` file: its
+    ``NAME.csv.PID-TOKEN.json``), as it is on disk."""
+    return json.loads(Path(csv).with_suffix(".json").read_text(encoding="utf-8"))
+
+
+def read_by_every_reader(csv: Path, *, numeric: bool = False) -> np.ndarray:
+    """Read a CSV file of the project with ``numpy.genfromtxt(names=True, delimiter=",")``,
+    the csv module, pandas (when installed) and, for a file of numbers only (``numeric``: a
+    run's CSV), ``fmpy.util.read_csv``; assert that they agree on the column names, the
+    number of rows and (fmpy) every number; return genfromtxt's array (``dtype=None``: integer
+    columns, Booleans 0/1 among them, as int64, text as str)."""
+    import csv as csv_module
+
+    data = np.genfromtxt(csv, names=True, delimiter=",", dtype=None, encoding="utf-8",
+                         deletechars="", ndmin=1)
+    names = list(data.dtype.names)
+    with open(csv, newline="", encoding="utf-8") as fh:
+        rows = list(csv_module.reader(fh))
+    assert rows[0] == names and all(len(r) == len(names) for r in rows[1:])
+    assert len(rows) - 1 == len(data)
+    try:
+        import pandas
+    except ImportError:
+        pass
+    else:
+        frame = pandas.read_csv(csv)
+        assert list(frame.columns) == names and len(frame) == len(data)
+    if numeric:
+        from fmpy.util import read_csv
+        traj = read_csv(csv)
+        assert list(traj.dtype.names) == names and len(traj) == len(data)
+        for name in names:
+            np.testing.assert_array_equal(traj[name], data[name].astype(float))
+    return data
 
 
 @pytest.fixture(scope="session")

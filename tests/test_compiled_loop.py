@@ -14,7 +14,7 @@ import re
 
 import numpy as np
 import pytest
-from conftest import FALLING_BICYCLE, probe_loop, require_built, toml_connections
+from conftest import FALLING_BICYCLE, probe_loop, read_sidecar, require_built, toml_connections
 
 from cosim import load_scenario, resolve_scenario, shipped_scenarios, simulate
 from cosim.cli import main
@@ -244,9 +244,8 @@ def test_run_loop_option(tmp_path, capsys):
         out = tmp_path / loop
         assert main(["run", "straight", "--set", "experiment.stop=0.3", "--loop", loop,
                      "--output-dir", str(out)]) == 0
-        assert f"# loop: {loop}\n" in (out / "straight.csv").read_text()
-    body = [(tmp_path / loop / "straight.csv").read_text().split("# loop: ")[1].split("\n", 1)[1]
-            for loop in ("python", "compiled")]
+        assert read_sidecar(out / "straight.csv")["loop"] == loop
+    body = [(tmp_path / loop / "straight.csv").read_bytes() for loop in ("python", "compiled")]
     assert body[0] == body[1]
     assert main(["run", "straight", "--loop", "fast", "--output-dir", str(tmp_path)]) == 2
     assert "loop 'fast': allowed: auto, python, compiled" in capsys.readouterr().err

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import FALLING_BICYCLE
+from conftest import FALLING_BICYCLE, read_sidecar
 
 from cosim import shipped_scenarios
 from cosim.cli import main
@@ -14,12 +14,8 @@ pytestmark = pytest.mark.usefixtures("project_fmu_cache")
 
 
 def _rows(csv):
-    lines = csv.read_text().splitlines()
-    header = dict(ln[2:].split(": ", 1) if ": " in ln else (ln[2:].rstrip(":"), "")
-                  for ln in lines if ln.startswith("# "))
-    body = [ln for ln in lines if not ln.startswith("#")]
-    data = np.genfromtxt(body, delimiter=",", names=True, ndmin=1)
-    return header, data
+    """(the sidecar, the rows as numpy.genfromtxt reads the plain CSV)."""
+    return read_sidecar(csv), np.genfromtxt(csv, delimiter=",", names=True, ndmin=1)
 
 
 def test_list(capsys):
@@ -42,7 +38,7 @@ def test_shipped_scenario_end_to_end(tmp_path, capsys):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     header, data = _rows(csv)
     assert header["status"] == "ok" and header["coupling"] == "feedthrough"
-    assert header["overrides"] == "experiment.stop=0.5"
+    assert header["overrides"] == {"experiment.stop": 0.5}
     assert len(data) == 51 and data["time"][-1] == 0.5
     assert str(csv) in capsys.readouterr().out
 
@@ -56,8 +52,8 @@ def test_failed_run_exit_1_and_complete_csv(tmp_path, capsys):
     assert "failed at t =" in err and "fell" in err
     header, data = _rows(tmp_path / "out" / "fall.csv")
     assert header["status"] == "failed" and "fell" in header["reason"]
-    fail_time = float(header["fail time"])
-    assert int(header["rows"]) == len(data) == round(fail_time / 0.02)
+    fail_time = header["fail_time"]
+    assert header["rows"] == len(data) == round(fail_time / 0.02)
     assert data["time"][-1] == pytest.approx(fail_time - 0.02)
     assert (tmp_path / "out" / "fall.png").exists()
 
@@ -102,7 +98,7 @@ def test_ctrl_c_writes_partial_results_and_exits_130(tmp_path, capsys, sigint_af
     header, data = _rows(tmp_path / "straight.csv")
     assert header["status"] == "interrupted"
     assert 1 < len(data) < 2000001
-    assert data["time"][-1] == pytest.approx(float(header["fail time"]))
+    assert data["time"][-1] == pytest.approx(header["fail_time"])
 
 
 @pytest.mark.parametrize("where", ["a file", "under a file"])

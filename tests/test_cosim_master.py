@@ -6,7 +6,7 @@ import shutil
 
 import numpy as np
 import pytest
-from conftest import FALLING_BICYCLE, probe_loop, toml_connections
+from conftest import FALLING_BICYCLE, probe_loop, read_sidecar, toml_connections
 from fmpy import extract, instantiate_fmu, read_model_description
 
 from cosim import load_scenario, loop_latencies, project_fmu, simulate, write_csv
@@ -202,17 +202,21 @@ def test_csv_identical_bytes_for_identical_runs(loop, tmp_path):
     a = write_csv(simulate(loop(experiment__stop=0.2)), tmp_path / "a.csv")
     b = write_csv(simulate(loop(experiment__stop=0.2)), tmp_path / "b.csv")
     assert a.read_bytes() == b.read_bytes()
-    lines = a.read_text().splitlines()
-    header = [ln for ln in lines if ln.startswith("# ")]
-    keys = [ln[2:].split(":", 1)[0] for ln in header]
-    for key in ("scenario", "overrides", "version fmpy", "version pythonfmu", "version numpy",
-                "version bikefmu", "coupling", "step", "status", "loop latency", "fail time"):
-        assert key in keys, key
-    assert "# overrides: experiment.stop=0.2" in lines
-    data = [ln for ln in lines if not ln.startswith("#")]
-    assert data[0].split(",")[0] == "time" and len(data) == 1 + 21
+    assert a.with_suffix(".json").read_bytes() == b.with_suffix(".json").read_bytes().replace(
+        b'"csv": "b.csv"', b'"csv": "a.csv"')  # the sidecars differ in the CSV's name alone
+    header = read_sidecar(a)
+    assert list(header)[:4] == ["format", "csv", "csv_bytes", "csv_sha256"]
+    for key in ("scenario", "overrides", "versions", "coupling", "step", "status",
+                "loop_latency", "fail_time", "rows", "columns"):
+        assert key in header, key
+    assert set(header["versions"]) == {"bikefmu", "fmpy", "pythonfmu", "numpy"}
+    assert header["overrides"] == {"experiment.stop": 0.2} and header["rows"] == 21
+    data = a.read_text().splitlines()
+    assert data[0].split(",")[0] == '"time"' and len(data) == 1 + 21
     row = data[-1].split(",")
-    assert float(row[0]) == 0.2 and all(repr(float(v)) == v for v in row)
+    assert float(row[0]) == 0.2 and len(row) == len(header["columns"])
+    for column, v in zip(header["columns"], row):  # Booleans 0/1, Reals their repr
+        assert v in ("0", "1") if column["type"] == "Boolean" else repr(float(v)) == v, column
 
 
 def test_loop_latencies_name_the_loop(loop):

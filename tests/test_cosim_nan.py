@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 from conftest import SENSOR_LOOP_CONNECTIONS as CONNECTIONS
-from conftest import build_faulty_sensor
+from conftest import build_faulty_sensor, read_sidecar
 
 from cosim import load_scenario, simulate, studies
 from cosim.cli import main
@@ -86,13 +86,11 @@ def test_nan_run_exits_1_with_every_row_in_the_csv(scenario, tmp_path, capsys):
     assert main(["run", str(scenario()), "--output-dir", str(out)]) == 1
     err = capsys.readouterr().err
     assert "failed at t =" in err and "NaN in sensor.y" in err
-    lines = (out / "faulty_sensor.csv").read_text().splitlines()
-    header = dict(ln[2:].split(": ", 1) for ln in lines if ln.startswith("# ") and ": " in ln)
+    header = read_sidecar(out / "faulty_sensor.csv")
     assert header["status"] == "failed" and header["reason"].startswith("NaN in sensor.y")
-    assert float(header["fail time"]) == pytest.approx(FAIL_TIME, abs=1e-12)
-    body = [ln for ln in lines if not ln.startswith("#")]
-    data = np.genfromtxt(body, delimiter=",", names=True, ndmin=1)
-    assert int(header["rows"]) == len(data) == round(FAIL_TIME / H) + 1
+    assert header["fail_time"] == pytest.approx(FAIL_TIME, abs=1e-12)
+    data = np.genfromtxt(out / "faulty_sensor.csv", delimiter=",", names=True, ndmin=1)
+    assert header["rows"] == len(data) == round(FAIL_TIME / H) + 1
     assert data["time"][-1] == pytest.approx(FAIL_TIME, abs=1e-12)
     assert np.isnan(data["sensory"][-1]) and np.all(np.isfinite(data["sensory"][:-1]))
     assert (out / "faulty_sensor.png").exists()

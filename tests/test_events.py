@@ -11,11 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import CLOSED_LOOP_CONNECTIONS
+from conftest import CLOSED_LOOP_CONNECTIONS, read_sidecar
 
-from cosim import load_scenario, simulate
+from cosim import load_scenario, simulate, write_csv
 from cosim.engine.model import ScenarioError
-from cosim.engine.results import csv_header
 from cosim.project import PLANT, project_fmu
 
 pytestmark = pytest.mark.usefixtures("project_fmu_cache")
@@ -173,12 +172,11 @@ def test_an_idle_component_takes_an_event_at_its_next_step(tmp_path):
     assert (offset[k], offset[k + 1]) == (0.0, -0.02)
 
 
-def test_the_csv_header_lists_the_events(tmp_path):
-    result = simulate(_scenario(tmp_path))
-    header = csv_header(result).decode()
-    assert "# event 0: t = 0.5 s: plant.gyro_drift = -0.02, plant.noise_std = 0.001\n" in header
-    assert ("# event 1: t = 1.0 s: controller.c1 = -3.0, controller.eps = 0.05, "
-            "plant.steer_rate_limit = 0.5\n") in header
+def test_the_sidecar_lists_the_events(tmp_path):
+    csv = write_csv(simulate(_scenario(tmp_path)), tmp_path / "events.csv")
+    assert read_sidecar(csv)["events"] == [
+        "t = 0.5 s: plant.gyro_drift = -0.02, plant.noise_std = 0.001",
+        "t = 1.0 s: controller.c1 = -3.0, controller.eps = 0.05, plant.steer_rate_limit = 0.5"]
 
 
 def test_events_by_overrides(tmp_path):

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import read_sidecar
 
 from cosim.project import load_scenario, resolve_scenario
 
@@ -54,14 +55,8 @@ def _popen(*args: str) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _header(path: Path) -> dict[str, str]:
-    return dict(ln[2:].split(": ", 1) if ": " in ln else (ln[2:].rstrip(":"), "")
-                for ln in path.read_text().splitlines() if ln.startswith("# "))
-
-
 def _rows(path: Path) -> np.ndarray:
-    lines = [ln for ln in path.read_text().splitlines() if not ln.startswith("#")]
-    return np.genfromtxt(lines, delimiter=",", names=True, ndmin=1)
+    return np.genfromtxt(path, delimiter=",", names=True, ndmin=1)
 
 
 def _one_line(proc: subprocess.CompletedProcess, code: int, *texts: str) -> str:
@@ -85,9 +80,8 @@ def unpacked():
 # -- result files -----------------------------------------------------------------------------
 
 def _streamed_rows(part: Path) -> int:
-    """The data rows in a run's .part file (its commented header and column names aside)."""
-    lines = [line for line in part.read_text().splitlines() if not line.startswith("#")]
-    return max(0, len(lines) - 1)
+    """The data rows in a run's .part file (its header row aside)."""
+    return max(0, len(part.read_text().splitlines()) - 1)
 
 
 def _wait_for_part(directory: Path, pid: int, rows: int = 2) -> None:
@@ -122,8 +116,8 @@ def test_two_runs_into_one_directory_never_mix_rows(tmp_path, unpacked):
     # the CSV is the complete file of the run renamed last: which one that is depends on how
     # far the long run got while the short one started (the machine's load)
     csv = tmp_path / "modified_straight_native.csv"
-    header, rows = _header(csv), _rows(csv)
-    assert header["status"] == "ok" and int(header["rows"]) == len(rows) in (301, 400001)
+    header, rows = read_sidecar(csv), _rows(csv)
+    assert header["status"] == "ok" and header["rows"] == len(rows) in (301, 400001)
     np.testing.assert_allclose(rows["time"], np.arange(len(rows)) * 0.01, atol=1e-9)
     assert not list(tmp_path.glob("*.part"))
 
@@ -143,9 +137,9 @@ def test_sigterm_and_sighup_end_a_run_as_ctrl_c_does(tmp_path, unpacked, signum)
     assert proc.returncode == 128 + signum, stderr
     assert stderr.count("\n") == 1 and f"interrupted ({name}) at t = " in stderr
     csv = tmp_path / "modified_straight_native.csv"
-    header, rows = _header(csv), _rows(csv)
+    header, rows = read_sidecar(csv), _rows(csv)
     assert header["status"] == "interrupted" and name in header["reason"]
-    assert int(header["rows"]) == len(rows) == round(float(header["fail time"]) / 0.01) + 1
+    assert header["rows"] == len(rows) == round(header["fail_time"] / 0.01) + 1
     assert len(rows) > 2
     assert (tmp_path / "modified_straight_native.png").is_file()
     assert not list(tmp_path.glob("*.part"))

@@ -2,10 +2,11 @@
 
 * an inf in a recorded value fails the run as a NaN does (the rows before it kept);
 * result files are written atomically: a full disk (RLIMIT_FSIZE) or a kill during the write
-  keeps the previous file;
+  keeps the previous files (the CSV and its sidecar);
 * a run's rows are estimated up front (refused if they cannot fit, warned about above a
   threshold) and streamed to disk as the run goes: a killed run leaves a readable
-  ``NAME.csv.PID-TOKEN.part``, a finished one a CSV with the same bytes as ``write_csv``;
+  ``NAME.csv.PID-TOKEN.part`` and its sidecar, a finished one a CSV and a sidecar with the
+  same bytes as ``write_csv``'s;
 * the plant FMUs refuse a doStep of more than 10^6 RK4 substeps, and ``bikefmu run`` refuses
   such a scenario up front;
 * Ctrl-C ends a run at the next communication point, files complete;
@@ -27,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import FALLING_BICYCLE, probe_loop
+from conftest import FALLING_BICYCLE, probe_loop, read_sidecar
 
 from cosim import load_scenario, project_fmu, resolve_scenario, simulate, write_csv
 from cosim.cli import main
@@ -57,16 +58,11 @@ def _python(code: str, *, timeout: float = 120, fsize: int | None = None,
                           capture_output=True, text=True, timeout=timeout, check=False)
 
 
-def _header(path: Path) -> dict[str, str]:
-    return dict(ln[2:].split(": ", 1) if ": " in ln else (ln[2:].rstrip(":"), "")
-                for ln in path.read_text().splitlines() if ln.startswith("# "))
-
-
 def _rows(path: Path) -> np.ndarray:
     """The complete rows of a CSV of the master (a cut last line dropped)."""
     text = path.read_text()
-    lines = [ln for ln in text[:text.rfind("\n") + 1].splitlines() if not ln.startswith("#")]
-    return np.genfromtxt(lines, delimiter=",", names=True, ndmin=1)
+    return np.genfromtxt(text[:text.rfind("\n") + 1].splitlines(), delimiter=",", names=True,
+                         ndmin=1)
 
 
 # --- inf ---------------------------------------------------------------------------------
@@ -93,15 +89,16 @@ def test_inf_run_exits_1_with_the_rows_in_the_csv(inf_scenario, tmp_path, capsys
     out = tmp_path / "out"
     assert main(["run", str(inf_scenario), "--output-dir", str(out)]) == 1
     assert "failed at t = 0.25 s: inf in probe.y" in capsys.readouterr().err
-    header = _header(out / "inf_sensor.csv")
+    header = read_sidecar(out / "inf_sensor.csv")
     assert header["status"] == "failed" and header["reason"].startswith("inf in probe.y")
-    assert int(header["rows"]) == len(_rows(out / "inf_sensor.csv")) == 26
+    assert header["rows"] == len(_rows(out / "inf_sensor.csv")) == 26
 
 
 # --- atomic result files -----------------------------------------------------------------
 
 WRITE_BIG_CSV = """
-from cosim.engine.results import Result, make_data, write_csv
+from cosim.engine.results import Result, make_data
+from cosim.engine.resultfile import write_csv
 import numpy as np
 rows = np.column_stack([np.arange(20000) * 0.01, np.random.default_rng(0).random((20000, 3))])
 result = Result(data=make_data(["a", "b", "c"], rows), scenario="s", overrides={},
@@ -117,12 +114,14 @@ except OSError as exc:
 def test_a_full_disk_keeps_the_previous_csv(tmp_path):
     path = tmp_path / "run.csv"
     path.write_text("the previous result\n")
+    path.with_suffix(".json").write_text("its previous sidecar\n")
     proc = _python(WRITE_BIG_CSV.replace("PATH", repr(str(path))), fsize=100_000)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith(f"WriteError cannot write {path}: File too large; the "
                                   "previous file is kept")
     assert path.read_text() == "the previous result\n"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv"]
+    assert path.with_suffix(".json").read_text() == "its previous sidecar\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv", "run.json"]
 
 
 @pytest.mark.fault_injection
@@ -141,7 +140,7 @@ def test_run_on_a_full_disk_exits_1_and_keeps_the_previous_files(tmp_path):
     simulate(load_scenario(resolve_scenario("straight"), {"experiment.stop": 0.1}))  # unpack
     out = tmp_path / "out"
     out.mkdir()
-    for name in ("straight.csv", "straight.png"):
+    for name in ("straight.csv", "straight.json", "straight.png"):
         (out / name).write_text(f"previous {name}\n")
     run = f"""
     from cosim.cli import main
@@ -153,6 +152,8 @@ def test_run_on_a_full_disk_exits_1_and_keeps_the_previous_files(tmp_path):
     assert proc.stderr.count("\n") == 1 and "cannot write" in proc.stderr
     assert re.search(r"straight\.csv\.\d+-[0-9a-f]{8}\.part: File too large; the previous file "
                      "is kept", proc.stderr), proc.stderr
+    assert [(out / n).read_text() for n in ("straight.csv", "straight.json")] == [
+        "previous straight.csv\n", "previous straight.json\n"]
     proc = _python(run.replace("{stop}", "0.02").replace(
         '"--output-dir"', '"--set", "outputs.variables=[\\"plant.theta\\"]", "--output-dir"'),
         fsize=30_000)  # the CSV fits, the PNG does not
@@ -160,8 +161,9 @@ def test_run_on_a_full_disk_exits_1_and_keeps_the_previous_files(tmp_path):
     assert f"cannot write {out / 'straight.png'}: File too large; the previous file is kept" \
         in proc.stderr
     assert (out / "straight.png").read_text() == "previous straight.png\n"
-    assert _header(out / "straight.csv")["status"] == "ok"
-    assert sorted(p.name for p in out.iterdir()) == ["straight.csv", "straight.png"]
+    assert read_sidecar(out / "straight.csv")["status"] == "ok"
+    assert sorted(p.name for p in out.iterdir()) == ["straight.csv", "straight.json",
+                                                     "straight.png"]
 
 
 # --- sizes and streaming -----------------------------------------------------------------
@@ -223,8 +225,14 @@ def test_the_streamed_csv_is_the_written_csv(tmp_path, loop, case):
     streamed = tmp_path / "streamed.csv"
     res = simulate(scenario, loop=loop, csv=streamed)
     assert res.status == ("ok" if case == "ok" else "failed")
-    assert streamed.read_bytes() == write_csv(res, tmp_path / "written.csv").read_bytes()
-    assert len(_rows(streamed)) == len(res) and not list(tmp_path.glob("streamed.csv.*part"))
+    written = write_csv(res, tmp_path / "written.csv")
+    assert streamed.read_bytes() == written.read_bytes()
+    sidecars = [read_sidecar(streamed), read_sidecar(written)]
+    assert sidecars[0].pop("csv") == "streamed.csv" and sidecars[1].pop("csv") == "written.csv"
+    assert sidecars[0] == sidecars[1]
+    assert len(_rows(streamed)) == len(res)
+    assert sorted(p.name for p in tmp_path.glob("streamed.*")) == ["streamed.csv",
+                                                                   "streamed.json"]
 
 
 @pytest.mark.slow
@@ -273,8 +281,10 @@ def test_a_killed_run_leaves_a_readable_partial_csv(tmp_path):
         proc.wait()
     assert (tmp_path / "straight.csv").read_text() == "the previous result\n"
     (part,) = tmp_path.glob(f"straight.csv.{proc.pid}-*.part")
-    header, rows = _header(part), _rows(part)
-    assert header["status"] == "running" and header["rows"] == ""
+    header, rows = read_sidecar(part), _rows(part)  # its sidecar: straight.csv.PID-TOKEN.json
+    assert header["status"] == "running" and header["rows"] is None
+    assert header["csv_sha256"] is None and header["columns"][0] == {
+        "name": "time", "type": "Real", "unit": "s"}
     assert len(rows) >= 2 * storage.CHUNK_ROWS
     np.testing.assert_allclose(rows["time"], np.arange(len(rows)) * H, atol=1e-9)
 
@@ -329,9 +339,9 @@ def test_ctrl_c_ends_the_run_with_complete_files(tmp_path, capsys, sigint_after,
                  "--loop", loop, "--output-dir", str(tmp_path)])
     assert code == 130 and "interrupted" in capsys.readouterr().err
     csv = tmp_path / "modified_straight_native.csv"
-    header, rows = _header(csv), _rows(csv)
+    header, rows = read_sidecar(csv), _rows(csv)
     assert header["status"] == "interrupted" and header["loop"] == loop
-    assert int(header["rows"]) == len(rows) == round(float(header["fail time"]) / H) + 1
+    assert header["rows"] == len(rows) == round(header["fail_time"] / H) + 1
     assert (tmp_path / "modified_straight_native.png").exists()
     assert not list(tmp_path.glob("modified_straight_native.csv.*part"))
 

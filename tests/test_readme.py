@@ -49,10 +49,10 @@ def test_the_main_job_runs_as_shown(tmp_path, project_fmu_cache):
     assert done.returncode == 0, done.stderr
     csv, png = tmp_path / "results" / "modified_straight.csv", tmp_path / "results" / (
         "modified_straight.png")
-    rows = [line for line in csv.read_text(encoding="utf-8").splitlines()
-            if line and not line.startswith("#")]
+    rows = csv.read_text(encoding="utf-8").splitlines()
     assert len(rows) == 1 + 6001  # the header, then t = 0 to 60 s every 10 ms
-    assert rows[0].split(",")[0].strip('"') == "time"
+    assert rows[0].split(",")[0] == '"time"'
+    assert csv.with_suffix(".json").is_file()  # the metadata: its sidecar
     assert png.stat().st_size > 10_000
 
 

@@ -5,7 +5,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from conftest import CLOSED_LOOP_CONNECTIONS
+from conftest import CLOSED_LOOP_CONNECTIONS, read_by_every_reader
 
 from cosim import studies
 from cosim.cli import main
@@ -166,8 +166,8 @@ def test_run_grid_end_to_end(scenario, tmp_path):
         assert "ScenarioError" in by[(c1, 0.03)]["reason"]
     csv = studies.write_rows_csv(rows, tmp_path / "rows.csv")
     lines = csv.read_text().splitlines()
-    assert lines[0].split(",")[:3] == ["components.controller.start.c1", "experiment.step",
-                                       "status"]
+    assert lines[0].split(",")[:3] == ['"components.controller.start.c1"', '"experiment.step"',
+                                       '"status"']
     assert len(lines) == 5
     png = studies.heatmap(rows, "components.controller.start.c1", "experiment.step",
                         "max_abs_theta", tmp_path / "map.png")
@@ -178,8 +178,9 @@ def test_csv_and_heatmap_of_synthetic_rows(tmp_path):
     rows = [{"a": a, "b": b, "status": "ok", "reason": 'x, "y"', "m": a * b, "flag": a > 1}
             for a in (1, 2) for b in (0.5, 1.5, 2.5)]
     text = studies.write_rows_csv(rows, tmp_path / "r.csv").read_text().splitlines()
-    assert text[0] == "a,b,status,reason,m,flag"
-    assert text[1] == '1,0.5,ok,"x, ""y""",0.5,false'
+    assert text[0] == '"a","b","status","reason","m","flag"'
+    assert text[1] == "1,0.5,ok,x; 'y',0.5,0"  # no cell quoted: every line splits at commas
+    assert text[4] == "2,0.5,ok,x; 'y',1.0,1"
     xs, ys, Z = studies.grid_matrix(rows, "a", "b", "m")
     assert xs == [1, 2] and ys == [0.5, 1.5, 2.5] and Z[2, 1] == 5.0
     studies.heatmap(rows, "a", "b", "m", tmp_path / "h.png")
@@ -250,8 +251,12 @@ def test_cli_grid_writes_csv_and_heatmap(scenario, tmp_path, capsys):
     assert status == 0
     assert "4 runs, 0 failed" in capsys.readouterr().out
     lines = (out / "sweep_test_sweep.csv").read_text().splitlines()
-    assert len(lines) == 5 and lines[0].startswith("components.controller.start.c1,"
-                                                   "experiment.step,experiment.stop,status")
+    assert len(lines) == 5 and lines[0].startswith('"components.controller.start.c1",'
+                                                   '"experiment.step","experiment.stop","status"')
+    data = read_by_every_reader(out / "sweep_test_sweep.csv")
+    assert list(data["status"]) == ["ok"] * 4 and data["fallen"].dtype == np.int64
+    assert list(data["fallen"]) == [0] * 4  # Booleans 0/1
+    assert list(data["experiment.step"]) == [0.01, 0.02, 0.01, 0.02]
     assert (out / "sweep_test_sweep_max_abs_theta.png").is_file()
 
 
@@ -265,11 +270,13 @@ def test_cli_latency_writes_map_and_critical_delays(scenario, tmp_path, capsys):
     assert status == 0
     text = capsys.readouterr().out
     assert "2 cells: co-simulation agrees with the prediction in 2" in text
-    lines = (out / "sweep_test_latency.csv").read_text().splitlines()
-    header = lines[0].split(",")
+    data = read_by_every_reader(out / "sweep_test_latency.csv")
     for col in ("step", "delay", "observed", "rho", "predicted", "near_boundary", "agree"):
-        assert col in header
+        assert col in data.dtype.names
+    assert len(data) == 2 and list(data["agree"]) == [1, 1]  # Booleans 0/1
     assert (out / "sweep_test_latency.png").is_file()
     crit = (out / "sweep_test_critical_delay.csv").read_text().splitlines()
-    assert crit[0] == "omega0,critical_delay_h0.05" and len(crit) == 4
+    assert crit[0] == '"omega0","critical_delay_h0.05"' and len(crit) == 4
+    data = read_by_every_reader(out / "sweep_test_critical_delay.csv", numeric=True)
+    assert list(data["omega0"]) == [6.0, 7.0, 8.0]
     assert (out / "sweep_test_critical_delay.png").is_file()

@@ -211,6 +211,19 @@ def _loop_of(scenario: Scenario, loop: str) -> tuple[bool, str]:
     return (True, "compiled") if why is None else (False, f"python ({why})")
 
 
+def _column_types_and_units(scenario: Scenario) -> dict[str, dict[str, str]]:
+    """``types`` and ``units`` of the Result of ``scenario``: each recorded column's FMI type
+    and unit (only the columns that have one), from the FMUs' model descriptions."""
+    types, units = {}, {}
+    for column in scenario.outputs.variables:
+        comp, var = column.split(".", 1)
+        variable = scenario.components[comp].variables[var]
+        types[column] = variable.type
+        if variable.unit is not None:
+            units[column] = variable.unit
+    return {"types": types, "units": units}
+
+
 def simulate(scenario: Scenario, *, loop: str = "auto", csv: str | Path | None = None,
              progress: Callable[[int], None] | None = None) -> Result:
     """Run ``scenario`` (module docstring) and return the Result.
@@ -229,7 +242,7 @@ def simulate(scenario: Scenario, *, loop: str = "auto", csv: str | Path | None =
         overrides=scenario.overrides, coupling=exp.coupling, step=exp.step,
         delays={c.label: c.delay for c in scenario.connections},
         loops=loop_latencies(scenario), loop=loop_text,
-        events=[str(e) for e in scenario.events])
+        events=[str(e) for e in scenario.events], **_column_types_and_units(scenario))
     instances: dict[str, Instance] = {}
     store: RowStore | None = None
     stream: CsvStream | None = None

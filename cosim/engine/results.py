@@ -1,23 +1,23 @@
-"""Results of a co-simulation run: the Result record and its CSV file.
+"""Results of a co-simulation run: the Result record.
 
 ``Result.data`` is a numpy structured array with a ``time`` field and one float64 field per
 recorded ``"component.variable"`` (Booleans as 0.0/1.0); it holds every row of the run, or,
 for a run streamed to a CSV file that does not fit in memory, every ``stride``-th row
-(:mod:`cosim.engine.storage`).  The CSV file has the metadata as commented header lines
-(``# key: value``), the column names, then one row per sample with ``repr`` floats: identical
-inputs give identical bytes (no timestamps, no host names).  ``write_csv`` writes it
-atomically (:func:`cosim.engine.files.write_atomic`).
+(:mod:`cosim.engine.storage`).  ``Result.types`` and ``Result.units`` give each recorded
+column's FMI type and unit; :meth:`Result.metadata` is what ran, as the sidecar of the result
+files holds it (:mod:`cosim.engine.resultfile`: the CSV, its sidecar, ``write_csv``,
+``read_result``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from cosim.engine.files import write_atomic
+#: the FMI types recorded as integers (written as such: :mod:`cosim.engine.resultfile`)
+INTEGER_TYPES = ("Integer", "Boolean", "Enumeration")
 
 
 def versions() -> dict[str, str]:
@@ -57,6 +57,11 @@ class Result:
     #: the scenario's events, each as text (``Event.__str__``), in the order they are set
     events: list[str] = field(default_factory=list)
     versions: dict[str, str] = field(default_factory=versions)
+    #: {recorded column: its FMI type} ("Real", "Integer", "Boolean"; a column not given:
+    #: "Real")
+    types: dict[str, str] = field(default_factory=dict)
+    #: {recorded column: its unit} (a column not given has none); ``time`` is in s
+    units: dict[str, str] = field(default_factory=dict)
 
     @property
     def loop_latency(self) -> float | None:
@@ -74,27 +79,39 @@ class Result:
         """The number of rows of the run (``data`` may hold fewer: ``stride``)."""
         return len(self.data) if self.rows is None else self.rows
 
-    def metadata(self) -> dict[str, str]:
-        """The header lines of the CSV, in order ({key: value text})."""
-        meta = {"scenario": self.scenario}
-        meta["overrides"] = ", ".join(f"{k}={v!r}" for k, v in sorted(self.overrides.items()))
-        for name, ver in self.versions.items():
-            meta[f"version {name}"] = ver
-        meta["coupling"] = self.coupling
-        meta["step"] = repr(self.step)
-        meta["loop"] = self.loop
-        for label, delay in self.delays.items():
-            meta[f"delay {label}"] = repr(delay)
-        for i, event in enumerate(self.events):
-            meta[f"event {i}"] = event
-        for label, latency in self.loops.items():
-            meta[f"loop latency {label}"] = repr(latency)
-        meta["loop latency"] = repr(self.loop_latency)
-        meta["status"] = self.status
-        meta["reason"] = self.reason
-        meta["fail time"] = repr(self.fail_time)
-        meta["rows"] = "" if self.status == "running" else str(len(self))
-        return meta
+    def type_of(self, column: str) -> str:
+        """The FMI type of a column ("Real" for ``time`` and columns not in ``types``)."""
+        return self.types.get(column, "Real")
+
+    def unit_of(self, column: str) -> str | None:
+        """The unit of a column ("s" for ``time``, None if it has none)."""
+        return "s" if column == "time" else self.units.get(column)
+
+    def metadata(self) -> dict[str, Any]:
+        """What ran and how it ended, as JSON values (the sidecar's keys but the file's own,
+        :mod:`cosim.engine.resultfile`): scenario, overrides ({key: value}, sorted),
+        versions, coupling, step (s), loop, delays ({connection: s}), events (text),
+        loop_latencies ({loop: s}), loop_latency (s, null without a loop), status, reason,
+        fail_time (s or null), rows (null while running), columns ([{name, type, unit}], time
+        first)."""
+        return {
+            "scenario": self.scenario,
+            "overrides": dict(sorted(self.overrides.items())),
+            "versions": dict(self.versions),
+            "coupling": self.coupling,
+            "step": self.step,
+            "loop": self.loop,
+            "delays": dict(self.delays),
+            "events": list(self.events),
+            "loop_latencies": dict(self.loops),
+            "loop_latency": self.loop_latency,
+            "status": self.status,
+            "reason": self.reason,
+            "fail_time": self.fail_time,
+            "rows": None if self.status == "running" else len(self),
+            "columns": [{"name": name, "type": self.type_of(name), "unit": self.unit_of(name)}
+                        for name in self.data.dtype.names],
+        }
 
 
 def make_data(columns, rows) -> np.ndarray:
@@ -109,33 +126,7 @@ def make_data(columns, rows) -> np.ndarray:
     return arr
 
 
-def _text(value: str) -> str:
-    return " ".join(str(value).split())
-
-
-def csv_header(result: Result) -> bytes:
-    """The CSV's metadata lines and column names (module docstring)."""
-    lines = [f"# {key}: {_text(value)}" for key, value in result.metadata().items()]
-    lines.append(",".join(result.data.dtype.names))
-    return ("\n".join(lines) + "\n").encode("utf-8")
-
-
-def csv_rows(values: np.ndarray) -> bytes:
-    """The CSV lines of the rows of a 2-D float array (``repr`` of each value)."""
-    return "".join(",".join(map(repr, row)) + "\n" for row in values.tolist()).encode("utf-8")
-
-
 def as_table(data: np.ndarray) -> np.ndarray:
     """The structured array of :func:`make_data` as a 2-D float array."""
     from numpy.lib.recfunctions import structured_to_unstructured
     return structured_to_unstructured(data, dtype=float)
-
-
-def write_csv(result: Result, path: str | Path) -> Path:
-    """Write the metadata header and ``result.data`` (module docstring) atomically; return the
-    path.  :class:`~cosim.engine.files.WriteError` if it cannot be written (the previous file
-    is kept); ValueError if ``data`` does not hold every row (``stride`` > 1)."""
-    if result.stride != 1:
-        raise ValueError(f"result.data holds every {result.stride}-th row only; the run's "
-                         f"CSV streamed by simulate(..., csv=PATH) has them all")
-    return write_atomic(path, [csv_header(result), csv_rows(as_table(result.data))])

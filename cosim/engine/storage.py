@@ -18,10 +18,12 @@ streamed or a ``progress`` callback wants the number of rows of each chunk.  In 
 ``Result.data``.  A streamed run also appends each chunk (at most CHUNK_ROWS rows) to
 ``PATH.PID-TOKEN.part`` (:class:`CsvStream`; a name of this run alone, so that concurrent runs
 into one PATH never mix their rows: the last to finish wins), flushed to the operating system
-after each chunk: a killed run leaves that file (header ``status: running``) with every row
-up to the last chunk (a kill during a write may cut its last line) and the previous PATH
-untouched; at the end the final header and the rows are written to PATH atomically and the
-``.part`` file is removed.  ``Result.data`` of a streamed run holds every row if they take at
+after each chunk, its sidecar ``PATH.PID-TOKEN.json`` (status ``running``) written at the
+start: a killed run leaves both files, the ``.part`` with every row up to the last chunk (a
+kill during a write may cut its last line), and the previous PATH and its sidecar untouched;
+at the end PATH and its sidecar are written together (:func:`cosim.engine.resultfile.write_result`:
+both checked before either replaces a previous file) and the ``.part`` file and its sidecar
+are removed.  ``Result.data`` of a streamed run holds every row if they take at
 most MEMORY_LIMIT bytes, else every ``stride``-th row from the first (``Result.stride``, the
 smallest that fits); the CSV has every row.
 """
@@ -41,7 +43,15 @@ import numpy as np
 
 from cosim.engine.files import WriteError, temporary, write_atomic
 from cosim.engine.model import Scenario, ScenarioError
-from cosim.engine.results import Result, csv_header, csv_rows, make_data
+from cosim.engine.resultfile import (
+    csv_header,
+    csv_rows,
+    integer_columns,
+    sidecar_bytes,
+    sidecar_path,
+    write_result,
+)
+from cosim.engine.results import Result, make_data
 from fmukit.errors import BikefmuWarning
 
 #: rows per chunk of a streamed run
@@ -151,40 +161,45 @@ def data_stride(scenario: Scenario, csv: str | Path | None) -> int:
 
 
 class CsvStream:
-    """The rows of a run appended to ``part`` (``PATH.PID-TOKEN.part``) as it goes;
-    :meth:`finish` writes PATH (module docstring).  WriteError if a write fails (``part`` is
-    then removed)."""
+    """The rows of a run appended to ``part`` (``PATH.PID-TOKEN.part``, its sidecar
+    ``PATH.PID-TOKEN.json``) as it goes; :meth:`finish` writes PATH and its sidecar (module
+    docstring).  WriteError if a write fails (``part`` and its sidecar are then removed)."""
 
     def __init__(self, path: str | Path, result: Result):
         self.path = Path(path)
         self.part = temporary(self.path, "part", hidden=False)
-        header = csv_header(dataclasses.replace(result, status="running"))
+        header = csv_header(result)
         self._body = len(header)
+        self._integers = integer_columns(result)
         self._fh: BinaryIO | None = None
         try:
             self.part.parent.mkdir(parents=True, exist_ok=True)
             self._fh = open(self.part, "xb")  # noqa: SIM115 - closed by finish or discard
             self._fh.write(header)
             self._fh.flush()
+            write_atomic(sidecar_path(self.part),
+                         [sidecar_bytes(dataclasses.replace(result, status="running"), None)])
         except OSError as exc:
             self._fail(exc)
 
     def _fail(self, exc: OSError) -> None:
         self.discard()
+        if isinstance(exc, WriteError):
+            raise exc
         kept = "the previous file is kept" if self.path.exists() else "nothing written"
         raise WriteError(f"cannot write {self.part}: {exc.strerror or exc}; {kept}") from None
 
     def write(self, values: np.ndarray) -> None:
         """Append the rows of a 2-D float array."""
         try:
-            self._fh.write(csv_rows(values))
+            self._fh.write(csv_rows(values, self._integers))
             self._fh.flush()
         except OSError as exc:
             self._fail(exc)
 
     def finish(self, result: Result) -> Path:
-        """Write PATH: ``result``'s header and the streamed rows, atomically; remove
-        ``part``; return PATH."""
+        """Write PATH and its sidecar: ``result``'s header and the streamed rows; remove
+        ``part`` and its sidecar; return PATH."""
         self._fh.close()
 
         def rows(fh: BinaryIO) -> int:
@@ -193,9 +208,10 @@ class CsvStream:
                 shutil.copyfileobj(src, fh, 2**20)
                 return os.fstat(src.fileno()).st_size - self._body
         try:
-            write_atomic(self.path, [csv_header(result)], rows)
+            write_result(result, self.path, rows)
         finally:
             self.part.unlink(missing_ok=True)
+            sidecar_path(self.part).unlink(missing_ok=True)
         return self.path
 
     def discard(self) -> None:
@@ -203,6 +219,7 @@ class CsvStream:
         if self._fh is not None:
             self._fh.close()
         self.part.unlink(missing_ok=True)
+        sidecar_path(self.part).unlink(missing_ok=True)
 
 
 class RowStore:

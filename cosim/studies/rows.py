@@ -1,9 +1,13 @@
 """Rows of runs as CSV: one cell format, files written atomically, a journal of arriving rows.
 
 A row is {column: value}; a table's columns are its rows' keys in order of first appearance
-(:func:`columns_of`) unless given.  Cells (:func:`cell`): floats as repr, booleans as
-true/false, integers as such, other values on one line, quoted (CSV style) when they hold a
-comma or a quote; a missing cell is empty.
+(:func:`columns_of`) unless given.  The header row has the column names in double quotes, as
+a run's CSV (:func:`cosim.engine.resultfile.header_line`).  Cells (:func:`cell`): floats as
+repr (``nan``, ``inf``), booleans (Python's and numpy's) as ``0``/``1`` as in a run's CSV
+(:data:`cosim.engine.resultfile.BOOLEAN_TEXT`), integers as such, other values as text on one
+line without a comma or a double quote (``,`` written as ``;``, ``"`` as ``'``), so that every
+line splits at its commas (``numpy.genfromtxt``, ``fmpy.util.read_csv``) and no cell is
+quoted; a missing cell is empty.
 
 Files are written atomically (:func:`cosim.engine.files.write_atomic`: a temporary file in
 the same directory, flushed to the disk, checked and renamed; WriteError if that fails), so a
@@ -24,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from cosim.engine.files import WriteError, write_atomic
+from cosim.engine.resultfile import BOOLEAN_TEXT, header_line
 from fmukit.errors import BikefmuError
 
 
@@ -33,18 +38,15 @@ class UnfinishedJournal(BikefmuError):
 
 def cell(value) -> str:
     """One CSV cell (module docstring)."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
+    if isinstance(value, bool | np.bool_):
+        return BOOLEAN_TEXT[bool(value)]
     if isinstance(value, float):
         return repr(value)
     if isinstance(value, (int, np.integer)):
         return str(int(value))
     if isinstance(value, np.floating):
         return repr(float(value))
-    text = " ".join(str(value).split())
-    if any(ch in text for ch in ',"'):
-        text = '"' + text.replace('"', '""') + '"'
-    return text
+    return " ".join(str(value).split()).replace(",", ";").replace('"', "'")
 
 
 def columns_of(rows: Iterable[Mapping[str, Any]]) -> list[str]:
@@ -67,7 +69,7 @@ def write_rows_csv(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike,
     table."""
     path = Path(path)
     cols = list(columns) if columns is not None else columns_of(rows)
-    lines = [csv_line(dict(zip(cols, cols)), cols)] + [csv_line(r, cols) for r in rows]
+    lines = [header_line(cols)] + [csv_line(r, cols) for r in rows]
     return write_atomic(path, [("\n".join(lines) + "\n").encode("utf-8")])
 
 
@@ -92,11 +94,11 @@ class Journal:
                 "the file elsewhere, or delete it to discard them, then run again") from None
         except OSError as exc:
             raise WriteError(f"cannot write {self.partial}: {exc.strerror or exc}") from None
-        self._write(dict(zip(self.columns, self.columns)))
+        self._write(header_line(self.columns))
 
-    def _write(self, row: Mapping[str, Any]) -> None:
+    def _write(self, line: str) -> None:
         try:
-            self._fh.write(csv_line(row, self.columns) + "\n")
+            self._fh.write(line + "\n")
             self._fh.flush()
         except OSError as exc:
             raise WriteError(f"cannot write {self.partial}: {exc.strerror or exc}; the rows "
@@ -105,7 +107,7 @@ class Journal:
     def append(self, row: Mapping[str, Any]) -> None:
         """Journal one arrived row."""
         if self._fh is not None:
-            self._write(row)
+            self._write(csv_line(row, self.columns))
             self._rows += 1
 
     def finish(self, rows: Sequence[Mapping[str, Any]]) -> None:
