@@ -1,25 +1,21 @@
-"""Read a result file back: ``bikefmu run`` writes a CSV, this script loads it and summarises.
+"""Read a result file back: ``bikefmu run`` writes a CSV and its sidecar, this script loads them
+and summarises.
 
-The CSV has one column per recorded variable (``time``, ``plant.theta``, ...); lines starting
-with ``#`` are metadata and skipped.  Prints the number of rows, the largest lean and the
-final intercept.  Run: ``python examples/read_result.py [CSV]`` (default: runs the main job
-for 10 s into ``results/`` first).
+The CSV is plain (one quoted header row ``"time","plant.theta",...``, then the rows; Booleans
+as 0/1), so that other tools read it as it is: here ``fmpy.util.read_csv``.  Its sidecar
+``NAME.json`` says what ran; ``cosim.read_result`` reads both into the run's Result (status,
+failure, metadata, units).  Prints the number of rows, the largest lean and the final
+intercept.  Run: ``python examples/read_result.py [CSV]`` (default: runs the main job for 10 s
+into ``results/`` first).
 """
 
-import csv
 import subprocess
 import sys
 from pathlib import Path
 
+from fmpy.util import read_csv
 
-def read_columns(path: Path) -> dict[str, list[float]]:
-    """{column name: values} of a result CSV (metadata lines skipped)."""
-    with path.open(newline="", encoding="utf-8") as fh:
-        rows = list(csv.reader(line for line in fh if not line.startswith("#")))
-    header, data = rows[0], rows[1:]
-    return {name: [float(row[i]) if row[i] not in ("true", "false", "True", "False")
-                   else float(row[i].lower() == "true") for row in data]
-            for i, name in enumerate(header)}
+from cosim import read_result
 
 
 def main() -> None:
@@ -30,11 +26,16 @@ def main() -> None:
                         "--set", "experiment.stop=10", "--output-dir", "results", "--quiet"],
                        check=True)
         path = Path("results/modified_straight.csv")
-    columns = read_columns(path)
-    theta = columns["plant.theta"]
-    print(f"{path}: {len(theta)} rows from t = {columns['time'][0]} to {columns['time'][-1]} s")
-    print(f"largest |lean| {max(map(abs, theta)):.4f} rad; final intercept "
-          f"{columns['controller.intercept'][-1]:.4f} rad")
+    result = read_result(path)
+    theta = result["plant.theta"]
+    print(f"{path}: {len(result)} rows from t = {result['time'][0]} to "
+          f"{result['time'][-1]} s, status {result.status}")
+    print(f"largest |lean| {max(abs(theta)):.4f} {result.units['plant.theta']}; final "
+          f"intercept {result['controller.intercept'][-1]:.4f} "
+          f"{result.units['controller.intercept']}")
+    fmpy_rows = read_csv(path)  # the same numbers through FMPy's reader
+    assert (fmpy_rows["plant.theta"] == theta).all()
+    print(f"fmpy.util.read_csv: {len(fmpy_rows)} rows of {len(fmpy_rows.dtype.names)} columns")
 
 
 if __name__ == "__main__":

@@ -308,7 +308,8 @@ def _check_scripted_run(out: str) -> None:
 
 
 def _check_read_result(out: str) -> None:
-    assert "1001 rows from t = 0.0 to 10.0 s" in out
+    assert "1001 rows from t = 0.0 to 10.0 s, status ok" in out
+    assert "fmpy.util.read_csv: 1001 rows of 22 columns" in out  # the CSV as FMPy reads it
     lean, = _numbers(r"largest \|lean\| (\S+) rad", out)
     assert 0.02 <= lean < 0.5  # starts at 0.02 rad, a real transient, does not fall
 

@@ -7,7 +7,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from conftest import CLOSED_LOOP_CONNECTIONS
+from conftest import CLOSED_LOOP_CONNECTIONS, read_by_every_reader
 from fault_injection import KillWorker
 
 from cosim.cli import main
@@ -183,7 +183,11 @@ def test_cli_montecarlo(study_file, tmp_path, capsys):
     assert "law = linear:" in text and "law = modified:" in text
     assert len((out / "study_runs.csv").read_text().splitlines()) == 5
     summary = (out / "study_summary.csv").read_text().splitlines()
-    assert summary[0].startswith("components.controller.start.law,runs,p_straight,")
+    assert summary[0].startswith('"components.controller.start.law","runs","p_straight",')
+    runs = read_by_every_reader(out / "study_runs.csv")
+    assert len(runs) == 4 and runs["fallen"].dtype == np.int64  # Booleans 0/1
+    assert set(runs["fallen"]) <= {0, 1} and set(runs["status"]) == {"ok"}
+    assert list(read_by_every_reader(out / "study_summary.csv")["runs"]) == [2, 2]
     for name in ("study_probabilities.png", "study_final_intercept_error.png"):
         assert (out / name).is_file()
     assert main(["montecarlo", "--list"]) == 0

@@ -51,6 +51,7 @@ SUMMARIES = {
              "delay) against the sampled-data theory",
     "montecarlo": "run a Monte-Carlo study (random parameters, outcome probabilities)",
     "export": "export a scenario (SSP, OSP) or the plant (Modelica)",
+    "plot": "plot variables of a run's result file (CSV and its JSON sidecar)",
 }
 
 
