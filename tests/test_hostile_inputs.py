@@ -167,10 +167,10 @@ def test_a_journal_of_no_row_is_removed_and_one_with_rows_kept(tmp_path):
     journal = Journal(csv, ["a"])
     journal.append({"a": 1})
     journal.close()
-    assert (tmp_path / "s.csv.partial").read_text() == "a\n1\n"
+    assert (tmp_path / "s.csv.partial").read_text() == '"a"\n1\n'
     with pytest.raises(UnfinishedJournal):
         Journal(csv, ["a"])
-    assert (tmp_path / "s.csv.partial").read_text() == "a\n1\n"
+    assert (tmp_path / "s.csv.partial").read_text() == '"a"\n1\n'
 
 
 def test_one_write_atomic_for_every_result_file():
@@ -330,5 +330,5 @@ def test_a_full_disk_during_a_monte_carlo_study_is_one_line(tmp_path, unpacked, 
     _one_line(proc, 1, f"bikefmu montecarlo: error: cannot write {journal}: File too large; "
                        "the rows written so far are kept in it")
     lines = journal.read_text().splitlines()
-    assert 1 <= len(lines) < 41 and lines[0].startswith("sample,")
+    assert 1 <= len(lines) < 41 and lines[0].startswith('"sample",')
     assert not (out / "study_runs.csv").exists()
