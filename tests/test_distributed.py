@@ -175,7 +175,7 @@ def test_montecarlo_on_a_cluster_matches_the_local_cluster(cluster, scenario_dir
         assert (tmp_path / "remote" / name).read_bytes() == \
             (tmp_path / "local" / name).read_bytes(), name
     lines = (tmp_path / "remote" / "small_study_runs.csv").read_text().splitlines()
-    assert len(lines) == 1 + 4 and "noise_seed" in lines[0].split(",")
+    assert len(lines) == 1 + 4 and '"noise_seed"' in lines[0].split(",")
     assert (tmp_path / "remote" / "small_study_probabilities.png").is_file()
 
 

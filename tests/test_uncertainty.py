@@ -122,7 +122,7 @@ def test_cli_critical_speed_study(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "c1 = -4: omega_c = 6.2674 rad/s, first-order [6.0120, 6.5227]" in out
     lines = (tmp_path / "critical-speed_samples.csv").read_text().splitlines()
-    assert len(lines) == 2001 and lines[0].split(",")[-1] == "omega_c"
+    assert len(lines) == 2001 and lines[0].split(",")[-1] == '"omega_c"'
     summary = (tmp_path / "critical-speed_summary.csv").read_text().splitlines()
     assert len(summary) == 11  # the gains -1 ... -10
     for name in ("critical-speed_histogram.png", "critical-speed_gains.png"):
