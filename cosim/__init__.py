@@ -6,7 +6,9 @@
     write_csv(result, "run.csv"); plot_result(result, "run.png")
 
 :func:`load_scenario` knows the project's component types (``type = "plant"`` etc., the FMUs
-built on first use); the generic master is :mod:`cosim.engine`.  Sweeps, Monte-Carlo studies
+built on first use) and :func:`simulate` warns (:class:`RateLimitWarning`) when a plant's
+steer servo spent most of the run at its rate limit; the generic master is
+:mod:`cosim.engine`.  Sweeps, Monte-Carlo studies
 and the latency study, on a Dask cluster (:func:`connect`): :func:`run_grid`,
 :func:`load_study` / :func:`run_study`, :func:`latency_sweep` (:mod:`cosim.studies`); export to
 other engines: :func:`write_ssp`, :func:`write_osp`.
@@ -22,11 +24,12 @@ import importlib
 #: public name -> the module that defines it
 _EXPORTS = {
     **dict.fromkeys(("Result", "Scenario", "ScenarioError", "SimulationInterrupted",
-                     "loop_latencies", "simulate", "write_csv"), "cosim.engine"),
+                     "loop_latencies", "write_csv"), "cosim.engine"),
     **dict.fromkeys(("ExportWarning", "write_osp", "write_ssp"), "cosim.export"),
     "plot_result": "cosim.plot",
     **dict.fromkeys(("COMPONENT_TYPES", "load_scenario", "load_scenario_text", "project_fmu",
-                     "resolve_scenario", "shipped_scenarios"), "cosim.project"),
+                     "resolve_scenario", "shipped_scenarios", "simulate"), "cosim.project"),
+    "RateLimitWarning": "cosim.rate_limit",
     **dict.fromkeys(("connect", "latency_sweep", "load_study", "metrics", "resolve_study",
                      "run_grid", "run_study", "shipped_studies", "write_rows_csv"),
                     "cosim.studies"),

@@ -13,7 +13,9 @@ hash, hence a rebuild; a fresh clone needs no build step.  Concurrent builds are
 A scenario component ``type = "plant"``, ``"controller"``, ``"native_controller"`` or
 ``"native_plant"``
 (:data:`COMPONENT_TYPES`) stands for the project FMU; :func:`load_scenario` and
-:func:`load_scenario_text` are the engine's loaders with these types.
+:func:`load_scenario_text` are the engine's loaders with these types, :func:`simulate` the
+engine's run with the project's warning about the steer servo's rate limit
+(:mod:`cosim.rate_limit`).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import importlib
 import logging
 import math
 import tomllib
+import warnings
 import zipfile
 import zlib
 from collections.abc import Callable
@@ -33,7 +36,7 @@ from typing import Any, NamedTuple
 from cosim.engine.components import FmuResolver
 from cosim.engine.loading import load_scenario as load_with_types
 from cosim.engine.loading import load_scenario_text as load_text_with_types
-from cosim.engine.model import Scenario, ScenarioError
+from cosim.engine.model import Component, Scenario, ScenarioError
 from cosim.engine.unpack import cache_dir, publish
 from fmukit.pythonfmu_build import pythonfmu_version
 from fmukit.spec import FmuSpec
@@ -157,6 +160,41 @@ COMPONENT_TYPES: dict[str, Callable[[], Path]] = {
 }
 
 
+#: scenario component types of the project's plants and controllers
+PLANT_TYPES = ("plant", "native_plant")
+CONTROLLER_TYPES = ("controller", "native_controller")
+
+
+def is_plant(component: Component) -> bool:
+    """The component is a project plant: its type is one of PLANT_TYPES or its FMU is
+    ``BicyclePlant`` or ``BicyclePlantNative`` (given by path)."""
+    return component.type in PLANT_TYPES or component.model_name in (PLANT, NATIVE_PLANT)
+
+
+def is_controller(component: Component) -> bool:
+    """The component is a project controller (CONTROLLER_TYPES, or the controller FMUs')."""
+    return (component.type in CONTROLLER_TYPES
+            or component.model_name in (CONTROLLER, NATIVE_CONTROLLER))
+
+
+def start_values(component: Component) -> dict[str, Any]:
+    """The component's parameter/input start values: modelDescription defaults, then the
+    scenario's ``start`` table."""
+    values = {name: v.start for name, v in component.variables.items() if v.start is not None}
+    values.update(component.start)
+    return values
+
+
+def plant_bicycle(values: dict[str, Any]):
+    """The :class:`~fmu_plant.model.whipple.Bicycle` of a plant's parameter values ({file
+    key: value}, e.g. :func:`start_values`)."""
+    from fmu_plant.model.params import FIELD_INFO, BicycleParameters
+    from fmu_plant.model.whipple import Bicycle
+
+    return Bicycle(BicycleParameters.from_dict({info.key: values[info.key]
+                                                for info in FIELD_INFO}))
+
+
 def check_plant_substeps(scenario: Scenario) -> None:
     """ScenarioError if a plant component (type ``plant`` or ``native_plant``) with integrator
     ``rk4`` in its start values would refuse every step: more RK4 substeps per step than
@@ -226,6 +264,19 @@ def load_scenario_text(text: str, path: str | Path, overrides: dict[str, Any] | 
     scenario = load_text_with_types(text, path, overrides, COMPONENT_TYPES, fmu_resolver)
     check_event_values(scenario)
     return scenario
+
+
+def simulate(scenario: Scenario, **options):
+    """:func:`cosim.engine.master.simulate` (the same keyword options and Result), then a
+    :class:`cosim.rate_limit.RateLimitWarning` for each plant whose steer servo was at its
+    rate limit in most of the run's steps (:func:`cosim.rate_limit.rate_limit_warnings`)."""
+    from cosim.engine.master import simulate as run
+    from cosim.rate_limit import RateLimitWarning, rate_limit_warnings
+
+    result = run(scenario, **options)
+    for line in rate_limit_warnings(scenario, result):
+        warnings.warn(line, RateLimitWarning, stacklevel=2)
+    return result
 
 
 def resolve_scenario(name: str, directory: Path = SCENARIO_DIR) -> Path:

@@ -18,7 +18,10 @@ written (one line on stderr; the previous file kept), 2 for a bad scenario or ar
 too large for the disk, or ``--loop compiled`` where it is not available (one line on
 stderr), 128 + the signal's number after SIGINT (Ctrl-C: 130), SIGTERM (143) or SIGHUP (129)
 during the run (what has been simulated so far is written first, as for any run).  A run of
-more than a gigabyte of rows is warned about on stderr before it starts.
+more than a gigabyte of rows is warned about on stderr before it starts, and a run whose
+steer servo was at its rate limit in most of its steps after it ends
+(:func:`cosim.project.simulate`, :mod:`cosim.rate_limit`; one line naming the limit and the
+fraction).
 """
 
 from __future__ import annotations
@@ -99,10 +102,10 @@ def _progress_bar(scenario, quiet: bool):
 @reports_errors(PROG)
 def _simulate(args: argparse.Namespace) -> int:
     from cosim.engine.files import WriteError
-    from cosim.engine.master import LoopError, SimulationInterrupted, simulate
+    from cosim.engine.master import LoopError, SimulationInterrupted
     from cosim.engine.model import ScenarioError
     from cosim.plot import plot_result
-    from cosim.project import load_scenario
+    from cosim.project import load_scenario, simulate
 
     overrides = parse_overrides(args.set)
     out_dir = Path(args.output_dir)

@@ -65,6 +65,19 @@ class SteerServo:
             raise ValueError(f"the plant settings lack {', '.join(missing)}")
         return cls(**{name: values[setting] for name, (setting, _, _) in _FIELDS.items()})
 
+    def band(self, bike) -> float:
+        """Half-width (rad) of the steer error |delta_c - delta| (delta_c the command clipped to
+        +-travel) beyond which the servo's reference rate ref_gain (delta_c - delta) is clipped
+        at +-rate_limit (:attr:`fmu_plant.fmu.plant.Servo.band`): rate_limit / ref_gain with
+        ref_gain = wn / (2 zeta) of the generated ``servo_gains``; inf without a rate limit.
+        ``bike``: the :class:`~fmu_plant.model.whipple.Bicycle` whose constant pool the
+        generated kernels take."""
+        from fmu_plant.fmu.plant import Servo
+        from fmu_plant.model.generated import whipple as gen
+
+        ref_gain, rate_gain = gen.servo_gains(self.wn, self.zeta, bike.K)
+        return Servo(0.0, ref_gain, rate_gain, self.rate_limit).band
+
     def settings(self) -> dict[str, float]:
         """The plant settings of this servo: {actuator_frequency, actuator_damping,
         steer_rate_limit, steer_travel}."""
