@@ -85,11 +85,13 @@ def test_latency_map_matches_the_sampled_data_prediction(scenario):
 @pytest.mark.slow
 def test_latency_map_of_the_modified_law_from_its_equilibrium(scenario):
     """Law 'modified' (the intercept adapts to the drift), started at the equilibrium the
-    theory linearises about with the lean perturbed by 0.01 rad; cells far from rho = 1."""
+    theory linearises about with the lean perturbed by 0.01 rad; cells far from rho = 1.
+    8 s runs: the stable cell's rate (ln(rho) / h = -0.39 1/s) is resolved over the fitted
+    4 s (margin ln(2) / 4 s = 0.17 1/s; over 3 s runs it would be undecided)."""
     fixed = {"components.controller.start.law": "modified",
              "components.controller.start.eps": 0.01,
              "components.controller.start.delta1": 0.05,
-             "components.controller.start.c0": -0.1, "experiment.stop": 3.0}
+             "components.controller.start.c0": -0.1, "experiment.stop": 8.0}
     rows, info = studies.latency_sweep(scenario, [0.05], [0.0, 0.3], workers=2, fixed=fixed,
                                      progress=False, perturbation=0.01)
     theta_eq, _, c0_eq = studies.equilibrium(info["params"])

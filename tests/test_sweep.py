@@ -107,18 +107,29 @@ def test_failed_and_fallen_runs():
 
 
 def test_classify():
-    assert studies.classify({"status": "ok", "fallen": False, "envelope_rate": -0.1}) == "stable"
-    assert studies.classify({"status": "ok", "fallen": False, "envelope_rate": 0.1}) == "unstable"
-    no_peaks = {"status": "ok", "fallen": False, "envelope_rate": math.nan}
-    assert studies.classify({**no_peaks, "initial_abs_dev": 0.1, "final_abs_dev": 0.01}) == \
-        "stable"
-    assert studies.classify({**no_peaks, "initial_abs_dev": 0.1, "final_abs_dev": 0.3}) == \
-        "unstable"
+    """The sign of the growth rate outside the margin ln(2) / fitted span decides."""
+    span = 30.0
+    m = math.log(2.0) / span
+    assert studies.growth.margin(span) == pytest.approx(0.0231, abs=1e-4)
+    ok = {"status": "ok", "fallen": False, "fit_span": span}
+    assert studies.classify({**ok, "growth_rate": -1.01 * m}) == "stable"
+    assert studies.classify({**ok, "growth_rate": 1.01 * m}) == "unstable"
+    assert studies.classify({**ok, "growth_rate": 0.99 * m}) == "undecided"
+    assert studies.classify({**ok, "growth_rate": -0.99 * m}) == "undecided"
+    assert studies.classify({**ok, "growth_rate": math.nan}) == "undecided"
+    assert studies.classify({**ok, "growth_rate": -1.0, "fit_span": 0.0}) == "undecided"
+    failed = {"status": "failed", "fallen": False, "fit_span": span}
+    assert studies.classify({**failed, "growth_rate": 2.0}) == "unstable"  # grew, then failed
+    assert studies.classify({**failed, "growth_rate": -2.0}) == "failed"  # did not finish
+    assert studies.classify({**failed, "fallen": True, "growth_rate": math.nan}) == "unstable"
 
 
 def test_near_boundary():
-    p = np.array([[True, True, False], [True, False, False]])
-    assert studies.near_boundary(p).tolist() == [[False, True, True], [True, True, False]]
+    """Within NEAR_MARGINS = 2 classifier margins of a zero predicted rate."""
+    near = 2.0 * math.log(2.0) / 30.0
+    rates = np.array([-1.01 * near, -0.99 * near, 0.0, 0.99 * near, 1.01 * near])
+    assert studies.near_boundary(rates, 30.0).tolist() == [False, True, True, True, False]
+    assert bool(studies.near_boundary(0.05, 3.0))  # a short run resolves less
 
 
 # -- grids ------------------------------------------------------------------------------------
@@ -221,7 +232,10 @@ def test_set_parsing():
     (["{s}", "--set", "components.controller.start.c9=1,2"], "c9"),
     (["{s}", "--set", "experiment.stop=1.0", "--workers", "0"], "--workers"),
     (["no_such_scenario.toml", "--set", "experiment.stop=1"], "does not exist"),
-    (["latency", "{s}", "--steps", "0.01"], "--delays"),
+    (["latency", "{s}", "--steps", "0.02,0.05"], "--delays: no default"),
+    (["latency", "{s}", "--start-at-equilibrium", "0.01", "--start-from-scenario"],
+     "exclude each other"),
+    (["{s}", "--set", "experiment.stop=1.0", "--start-from-scenario"], "latency"),
     (["latency", "{s}", "--steps", "0.01,-1", "--delays", "0"], "--steps"),
     (["latency", "{s}", "--steps", "0.02", "--delays", "0.03"], "not a multiple"),
     (["latency", "{s}", "--steps", "0.01", "--delays", "1e9"], "at most 2000 steps"),

@@ -23,13 +23,12 @@ first column named ``*.theta``):
 * ``initial_abs_dev``, ``final_abs_dev``: |theta - reference| at the first and last sample;
 * ``status`` ("ok" / "failed"), ``reason`` and ``fail_time`` (s, NaN if none) of the run.
 
-:func:`classify` turns a row of metrics into "stable" or "unstable".
+The latency study classifies its runs from the growth rate of :mod:`cosim.studies.growth`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -159,19 +158,3 @@ def metrics(result, reference: float = 0.0) -> dict[str, Any]:
 def failed_row(reason: str) -> dict[str, Any]:
     """The metrics of a run that produced no result (an exception)."""
     return _row("failed", " ".join(str(reason).split()), math.nan, False)
-
-
-def classify(row: Mapping[str, Any]) -> str:
-    """"stable" or "unstable" for one co-simulation row of :func:`metrics`.
-
-    Unstable if the run failed or fell; else, with an envelope rate (>= MIN_PEAKS peaks),
-    unstable iff the rate is > 0; else (no oscillation to fit) unstable iff the final
-    deviation from the reference lean exceeds the initial one.
-    """
-    if row.get("status", "ok") != "ok" or row.get("fallen"):
-        return "unstable"
-    rate = row.get("envelope_rate", math.nan)
-    if isinstance(rate, (int, float)) and math.isfinite(rate):
-        return "unstable" if rate > 0.0 else "stable"
-    final, initial = row.get("final_abs_dev", math.nan), row.get("initial_abs_dev", math.nan)
-    return "unstable" if not final <= initial else "stable"

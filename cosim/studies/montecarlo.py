@@ -56,10 +56,9 @@ from typing import Any
 
 import numpy as np
 
-from cosim.project import SCENARIO_DIR, load_scenario, resolve_scenario
+from cosim.project import SCENARIO_DIR, load_scenario, resolve_scenario, start_values
 from cosim.studies.distributed import run_jobs
 from cosim.studies.jobs import Job
-from cosim.studies.latency import start_values
 from cosim.studies.outcomes import CLASSES, NEEDED, Outcomes
 from cosim.studies.runner import combinations
 from cosim.studies.sampling import RandomVariable, draw, parse_variable

@@ -91,7 +91,8 @@ def heatmap(rows: Sequence[Mapping[str, Any]], key_x: str, key_y: str, metric: s
 def latency_plot(rows: Sequence[Mapping[str, Any]], info: Mapping[str, Any],
                  path: str | os.PathLike, title: str = "", n_fine: int = 41) -> Path:
     """PNG: the co-simulation's classification of each (delay, step) cell as markers (stable:
-    green circle, unstable: red cross; a black ring where it disagrees with the prediction)
+    green circle, unstable: red cross, undecided or failed: grey square; a black ring where it
+    disagrees with the prediction)
     over the predicted stable region (shaded) and its boundary rho = 1 (black contour,
     computed on a finer grid)."""
     import matplotlib
@@ -105,7 +106,9 @@ def latency_plot(rows: Sequence[Mapping[str, Any]], info: Mapping[str, Any],
     delays = sorted({r["delay"] for r in rows})
     d_hi = max(delays) if max(delays) > 0 else max(steps)
     fine_d = np.linspace(0.0, d_hi * 1.05, 4 * n_fine)
-    fine_h = np.linspace(min(steps), max(steps), n_fine) if len(steps) > 1 else np.array(steps)
+    pad = 0.05 * (max(steps) - min(steps)) if len(steps) > 1 else 0.1 * steps[0]
+    fine_h = (np.linspace(min(steps) - pad, max(steps) + pad, n_fine) if len(steps) > 1
+              else np.array(steps))
     rho = fine_prediction(params, fine_h, fine_d,
                           [extra[min(extra, key=lambda s: abs(s - h))] for h in fine_h])
     path = Path(path)
@@ -125,18 +128,23 @@ def latency_plot(rows: Sequence[Mapping[str, Any]], info: Mapping[str, Any],
         x, y = r["delay"], 1e3 * r["step"]
         if r["observed"] == "stable":
             ax.plot(x, y, "o", color="tab:green", ms=8)
-        else:
+        elif r["observed"] == "unstable":
             ax.plot(x, y, "x", color="tab:red", ms=9, mew=2)
+        else:  # undecided or failed
+            ax.plot(x, y, "s", color="tab:gray", ms=7)
         if not r["agree"]:
             ax.plot(x, y, "o", mfc="none", mec="k", ms=15, mew=1.2)
     handles = [Line2D([], [], marker="o", ls="", color="tab:green", label="co-sim stable"),
                Line2D([], [], marker="x", ls="", color="tab:red", mew=2,
                       label="co-sim unstable"),
+               Line2D([], [], marker="s", ls="", color="tab:gray",
+                      label="co-sim undecided or failed"),
                Line2D([], [], marker="o", ls="", mfc="none", mec="k", ms=12,
                       label="disagrees with theory"),
                Line2D([], [], color="k", label="predicted boundary rho = 1")]
-    ax.legend(handles=handles, loc="best", fontsize=8)
-    ax.margins(0.05)
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+    ax.set_ylim(1e3 * (min(steps) - pad), 1e3 * (max(steps) + pad))
+    ax.set_xlim(-0.05 * d_hi, 1.05 * d_hi)
     ax.set_xlabel("delay of theta_measured connection [s]")
     ax.set_ylabel("communication step h [ms]")
     law, servo = params.law, params.servo
