@@ -36,6 +36,7 @@ from cosim.engine.loading import load_scenario_text as load_text_with_types
 from cosim.engine.model import Scenario, ScenarioError
 from cosim.engine.unpack import cache_dir, publish
 from fmukit.pythonfmu_build import pythonfmu_version
+from fmukit.release import generation_date
 from fmukit.spec import FmuSpec
 
 log = logging.getLogger(__name__)
@@ -83,8 +84,9 @@ def source_files(name: str) -> list[Path]:
 
 def source_hash(name: str) -> str:
     """SHA-256 (16 hex digits) of the spec inputs of ``name`` (:func:`source_files` and the
-    spec's generated files) and the pythonfmu version."""
-    digest = hashlib.sha256(f"{name}\0{pythonfmu_version()}\0".encode())
+    spec's generated files), the pythonfmu version and the generation date
+    (:func:`fmukit.release.generation_date`, which ``SOURCE_DATE_EPOCH`` sets)."""
+    digest = hashlib.sha256(f"{name}\0{pythonfmu_version()}\0{generation_date()}\0".encode())
     for path in source_files(name):
         digest.update(str(path.relative_to(ROOT)).encode() + b"\0")
         digest.update(path.read_bytes())

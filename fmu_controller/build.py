@@ -15,7 +15,7 @@ import uuid
 from pathlib import Path
 
 from fmu_controller import variables
-from fmukit import pythonfmu_build
+from fmukit import pythonfmu_build, release
 from fmukit.spec import FmuSpec, PythonPackaging
 
 HERE = Path(__file__).resolve().parent
@@ -36,12 +36,24 @@ DESCRIPTION = (
 )
 
 
+#: the citation of the controller FMUs' laws (their documentation/index.html)
+REFERENCES = (
+    ("The steering laws of bikefmu (fmu_controller/laws.py, the derivation and stability "
+    "analysis in docs/theory.md): steer into the fall, delta = c1*theta + c0 with c1 < 0, and "
+    "the modified law whose intercept c0~ integrates the saturated steer error."),
+    ("J. P. Meijaard, J. M. Papadopoulos, A. Ruina, A. L. Schwab, \"Linearized dynamics "
+    "equations for the balance and steer of a bicycle: a benchmark and review\", Proc. R. "
+    "Soc. A 463 (2007) 1955-1982, doi:10.1098/rspa.2007.0091: the bicycle the laws balance."),
+)
+
+
 def _spec() -> FmuSpec:
     runtime, runtime_init = pythonfmu_build.runtime_files(FMI_PACKAGE, "SteeringController")
     init = '"""Bundled copy of the bikefmu model (SteeringController.fmu)."""\n'
     return FmuSpec(
         model_identifier="SteeringController", kind="python", description=DESCRIPTION,
-        generation_tool=f"bikefmu fmu_controller/build.py ({pythonfmu_build.pythonfmu_version()})",
+        generation_tool=(f"bikefmu {release.VERSION} fmu_controller/build.py "
+                         f"({pythonfmu_build.pythonfmu_version()})"),
         guid_namespace=uuid.uuid5(uuid.NAMESPACE_URL,
                                   "bikefmu:fmu_controller:SteeringController"),
         table=variables.TABLE,
@@ -55,7 +67,8 @@ def _spec() -> FmuSpec:
                          for name in ("laws.py", "variables.py")},
                       **runtime},
         generated={f"{MODEL_PACKAGE}/__init__.py": init.encode("utf-8"), **runtime_init},
-        build_files=(Path(__file__).resolve(), *pythonfmu_build.build_files()))
+        build_files=(Path(__file__).resolve(), *pythonfmu_build.build_files()),
+        references=REFERENCES, licenses=pythonfmu_build.LICENSES)
 
 
 #: the build spec of SteeringController.fmu

@@ -13,8 +13,8 @@ import uuid
 from pathlib import Path
 
 from fmu_controller import build
-from fmukit import source_fmu
-from fmukit.spec import FmuSpec, module_files
+from fmukit import release, source_fmu
+from fmukit.spec import PROJECT_LICENSE, FmuSpec, module_files
 
 NATIVE = Path(__file__).resolve().parent / "native"
 
@@ -26,7 +26,7 @@ MODEL_HEADERS = ("controller_law.h",)
 SPEC = FmuSpec(
     model_identifier="SteeringControllerNative", kind="native",
     description=build.SPEC.description,
-    generation_tool="bikefmu fmu_controller/build_native.py (gcc)",
+    generation_tool=f"bikefmu {release.VERSION} fmu_controller/build_native.py (gcc)",
     guid_namespace=uuid.uuid5(uuid.NAMESPACE_URL,
                               "bikefmu:fmu_controller:SteeringControllerNative"),
     table=build.SPEC.table, capabilities=source_fmu.CAPABILITIES,
@@ -34,7 +34,8 @@ SPEC = FmuSpec(
              **{name: NATIVE / name for name in MODEL_SOURCES + MODEL_HEADERS}},
     compiled=source_fmu.FMI_LAYER_SOURCES + MODEL_SOURCES,
     build_files=(Path(__file__).resolve(), *module_files((build, build.variables)),
-                 *source_fmu.build_files()))
+                 *source_fmu.build_files()),
+    references=build.SPEC.references, licenses=PROJECT_LICENSE)
 
 
 def build_native_controller_fmu(out_dir: Path) -> Path:

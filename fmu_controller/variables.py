@@ -1,16 +1,29 @@
 """The variables of ``SteeringController.fmu`` (and of its native twin), in value-reference order.
 
 The allowed ranges of the Real parameters depend on the law and are checked by
-:class:`fmu_controller.laws.ControlLaw` (``laws.parameter_checks``); the texts here describe them.
+:class:`fmu_controller.laws.ControlLaw` (``laws.parameter_checks``); the texts here describe them
+and the bounds (``minimum``) are those of every law.
 """
 
 from __future__ import annotations
 
-from fmukit.table import Variable
+from fmukit.table import Enumeration, Item, Variable
 
 from .laws import LAWS, ControlLaw
 
 _DEFAULTS = ControlLaw()
+
+#: what each law does
+_LAW_TEXTS = {
+    "linear": "steer_command = clip(c1*theta_measured + c0, +-steer_limit): a constant "
+              "intercept c0",
+    "modified": "steer_command = clip(c1*theta_measured + c0~, +-steer_limit) with the "
+                "intercept adapted, d c0~/dt = eps*sat((c1*theta_measured + c0~ - "
+                "delta_star)/delta1), c0~(0) = c0: it cancels a constant lean-sensor drift",
+}
+#: the enumeration of the parameter law, its items those of laws.LAWS
+LAW = Enumeration("Law", "The steering law",
+                  tuple(Item(name, _LAW_TEXTS[name]) for name in LAWS))
 
 TABLE: tuple[Variable, ...] = (
     Variable("theta_measured", "input", "Measured lean angle theta, positive leaning right",
@@ -25,23 +38,23 @@ TABLE: tuple[Variable, ...] = (
     Variable("intercept", "output", "Steer intercept c0~ (= c0 for law 'linear')", unit="rad",
              initial_depends_on=("c0",)),
     Variable("law", "parameter", "Control law: 'linear' (constant intercept c0) or 'modified' "
-             "(adapted intercept c0~)", type="String", start=_DEFAULTS.law,
-             allowed=" or ".join(repr(law) for law in LAWS)),
+             "(adapted intercept c0~)", type="Enumeration", start=_DEFAULTS.law,
+             allowed=LAW.allowed, enumeration=LAW),
     Variable("c1", "parameter", "Lean-to-steer gain; c1 < 0 steers toward the fall",
              unit="rad/rad", start=_DEFAULTS.c1, allowed="any finite value"),
     Variable("c0", "parameter", "Steer intercept: constant for law 'linear', initial value of "
              "the adapted intercept c0~ for law 'modified'", unit="rad", start=_DEFAULTS.c0,
              allowed="any finite value"),
     Variable("omega0", "parameter", "Commanded rear-wheel spin rate", unit="rad/s",
-             start=_DEFAULTS.omega0, allowed="finite and > 0"),
+             start=_DEFAULTS.omega0, allowed="finite and > 0", minimum=0.0),
     Variable("eps", "parameter", "Intercept adaptation rate of law 'modified': d c0~/dt = "
              "eps*sat((delta - delta_star)/delta1)", unit="rad/s", start=_DEFAULTS.eps,
-             allowed="finite and > 0 for 'modified', >= 0 for 'linear'"),
+             allowed="finite and > 0 for 'modified', >= 0 for 'linear'", minimum=0.0),
     Variable("delta1", "parameter", "Steer-error scale of the saturation in law 'modified'",
-             unit="rad", start=_DEFAULTS.delta1, allowed="finite and > 0"),
+             unit="rad", start=_DEFAULTS.delta1, allowed="finite and > 0", minimum=0.0),
     Variable("delta_star", "parameter", "Target steer angle of law 'modified'", unit="rad",
              start=_DEFAULTS.delta_star, allowed="finite"),
     Variable("steer_limit", "parameter", "The steer command is clipped to [-steer_limit, "
              "steer_limit]", unit="rad", start=_DEFAULTS.steer_limit,
-             allowed="> 0, inf allowed"),
+             allowed="> 0, inf allowed", minimum=0.0),
 )

@@ -8,6 +8,8 @@ the bundled files (:func:`bundled_files`), runs pythonfmu's ``FmuBuilder.build_F
   (:mod:`fmukit.model_description`), pythonfmu's own is dropped;
 * the archive is rewritten with sorted entries, fixed timestamps and permissions, and without
   ``__pycache__``/``.pyc`` files;
+* ``documentation/`` is written from the spec (:mod:`fmukit.documentation`; the licenses:
+  :data:`LICENSES`, the project's and the export library's);
 * its ``binaries/linux64`` library is the project's build of the export library
   (:mod:`fmukit.export_library`), safe in native hosts; where that cannot be
   built (no g++ or Python.h, another platform) pythonfmu's own stays, with an
@@ -31,18 +33,28 @@ from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 
-from . import archive, export_library, table
+from . import archive, documentation, export_library, release, table
 from . import model_description as model_description_module
 from . import spec as spec_module
 from .archive import write_deterministic_zip
 from .model_description import model_description
-from .spec import FMUKIT, Capabilities, FmuSpec, export_library_sources, module_files
+from .spec import (
+    FMUKIT,
+    PROJECT_LICENSE,
+    Capabilities,
+    FmuSpec,
+    export_library_sources,
+    module_files,
+)
 
 #: the CoSimulation capabilities of the Python FMUs (a pythonfmu slave with its own state
 #: get/set/serialize)
 CAPABILITIES = Capabilities(
     needs_execution_tool=True, can_handle_variable_communication_step_size=True,
     can_get_and_set_fmu_state=True, can_serialize_fmu_state=True)
+#: the licenses a Python FMU carries: the project's and that of its binary, the export library
+LICENSES = {**PROJECT_LICENSE,
+            "pythonfmu-export-LICENSE.txt": FMUKIT / "pythonfmu_export" / "LICENSE"}
 
 
 @contextmanager
@@ -169,7 +181,7 @@ def build_files() -> tuple[Path, ...]:
     """The files of fmukit every Python FMU's build reads: its modules and the sources of the
     export library (for ``build_files``)."""
     modules = (sys.modules[__name__], spec_module, table, model_description_module, archive,
-               export_library)
+               export_library, release, documentation)
     return module_files(modules) + export_library_sources()
 
 
@@ -205,6 +217,7 @@ def build_python_fmu(spec: FmuSpec, out_dir: Path) -> Path:
     entries, sources = pythonfmu_archive(spec.python.slave_module, bundled_files(spec),
                                           spec.fmu_name, spec.python.support_package)
     entries["modelDescription.xml"] = model_description(spec, sources)
+    entries.update(documentation.documentation_files(spec))
     dest = out_dir / spec.fmu_name
     write_deterministic_zip(entries, dest)
     return dest

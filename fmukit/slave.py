@@ -41,7 +41,9 @@ from pythonfmu.enums import Fmi2Status
 from .errors import BikefmuError
 from .table import Variable
 
-_CLASSES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
+#: the pythonfmu class of each FMI type (an Enumeration is get and set as an Integer)
+_CLASSES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String,
+            "Enumeration": Integer}
 
 
 def _fmi_platform() -> str:
@@ -135,7 +137,9 @@ class TableValues:
 
     Inputs (``inputs``, in table order) may be set at any time; parameters (``parameters``)
     only until :attr:`initialized` (a later set is refused); setting an output is refused.
-    Outputs are read through ``outputs`` ({name: getter}).
+    Outputs are read through ``outputs`` ({name: getter}).  An Enumeration parameter is held
+    as its item name and read and set as the item's value (a value that is no item's is held
+    as it is, for the parameter check to refuse).
     """
 
     def __init__(self, slave, table: Iterable[Variable], outputs: Mapping[str, Callable]):
@@ -228,8 +232,15 @@ class TableValues:
         if v.causality == "input":
             i = self.input_names.index(name)
             return lambda: self.inputs[i]
+        if v.type == "Enumeration":
+            return lambda: self._enumeration_value(v)
         convert = _CONVERT[v.type]
         return lambda: convert(self.parameters[name])
+
+    def _enumeration_value(self, v: Variable) -> int:
+        """The FMI value of the Enumeration parameter ``v`` (module doc)."""
+        held = self.parameters[v.name]
+        return v.enumeration.value(held) if isinstance(held, str) else int(held)
 
     def _setter(self, v: Variable) -> Callable:
         """The setter of ``v``: None, or the message why the value is refused."""
@@ -245,9 +256,11 @@ class TableValues:
 
         def set_parameter(value):
             if self.initialized:
+                kept = self._getter(v)() if v.enumeration is not None else self.parameters[name]
                 return (f"Parameter {name} is fixed: setting it to {value!r} after "
-                        f"initialization is refused (value kept: {self.parameters[name]!r}).")
-            self.parameters[name] = value
+                        f"initialization is refused (value kept: {kept!r}).")
+            self.parameters[name] = value if v.enumeration is None else \
+                v.enumeration.name_of(value) or value
             return None
         return set_parameter
 

@@ -12,7 +12,8 @@ A native FMU is an FMI 2.0 co-simulation source FMU, built from its
   several FMUs link into one program);
 * ``binaries/<platform>/<model identifier>.so``, compiled here with ``gcc`` (:data:`CFLAGS`)
   against the FMI 2 headers that FMPy ships (``fmpy/c-code``);
-* ``modelDescription.xml`` written from the spec (:mod:`fmukit.model_description`).
+* ``modelDescription.xml`` written from the spec (:mod:`fmukit.model_description`) and
+  ``documentation/`` (:mod:`fmukit.documentation`).
 
 ``-ffp-contract=off`` keeps the compiler from fusing multiply-adds, so the C code computes bit
 for bit what the Python code computes.  The archive is deterministic
@@ -27,7 +28,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from . import archive, table
+from . import archive, documentation, release, table
 from . import model_description as model_description_module
 from . import spec as spec_module
 from .errors import BikefmuError
@@ -58,7 +59,8 @@ def fmi_layer_files() -> dict[str, Path]:
 
 def build_files() -> tuple[Path, ...]:
     """The files of fmukit every native FMU's build reads (its modules, for ``build_files``)."""
-    modules = (sys.modules[__name__], spec_module, table, model_description_module, archive)
+    modules = (sys.modules[__name__], spec_module, table, model_description_module, archive,
+               release, documentation)
     return module_files(modules)
 
 
@@ -122,6 +124,7 @@ def write_source_fmu(spec: FmuSpec, out_dir: Path) -> Path:
         entries[f"binaries/{platform}/{library.name}"] = library.read_bytes()
     entries["modelDescription.xml"] = model_description(  # the GUID: of the sources
         spec, {name: entries[name] for name in entries if name.startswith("sources/")})
+    entries.update(documentation.documentation_files(spec))
     dest = out_dir / spec.fmu_name
     archive.write_deterministic_zip(entries, dest)
     return dest

@@ -13,7 +13,10 @@ namespace), declares its interface (the variable table and the :class:`Capabilit
   sources/: content}`` (e.g. ``defaults.json``, the plant's C variable table);
 * ``build_files``: the files the build reads that the FMU does not carry and whose content
   determines it (the builders, the table modules, the generators, the fmukit modules used,
-  the export library's sources).
+  the export library's sources);
+* ``references``: the citations of the model (its ``documentation/index.html``) and
+  ``licenses``: the license texts the FMU carries in ``documentation/licenses/``, ``{file
+  name: source file}`` (the project's, and those of what the FMU carries).
 
 The builders read nothing but the spec; :meth:`FmuSpec.input_files` is the set they may open
 and the content the FMU cache is keyed on.
@@ -95,6 +98,8 @@ class FmuSpec:
     compiled: tuple[str, ...] = ()
     generated: Mapping[str, bytes] = field(default_factory=dict, repr=False)
     build_files: tuple[Path, ...] = ()
+    references: tuple[str, ...] = ()
+    licenses: Mapping[str, Path] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -113,14 +118,19 @@ class FmuSpec:
         return f"{self.model_identifier}.fmu"
 
     def input_files(self) -> tuple[Path, ...]:
-        """Every file the build may read (bundled, carried and build files), sorted."""
-        files = {*self.python_files.values(), *self.c_files.values(), *self.build_files}
+        """Every file the build may read (bundled, carried, build and license files), sorted."""
+        files = {*self.python_files.values(), *self.c_files.values(), *self.build_files,
+                 *self.licenses.values()}
         return tuple(sorted(Path(f).resolve() for f in files))
 
 
 def module_files(modules: Iterable[ModuleType]) -> tuple[Path, ...]:
     """The source files of ``modules`` (for ``build_files``)."""
     return tuple(Path(m.__file__).resolve() for m in modules)
+
+
+#: the project's license (a link in fmukit to the top-level LICENSE), carried by every FMU
+PROJECT_LICENSE = {"LICENSE.txt": FMUKIT / "LICENSE"}
 
 
 def export_library_sources() -> tuple[Path, ...]:

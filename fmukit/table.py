@@ -2,8 +2,9 @@
 
 A table is a tuple of :class:`Variable` in value-reference order.  The FMU's slave registers
 its variables from it (:func:`fmukit.slave.register_table`) and checks parameter
-values with it, the build writes the units and output dependencies of ``modelDescription.xml``
-from it, and the native builds, the Modelica export and the tests read it.
+values with it, the build writes the units, ranges, enumerations and output dependencies of
+``modelDescription.xml`` from it, and the native builds, the Modelica export and the tests
+read it.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from typing import Any
 from .errors import BikefmuError
 
 CAUSALITIES = ("parameter", "input", "output")
-TYPES = ("Real", "Integer", "Boolean", "String")
+TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
 
 
 class RangeError(BikefmuError, ValueError):
@@ -48,6 +49,49 @@ def is_positive(v: float) -> bool:
 
 
 @dataclass(frozen=True)
+class Item:
+    """An item of an :class:`Enumeration`: its name and what it means."""
+
+    name: str
+    description: str
+
+
+@dataclass(frozen=True)
+class Enumeration:
+    """An FMI 2.0 enumeration type (``TypeDefinitions/SimpleType``): ``name`` is the
+    ``declaredType`` of its variables; the values of its ``items`` are 1, 2, ... in their order
+    (as Modelica numbers the literals of an enumeration).
+
+    In the FMUs a variable of the type is read and set as its value (fmi2Get/SetInteger); in
+    the project's Python code it is its item name.
+    """
+
+    name: str
+    description: str
+    items: tuple[Item, ...]
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The item names, in value order."""
+        return tuple(item.name for item in self.items)
+
+    def value(self, name: str) -> int:
+        """The value of the item ``name``; KeyError if there is none."""
+        if name not in self.names:
+            raise KeyError(f"{self.name} has no item {name!r}; allowed: {self.allowed}")
+        return self.names.index(name) + 1
+
+    def name_of(self, value: int) -> str | None:
+        """The name of the item of value ``value``, None if there is none."""
+        return self.names[value - 1] if 1 <= value <= len(self.items) else None
+
+    @property
+    def allowed(self) -> str:
+        """The allowed values in words: ``one of 'a' (1), 'b' (2)``."""
+        return "one of " + ", ".join(f"{name!r} ({i})" for i, name in enumerate(self.names, 1))
+
+
+@dataclass(frozen=True)
 class Variable:
     """One FMI variable.
 
@@ -56,6 +100,15 @@ class Variable:
     allowed values in words and ``check`` their predicate (parameters); ``depends_on`` the
     inputs an output depends on directly; ``initial_depends_on`` the inputs and parameters
     its value in initialization mode depends on (None: all of them).
+
+    ``minimum`` and ``maximum`` (None: unbounded) are the bounds of the allowed range, the
+    ``min``/``max`` of modelDescription.xml: ``check`` refuses every value outside them (it may
+    refuse more, e.g. a bound itself or values ruled out by other parameters).  An Enumeration
+    has its ``enumeration``; its ``start`` and values are item names.
+
+    Raises ValueError (naming the variable) for an unknown causality or type, a unit on a
+    non-Real, a missing enumeration, a start outside the bounds or not an item, or a ``check``
+    that accepts a value just outside a bound.
     """
 
     name: str
@@ -68,12 +121,38 @@ class Variable:
     check: Callable[[Any], bool] | None = None
     depends_on: tuple[str, ...] = ()
     initial_depends_on: tuple[str, ...] | None = None
+    minimum: float | None = None
+    maximum: float | None = None
+    enumeration: Enumeration | None = None
 
     def __post_init__(self) -> None:
         if self.causality not in CAUSALITIES or self.type not in TYPES:
             raise ValueError(f"{self.name}: causality {self.causality!r} / type {self.type!r}")
         if (self.type == "Real") != bool(self.unit):
             raise ValueError(f"{self.name}: a unit is required on Real variables only")
+        if (self.type == "Enumeration") != (self.enumeration is not None):
+            raise ValueError(f"{self.name}: an enumeration is required on Enumerations only")
+        if self.enumeration is not None and self.start is not None \
+                and self.start not in self.enumeration.names:
+            raise ValueError(f"{self.name}: start {self.start!r} is not an item of "
+                             f"{self.enumeration.name}")
+        self._check_bounds()
+
+    def _check_bounds(self) -> None:
+        """ValueError unless start is within the bounds and check refuses beyond them."""
+        for bound, direction in ((self.minimum, -1), (self.maximum, 1)):
+            if bound is None:
+                continue
+            if self.type not in ("Real", "Integer"):
+                raise ValueError(f"{self.name}: bounds are for Real and Integer variables only")
+            if self.start is not None and (self.start - bound) * direction > 0:
+                raise ValueError(f"{self.name}: start {self.start!r} is outside [{self.minimum},"
+                                 f" {self.maximum}]")
+            beyond = bound + direction if self.type == "Integer" else \
+                math.nextafter(bound, direction * math.inf)
+            if self.check is not None and self.check(beyond):
+                raise ValueError(f"{self.name}: check accepts {beyond!r}, beyond the bound "
+                                 f"{bound!r}")
 
     @property
     def variability(self) -> str:
@@ -95,6 +174,8 @@ class Variable:
                 and not math.isnan(value)
         elif self.type == "Integer":
             ok = isinstance(value, int) and not isinstance(value, bool)
+        elif self.type == "Enumeration":
+            ok = isinstance(value, str) and value in self.enumeration.names
         else:
             ok = isinstance(value, {"Boolean": bool, "String": str}[self.type])
         if not ok or (self.check is not None and not self.check(value)):

@@ -14,6 +14,9 @@ class FmuInstance:
         self.md = read_model_description(str(path))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.types = {v.name: v.type for v in self.md.modelVariables}
+        #: {Enumeration variable: {item name: value}}
+        self.items = {v.name: {item.name: int(item.value) for item in v.declaredType.items}
+                      for v in self.md.modelVariables if v.type == "Enumeration"}
         self.messages: list[tuple[int, str]] = []
         self.fatal = False
         self.unzipdir = unzipdir or extract(str(path))
@@ -29,6 +32,9 @@ class FmuInstance:
         if kind == "String":
             self.fmu.setString([self.vr[name]], [value])
         elif kind == "Integer":
+            self.fmu.setInteger([self.vr[name]], [int(value)])
+        elif kind == "Enumeration":  # an item name or a value
+            value = self.items[name].get(value, value)
             self.fmu.setInteger([self.vr[name]], [int(value)])
         else:
             self.fmu.setReal([self.vr[name]], [float(value)])
@@ -62,3 +68,14 @@ class FmuInstance:
         if not self.fatal:
             self.fmu.terminate()
         self.fmu.freeInstance()
+
+
+def fmi_start_values(path, values: dict) -> dict:
+    """``values`` for FMPy's ``simulate_fmu`` (which sets an Enumeration with fmi2SetInteger):
+    every Enumeration given by an item name replaced by the item's value, from the FMU's
+    modelDescription.xml; the other values unchanged."""
+    items = {v.name: {item.name: int(item.value) for item in v.declaredType.items}
+             for v in read_model_description(str(path)).modelVariables
+             if v.type == "Enumeration"}
+    return {name: items[name].get(value, value) if name in items else value
+            for name, value in values.items()}

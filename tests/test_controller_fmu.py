@@ -23,9 +23,11 @@ from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2Discard, fmi2Error
 from fmpy.validation import validate_fmu
+from fmu_instance import fmi_start_values
 
 from fmu_controller.build import build_controller_fmu
 from fmu_controller.laws import ControlLaw, advance_intercept, steer_command
+from fmu_controller.variables import LAW
 
 MODIFIED = {"law": "modified", "c1": -2.0, "c0": 0.05, "omega0": 12.0, "eps": 0.3,
             "delta1": 0.05, "delta_star": 0.02, "steer_limit": 0.12}
@@ -78,7 +80,9 @@ def test_interface(md):
             assert v.initial == "calculated" and v.start is None
         if v.causality == "parameter":
             assert v.variability == "fixed"
-    assert by_name["law"].type == "String" and by_name["law"].start == "linear"
+    assert by_name["law"].type == "Enumeration" and by_name["law"].start == "1"  # linear
+    assert [(i.name, i.value) for i in by_name["law"].declaredType.items] == [
+        ("linear", "1"), ("modified", "2")]
     assert by_name["wheel_speed_command"].unit == "rad/s"
     assert by_name["omega0"].unit == "rad/s" and by_name["eps"].unit == "rad/s"
     assert by_name["c1"].unit == "rad/rad"
@@ -118,7 +122,7 @@ def test_reproducible_build(fmu_path, tmp_path):
     with zipfile.ZipFile(fmu_path) as a, zipfile.ZipFile(again) as b:
         xml_a, xml_b = a.read("modelDescription.xml"), b.read("modelDescription.xml")
     assert xml_a == xml_b
-    assert b"generationDateAndTime" not in xml_a
+    assert b'generationDateAndTime="2026-12-22T00:00:00Z"' in xml_a  # fmukit.release.DATE
     assert fmu_path.read_bytes() == again.read_bytes()  # the whole archive, too
 
 
@@ -157,7 +161,7 @@ def test_simulate_fmu_matches_law(fmu_path, params):
                              ("delta_measured", np.float64)])
     result = simulate_fmu(str(fmu_path), fmi_type="CoSimulation", start_time=0.0,
                           stop_time=stop, output_interval=dt, input=signal,
-                          start_values=params,
+                          start_values=fmi_start_values(fmu_path, params),
                           output=["steer_command", "intercept", "wheel_speed_command"])
     np.testing.assert_array_equal(result["time"], t_grid)
     steer_ref, intercept_ref = reference(params, t_grid, theta)
@@ -267,7 +271,7 @@ def test_serialized_state_into_fresh_instance(make):
         ({"delta1": -1.0}, "delta1"),
         ({"steer_limit": 0.0}, "steer_limit"),
         ({"c1": math.nan}, "c1"),
-        ({"law": "pid"}, "law"),
+        ({"law": 3}, "law"),  # no item of the Enumeration Law has the value 3
     ],
 )
 def test_bad_parameter_fails_initialization(make, params, field):
@@ -381,7 +385,8 @@ def test_setting_an_output_is_refused(make):
 
 def test_bad_parameter_fails_simulate_fmu(fmu_path):
     with pytest.raises(FMICallException):
-        simulate_fmu(str(fmu_path), start_values={"law": "modified", "eps": 0.0}, stop_time=0.1)
+        simulate_fmu(str(fmu_path), start_values={"law": LAW.value("modified"), "eps": 0.0},
+                     stop_time=0.1)
 
 
 @pytest.mark.parametrize("name, bad", [("theta_measured", math.nan),

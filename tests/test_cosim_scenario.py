@@ -57,6 +57,20 @@ def test_valid_scenario_and_overrides(base):
     assert s.experiment.stop_when == ()
 
 
+def test_an_enumeration_is_given_by_name_or_value(base):
+    """law and mode are Enumerations: a scenario names the item (or gives its value); the
+    scenario holds the name, the FMU gets the value."""
+    by_value = load_scenario(base, {"components.controller.start.law": 2,
+                                    "components.plant.start.mode": "torque"})
+    controller = by_value.components["controller"]
+    assert controller.start["law"] == "modified"
+    assert by_value.components["plant"].start["mode"] == "torque"
+    law = controller.variables["law"]
+    assert (law.type, law.start, law.fmi_value("modified"), law.fmi_value("linear")) == (
+        "Enumeration", "linear", 2, 1)
+    assert [(item.name, item.value) for item in law.items] == [("linear", 1), ("modified", 2)]
+
+
 def test_stop_rules_are_boolean_outputs_by_component(base):
     s = load_scenario(base, {"experiment.stop_when": ["plant.fallen"]})
     assert s.experiment.stop_when == (StopRule("plant", "fallen"),)
@@ -79,8 +93,16 @@ CASES = [
      ["connections[0]", "type mismatch", "Boolean", "Real"]),
     ("start of an output", {"components.controller.start.intercept": 1.0},
      ["components.controller.start.intercept", "is an output", "parameters and inputs"]),
-    ("start of wrong type", {"components.controller.start.law": 3},
-     ["components.controller.start.law", "wrong type", "String"]),
+    ("start of wrong type", {"components.controller.start.c1": "-4"},
+     ["components.controller.start.c1", "wrong type", "Real"]),
+    ("enumeration name misspelt", {"components.controller.start.law": "modifed"},
+     ["components.controller.start.law", "'modifed' is not allowed",
+      "(did you mean 'modified'?)", "allowed: 'linear', 'modified' (or their values 1, 2)"]),
+    ("enumeration value of no item", {"components.controller.start.law": 3},
+     ["components.controller.start.law", "3 is not allowed",
+      "allowed: 'linear', 'modified' (or their values 1, 2)"]),
+    ("enumeration of the wrong type", {"components.plant.start.mode": True},
+     ["components.plant.start.mode", "True is not allowed", "'servo', 'torque'"]),
     ("unknown parameter", {"components.controller.start.c11": 1.0},
      ["components.controller.start.c11", "no variable 'c11'", "'c1'"]),
     ("negative delay", {"connections.0.delay": -0.01},

@@ -383,8 +383,8 @@ step = 0.01
         simulate(load_scenario(path))
     assert str(err.value) == (
         f"{path}: components.plant.start: plant failed to initialize: BicyclePlantNative: "
-        "invalid parameter: theta0 = 2.0 rad is out of range: must satisfy |theta0| < "
-        "fall_angle = 1.0 rad")
+        "invalid parameter: theta0 = 2.0 rad is out of range: must be finite and |theta0| < "
+        "fall_angle (<= pi/2)")
 
 
 def _fmi_calls(monkeypatch, overrides: dict) -> int:

@@ -55,6 +55,8 @@ def test_variables_are_the_table(built):
             assert float(sv.start) == v.start, v.name
         elif v.type == "Boolean":
             assert sv.start == ("true" if v.start else "false"), v.name
+        elif v.type == "Enumeration":
+            assert sv.start == str(v.enumeration.value(v.start)), v.name
         else:
             assert sv.start == str(v.start), v.name
 
@@ -76,12 +78,31 @@ def test_model_structure(built):
     outputs = [v for v in spec.table if v.causality == "output"]
     assert [u.variable.name for u in md.outputs] == [v.name for v in outputs]
     assert [u.variable.name for u in md.initialUnknowns] == [v.name for v in outputs]
+    index = {v.name: i for i, v in enumerate(spec.table, start=1)}
+
+    def ascending(names):  # FMI 2.0 (2.2.8): the dependency indices are ordered
+        return sorted(names, key=index.__getitem__)
+
     for direct, initial, v in zip(md.outputs, md.initialUnknowns, outputs, strict=True):
-        assert [d.name for d in direct.dependencies] == list(v.depends_on), v.name
+        assert [d.name for d in direct.dependencies] == ascending(v.depends_on), v.name
         assert direct.dependenciesKind == ["dependent"] * len(v.depends_on), v.name
-        expected = None if v.initial_depends_on is None else list(v.initial_depends_on)
+        expected = None if v.initial_depends_on is None else ascending(v.initial_depends_on)
         names = None if initial.dependencies is None else [d.name for d in initial.dependencies]
         assert names == expected, v.name
+
+
+def test_dependency_lists_are_in_ascending_index_order(built):
+    """Every dependencies attribute of the XML lists strictly ascending indices (the table
+    lists phi_r_dot's initial dependencies out of order: 2 17 58 49 before sorting)."""
+    from xml.etree import ElementTree as ET
+
+    with zipfile.ZipFile(built[2]) as zf:
+        root = ET.fromstring(zf.read("modelDescription.xml"))
+    lists = [[int(i) for i in u.get("dependencies").split()]
+             for u in root.iter("Unknown") if u.get("dependencies")]
+    assert lists and all(x == sorted(set(x)) for x in lists)
+    if built[0].model_identifier.startswith("BicyclePlant"):
+        assert [2, 17, 49, 58] in lists
 
 
 def test_experiment_and_capabilities(built):
@@ -101,8 +122,8 @@ def test_experiment_and_capabilities(built):
     assert not cs.canInterpolateInputs and not cs.canBeInstantiatedOnlyOncePerProcess
     sources = [f for c in md.buildConfigurations for s in c.sourceFileSets for f in s.sourceFiles]
     assert sources == (list(spec.compiled) if native else [])
-    with zipfile.ZipFile(path) as zf:
-        assert b"generationDateAndTime" not in zf.read("modelDescription.xml")
+    with zipfile.ZipFile(path) as zf:  # the date of the release: rebuilds are byte-identical
+        assert b'generationDateAndTime="2026-12-22T00:00:00Z"' in zf.read("modelDescription.xml")
 
 
 def test_the_guid_follows_the_content():

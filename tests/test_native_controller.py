@@ -22,10 +22,12 @@ from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2Discard, fmi2Error
 from fmpy.validation import validate_fmu
+from fmu_instance import fmi_start_values
 
 from fmu_controller.build import build_controller_fmu
 from fmu_controller.build_native import SPEC, build_native_controller_fmu
 from fmu_controller.laws import ControlLaw, advance_intercept, steer_command
+from fmu_controller.variables import LAW
 from fmukit.c_translate import TranslationError, Translator
 from fmukit.export_library import ExportLibraryWarning
 from fmukit.source_fmu import NativeBuildError, compile_shared_object
@@ -271,16 +273,20 @@ def test_feedthrough_and_outputs_before_initialization(make):
     assert inst.get("wheel_speed_command") == [4.0]
 
 
-def test_law_string_parameter(make, vr):
+def test_law_enumeration_parameter(make, vr):
+    """law is an Enumeration: read and set as its item's value (linear 1, modified 2)."""
     inst = make()
-    assert inst.fmu.getString([vr["law"]]) == [b"linear"]
+    assert inst.fmu.getInteger([vr["law"]]) == [1]
     inst.init(MODIFIED)
-    assert inst.fmu.getString([vr["law"]]) == [b"modified"]
+    assert inst.fmu.getInteger([vr["law"]]) == [2]
     with pytest.raises(FMICallException) as info:
-        inst.fmu.setString([vr["law"]], ["linear"])
+        inst.fmu.setInteger([vr["law"]], [1])
     assert info.value.status == fmi2Error
-    assert inst.fmu.getString([vr["law"]]) == [b"modified"]
-    assert "law is fixed" in errors(inst)
+    assert inst.fmu.getInteger([vr["law"]]) == [2]
+    assert "law is fixed: setting it to 1 after initialization is refused (value kept: 2)" in \
+        errors(inst)
+    with pytest.raises(FMICallException):  # no longer a String
+        inst.fmu.getString([vr["law"]])
 
 
 # --- FMU state ------------------------------------------------------------------------------
@@ -313,7 +319,7 @@ def test_serialized_state_into_a_fresh_instance(make):
     restored = b.fmu.deSerializeFMUstate(blob)
     b.fmu.setFMUstate(restored)
     b.fmu.freeFMUstate(restored)
-    assert b.fmu.getString([b.vr["law"]]) == [b"modified"]
+    assert b.fmu.getInteger([b.vr["law"]]) == [2]  # modified
     got, _ = run(b, t1, later, h)
     assert got == expected
     with pytest.raises(FMICallException) as info:
@@ -330,7 +336,7 @@ def test_serialized_state_into_a_fresh_instance(make):
     ({"delta1": -1.0}, "delta1", "-1.0"),
     ({"steer_limit": 0.0}, "steer_limit", "0.0"),
     ({"c1": math.nan}, "c1", "nan"),
-    ({"law": "pid"}, "law", "'pid'"),
+    ({"law": 3}, "law", "3"),  # no item of the Enumeration Law has the value 3
 ])
 def test_bad_parameter_fails_initialization(make, params, field, shown):
     inst = make()
@@ -411,7 +417,7 @@ def test_messages_only_while_logging_is_on(make):
 
 def test_simulate_fmu_bad_parameter_fails(native_fmu):
     with pytest.raises(FMICallException):
-        simulate_fmu(str(native_fmu), start_values={"law": "modified", "eps": 0.0},
+        simulate_fmu(str(native_fmu), start_values={"law": LAW.value("modified"), "eps": 0.0},
                      stop_time=0.1)
 
 
@@ -437,9 +443,10 @@ def test_compiles_from_its_source_files(native_fmu, md, tmp_path, how):
     if how == "fmpy":
         require_tool("cmake", "pip install cmake: FMPy's build needs it")
     unzip = _rebuilt(native_fmu, md, tmp_path, how)
-    result = simulate_fmu(str(unzip), start_values=MODIFIED, stop_time=2.0,
+    result = simulate_fmu(str(unzip), start_values=fmi_start_values(unzip, MODIFIED), stop_time=2.0,
                           output_interval=0.01, output=["intercept"])
-    shipped = simulate_fmu(str(native_fmu), start_values=MODIFIED, stop_time=2.0,
+    shipped = simulate_fmu(str(native_fmu), start_values=fmi_start_values(native_fmu, MODIFIED),
+                           stop_time=2.0,
                            output_interval=0.01, output=["intercept"])
     np.testing.assert_array_equal(result["intercept"], shipped["intercept"])
     assert np.ptp(shipped["intercept"]) > 0.01

@@ -21,6 +21,7 @@ from conftest import require_tool
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
+from fmu_instance import fmi_start_values
 
 from cosim import load_scenario, shipped_scenarios, simulate
 from cosim.project import NATIVE_PLANT, project_fmu, source_files
@@ -188,7 +189,7 @@ def _all_values(inst):
     for v in inst.md.modelVariables:
         if v.type == "Real":
             out[v.name] = inst.fmu.getReal([v.valueReference])[0]
-        elif v.type == "Integer":
+        elif v.type in ("Integer", "Enumeration"):
             out[v.name] = inst.fmu.getInteger([v.valueReference])[0]
         elif v.type == "Boolean":
             out[v.name] = inst.fmu.getBoolean([v.valueReference])[0]
@@ -309,7 +310,7 @@ def test_state_save_restore_continues_bit_identically(make):
     restored = b.fmu.deSerializeFMUstate(blob)
     b.fmu.setFMUstate(restored)
     b.fmu.freeFMUstate(restored)
-    assert b.fmu.getString([b.vr["integrator"]]) == [b"rk4"]
+    assert b.fmu.getInteger([b.vr["integrator"]]) == [1]  # rk4
     assert closed_loop(b, 50, 0.01, t=0.3) == first
     python = make("python", "p").init(start)  # and the Python plant does the same
     closed_loop(python, 30, 0.01)
@@ -322,7 +323,7 @@ def test_corrupted_or_foreign_state_is_refused(make):
     blob = bytearray(a.fmu.serializeFMUstate(a.fmu.getFMUstate()))
     for what, bad in [("checksum mismatch", blob[:-9] + bytes([blob[-9] ^ 1]) + blob[-8:]),
                       ("checksum mismatch", blob[:40] + bytes([blob[40] ^ 0x80]) + blob[41:]),
-                      ("a state of version 2", blob[:8] + bytes([2]) + blob[9:]),
+                      ("a state of version 3", blob[:8] + bytes([3]) + blob[9:]),
                       ("not a state of this FMU", blob[:-1]),
                       ("not a state of this FMU", bytes(len(blob)))]:
         a.messages.clear()
@@ -385,7 +386,8 @@ def test_range_checks_equal_the_python_plants(make, name):
         assert _native_message(make, start) == _python_message(start), (name, value)
 
 
-@pytest.mark.parametrize("name, value", PHYSICAL + [("mode", "fly"), ("integrator", "euler"),
+# an Enumeration value that is no item's: mode and integrator have the values 1 and 2
+@pytest.mark.parametrize("name, value", PHYSICAL + [("mode", 3), ("integrator", 0),
                                                     ("seed", -1), ("seed", 2**31 - 1)])
 def test_physical_and_other_checks_equal_the_python_plants(make, name, value):
     start = {**RK4, name: value}
@@ -480,7 +482,8 @@ def test_simulate_fmu_stops_at_a_fall(native_fmu, make):
     from fmpy.fmi2 import fmi2Terminated
 
     start = {**RK4, "theta0": 0.05, "wheel_speed_command": 5.0}
-    result = simulate_fmu(str(native_fmu), start_values=start, stop_time=10.0,
+    result = simulate_fmu(str(native_fmu), start_values=fmi_start_values(native_fmu, start),
+                          stop_time=10.0,
                           output_interval=0.02, output=["theta", "fallen"])
     assert result["fallen"][-1] and not result["fallen"][0]
     # FMPy records the last successful time again: the state of the refused step's start
@@ -502,7 +505,7 @@ def test_fixed_parameters_and_outputs_cannot_be_set(make):
             assert info.value.status == FMI2_ERROR
         found[kind] = (errors(inst), inst.get("actuator_frequency", "theta"),
                        inst.fmu.getInteger([inst.vr["seed"]]),
-                       inst.fmu.getString([inst.vr["integrator"]]))
+                       inst.fmu.getInteger([inst.vr["integrator"]]))
     assert found["native"] == found["python"]
     assert "actuator_frequency is fixed" in found["native"][0][0]
 
@@ -551,7 +554,8 @@ def test_compiles_from_its_source_files(native_fmu, tmp_path):
     from fmpy.build import build_platform_binary
 
     start = {**RK4, **NOISY, "theta0": 0.05, "steer_command": 0.05, "wheel_speed_command": 15.0}
-    run = {"start_values": start, "stop_time": 2.0, "output_interval": 0.01,
+    run = {"start_values": fmi_start_values(native_fmu, start), "stop_time": 2.0,
+           "output_interval": 0.01,
            "output": ["theta", "delta", "theta_measured", "steer_torque"]}
     shipped = simulate_fmu(str(native_fmu), **run)
     unzipped = Path(extract(str(native_fmu), unzipdir=str(tmp_path / "shipped")))

@@ -22,7 +22,7 @@ def test_wheel_contains_the_shipped_scenarios(tmp_path):
     assert len(SHIPPED) == 8 and len(STUDIES) == 2
     src = tmp_path / "src"  # a copy, so that the build writes nothing into the source tree
     src.mkdir()
-    for name in ("pyproject.toml", "setup.py", "README.md"):
+    for name in ("pyproject.toml", "setup.py", "README.md", "LICENSE"):
         shutil.copy2(ROOT / name, src / name)
     for name in ("fmukit", "fmu_plant", "fmu_controller", "cosim", "scenarios"):
         shutil.copytree(ROOT / name, src / name, symlinks=True, ignore=shutil.ignore_patterns(

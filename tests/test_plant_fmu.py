@@ -18,6 +18,7 @@ from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2LastSuccessfulTime
 from fmpy.validation import validate_fmu
+from fmu_instance import fmi_start_values
 from scipy.integrate import solve_ivp
 
 from fmu_controller.build import build_controller_fmu
@@ -106,7 +107,8 @@ def test_torque_mode_with_torques_matches_the_full_system(fmu_path, fmu_instance
 def test_torque_mode_matches_full_system(fmu_path):
     dt, stop = 0.01, 2.0
     start = {"mode": "torque", "theta0": 0.02, "delta0": 0.01, "phi_r_dot0": 15.0}
-    res = simulate_fmu(str(fmu_path), stop_time=stop, output_interval=dt, start_values=start,
+    res = simulate_fmu(str(fmu_path), stop_time=stop, output_interval=dt,
+                       start_values=fmi_start_values(fmu_path, start),
                        output=["theta", "delta", "theta_dot", "delta_dot", "phi_r_dot"])
     system = FullSystem(Bicycle())
     ref = _stepwise(system.rhs, [0.02, 0.01, 0.0, 0.0, 15.0], dt, len(res) - 1)
@@ -210,8 +212,8 @@ def test_state_save_restore_and_serialize(fmu_path, fmu_instance):
 
 @pytest.mark.parametrize("name,value,text", [("m_s", -1.0, "m_s"),
                                              ("actuator_frequency", 0.0, "actuator_frequency"),
-                                             ("mode", "fly", "mode"),
-                                             ("integrator", "euler", "integrator"),
+                                             ("mode", 3, "mode"),  # no item's value
+                                             ("integrator", 0, "integrator"),
                                              ("max_substep", 0.0, "max_substep")])
 def test_bad_parameter_fails_initialization(fmu_path, fmu_instance, name, value, text):
     inst = fmu_instance(fmu_path)

@@ -110,10 +110,12 @@ def test_one_parameter_set_per_component_with_the_typed_start_values(scenario_of
         for p in _find(sets[0], "ssv:Parameters/ssv:Parameter"):
             (typed,) = list(p)
             kind = typed.tag.split("}")[1]
-            assert kind == comp.variables[p.get("name")].type
+            var = comp.variables[p.get("name")]
+            # an Enumeration as the FMU is set: ssv:Integer of its item's value
+            assert kind == ("Integer" if var.type == "Enumeration" else var.type)
             text = typed.get("value")
             values[p.get("name")] = {"Real": float, "Integer": int, "String": str}[kind](text)
-        assert values == comp.start
+        assert values == {k: comp.variables[k].fmi_value(v) for k, v in comp.start.items()}
     plant = scenario.components["plant"].start
     assert plant["integrator"] == "rk4" and plant["seed"] == 7 and plant["theta0"] == 0.02
 
@@ -212,7 +214,9 @@ def test_osp_structure(scenario_of, tmp_path):
         assert sim.get("source") == comp.fmu.name
         values = {iv.get("variable"): (iv[0].tag.split("}")[1], iv[0].get("value"))
                   for iv in sim.findall("o:InitialValues/o:InitialValue", q)}
-        assert values == {k: (comp.variables[k].type, value_text(comp.variables[k].type, v))
+        kinds = {k: "Integer" if v.type == "Enumeration" else v.type  # an item's value
+                 for k, v in comp.variables.items()}
+        assert values == {k: (kinds[k], value_text(kinds[k], comp.variables[k].fmi_value(v)))
                           for k, v in comp.start.items()}
     assert root.find("o:Simulators/o:Simulator[@name='controller']", q).get("stepSize") == "0.02"
     assert root.find("o:Simulators/o:Simulator[@name='plant']", q).get("stepSize") is None

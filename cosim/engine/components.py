@@ -16,7 +16,7 @@ from typing import Any
 from fmpy import read_model_description
 
 from cosim.engine.checks import Context, check_keys, closest, table_of
-from cosim.engine.model import BaseUnit, Component, Variable
+from cosim.engine.model import BaseUnit, Component, Item, Variable
 
 #: component type -> function returning the path of its FMU
 ComponentTypes = Mapping[str, Callable[[], Path]]
@@ -27,7 +27,7 @@ _COMPONENT_KEYS = ("type", "fmu", "start", "step_multiple")
 #: the range of an FMI 2 Integer (fmi2Integer is a 32-bit int)
 INT32_MIN, INT32_MAX = -2**31, 2**31 - 1
 _PY_TYPES = {"Real": "a number", "Integer": "an integer", "Boolean": "true or false",
-             "String": "a string", "Enumeration": "an integer"}
+             "String": "a string", "Enumeration": "an item name or its value"}
 
 
 def _start(kind: str, text: str | None) -> Any:
@@ -43,8 +43,21 @@ def _start(kind: str, text: str | None) -> Any:
     return text
 
 
+def _items(v) -> tuple[Item, ...]:
+    """The items of an FMPy Enumeration variable's declared type (none for other types)."""
+    if v.type != "Enumeration" or v.declaredType is None:
+        return ()
+    return tuple(Item(item.name, int(item.value)) for item in v.declaredType.items)
+
+
+def _item_name(items: tuple[Item, ...], value: Any) -> Any:
+    """The name of the item of ``value`` (``value`` itself if no item has it)."""
+    return next((item.name for item in items if item.value == value), value)
+
+
 def read_variables(fmu: Path) -> tuple[Any, dict[str, Variable]]:
-    """(model description, {name: Variable}) of an FMI 2.0 co-simulation FMU."""
+    """(model description, {name: Variable}) of an FMI 2.0 co-simulation FMU (an
+    Enumeration's start value as its item's name)."""
     md = read_model_description(str(fmu))
     deps: dict[str, tuple[str, ...] | None] = {}
     for unknown in md.outputs:
@@ -53,12 +66,28 @@ def read_variables(fmu: Path) -> tuple[Any, dict[str, Variable]]:
     variables = {
         v.name: Variable(v.name, v.type, v.causality, v.variability, v.valueReference,
                          deps.get(v.name) if v.causality == "output" else None,
-                         _start(v.type, v.start),
+                         _item_name(_items(v), _start(v.type, v.start)),
                          v.unit or (v.declaredType.unit if v.declaredType is not None
-                                    else None))
+                                    else None), _items(v))
         for v in md.modelVariables
     }
     return md, variables
+
+
+def _enumeration_item(ctx: Context, key: str, v: Variable, value) -> str | int:
+    """The name of the item ``value`` (a name or a value) of the Enumeration ``v``; a
+    ScenarioError listing the allowed names if there is none (an FMU without declared items
+    gets an integer as it is)."""
+    if not v.items and isinstance(value, int) and not isinstance(value, bool):
+        return value
+    for item in v.items:
+        if value == item.name or (not isinstance(value, bool) and value == item.value):
+            return item.name
+    names = [item.name for item in v.items]
+    hint = closest(value, names) if isinstance(value, str) else ""
+    raise ctx.error(key, f"{value!r} is not allowed{hint}; allowed: "
+                         f"{', '.join(repr(n) for n in names)} (or their values "
+                         f"{', '.join(str(item.value) for item in v.items)})")
 
 
 def _type_ok(kind: str, value) -> bool:
@@ -107,6 +136,8 @@ def _component_fmu(ctx: Context, name: str, raw: dict, types: ComponentTypes,
 
 def _check_start(ctx: Context, key: str, start: dict, model_name: str,
                  variables: dict[str, Variable]) -> None:
+    """ScenarioError naming the first start value that is not allowed; an Enumeration's value
+    becomes its item's name in ``start``."""
     settable = [n for n, v in variables.items() if v.causality in ("parameter", "input")]
     for var, value in start.items():
         vkey = f"{key}.start.{var}"
@@ -117,6 +148,9 @@ def _check_start(ctx: Context, key: str, start: dict, model_name: str,
         if v.causality not in ("parameter", "input"):
             raise ctx.error(vkey, f"{var!r} is an {v.causality}; start values are allowed for "
                                   "parameters and inputs only")
+        if v.type == "Enumeration":
+            start[var] = _enumeration_item(ctx, vkey, v, value)
+            continue
         if not _type_ok(v.type, value):
             raise ctx.error(vkey, f"{value!r} has the wrong type: {var} is {v.type}, "
                                   f"expected {_PY_TYPES.get(v.type, v.type)}")

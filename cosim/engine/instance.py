@@ -244,7 +244,7 @@ class Instance:
         if v.type == "Real":
             self.fmu.setReal(vr, [float(value)])
         elif v.type in ("Integer", "Enumeration"):
-            self.fmu.setInteger(vr, [int(value)])
+            self.fmu.setInteger(vr, [int(v.fmi_value(value))])
         elif v.type == "Boolean":
             self.fmu.setBoolean(vr, [bool(value)])
         else:

@@ -29,9 +29,20 @@ class RunFailure(BikefmuError):
         self.reason, self.time = reason, time
 
 
+class Item(NamedTuple):
+    """An item of an Enumeration variable's declared type: its name and value."""
+
+    name: str
+    value: int
+
+
 @dataclass(frozen=True)
 class Variable:
-    """One FMU variable as declared in modelDescription.xml."""
+    """One FMU variable as declared in modelDescription.xml.
+
+    An Enumeration's start value (declared, and in a scenario's ``start``) is the name of its
+    item; the FMU gets the item's value (:meth:`fmi_value`).
+    """
 
     name: str
     type: str
@@ -44,6 +55,14 @@ class Variable:
     start: Any = None
     #: the declared unit (or its declared type's), None without one
     unit: str | None = None
+    #: Enumeration only: the items of its declared type
+    items: tuple[Item, ...] = ()
+
+    def fmi_value(self, value: Any) -> Any:
+        """``value`` as the FMU takes it: an Enumeration's item name as the item's value."""
+        if self.type == "Enumeration" and isinstance(value, str):
+            return next(item.value for item in self.items if item.name == value)
+        return value
 
 
 class BaseUnit(NamedTuple):

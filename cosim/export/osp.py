@@ -53,9 +53,10 @@ def system_structure(scenario: Scenario) -> bytes:
         if comp.start:
             initial = _el(simulator, "InitialValues")
             for name, value in comp.start.items():
-                kind = comp.variables[name].type
+                var = comp.variables[name]
+                kind = "Integer" if var.type == "Enumeration" else var.type  # as the FMU sets it
                 _el(_el(initial, "InitialValue", variable=name), kind,
-                    value=value_text(kind, value))
+                    value=value_text(kind, var.fmi_value(value)))
     if scenario.connections:
         connections = _el(root, "Connections")
         for c in scenario.connections:

@@ -9,7 +9,8 @@ match the prefixes, not the namespaces) and has
   the FMU's unit where it has a base-unit definition) for every connected variable;
 * one ``ssv:ParameterSet`` per component with start values, named :data:`PARAMETER_SET`,
   holding the scenario's start values typed from the modelDescription
-  (``ssv:Real``/``Integer``/``Boolean``/``String``, Reals with their unit);
+  (``ssv:Real``/``Integer``/``Boolean``/``String``, Reals with their unit, an Enumeration as
+  ``ssv:Integer`` of its item's value, as the FMU is set);
 * the ``ssd:Connections``;
 * ``ssd:DefaultExperiment`` with start and stop time and the communication step as the Open
   Simulation Platform annotation (``com.opensimulationplatform``: ``osp:FixedStepAlgorithm
@@ -167,8 +168,9 @@ def _component(elements: ET.Element, scenario: Scenario, comp: Component, source
         parameters = _el(pset, "ssv:Parameters")
         for name, value in comp.start.items():
             var = comp.variables[name]
-            typed = _el(_el(parameters, "ssv:Parameter", name=name), f"ssv:{var.type}",
-                        value=value_text(var.type, value))
+            kind = "Integer" if var.type == "Enumeration" else var.type  # as the FMU sets it
+            typed = _el(_el(parameters, "ssv:Parameter", name=name), f"ssv:{kind}",
+                        value=value_text(kind, var.fmi_value(value)))
             if name in units:
                 typed.set("unit", units[name])
                 set_units.add(units[name])

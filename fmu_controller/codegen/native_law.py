@@ -9,7 +9,8 @@ predicates of ``fmukit.table``) is written in the subset of Python that
 (``PREFIX`` + name).
 
 The tables are evaluated, not translated: the value references of the controller's variables
-(their positions in ``fmu_controller.variables.TABLE``), the law names (``laws.LAWS``), and for every Real
+(their positions in ``fmu_controller.variables.TABLE``), the law names (``laws.LAWS``, the items of
+the Enumeration ``variables.LAW``: law ``laws.LAWS[i]`` has the value ``i + 1``), and for every Real
 parameter its start value (``ControlLaw()``) and, per law, the allowed range text and predicate
 of ``laws.parameter_checks``.
 """
@@ -65,10 +66,11 @@ def generate() -> dict[Path, str]:
           for name in ("law_names", "real_parameters", *(PREFIX + f for f in CORE))]
     h += ["", "/* value references of the controller FMU's variables */"]
     h += [f"#define VR_{name.upper()} {vr}u" for name, vr in refs.items()]
-    h += ["", "/* the values of the String parameter law; LAW_START is its start value */",
+    h += ["", "/* the Enumeration parameter law: the law of value v is law_names[v - 1]; LAW_START is",
+          " * its start value */",
           f"#define N_LAWS {len(laws.LAWS)}",
-          f"#define LAW_MODIFIED {laws.LAWS.index('modified')}",
-          f"#define LAW_START {c_string(defaults.law)}",
+          f"#define LAW_MODIFIED {variables.LAW.value('modified')}",
+          f"#define LAW_START {variables.LAW.value(defaults.law)}",
           "extern const char *const law_names[N_LAWS];",
           "", "/* the Real parameters, in the order of ControlLaw's fields */",
           f"#define N_REAL_PARAMETERS {len(names)}"]
@@ -77,8 +79,8 @@ def generate() -> dict[Path, str]:
           "    const char *name;",
           "    unsigned int value_reference;",
           "    double start;",
-          "    const char *allowed[N_LAWS];     /* allowed range per law, as text */",
-          "    int (*valid[N_LAWS])(double v);  /* its predicate per law */",
+          "    const char *allowed[N_LAWS];     /* allowed range per law (index v - 1), as text */",
+          "    int (*valid[N_LAWS])(double v);  /* its predicate per law (index v - 1) */",
           "} RealParameter;", "",
           "extern const RealParameter real_parameters[N_REAL_PARAMETERS];", ""]
     h += [c_prototype(f, PREFIX, CORE) for f in core]

@@ -2,7 +2,7 @@
  *
  * Regenerate from the repository root with: python -m fmu_controller.codegen.native_law
  * Generated from fmu_controller/laws.py, variables.py and fmukit/table.py
- * (sha256 ed1029ec7f398c80).
+ * (sha256 a0ccf6a7f9bf6c08).
  */
 
 #include <math.h>

@@ -2,7 +2,7 @@
  *
  * Regenerate from the repository root with: python -m fmu_controller.codegen.native_law
  * Generated from fmu_controller/laws.py, variables.py and fmukit/table.py
- * (sha256 ed1029ec7f398c80).
+ * (sha256 a0ccf6a7f9bf6c08).
  */
 
 #ifndef BIKEFMU_CONTROLLER_LAW_H
@@ -35,10 +35,11 @@
 #define VR_DELTA_STAR 11u
 #define VR_STEER_LIMIT 12u
 
-/* the values of the String parameter law; LAW_START is its start value */
+/* the Enumeration parameter law: the law of value v is law_names[v - 1]; LAW_START is
+ * its start value */
 #define N_LAWS 2
-#define LAW_MODIFIED 1
-#define LAW_START "linear"
+#define LAW_MODIFIED 2
+#define LAW_START 1
 extern const char *const law_names[N_LAWS];
 
 /* the Real parameters, in the order of ControlLaw's fields */
@@ -55,8 +56,8 @@ typedef struct {
     const char *name;
     unsigned int value_reference;
     double start;
-    const char *allowed[N_LAWS];     /* allowed range per law, as text */
-    int (*valid[N_LAWS])(double v);  /* its predicate per law */
+    const char *allowed[N_LAWS];     /* allowed range per law (index v - 1), as text */
+    int (*valid[N_LAWS])(double v);  /* its predicate per law (index v - 1) */
 } RealParameter;
 
 extern const RealParameter real_parameters[N_REAL_PARAMETERS];

@@ -20,45 +20,38 @@
  * Compile: gcc -shared -fPIC -O2 -ffp-contract=off -I<FMI 2 headers> *.c -lm
  */
 #include <math.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <string.h>
 
 #include "fmi2_common.h"
 #include "controller_law.h"
 
-#define LAW_CAPACITY 64
 #define MESSAGE_CAPACITY 512
 
-/* Everything an FMU state holds (no padding: doubles, then chars, then 32-bit ints). */
+/* Everything an FMU state holds (no padding: doubles, then 32-bit ints in pairs). */
 typedef struct {
     double time;
     double c0_tilde;
     double theta_measured;
     double delta_measured;
     double p[N_REAL_PARAMETERS];
-    char law[LAW_CAPACITY];
-    int initialized;
-    int law_index; /* index in law_names, valid once initialized */
+    int32_t law; /* the Enumeration value (fmi2SetInteger): law_names[law - 1] */
+    int32_t initialized;
 } ControllerState;
 
-static int law_index(const char *law)
+/* 0 if the parameters are valid, else -1 with the reason in message. */
+static int check_parameters(const ControllerState *s, char *message, size_t size)
 {
-    for (int i = 0; i < N_LAWS; i++)
-        if (strcmp(law, law_names[i]) == 0) return i;
-    return -1;
-}
-
-/* 0 if the parameters are valid (law_index set), else -1 with the reason in message. */
-static int check_parameters(ControllerState *s, char *message, size_t size)
-{
-    int law = law_index(s->law);
-    if (law < 0) {
-        int n = snprintf(message, size, "law = '%s' is not allowed; allowed: one of [", s->law);
+    if (s->law < 1 || s->law > N_LAWS) {
+        int n = snprintf(message, size, "law = %ld is not allowed; allowed: one of [",
+                         (long)s->law);
         for (int i = 0; i < N_LAWS && n > 0 && (size_t)n < size; i++)
             n += snprintf(message + n, size - n, "%s'%s'", i ? ", " : "", law_names[i]);
         if (n > 0 && (size_t)n < size) snprintf(message + n, size - n, "]");
         return -1;
     }
+    const int law = (int)s->law - 1;
     for (int i = 0; i < N_REAL_PARAMETERS; i++) {
         const RealParameter *rp = &real_parameters[i];
         if (!rp->valid[law](s->p[i])) {
@@ -69,7 +62,6 @@ static int check_parameters(ControllerState *s, char *message, size_t size)
             return -1;
         }
     }
-    s->law_index = law;
     return 0;
 }
 
@@ -107,9 +99,8 @@ static void reset(void *data)
     ControllerState *s = data;
     memset(s, 0, sizeof *s);
     for (int i = 0; i < N_REAL_PARAMETERS; i++) s->p[i] = real_parameters[i].start;
-    strcpy(s->law, LAW_START);
+    s->law = LAW_START;
     s->c0_tilde = s->p[P_C0];
-    s->law_index = -1;
 }
 
 static void set_start_time(void *data, double start_time)
@@ -151,7 +142,7 @@ static fmi2Status do_step(FmuInstance *fmu, void *data, double t, double h)
                           "%g: input %s = %g is not finite; state unchanged", t,
                           isfinite(s->theta_measured) ? "delta_measured" : "theta_measured",
                           isfinite(s->theta_measured) ? s->delta_measured : s->theta_measured);
-    s->c0_tilde = law_advanced_intercept(s->law_index == LAW_MODIFIED, s->p[P_C1], s->p[P_EPS],
+    s->c0_tilde = law_advanced_intercept(s->law == LAW_MODIFIED, s->p[P_C1], s->p[P_EPS],
                                          s->p[P_DELTA1], s->p[P_DELTA_STAR], s->c0_tilde,
                                          s->theta_measured, h);
     s->time = t + h;
@@ -186,13 +177,13 @@ static fmi2Status set_real(FmuInstance *fmu, void *data, fmi2ValueReference vr, 
 }
 
 static const FmuField fields[] = {
-    {VR_LAW, FMU_STRING, "law", 0, offsetof(ControllerState, law), LAW_CAPACITY},
+    {VR_LAW, FMU_INTEGER, "law", 0, offsetof(ControllerState, law), 0},
 };
 
 const FmuModel fmu_model = {
     .name = "SteeringControllerNative",
     .magic = {'B', 'I', 'K', 'E', 'C', 'T', 'L', '1'},
-    .version = 1,
+    .version = 2,
     .state_size = sizeof(ControllerState),
     .data_size = sizeof(ControllerState),
     .reset = reset,

@@ -23,7 +23,7 @@ from pathlib import Path
 from fmu_plant.fmu import variables
 from fmu_plant.model import params as params_module
 from fmu_plant.model.params import BicycleParameters, get_parameters, paper
-from fmukit import pythonfmu_build
+from fmukit import pythonfmu_build, release
 from fmukit.spec import FmuSpec, PythonPackaging
 
 HERE = Path(__file__).resolve().parent
@@ -51,6 +51,22 @@ DESCRIPTION = (
 )
 
 
+#: the citations of the plant FMUs' model (their documentation/index.html)
+REFERENCES = (
+    ("F. J. W. Whipple, \"The stability of the motion of a bicycle\", Quarterly Journal of Pure "
+    "and Applied Mathematics 30 (1899) 312-348: the model (rear wheel, rear frame with rider, "
+    "front frame, front wheel; knife-edge wheels rolling without slip)."),
+    ("J. P. Meijaard, J. M. Papadopoulos, A. Ruina, A. L. Schwab, \"Linearized dynamics "
+    "equations for the balance and steer of a bicycle: a benchmark and review\", Proc. R. "
+    "Soc. A 463 (2007) 1955-1982, doi:10.1098/rspa.2007.0091: the benchmark the model is "
+    "tested against; its Table 1 is the parameter set 'benchmark' (the FMU's defaults are the "
+    "project's set 'paper' unless built with --params)."),
+    ("P. Basu-Mandal, A. Chatterjee, J. M. Papadopoulos, \"Hands-free circular motions of a "
+    "benchmark bicycle\", Proc. R. Soc. A 463 (2007) 1983-2003, doi:10.1098/rspa.2007.1849: "
+    "the nonlinear benchmark state the accelerations are tested against."),
+)
+
+
 def defaults_json(params: BicycleParameters) -> bytes:
     """The ``defaults.json`` the slave reads its physical parameters from."""
     return (json.dumps(params.to_dict(), indent=1) + "\n").encode("utf-8")
@@ -65,7 +81,8 @@ def plant_spec(params: BicycleParameters | None = None) -> FmuSpec:
     init = '"""Bundled copy of the bikefmu model (BicyclePlant.fmu)."""\n'
     return FmuSpec(
         model_identifier="BicyclePlant", kind="python", description=DESCRIPTION,
-        generation_tool=f"bikefmu fmu_plant/fmu/build.py ({pythonfmu_build.pythonfmu_version()})",
+        generation_tool=(f"bikefmu {release.VERSION} fmu_plant/fmu/build.py "
+                         f"({pythonfmu_build.pythonfmu_version()})"),
         guid_namespace=uuid.uuid5(uuid.NAMESPACE_URL, "bikefmu:fmu_plant:BicyclePlant"),
         table=variables.table(params),
         capabilities=pythonfmu_build.CAPABILITIES,
@@ -80,7 +97,8 @@ def plant_spec(params: BicycleParameters | None = None) -> FmuSpec:
         generated={f"{MODEL_PACKAGE}/__init__.py": init.encode("utf-8"),
                    f"{MODEL_PACKAGE}/fmu/defaults.json": defaults_json(params), **runtime_init},
         build_files=(Path(__file__).resolve(), Path(variables.__file__).resolve(),
-                     Path(params_module.__file__).resolve(), *pythonfmu_build.build_files()))
+                     Path(params_module.__file__).resolve(), *pythonfmu_build.build_files()),
+        references=REFERENCES, licenses=pythonfmu_build.LICENSES)
 
 
 def build_plant_fmu(out_dir: Path, params: BicycleParameters | None = None) -> Path:

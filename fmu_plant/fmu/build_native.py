@@ -23,9 +23,9 @@ from pathlib import Path
 from fmu_plant.fmu import build, native_table, plant
 from fmu_plant.fmu.native_table import plant_variables
 from fmu_plant.model.params import BicycleParameters, paper
-from fmukit import c_translate, source_fmu
+from fmukit import c_translate, release, source_fmu
 from fmukit.model_description import model_description
-from fmukit.spec import FmuSpec, module_files
+from fmukit.spec import PROJECT_LICENSE, FmuSpec, module_files
 
 HERE = Path(__file__).resolve().parent
 NATIVE = HERE / "native"
@@ -45,7 +45,7 @@ def native_plant_spec(params: BicycleParameters | None = None) -> FmuSpec:
     generated = plant_variables(model_description(python, {}), params)
     return FmuSpec(
         model_identifier="BicyclePlantNative", kind="native", description=python.description,
-        generation_tool="bikefmu fmu_plant/fmu/build_native.py (gcc)",
+        generation_tool=f"bikefmu {release.VERSION} fmu_plant/fmu/build_native.py (gcc)",
         guid_namespace=uuid.uuid5(uuid.NAMESPACE_URL, "bikefmu:fmu_plant:BicyclePlantNative"),
         table=python.table, capabilities=source_fmu.CAPABILITIES,
         c_files={**source_fmu.fmi_layer_files(),
@@ -57,7 +57,8 @@ def native_plant_spec(params: BicycleParameters | None = None) -> FmuSpec:
         # table is checked against
         build_files=(Path(__file__).resolve(), *module_files((
             build, build.variables, build.params_module, build.pythonfmu_build, plant,
-            native_table, c_translate)), *source_fmu.build_files()))
+            native_table, c_translate)), *source_fmu.build_files()),
+        references=python.references, licenses=PROJECT_LICENSE)
 
 
 def build_native_plant_fmu(out_dir: Path, params: BicycleParameters | None = None) -> Path:

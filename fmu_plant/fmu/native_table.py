@@ -5,7 +5,8 @@
 build time, never kept by hand), from:
 
 * ``fmu_plant.fmu.variables``: every variable (its position is its value reference), the input
-  order (that of ``plant_model.h``), the state outputs, the mode and integrator names, the seed
+  order (that of ``plant_model.h``), the state outputs, the enumerations mode and integrator
+  (item names; the values are 1, 2, ...; start values and allowed-range texts), the seed
   range, and for each Real setting its start value, unit, allowed-range text and predicate,
   whose Python source is translated to C (:func:`fmukit.c_translate.translate`);
 * ``params``: the physical parameter set the Python FMU was built with (its defaults), and
@@ -59,6 +60,11 @@ def _check_model_description(model_description: bytes, variables) -> None:
         raise TableError(f"modelDescription.xml differs from the variable table: {differ}")
 
 
+def _value(v) -> int:
+    """The FMI value of the start of the Enumeration variable ``v``."""
+    return v.enumeration.value(v.start)
+
+
 def _header(variables, physical, others) -> list[str]:
     inputs = [v for v in variables if v.causality == "input"]
     real_outputs = [v for v in variables if v.causality == "output" and v.type == "Real"]
@@ -88,13 +94,16 @@ def _header(variables, physical, others) -> list[str]:
           "    double start;", "    const char *unit;", "    const char *allowed;",
           "    int (*valid)(double v);", "} RealParameter;",
           "extern const RealParameter real_parameters[N_REAL_PARAMETERS];", "",
-          "/* the String parameters mode and integrator: allowed values and start value */",
+          "/* the Enumeration parameters mode and integrator: their item names (the item of",
+          " * value v is names[v - 1]), start values and allowed values in words */",
           f"#define N_MODES {len(MODES)}", "extern const char *const mode_names[N_MODES];",
-          f"#define MODE_START {c_string(named['mode'].start)}",
+          f"#define MODE_START {_value(named['mode'])}",
+          f"#define MODE_ALLOWED {c_string(named['mode'].allowed)}",
           f"#define N_INTEGRATORS {len(INTEGRATORS)}",
           "extern const char *const integrator_names[N_INTEGRATORS];",
-          f"#define INTEGRATOR_START {c_string(named['integrator'].start)}",
-          f"#define INTEGRATOR_RK4 {INTEGRATORS.index('rk4')}", "",
+          f"#define INTEGRATOR_START {_value(named['integrator'])}",
+          f"#define INTEGRATOR_ALLOWED {c_string(named['integrator'].allowed)}",
+          f"#define INTEGRATOR_RK4 {named['integrator'].enumeration.value('rk4')}", "",
           "/* the Integer parameter seed */", f"#define SEED_START {int(named['seed'].start)}",
           f"#define SEED_MAX {SEED_MAX}", "", "#endif", ""]
     return h

@@ -7,10 +7,13 @@ the conditions between them) before the plant starts.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
 from fmukit.table import (
+    Enumeration,
+    Item,
     RangeError,
     Variable,
     is_finite,
@@ -20,7 +23,7 @@ from fmukit.table import (
     named,
 )
 
-from ..model.params import FIELD_INFO, BicycleParameters, paper
+from ..model.params import FIELD_INFO, POSITIVE_KEYS, BicycleParameters, paper
 
 MODES = ("servo", "torque")  # in the order of PLANT_SERVO, PLANT_TORQUE of native/plant_model.h
 INTEGRATORS = ("rk4", "dop853")
@@ -30,9 +33,17 @@ DEFAULT_MAX_SUBSTEP = 1e-3  # s
 _FMI_UNIT = {"m": "m", "rad": "rad", "kg": "kg", "kg m^2": "kg.m2", "m/s^2": "m/s2"}
 
 
+HALF_PI = 1.5707963267948966  # rad, the largest fall angle
+
+
 def is_fall_angle(v: float) -> bool:
     """``0 < v <= pi/2``."""
     return v > 0.0 and v <= 1.5707963267948966
+
+
+def is_lean_angle(v: float) -> bool:
+    """``|v| < pi/2``: below every allowed fall angle (NaN fails)."""
+    return math.fabs(v) < 1.5707963267948966
 
 
 #: the largest seed: the largest FMI Integer (the noise generator takes any 64-bit seed)
@@ -85,16 +96,32 @@ _OUTPUTS = (
              type="Boolean", initial_depends_on=()),
 )
 
+#: what each mode and each integrator does
+_TEXTS = {
+    "servo": "The steer angle follows steer_command through a rate-limited second-order servo "
+             "and the rear wheel spins at wheel_speed_command (ideal, or through a first-order "
+             "lag); steer_torque is the torque the servo needs",
+    "torque": "The full 5-D model driven by the inputs steer_torque_input and drive_torque",
+    "rk4": "Classical fixed-step RK4, ceil(h / max_substep) equal substeps per communication "
+           "step h",
+    "dop853": "scipy solve_ivp DOP853, rtol 1e-10, atol 1e-12 (BicyclePlant.fmu only: "
+              "BicyclePlantNative.fmu refuses it)",
+}
+#: the enumerations of the parameters mode and integrator, their items MODES and INTEGRATORS
+MODE = Enumeration("Mode", "What drives the plant",
+                   tuple(Item(name, _TEXTS[name]) for name in MODES))
+INTEGRATOR = Enumeration("Integrator", "How each communication step is integrated",
+                         tuple(Item(name, _TEXTS[name]) for name in INTEGRATORS))
+
 _SETTINGS = (
     Variable("mode", "parameter", "'servo' (steer servo + prescribed wheel speed) or 'torque' "
-             "(torques)", type="String", start="servo",
-             allowed="one of " + ", ".join(repr(m) for m in MODES), check=MODES.__contains__),
+             "(torques)", type="Enumeration", start="servo", allowed=MODE.allowed,
+             enumeration=MODE),
     Variable("integrator", "parameter", "Integrator of each communication step: 'rk4' "
              "(classical RK4, substeps <= max_substep) or 'dop853' (scipy solve_ivp, rtol "
              "1e-10; BicyclePlant.fmu only, BicyclePlantNative.fmu refuses it)",
-             type="String", start="rk4",
-             allowed="one of " + ", ".join(repr(m) for m in INTEGRATORS),
-             check=INTEGRATORS.__contains__),
+             type="Enumeration", start="rk4", allowed=INTEGRATOR.allowed,
+             enumeration=INTEGRATOR),
 )
 
 
@@ -104,18 +131,27 @@ _CHECK = {"finite": is_finite, "finite and > 0": is_finite_positive,
           "0 < fall_angle <= pi/2": is_fall_angle}
 
 
-def _setting(name, start, unit, allowed, text, check=None) -> Variable:
-    """A Real parameter, checked by ``check`` or else by the check of ``allowed``."""
+#: the bounds of each allowed range written in words (the Variable fields)
+_BOUNDS = {"finite": {}, "finite and > 0": {"minimum": 0.0}, "finite and >= 0": {"minimum": 0.0},
+           "> 0 (inf allowed)": {"minimum": 0.0},
+           "0 < fall_angle <= pi/2": {"minimum": 0.0, "maximum": HALF_PI}}
+
+
+def _setting(name, start, unit, allowed, text, check=None, bounds=None) -> Variable:
+    """A Real parameter, checked by ``check`` or else by the check of ``allowed``, within
+    ``bounds`` ({"minimum": ..., "maximum": ...}) or else those of ``allowed``."""
     return Variable(name, "parameter", text, unit=unit, start=start, allowed=allowed,
-                    check=check or _CHECK[allowed])
+                    check=check or _CHECK[allowed],
+                    **(_BOUNDS[allowed] if bounds is None else bounds))
 
 
 _OTHER_PARAMETERS = (
-    _setting("theta0", 0.0, "rad", "finite and |theta0| < fall_angle", "Initial lean angle",
-             is_finite),
+    _setting("theta0", 0.0, "rad", "finite and |theta0| < fall_angle (<= pi/2)",
+             "Initial lean angle",
+             is_lean_angle, bounds={"minimum": -HALF_PI, "maximum": HALF_PI}),
     _setting("theta_dot0", 0.0, "rad/s", "finite", "Initial lean rate"),
     _setting("delta0", 0.0, "rad", "finite (|delta0| <= steer_travel in mode 'servo')",
-             "Initial steer angle", is_finite),
+             "Initial steer angle", is_finite, bounds={}),
     _setting("delta_dot0", 0.0, "rad/s", "finite", "Initial steer rate"),
     _setting("phi_r_dot0", 15.0, "rad/s", "finite",
              "Initial rear-wheel spin rate (mode 'torque', or servo with a wheel lag; the ideal "
@@ -149,14 +185,22 @@ _OTHER_PARAMETERS = (
 
 _SEED = Variable("seed", "parameter", "Seed of the sensor noise generator (xoshiro256**, "
                  "fmu_plant/fmu/noise.py)", type="Integer", start=0,
-                 allowed=f"an integer in [0, {SEED_MAX}]", check=is_seed)
+                 allowed=f"an integer in [0, {SEED_MAX}]", check=is_seed, minimum=0,
+                 maximum=SEED_MAX)
+
+
+#: the bounds of the physical parameters that have them (the Variable fields;
+#: :meth:`BicycleParameters.validate`: > 0, |lambda| < pi/2, mass centres above the ground)
+PHYSICAL_BOUNDS = {**{key: {"minimum": 0.0} for key in (*POSITIVE_KEYS, "z_s", "z_h")},
+                   "lambda": {"minimum": -HALF_PI, "maximum": HALF_PI}}
 
 
 def physical_parameters(params: BicycleParameters) -> tuple[Variable, ...]:
     """The 26 physical parameters as FMU parameters starting at ``params``."""
     values = params.to_dict()
     return tuple(Variable(info.key, "parameter", f"{info.doc} (bicycle parameter file key "
-                          f"'{info.key}')", unit=_FMI_UNIT[info.unit], start=values[info.key])
+                          f"'{info.key}')", unit=_FMI_UNIT[info.unit], start=values[info.key],
+                          **PHYSICAL_BOUNDS.get(info.key, {}))
                  for info in FIELD_INFO)
 
 

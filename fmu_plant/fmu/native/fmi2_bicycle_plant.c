@@ -38,20 +38,19 @@
 #include "plant_variables.h"
 
 #define NAME "BicyclePlantNative"
-#define STRING_CAPACITY 32
 #define MESSAGE_CAPACITY 512
 
 typedef char input_count_check[N_INPUTS == PLANT_N_INPUTS ? 1 : -1];
 typedef char physical_count_check[N_PHYSICAL == PLANT_N_PHYSICAL ? 1 : -1];
 
-/* Everything an FMU state holds (no padding: doubles, chars, then 32-bit ints in pairs). */
+/* Everything an FMU state holds (no padding: doubles, then 32-bit ints in pairs). */
 typedef struct {
     PlantState plant;                  /* time, z, held inputs, pitch, sensor */
     double inputs[N_INPUTS];           /* the inputs as set, in the order of plant_model.h */
     double p[N_REAL_PARAMETERS];       /* the Real parameters, in the order of real_parameters */
     double steer_torque;               /* the output, if steer_torque_known */
-    char mode[STRING_CAPACITY];
-    char integrator[STRING_CAPACITY];
+    int32_t mode;                      /* the Enumeration values (fmi2SetInteger) */
+    int32_t integrator;
     int32_t seed;
     int32_t initialized;
     int32_t fallen;
@@ -98,10 +97,10 @@ static int check(PlantFmuState *s, char *message, size_t size)
     const PlantParameters parameters = {s->p, s->mode, s->integrator, s->seed};
     int mode, integrator;
     if (plant_check_parameters(&parameters, &mode, &integrator, message, size)) return -1;
-    if (integrator != INTEGRATOR_RK4) {
+    if (s->integrator != INTEGRATOR_RK4) {
         snprintf(message, size, "integrator = '%s' is not available in " NAME ": set "
-                 "integrator = '%s' (classical RK4, substeps <= max_substep)", s->integrator,
-                 integrator_names[INTEGRATOR_RK4]);
+                 "integrator = '%s' (classical RK4, substeps <= max_substep)",
+                 integrator_names[s->integrator - 1], integrator_names[INTEGRATOR_RK4 - 1]);
         return -1;
     }
     s->mode_index = mode;
@@ -230,8 +229,8 @@ static void reset(void *data)
     for (int i = 0; i < N_REAL_PARAMETERS; i++) s->p[i] = real_parameters[i].start;
     for (int i = 0; i < N_INPUTS; i++) s->inputs[i] = input_variables[i].start;
     memcpy(s->plant.held, s->inputs, sizeof s->plant.held);
-    strcpy(s->mode, MODE_START);
-    strcpy(s->integrator, INTEGRATOR_START);
+    s->mode = MODE_START;
+    s->integrator = INTEGRATOR_START;
     s->seed = SEED_START;
     initial_state(s->p, s->plant.z);
 }
@@ -333,8 +332,6 @@ static fmi2Status restored(FmuInstance *fmu, void *data)
     PlantData *d = data;
     PlantFmuState *s = &d->s;
     char message[MESSAGE_CAPACITY];
-    s->mode[STRING_CAPACITY - 1] = '\0';
-    s->integrator[STRING_CAPACITY - 1] = '\0';
     if (!s->initialized) return fmi2OK;
     if (check(s, message, sizeof message)) {
         s->initialized = 0;
@@ -385,15 +382,14 @@ static fmi2Status set_real(FmuInstance *fmu, void *data, fmi2ValueReference vr, 
 static const FmuField fields[] = {
     {VR_SEED, FMU_INTEGER, "seed", 0, offsetof(PlantData, s.seed), 0},
     {VR_FALLEN, FMU_BOOLEAN, "fallen", 1, offsetof(PlantData, s.fallen), 0},
-    {VR_MODE, FMU_STRING, "mode", 0, offsetof(PlantData, s.mode), STRING_CAPACITY},
-    {VR_INTEGRATOR, FMU_STRING, "integrator", 0, offsetof(PlantData, s.integrator),
-     STRING_CAPACITY},
+    {VR_MODE, FMU_INTEGER, "mode", 0, offsetof(PlantData, s.mode), 0},
+    {VR_INTEGRATOR, FMU_INTEGER, "integrator", 0, offsetof(PlantData, s.integrator), 0},
 };
 
 const FmuModel fmu_model = {
     .name = NAME,
     .magic = {'B', 'I', 'K', 'E', 'P', 'L', 'N', 'T'},
-    .version = 1,
+    .version = 2,
     .state_size = sizeof(PlantFmuState),
     .data_size = sizeof(PlantData),
     .reset = reset,

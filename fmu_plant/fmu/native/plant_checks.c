@@ -2,7 +2,6 @@
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
-#include <string.h>
 
 #include "fmi2_common.h"
 #include "plant_checks.h"
@@ -33,20 +32,12 @@ static int out_of_range(char *message, size_t size, const double *p, int i,
     return -1;
 }
 
-static int index_of(const char *text, const char *const names[], int n)
+/* "name = value is out of range: must be <allowed>" (an Enumeration's value that is no
+ * item's); returns -1. */
+static int not_an_item(char *message, size_t size, const char *name, long value,
+                       const char *allowed)
 {
-    for (int i = 0; i < n; i++)
-        if (strcmp(text, names[i]) == 0) return i;
-    return -1;
-}
-
-/* "name = 'text' is out of range: must be one of 'a', 'b'"; returns -1. */
-static int not_one_of(char *message, size_t size, const char *name, const char *text,
-                      const char *const names[], int n_names)
-{
-    int n = snprintf(message, size, "%s = '%s' is out of range: must be one of ", name, text);
-    for (int i = 0; i < n_names && n > 0 && (size_t)n < size; i++)
-        n += snprintf(message + n, size - (size_t)n, "%s'%s'", i ? ", " : "", names[i]);
+    snprintf(message, size, "%s = %ld is out of range: must be %s", name, value, allowed);
     return -1;
 }
 
@@ -143,13 +134,12 @@ static int check_physical(const double *p, char *message, size_t size)
 int plant_check_parameters(const PlantParameters *parameters, int *mode_index,
                            int *integrator_index, char *message, size_t size)
 {
-    const int mode = index_of(parameters->mode, mode_names, N_MODES);
-    if (mode < 0)
-        return not_one_of(message, size, "mode", parameters->mode, mode_names, N_MODES);
-    const int integrator = index_of(parameters->integrator, integrator_names, N_INTEGRATORS);
-    if (integrator < 0)
-        return not_one_of(message, size, "integrator", parameters->integrator,
-                          integrator_names, N_INTEGRATORS);
+    if (parameters->mode < 1 || parameters->mode > N_MODES)
+        return not_an_item(message, size, "mode", parameters->mode, MODE_ALLOWED);
+    if (parameters->integrator < 1 || parameters->integrator > N_INTEGRATORS)
+        return not_an_item(message, size, "integrator", parameters->integrator,
+                           INTEGRATOR_ALLOWED);
+    const int mode = (int)parameters->mode - 1, integrator = (int)parameters->integrator - 1;
     if (check_settings(parameters, mode == PLANT_SERVO, message, size) ||
         check_physical(parameters->p, message, size))
         return -1;
