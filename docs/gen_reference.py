@@ -320,14 +320,27 @@ def study_page() -> str:
 
 # --- the FMUs' variables ------------------------------------------------------------------
 
-def _start(value) -> str:
-    if value is None:
+def _start(v) -> str:
+    if v.start is None:
         return ""
-    return f'"{value}"' if isinstance(value, str) else repr(value)
+    if v.enumeration is not None:
+        return f'"{v.start}" ({v.enumeration.value(v.start)})'
+    return f'"{v.start}"' if isinstance(v.start, str) else repr(v.start)
+
+
+def _bound(value) -> str:
+    return "" if value is None else repr(value)
+
+
+def _unit(v) -> str:
+    from fmukit.model_description import DISPLAY_UNITS
+
+    shown = ", ".join(DISPLAY_UNITS.get(v.unit, {}))
+    return f"{v.unit} ({shown})" if shown else v.unit
 
 
 def variables_page() -> str:
-    """The variable tables of the plant and the controller FMUs."""
+    """The variable tables of the plant and the controller FMUs, and their Enumerations."""
     import fmu_controller
     import fmu_plant
 
@@ -335,18 +348,31 @@ def variables_page() -> str:
            "are built from. The native FMUs (`BicyclePlantNative.fmu`, "
            "`SteeringControllerNative.fmu`) have the same variables, value references, "
            "units and start values. Parameters are `variability = fixed`; a value outside "
-           "its allowed range is refused at `fmi2ExitInitializationMode` with a message "
-           "naming both. Outputs have no start value (`initial = calculated`). The plant's "
+           "its allowed range (`min`, `max`: the bounds of modelDescription.xml) is refused "
+           "at `fmi2ExitInitializationMode` with a message naming both. Outputs have no "
+           "start value (`initial = calculated`). The unit is the FMI unit, with its display "
+           "unit (deg: factor 180/pi). An Enumeration is set and read as its item's value "
+           "(`fmi2SetInteger`); a scenario gives the item's name (or the value). The plant's "
            "physical parameters start at the `paper` set.\n")]
-    header = ("name", "causality", "type", "unit", "start", "allowed", "description")
+    header = ("name", "causality", "variability", "type", "unit", "start", "min", "max",
+              "allowed", "description")
     for title, variables in (("BicyclePlant.fmu", fmu_plant.VARIABLES),
                              ("SteeringController.fmu", fmu_controller.VARIABLES)):
         out.append(f"## `{title}`\n")
-        rows = [(f"`{v.name}`", v.causality, v.type, v.unit, _start(v.start), v.allowed,
+        rows = [(f"`{v.name}`", v.causality, v.variability,
+                 v.enumeration.name if v.enumeration is not None else v.type, _unit(v),
+                 _start(v), _bound(v.minimum), _bound(v.maximum), v.allowed,
                  v.description + (f" (depends on {', '.join(v.depends_on)})"
                                   if v.depends_on else ""))
                 for v in variables]
         out.append(table(header, rows))
+        enumerations = dict.fromkeys(v.enumeration for v in variables
+                                     if v.enumeration is not None)
+        for enumeration in enumerations:
+            out.append(f"### Enumeration `{enumeration.name}`\n")
+            out.append(table(("value", "item", "meaning"),
+                             [(value, f"`{item.name}`", item.description)
+                              for value, item in enumerate(enumeration.items, start=1)]))
     return page("FMU variables", "\n".join(out))
 
 

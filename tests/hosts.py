@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 from engines import libpython
+from fmu_instance import fmi_start_values
 
 HOSTS = Path(__file__).resolve().with_name("hosts")
 TIMEOUT = 120  # s
@@ -51,10 +52,11 @@ def host_env(python: bool) -> dict[str, str]:
 def run_fmusim(fmusim: Path, fmu: Path, out: Path, *, stop: float, interval: float,
                start: Mapping[str, object] = {}, input_file: Path | None = None,
                python: bool = False) -> subprocess.CompletedProcess:
-    """``fmusim`` in co-simulation from 0 to ``stop``, writing ``out`` (CSV)."""
+    """``fmusim`` in co-simulation from 0 to ``stop``, writing ``out`` (CSV); an Enumeration's
+    start value may be given by its item name (fmusim gets the value)."""
     args = [str(fmusim), "--interface-type", "cs", "--stop-time", repr(stop),
             "--output-interval", repr(interval), "--output-file", str(out)]
-    for name, value in start.items():
+    for name, value in fmi_start_values(fmu, start).items():
         args += ["--start-value", name, str(value)]
     if input_file is not None:
         args += ["--input-file", str(input_file)]
@@ -91,10 +93,10 @@ def fmpy_input(time: np.ndarray, signals: Mapping[str, np.ndarray]) -> np.ndarra
     return np.array(list(zip(time, *signals.values())), dtype=[(n, float) for n in names])
 
 
-def run_edge(driver: Path, case: str, unzipdir: Path, model: str, string: str = "",
+def run_edge(driver: Path, case: str, unzipdir: Path, model: str,
              python: bool = False) -> tuple[int, dict[str, int], str]:
     """(exit status, {key: value} printed, stderr) of ``fmi_edge CASE`` on an unpacked FMU."""
-    proc = subprocess.run([str(driver), case, str(unzipdir), model, *([string] if string else [])],
+    proc = subprocess.run([str(driver), case, str(unzipdir), model],
                           capture_output=True, text=True, timeout=TIMEOUT, env=host_env(python),
                           check=False)
     values = dict(line.split() for line in proc.stdout.splitlines() if line.strip())

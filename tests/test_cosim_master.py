@@ -61,9 +61,12 @@ def _hand_loop(n, h):
         f = instantiate_fmu(unzipdir, md, fmi_type="CoSimulation")
         f.setupExperiment(startTime=0.0)
         f.enterInitializationMode()
+        items = {v.name: {i.name: int(i.value) for i in v.declaredType.items}
+                 for v in md.modelVariables if v.type == "Enumeration"}
         for k, v in params.items():
             ref, kind = vr[k]
-            f.setString([ref], [v]) if kind == "String" else f.setReal([ref], [v])
+            # an Enumeration is set as its item's value
+            f.setInteger([ref], [items[k][v]]) if kind == "Enumeration" else f.setReal([ref], [v])
         f.exitInitializationMode()
         insts[name] = (f, vr)
     (plant, pv), (ctl, cv) = insts["plant"], insts["ctl"]

@@ -11,7 +11,7 @@ from conftest import probe_loop, toml_connections
 from cosim import simulate
 from cosim.engine.exchange import Read, Write, _kind, plan
 from cosim.engine.instance import Instance
-from cosim.engine.model import ScenarioError
+from cosim.engine.model import ScenarioError, Variable
 from cosim.engine.recorder import Rows
 from cosim.project import SCENARIO_DIR, load_scenario
 
@@ -136,9 +136,12 @@ def test_the_plan_refuses_a_variable_of_an_unexchangeable_type():
     """The loader refuses such a recorded column first; the plan's own check, directly."""
     sc = load_scenario(SCENARIO_DIR / "modified_straight.toml")
     assert _kind(sc, "controller", "steer_command") == "Real"
+    assert _kind(sc, "controller", "law") == "Enumeration"
+    variables = sc.components["controller"].variables  # the project's FMUs have no String
+    variables["label"] = Variable("label", "String", "parameter", "fixed", 99)
     with pytest.raises(ScenarioError) as info:
-        _kind(sc, "controller", "law")
-    assert str(info.value) == (f"{sc.path}: controller.law is a String variable; the master "
+        _kind(sc, "controller", "label")
+    assert str(info.value) == (f"{sc.path}: controller.label is a String variable; the master "
                                "exchanges and records only Real, Integer, Enumeration, "
                                "Boolean variables")
 

@@ -16,16 +16,18 @@ from conftest import require_tool
 from fmpy import simulate_fmu
 
 from cosim import project_fmu
+from fmu_controller.variables import LAW
+from fmu_plant.fmu.variables import INTEGRATOR
 
 pytestmark = [pytest.mark.usefixtures("project_fmu_cache"), pytest.mark.compiler, pytest.mark.slow]
 
 RUNS = {
     "SteeringControllerNative": {
-        "start_values": {"law": "modified", "c1": -2.0, "c0": 0.05, "omega0": 12.0,
+        "start_values": {"law": LAW.value("modified"), "c1": -2.0, "c0": 0.05, "omega0": 12.0,
                          "eps": 0.3, "theta_measured": 0.02},
         "output": ["steer_command", "intercept"]},
     "BicyclePlantNative": {
-        "start_values": {"integrator": "rk4", "theta0": 0.05, "steer_command": 0.05,
+        "start_values": {"integrator": INTEGRATOR.value("rk4"), "theta0": 0.05, "steer_command": 0.05,
                          "wheel_speed_command": 15.0, "noise_std": 0.002, "seed": 4711},
         "output": ["theta", "delta", "theta_measured"]},
 }

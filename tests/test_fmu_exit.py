@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import zipfile
 
-import fmpy
 import numpy as np
 import pytest
 from fmpy import simulate_fmu
+from fmu_instance import fmi_start_values
 from hosts import fmpy_input, fmpy_rows, read_csv, run_edge, run_fmusim, write_input
 
 from cosim.project import CONTROLLER, NATIVE_CONTROLLER, NATIVE_PLANT, PLANT, project_fmu
@@ -44,7 +44,8 @@ PYTHON = {PLANT: True, CONTROLLER: True, NATIVE_PLANT: False, NATIVE_CONTROLLER:
 
 def _fmpy(name: str, **kwargs) -> list[list[str]]:
     result = simulate_fmu(str(project_fmu(name)), stop_time=STOP, output_interval=INTERVAL,
-                          start_values=START[name], **kwargs)
+                          start_values=fmi_start_values(project_fmu(name), START[name]),
+                          **kwargs)
     return fmpy_rows(result)
 
 
@@ -85,7 +86,8 @@ def test_native_fmus_in_fmusim_with_an_input_file(fmusim, tmp_path, name, signal
                       input_file=write_input(tmp_path / "input.csv", t, inputs))
     assert proc.returncode == 0, proc.stderr[-2000:]
     expected = fmpy_rows(simulate_fmu(str(project_fmu(name)), stop_time=STOP,
-                                      output_interval=INTERVAL, start_values=start,
+                                      output_interval=INTERVAL,
+                                      start_values=fmi_start_values(project_fmu(name), start),
                                       input=fmpy_input(t, inputs)))
     got = read_csv(out)
     assert got == expected and len(got) == len(t) + 1
@@ -107,11 +109,7 @@ def unpacked(tmp_path_factory):
 
 
 def _edge(fmi_edge, unpacked, name, case):
-    string = ""
-    if name == NATIVE_PLANT:  # it compiles the integrator rk4 only
-        md = fmpy.read_model_description(str(unpacked[name]))
-        string = f"{next(v.valueReference for v in md.modelVariables if v.name == 'integrator')}=rk4"
-    status, values, stderr = run_edge(fmi_edge, case, unpacked[name], name, string,
+    status, values, stderr = run_edge(fmi_edge, case, unpacked[name], name,
                                       python=PYTHON[name])
     assert status == 0, (case, status, stderr[-2000:])
     assert values["done"] == 1  # a valid instance ran afterwards in the same process

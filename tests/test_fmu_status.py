@@ -238,12 +238,15 @@ def test_outputs_are_calculated_initial_unknowns(name):
     md = fmpy.read_model_description(str(fmu))
     outputs = [v for v in md.modelVariables if v.causality == "output"]
     assert all(v.initial == "calculated" and v.start is None for v in outputs)
-    table = initial_dependencies(PLANT_TABLE if name in PLANTS else CONTROLLER_TABLE)
+    variables = PLANT_TABLE if name in PLANTS else CONTROLLER_TABLE
+    table = initial_dependencies(variables)
+    position = {v.name: i for i, v in enumerate(variables)}
     unknowns = {u.variable.name: u.dependencies for u in md.initialUnknowns}
     assert list(unknowns) == [v.name for v in outputs]
-    for output, deps in table.items():
+    for output, deps in table.items():  # listed in ascending index order (FMI 2.0)
         got = unknowns[output]
-        assert (got is None if deps is None else [d.name for d in got] == list(deps)), output
+        assert (got is None if deps is None else
+                [d.name for d in got] == sorted(deps, key=position.__getitem__)), output
     with zipfile.ZipFile(fmu) as zf:
         xml = zf.read("modelDescription.xml").decode()
     assert xml.index("<Outputs>") < xml.index("<InitialUnknowns>")

@@ -114,13 +114,17 @@ def test_shared_libraries_export_only_the_fmi_functions(native_fmus, tmp_path):
 
 
 def _variables_header(fmus: dict[str, Path]) -> str:
-    """hil_variables.h: the GUID and value references of each component's FMU."""
+    """hil_variables.h: the GUID, value references and Enumeration item values
+    (``<MACRO>_<VARIABLE>_<ITEM>``) of each component's FMU."""
     lines = ["/* hil_variables.h: written by tests/test_hil_image.py from the FMUs' XML */"]
     for component, macro in COMPONENTS.items():
         md = read_model_description(str(fmus[component]))
         lines.append(f'#define {macro}_GUID "{md.guid}"')
         lines += [f"#define {macro}_VR_{v.name.upper()} {v.valueReference}u"
                   for v in md.modelVariables]
+        lines += [f"#define {macro}_{v.name.upper()}_{item.name.upper()} {item.value}"
+                  for v in md.modelVariables if v.type == "Enumeration"
+                  for item in v.declaredType.items]
     return "\n".join(lines) + "\n"
 
 

@@ -21,10 +21,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fmu_instance import fmi_start_values
 
 from cosim import load_scenario, simulate
 from cosim.project import NATIVE_CONTROLLER, project_fmu
 from fmu_controller.laws import ControlLaw, advance_intercept, steer_command
+from fmu_controller.variables import LAW
 
 pytestmark = pytest.mark.slow
 
@@ -100,9 +102,9 @@ index = execution.add_local_slave(CosimLocalSlave(fmu_path=fmu, instance_name="c
 vr = {v.name.decode(): v.reference for v in execution.slave_variables(index)}
 observer = CosimObserver.create_last_value()
 execution.add_observer(observer)
-for name, value in params.items():
-    if isinstance(value, str):
-        execution.string_initial_value(index, vr[name], value)
+for name, value in params.items():  # the Enumeration law as its item's value
+    if isinstance(value, int):
+        execution.integer_initial_value(index, vr[name], value)
     else:
         execution.real_initial_value(index, vr[name], value)
 execution.real_initial_value(index, vr["theta_measured"], theta)
@@ -122,7 +124,8 @@ def test_runs_in_libcosim(native_fmu, tmp_path):
     n = round(STOP / STEP)
     out = tmp_path / "libcosim.npy"
     proc = subprocess.run(
-        [sys.executable, "-c", LIBCOSIM_SCRIPT, str(native_fmu), str(out), json.dumps(PARAMS),
+        [sys.executable, "-c", LIBCOSIM_SCRIPT, str(native_fmu), str(out),
+         json.dumps(fmi_start_values(native_fmu, PARAMS)),
          repr(THETA), repr(STEP), str(n)],
         capture_output=True, text=True, timeout=TIMEOUT, cwd=tmp_path, env=no_preload_env(),
         check=False)
@@ -141,9 +144,9 @@ def test_runs_in_libcosim(native_fmu, tmp_path):
 
 def ssd(fmu_name: str) -> str:
     """A one-component SSD with the parameter set "native" (PARAMS and the held input)."""
-    values = dict(PARAMS, theta_measured=THETA)
-    parameters = "\n".join(
-        f'          <ssv:Parameter name="{name}"><ssv:{"String" if isinstance(v, str) else "Real"}'
+    values = dict(PARAMS, law=LAW.value(PARAMS["law"]), theta_measured=THETA)
+    parameters = "\n".join(  # the Enumeration law as ssv:Integer of its item's value
+        f'          <ssv:Parameter name="{name}"><ssv:{"Integer" if isinstance(v, int) else "Real"}'
         f' value="{v}"/></ssv:Parameter>' for name, v in values.items())
     return f"""<?xml version="1.0" encoding="UTF-8"?>
 <ssd:SystemStructureDescription xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"

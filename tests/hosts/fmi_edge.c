@@ -1,12 +1,11 @@
 /* fmi_edge: hostile FMI 2.0 co-simulation calls from a native host (no Python of its own).
  *
- *   fmi_edge CASE UNZIPDIR MODEL_IDENTIFIER [VR=TEXT]
+ *   fmi_edge CASE UNZIPDIR MODEL_IDENTIFIER
  *
  * Prints "key value" lines: the status of each call (0 OK .. 4 Fatal), 1/0 for a pointer
  * that is NULL, and at the end "done 1" after a valid instance of the FMU was initialized,
- * stepped, terminated and freed in the same process.  A crash is a signal exit status.
- * VR=TEXT: a String parameter set in initialization mode (e.g. the native plant's
- * integrator).
+ * stepped, terminated and freed in the same process (on its default parameters).  A crash is
+ * a signal exit status.
  *
  * CASE: freestate (fmi2FreeFMUstate clears the pointer, accepts a NULL state and a NULL
  * argument), deserialize (bytes that are not a state, 0 bytes; the instance steps on),
@@ -44,9 +43,6 @@ typedef struct {
     fmi2GetFMUstateTYPE *get_state;
     fmi2FreeFMUstateTYPE *free_state;
     fmi2DeSerializeFMUstateTYPE *deserialize;
-    fmi2SetStringTYPE *set_string;
-    fmi2ValueReference string_vr;  /* the String parameter to set, if string_value */
-    const char *string_value;
 } Api;
 
 /* dlsym into a function pointer without a cast between object and function pointers */
@@ -68,9 +64,6 @@ static fmi2Component initialized(const Api *api, const char *uri)
     if (!c) return NULL;
     printf("setup %d\n", (int)api->setup(c, fmi2False, 0.0, 0.0, fmi2False, 0.0));
     printf("enter %d\n", (int)api->enter(c));
-    if (api->string_value)
-        printf("set_string %d\n",
-               (int)api->set_string(c, &api->string_vr, 1, &api->string_value));
     printf("exit %d\n", (int)api->exit_init(c));
     printf("step %d\n", (int)api->step(c, 0.0, 0.01, fmi2True));
     return c;
@@ -123,8 +116,8 @@ static int run_case(const Api *api, const char *kase, const char *uri)
 
 int main(int argc, char **argv)
 {
-    if (argc != 4 && argc != 5) {
-        fprintf(stderr, "usage: fmi_edge CASE UNZIPDIR MODEL_IDENTIFIER [VR=TEXT]\n");
+    if (argc != 4) {
+        fprintf(stderr, "usage: fmi_edge CASE UNZIPDIR MODEL_IDENTIFIER\n");
         return 2;
     }
     setvbuf(stdout, NULL, _IOLBF, 0);  /* every line out before a crash */
@@ -137,11 +130,6 @@ int main(int argc, char **argv)
         return 2;
     }
     Api api;
-    api.string_value = argc == 5 ? strchr(argv[4], '=') : NULL;
-    if (api.string_value) {
-        api.string_vr = (fmi2ValueReference)strtoul(argv[4], NULL, 10);
-        api.string_value++;
-    }
     if (load(lib, "fmi2Instantiate", &api.instantiate) ||
         load(lib, "fmi2FreeInstance", &api.free_instance) ||
         load(lib, "fmi2SetupExperiment", &api.setup) ||
@@ -150,8 +138,7 @@ int main(int argc, char **argv)
         load(lib, "fmi2DoStep", &api.step) || load(lib, "fmi2Terminate", &api.terminate) ||
         load(lib, "fmi2GetFMUstate", &api.get_state) ||
         load(lib, "fmi2FreeFMUstate", &api.free_state) ||
-        load(lib, "fmi2DeSerializeFMUstate", &api.deserialize) ||
-        load(lib, "fmi2SetString", &api.set_string))
+        load(lib, "fmi2DeSerializeFMUstate", &api.deserialize))
         return 2;
     const int status = run_case(&api, argv[1], uri);
     if (status != 0) return status;

@@ -47,7 +47,7 @@ typedef struct {
     fmi2GetRealTYPE *get_real;
     fmi2SetRealTYPE *set_real;
     fmi2GetBooleanTYPE *get_boolean;
-    fmi2SetStringTYPE *set_string;
+    fmi2SetIntegerTYPE *set_integer;
     fmi2DoStepTYPE *do_step;
 } FmuFunctions;
 
@@ -61,14 +61,14 @@ typedef struct {
     fmi2GetRealTYPE prefix##fmi2GetReal;                                                   \
     fmi2SetRealTYPE prefix##fmi2SetReal;                                                   \
     fmi2GetBooleanTYPE prefix##fmi2GetBoolean;                                             \
-    fmi2SetStringTYPE prefix##fmi2SetString;                                               \
+    fmi2SetIntegerTYPE prefix##fmi2SetInteger;                                             \
     fmi2DoStepTYPE prefix##fmi2DoStep;
 
 #define FMU_FUNCTIONS(prefix)                                                              \
     {prefix##fmi2Instantiate, prefix##fmi2FreeInstance, prefix##fmi2SetupExperiment,      \
      prefix##fmi2EnterInitializationMode, prefix##fmi2ExitInitializationMode,             \
      prefix##fmi2Terminate, prefix##fmi2GetReal, prefix##fmi2SetReal,                     \
-     prefix##fmi2GetBoolean, prefix##fmi2SetString, prefix##fmi2DoStep}
+     prefix##fmi2GetBoolean, prefix##fmi2SetInteger, prefix##fmi2DoStep}
 
 DECLARE_FMU(BicyclePlantNative_)
 DECLARE_FMU(SteeringControllerNative_)
@@ -79,28 +79,30 @@ DECLARE_FMU(SteeringControllerNative_)
 #define STEP 0.01
 #define N_STEPS 6000 /* (STOP - START) / STEP */
 
-/* a start value: a Real, or a String if text is not NULL */
+/* a start value: a Real, or if enumeration is set an Enumeration's item value (fmi2SetInteger;
+ * the item macros are those of hil_variables.h) */
 typedef struct {
     fmi2ValueReference vr;
     double real;
-    const char *text;
+    int enumeration;
+    fmi2Integer item;
 } StartValue;
 
 static const StartValue plant_start[] = {
-    {PLANT_VR_THETA0, 0.02, NULL},
-    {PLANT_VR_GYRO_DRIFT, 0.03, NULL},
-    {PLANT_VR_INTEGRATOR, 0.0, "rk4"},
-    {PLANT_VR_MAX_SUBSTEP, 0.0025, NULL},
+    {PLANT_VR_THETA0, 0.02, 0, 0},
+    {PLANT_VR_GYRO_DRIFT, 0.03, 0, 0},
+    {PLANT_VR_INTEGRATOR, 0.0, 1, PLANT_INTEGRATOR_RK4},
+    {PLANT_VR_MAX_SUBSTEP, 0.0025, 0, 0},
 };
 
 static const StartValue controller_start[] = {
-    {CONTROLLER_VR_LAW, 0.0, "modified"},
-    {CONTROLLER_VR_C1, -4.0, NULL},
-    {CONTROLLER_VR_C0, -0.1, NULL},
-    {CONTROLLER_VR_OMEGA0, 7.0, NULL},
-    {CONTROLLER_VR_EPS, 0.01, NULL},
-    {CONTROLLER_VR_DELTA1, 0.05, NULL},
-    {CONTROLLER_VR_DELTA_STAR, 0.0, NULL},
+    {CONTROLLER_VR_LAW, 0.0, 1, CONTROLLER_LAW_MODIFIED},
+    {CONTROLLER_VR_C1, -4.0, 0, 0},
+    {CONTROLLER_VR_C0, -0.1, 0, 0},
+    {CONTROLLER_VR_OMEGA0, 7.0, 0, 0},
+    {CONTROLLER_VR_EPS, 0.01, 0, 0},
+    {CONTROLLER_VR_DELTA1, 0.05, 0, 0},
+    {CONTROLLER_VR_DELTA_STAR, 0.0, 0, 0},
 };
 
 /* the plant's values read at a point (one batch), in this order */
@@ -188,7 +190,8 @@ static void enter_initialization(Component *m)
     check(m->fmi.enter_initialization(m->c), m, "fmi2EnterInitializationMode");
     for (size_t i = 0; i < m->n_start; i++) {
         const StartValue *v = &m->start[i];
-        if (v->text) check(m->fmi.set_string(m->c, &v->vr, 1, &v->text), m, "fmi2SetString");
+        if (v->enumeration)
+            check(m->fmi.set_integer(m->c, &v->vr, 1, &v->item), m, "fmi2SetInteger");
         else check(m->fmi.set_real(m->c, &v->vr, 1, &v->real), m, "fmi2SetReal");
     }
 }
