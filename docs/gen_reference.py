@@ -359,8 +359,7 @@ def variables_page() -> str:
     for title, variables in (("BicyclePlant.fmu", fmu_plant.VARIABLES),
                              ("SteeringController.fmu", fmu_controller.VARIABLES)):
         out.append(f"## `{title}`\n")
-        rows = [(f"`{v.name}`", v.causality, v.variability,
-                 v.enumeration.name if v.enumeration is not None else v.type, _unit(v),
+        rows = [(f"`{v.name}`", v.causality, v.variability, v.type, _unit(v),
                  _start(v), _bound(v.minimum), _bound(v.maximum), v.allowed,
                  v.description + (f" (depends on {', '.join(v.depends_on)})"
                                   if v.depends_on else ""))
@@ -369,7 +368,8 @@ def variables_page() -> str:
         enumerations = dict.fromkeys(v.enumeration for v in variables
                                      if v.enumeration is not None)
         for enumeration in enumerations:
-            out.append(f"### Enumeration `{enumeration.name}`\n")
+            users = ", ".join(f"`{v.name}`" for v in variables if v.enumeration == enumeration)
+            out.append(f"### Enumeration `{enumeration.name}` ({users})\n")
             out.append(table(("value", "item", "meaning"),
                              [(value, f"`{item.name}`", item.description)
                               for value, item in enumerate(enumeration.items, start=1)]))

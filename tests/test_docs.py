@@ -288,9 +288,13 @@ def test_variable_reference_has_every_variable_with_its_unit_and_start():
         for variable, row in zip(variables, rows, strict=True):
             cells = [c.strip() for c in row.strip("|").split(" | ")]
             assert cells[0] == f"`{variable.name}`"
-            assert cells[1:4] == [variable.causality, variable.type, variable.unit or ""]
+            assert cells[1:4] == [variable.causality, variable.variability, variable.type]
+            assert cells[4].split(" (")[0] == (variable.unit or "")  # and the display unit
             if isinstance(variable.start, float):
-                assert float(cells[4]) == variable.start
+                assert float(cells[5]) == variable.start
+            for cell, bound in zip(cells[6:8], (variable.minimum, variable.maximum)):
+                assert (cell == "") if bound is None else float(cell) == bound
+        assert ("`deg`" in section or "rad (deg)" in section) and "### Enumeration `" in section
 
 
 # --- the examples -------------------------------------------------------------------------

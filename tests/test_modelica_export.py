@@ -276,7 +276,10 @@ def test_cli_writes_the_model(tmp_path, capsys):
     assert capsys.readouterr().out.strip() == str(out)
     text = out.read_text()
     assert text == model_text(get_parameters("benchmark"), "torque", True)
-    assert f'parameter Real w(unit = "m") = {get_parameters("benchmark").w!r} ' in text
+    assert f'parameter Real w(unit = "m", min = 0.0) = {get_parameters("benchmark").w!r} ' in text
+    # the plant FMU's bounds
+    assert re.search(r'parameter Real lambda\(unit = "rad", min = -1\.5707963267948966, '
+                     r'max = 1\.5707963267948966\) = ', text)
     assert main(["export", "modelica", "-o", str(out)]) == 0  # defaults: paper, servo, MSL
     assert out.read_text() == model_text(get_parameters("paper"), "servo", False)
 

@@ -19,7 +19,8 @@ The model is the continuous-time system of the plant FMU (``bikefmu_bicycle_plan
   +-steer_travel); the wheel lag phi_r_ddot = (wheel_speed_command - phi_r_dot) /
   wheel_speed_time_constant, or 0 with wheel_speed_time_constant = 0; row 1 gives theta_ddot,
   row 2 the output steer_torque;
-* outputs theta_measured = theta + gyro_drift and delta_measured = delta.
+* outputs theta_measured = theta + gyro_drift and delta_measured = delta;
+* the parameters with the plant FMU's units and bounds (``min``/``max``).
 
 Differences from the FMU: no sensor noise or bias walk, no fall
 detection, steer_rate_limit must be finite, and the ideal wheel (wheel_speed_time_constant = 0)
@@ -147,16 +148,26 @@ def _unit(name):
     return VARIABLES[name].unit
 
 
+def _bounds(name):
+    """The ``min``/``max`` modifiers of the parameter ``name``: the plant FMU's bounds."""
+    v = VARIABLES[name]
+    bounds = [f"{attribute} = {bound!r}" for attribute, bound in (("min", v.minimum),
+                                                                   ("max", v.maximum))
+              if bound is not None]
+    return ", ".join(bounds) or None
+
+
 def _parameters(params, mode):
     lines = [f"{INDENT}// bicycle parameters (SI units)"]
     values = params.to_dict()
     lines += [_declaration("parameter Real", info.key, _unit(info.key), info.doc,
-                           binding=repr(values[info.key])) for info in FIELD_INFO]
+                           _bounds(info.key), binding=repr(values[info.key]))
+              for info in FIELD_INFO]
     lines.append(f"{INDENT}// actuator, sensor and initial state")
     for name in SETTINGS[mode] + COMMON_SETTINGS:
         v = VARIABLES[name]
         lines.append(_declaration("parameter Real", name, v.unit,
-                                  SETTING_TEXT.get(name, v.description),
+                                  SETTING_TEXT.get(name, v.description), _bounds(name),
                                   binding=repr(float(v.start))))
     return lines
 

@@ -56,7 +56,8 @@ typedef struct FmuInstance FmuInstance;
 typedef enum { FMU_INTEGER, FMU_BOOLEAN, FMU_STRING } FmuFieldType;
 
 /* An Integer, Boolean or String variable held in the model's data at `offset`: an int32_t
- * (Integer, Boolean) or a char array of `capacity` bytes (String).  An output is never set; a
+ * (Integer, Boolean; an Enumeration is an FMU_INTEGER field holding its item's value) or a
+ * char array of `capacity` bytes (String).  An output is never set; a
  * parameter is set until the model is initialized. */
 typedef struct {
     fmi2ValueReference vr;
