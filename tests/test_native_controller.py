@@ -152,7 +152,8 @@ def test_archive_holds_sources_and_a_python_free_binary(native_fmu):
                     "fmu_symbol.h", "fmi2_steering_controller.c", "controller_law.c",
                     "controller_law.h")}
     assert names == {"modelDescription.xml", "binaries/linux64/SteeringControllerNative.so",
-                     *(f"sources/{name}" for name in sources)}
+                     *(f"sources/{name}" for name in sources), "documentation/index.html",
+                     "documentation/licenses/LICENSE.txt"}
     for name, content in sources.items():
         layer = name in ("fmi2_common.c", "fmi2_common.h", "fmi2_instance.h", "fmi2_variables.c",
                          "fmu_symbol.h")

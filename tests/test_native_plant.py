@@ -125,7 +125,8 @@ def test_archive_holds_the_sources_and_a_python_free_binary(native_fmu, python_f
     with zipfile.ZipFile(python_fmu) as zf:
         generated = plant_variables(zf.read("modelDescription.xml"), paper())
     assert names == {"modelDescription.xml", "binaries/linux64/BicyclePlantNative.so",
-                     *(f"sources/{n}" for n in sources)}
+                     *(f"sources/{n}" for n in sources), "documentation/index.html",
+                     "documentation/licenses/LICENSE.txt"}
     assert set(sources) == set(FIXED_SOURCES) | set(generated)
     for name, path in FIXED_SOURCES.items():
         assert sources[name] == path.read_bytes(), name
