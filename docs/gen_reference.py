@@ -345,22 +345,36 @@ def study_page() -> str:
 
 # --- the FMUs' variables ------------------------------------------------------------------
 
-def _start(value) -> str:
-    if value is None:
+def _start(v) -> str:
+    if v.start is None:
         return ""
-    return f'"{value}"' if isinstance(value, str) else repr(value)
+    if v.enumeration is not None:
+        return f'"{v.start}" ({v.enumeration.value(v.start)})'
+    return f'"{v.start}"' if isinstance(v.start, str) else repr(v.start)
+
+
+def _bound(value) -> str:
+    return "" if value is None else repr(value)
+
+
+def _unit(v) -> str:
+    from fmukit.model_description import DISPLAY_UNITS
+
+    shown = ", ".join(DISPLAY_UNITS.get(v.unit, {}))
+    return f"{v.unit} ({shown})" if shown else v.unit
 
 
 def variables_page() -> str:
-    """The variable tables of the plant and the controller FMUs."""
+    """The variable tables of the plant and the controller FMUs, and their Enumerations."""
     import fmu_controller
     import fmu_plant
 
     out = [("The variables of every FMU, in value-reference order, from the tables the FMUs "
            "are built from. The native FMUs (`BicyclePlantNative.fmu`, "
            "`SteeringControllerNative.fmu`) have the same variables, value references, "
-           "units and start values. A parameter value outside its allowed range is refused "
-           "at `fmi2ExitInitializationMode` with a message naming both. Parameters are "
+           "units and start values. A value outside its allowed range (`min`, `max`: the "
+           "bounds of modelDescription.xml) is refused at `fmi2ExitInitializationMode` with "
+           "a message naming both. Parameters are "
            "`fixed` or `tunable` (column variability): a tunable one may also be set between "
            "steps, after initialization (a HIL rig, fault injection, scenario events), is "
            "checked with the same range and message (refused with fmi2Error, the value kept; "
@@ -373,19 +387,29 @@ def variables_page() -> str:
            "physical parameters, the initial state, what chooses the equations (`mode`, "
            "`wheel_speed_time_constant`, `law`), the numerics (`integrator`, `max_substep`), "
            "the noise realisation (`seed`), and `c0`, the initial value of the modified law's "
-           "state c0~. Outputs have no start value (`initial = calculated`). The plant's "
-           "physical parameters start at the `paper` set.\n")]
-    header = ("name", "causality", "type", "unit", "start", "variability", "allowed",
-              "description")
+           "state c0~. Outputs have no start value (`initial = calculated`). The unit is the "
+           "FMI unit, with its display unit (deg: factor 180/pi). An Enumeration is set and "
+           "read as its item's value (`fmi2SetInteger`); a scenario gives the item's name (or "
+           "the value). The plant's physical parameters start at the `paper` set.\n")]
+    header = ("name", "causality", "variability", "type", "unit", "start", "min", "max",
+              "allowed", "description")
     for title, variables in (("BicyclePlant.fmu", fmu_plant.VARIABLES),
                              ("SteeringController.fmu", fmu_controller.VARIABLES)):
         out.append(f"## `{title}`\n")
-        rows = [(f"`{v.name}`", v.causality, v.type, v.unit, _start(v.start), v.variability,
-                 v.allowed,
+        rows = [(f"`{v.name}`", v.causality, v.variability, v.type, _unit(v),
+                 _start(v), _bound(v.minimum), _bound(v.maximum), v.allowed,
                  v.description + (f" (depends on {', '.join(v.depends_on)})"
                                   if v.depends_on else ""))
                 for v in variables]
         out.append(table(header, rows))
+        enumerations = dict.fromkeys(v.enumeration for v in variables
+                                     if v.enumeration is not None)
+        for enumeration in enumerations:
+            users = ", ".join(f"`{v.name}`" for v in variables if v.enumeration == enumeration)
+            out.append(f"### Enumeration `{enumeration.name}` ({users})\n")
+            out.append(table(("value", "item", "meaning"),
+                             [(value, f"`{item.name}`", item.description)
+                              for value, item in enumerate(enumeration.items, start=1)]))
     return page("FMU variables", "\n".join(out))
 
 

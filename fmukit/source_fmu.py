@@ -14,7 +14,8 @@ A native FMU is an FMI 2.0 co-simulation source FMU, built from its
   :data:`fmukit.platforms.PLATFORMS` (x86-64 and aarch64 GNU/Linux, x86-64 Windows, macOS),
   cross-compiled here with zig (:func:`fmukit.platforms.compile_platforms`) against the FMI 2
   headers that FMPy ships (``fmpy/c-code``);
-* ``modelDescription.xml`` written from the spec (:mod:`fmukit.model_description`).
+* ``modelDescription.xml`` written from the spec (:mod:`fmukit.model_description`) and
+  ``documentation/`` (:mod:`fmukit.documentation`).
 
 ``-ffp-contract=off`` keeps the compiler from fusing multiply-adds, so the C code computes bit
 for bit what the Python code computes.  The archive is deterministic
@@ -26,7 +27,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from . import archive, platforms, table
+from . import archive, documentation, platforms, release, table
 from . import model_description as model_description_module
 from . import spec as spec_module
 from .model_description import model_description
@@ -53,7 +54,7 @@ def fmi_layer_files() -> dict[str, Path]:
 def build_files() -> tuple[Path, ...]:
     """The files of fmukit every native FMU's build reads (its modules, for ``build_files``)."""
     modules = (sys.modules[__name__], spec_module, table, model_description_module, archive,
-               platforms)
+               platforms, release, documentation)
     return (*module_files(modules), platforms.GLIBC_VERSIONS)
 
 
@@ -89,6 +90,7 @@ def write_source_fmu(spec: FmuSpec, out_dir: Path) -> Path:
         sources, spec.compiled, spec.model_identifier, (fmi2_headers(),)))
     entries["modelDescription.xml"] = model_description(  # the GUID: of the sources
         spec, {name: entries[name] for name in entries if name.startswith("sources/")})
+    entries.update(documentation.documentation_files(spec))
     dest = out_dir / spec.fmu_name
     archive.write_deterministic_zip(entries, dest)
     return dest

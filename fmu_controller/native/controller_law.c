@@ -2,7 +2,7 @@
  *
  * Regenerate from the repository root with: python -m fmu_controller.codegen.native_law
  * Generated from fmu_controller/laws.py, variables.py and fmukit/table.py
- * (sha256 f7e65b47aafe374f).
+ * (sha256 d4bea4955a909765).
  */
 
 #include <math.h>

@@ -33,28 +33,30 @@
 #define STEP 0.01
 #define N_STEPS 6000 /* (STOP - START) / STEP */
 
-/* a start value: a Real, or a String if text is not NULL */
+/* a start value: a Real, or if enumeration is set an Enumeration's item value (fmi2SetInteger;
+ * the item macros are those of hil_variables.h) */
 typedef struct {
     fmi2ValueReference vr;
     double real;
-    const char *text;
+    int enumeration;
+    fmi2Integer item;
 } StartValue;
 
 static const StartValue plant_start[] = {
-    {PLANT_VR_THETA0, 0.02, NULL},
-    {PLANT_VR_GYRO_DRIFT, 0.03, NULL},
-    {PLANT_VR_INTEGRATOR, 0.0, "rk4"},
-    {PLANT_VR_MAX_SUBSTEP, 0.0025, NULL},
+    {PLANT_VR_THETA0, 0.02, 0, 0},
+    {PLANT_VR_GYRO_DRIFT, 0.03, 0, 0},
+    {PLANT_VR_INTEGRATOR, 0.0, 1, PLANT_INTEGRATOR_RK4},
+    {PLANT_VR_MAX_SUBSTEP, 0.0025, 0, 0},
 };
 
 static const StartValue controller_start[] = {
-    {CONTROLLER_VR_LAW, 0.0, "modified"},
-    {CONTROLLER_VR_C1, -4.0, NULL},
-    {CONTROLLER_VR_C0, -0.1, NULL},
-    {CONTROLLER_VR_OMEGA0, 7.0, NULL},
-    {CONTROLLER_VR_EPS, 0.01, NULL},
-    {CONTROLLER_VR_DELTA1, 0.05, NULL},
-    {CONTROLLER_VR_DELTA_STAR, 0.0, NULL},
+    {CONTROLLER_VR_LAW, 0.0, 1, CONTROLLER_LAW_MODIFIED},
+    {CONTROLLER_VR_C1, -4.0, 0, 0},
+    {CONTROLLER_VR_C0, -0.1, 0, 0},
+    {CONTROLLER_VR_OMEGA0, 7.0, 0, 0},
+    {CONTROLLER_VR_EPS, 0.01, 0, 0},
+    {CONTROLLER_VR_DELTA1, 0.05, 0, 0},
+    {CONTROLLER_VR_DELTA_STAR, 0.0, 0, 0},
 };
 
 /* the plant's values read at a point (one batch), in this order */
@@ -142,7 +144,8 @@ static void enter_initialization(Component *m)
     check(m->fmi->enter_initialization(m->c), m, "fmi2EnterInitializationMode");
     for (size_t i = 0; i < m->n_start; i++) {
         const StartValue *v = &m->start[i];
-        if (v->text) check(m->fmi->set_string(m->c, &v->vr, 1, &v->text), m, "fmi2SetString");
+        if (v->enumeration)
+            check(m->fmi->set_integer(m->c, &v->vr, 1, &v->item), m, "fmi2SetInteger");
         else check(m->fmi->set_real(m->c, &v->vr, 1, &v->real), m, "fmi2SetReal");
     }
 }

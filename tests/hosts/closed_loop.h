@@ -5,7 +5,7 @@
  * closed_loop.c is the master of bikefmu (cosim/engine) for this scenario, FMI call for FMI
  * call (see there); it needs hil_variables.h (the value references and GUIDs of both FMUs,
  * written from their modelDescription.xml: PLANT_VR_<NAME>, CONTROLLER_VR_<NAME>, PLANT_GUID,
- * CONTROLLER_GUID). */
+ * CONTROLLER_GUID, and the Enumerations' item values, e.g. CONTROLLER_LAW_MODIFIED). */
 #ifndef CLOSED_LOOP_H
 #define CLOSED_LOOP_H
 
@@ -22,7 +22,7 @@ typedef struct {
     fmi2GetRealTYPE *get_real;
     fmi2SetRealTYPE *set_real;
     fmi2GetBooleanTYPE *get_boolean;
-    fmi2SetStringTYPE *set_string;
+    fmi2SetIntegerTYPE *set_integer;
     fmi2DoStepTYPE *do_step;
 } FmuFunctions;
 

@@ -21,14 +21,14 @@
     fmi2GetRealTYPE prefix##fmi2GetReal;                                                   \
     fmi2SetRealTYPE prefix##fmi2SetReal;                                                   \
     fmi2GetBooleanTYPE prefix##fmi2GetBoolean;                                             \
-    fmi2SetStringTYPE prefix##fmi2SetString;                                               \
+    fmi2SetIntegerTYPE prefix##fmi2SetInteger;                                             \
     fmi2DoStepTYPE prefix##fmi2DoStep;
 
 #define FMU_FUNCTIONS(prefix)                                                              \
     {prefix##fmi2Instantiate, prefix##fmi2FreeInstance, prefix##fmi2SetupExperiment,      \
      prefix##fmi2EnterInitializationMode, prefix##fmi2ExitInitializationMode,             \
      prefix##fmi2Terminate, prefix##fmi2GetReal, prefix##fmi2SetReal,                     \
-     prefix##fmi2GetBoolean, prefix##fmi2SetString, prefix##fmi2DoStep}
+     prefix##fmi2GetBoolean, prefix##fmi2SetInteger, prefix##fmi2DoStep}
 
 DECLARE_FMU(BicyclePlantNative_)
 DECLARE_FMU(SteeringControllerNative_)

@@ -85,7 +85,7 @@ static int load_fmu(const char *path, FmuFunctions *f)
            load(lib, "fmi2Terminate", &f->terminate) || load(lib, "fmi2GetReal", &f->get_real) ||
            load(lib, "fmi2SetReal", &f->set_real) ||
            load(lib, "fmi2GetBoolean", &f->get_boolean) ||
-           load(lib, "fmi2SetString", &f->set_string) || load(lib, "fmi2DoStep", &f->do_step)
+           load(lib, "fmi2SetInteger", &f->set_integer) || load(lib, "fmi2DoStep", &f->do_step)
                ? -1
                : 0;
 }
