@@ -60,14 +60,14 @@ def test_valid_scenario_and_overrides(base):
 def test_an_enumeration_is_given_by_name_or_value(base):
     """law and mode are Enumerations: a scenario names the item (or gives its value); the
     scenario holds the name, the FMU gets the value."""
-    by_value = load_scenario(base, {"components.controller.start.law": 2,
+    by_value = load_scenario(base, {"components.controller.start.law": 1,
                                     "components.plant.start.mode": "torque"})
     controller = by_value.components["controller"]
-    assert controller.start["law"] == "modified"
+    assert controller.start["law"] == "linear"
     assert by_value.components["plant"].start["mode"] == "torque"
-    law = controller.variables["law"]
+    law = controller.variables["law"]  # its start value in the FMU: the main job's law
     assert (law.type, law.start, law.fmi_value("modified"), law.fmi_value("linear")) == (
-        "Enumeration", "linear", 2, 1)
+        "Enumeration", "modified", 2, 1)
     assert [(item.name, item.value) for item in law.items] == [("linear", 1), ("modified", 2)]
 
 

@@ -177,11 +177,16 @@ def test_both_engines_step_at_the_step_size_hint(run):
 
 
 def test_ecos_cli_silently_ignores_an_unknown_parameter_set(run):
-    data = run_engine("ecos-cli", run.ssp, READ, run.work / "misnamed", stop=SHORT, step=STEP,
+    """The FMUs start at the main job's settings: a parameter set that moves the start
+    (theta0 0.05 rad instead of 0.02) shows whether ecos applied it."""
+    moved = _scenario(SHORT, **{"components.plant.start.theta0": 0.05})
+    ssp = write_ssp(moved, run.work / "moved.ssp")
+    data = run_engine("ecos-cli", ssp, READ, run.work / "misnamed", stop=SHORT, step=STEP,
                       parameter_set="strat")
     defaults = simulate(_scenario(SHORT, **{"components.plant.start": {},
                                             "components.controller.start": {}}))
+    applied = simulate(moved)
     n = round(SHORT / STEP)  # no row at stop
     for v in COMPARED:
         assert _max_error(data[v], defaults[v][:n]) <= CSV_ATOL, v
-    assert _max_error(data["plant.theta"], run.reference["plant.theta"][:n]) > 0.01
+    assert _max_error(data["plant.theta"], applied["plant.theta"][:n]) > 0.01

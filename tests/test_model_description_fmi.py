@@ -34,7 +34,7 @@ DEG = "57.29577951308232"
 ENUMERATIONS = {
     "BicyclePlant": {"mode": ("Mode", [("servo", 1), ("torque", 2)], 1),
                      "integrator": ("Integrator", [("rk4", 1), ("dop853", 2)], 1)},
-    "SteeringController": {"law": ("Law", [("linear", 1), ("modified", 2)], 1)},
+    "SteeringController": {"law": ("Law", [("linear", 1), ("modified", 2)], 2)},
 }
 ENUMERATIONS["BicyclePlantNative"] = ENUMERATIONS["BicyclePlant"]
 ENUMERATIONS["SteeringControllerNative"] = ENUMERATIONS["SteeringController"]

@@ -123,9 +123,12 @@ def test_runs_in_libcosim(native_fmu, tmp_path):
     check_reference_covers_the_law()
     n = round(STOP / STEP)
     out = tmp_path / "libcosim.npy"
+    # libcosim ignores FMI 2.0 Enumerations: law stays at the FMU's start value, the law given
+    assert PARAMS["law"] == ControlLaw().law
+    settable = {k: v for k, v in PARAMS.items() if k != "law"}
     proc = subprocess.run(
         [sys.executable, "-c", LIBCOSIM_SCRIPT, str(native_fmu), str(out),
-         json.dumps(fmi_start_values(native_fmu, PARAMS)),
+         json.dumps(fmi_start_values(native_fmu, settable)),
          repr(THETA), repr(STEP), str(n)],
         capture_output=True, text=True, timeout=TIMEOUT, cwd=tmp_path, env=no_preload_env(),
         check=False)

@@ -140,8 +140,9 @@ def test_servo_mode_matches_in_process_servo(fmu_path):
     signal = np.array(list(zip(t, cmd)), dtype=[("time", float), ("steer_command", float)])
     start = {"theta0": 0.01, "actuator_frequency": 20.0, "actuator_damping": 0.7,
              "steer_rate_limit": 0.5, "integrator": "dop853", "wheel_speed_command": 15.0}
-    res = simulate_fmu(str(fmu_path), stop_time=stop, output_interval=dt, start_values=start,
-                       input=signal, output=["theta", "theta_dot", "delta", "delta_dot"])
+    res = simulate_fmu(str(fmu_path), stop_time=stop, output_interval=dt,
+                       start_values=fmi_start_values(fmu_path, start), input=signal,
+                       output=["theta", "theta_dot", "delta", "delta_dot"])
     bike = Bicycle()
     z = [0.01, 0.0, 0.0, 0.0]
     ref = [z]

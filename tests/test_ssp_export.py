@@ -24,6 +24,7 @@ from cosim.export.ssp import (
     PARAMETER_SET,
     SSD_NAME,
     ExportWarning,
+    exported_start,
     system_structure,
     value_text,
     write_ssp,
@@ -115,9 +116,12 @@ def test_one_parameter_set_per_component_with_the_typed_start_values(scenario_of
             assert kind == ("Integer" if var.type == "Enumeration" else var.type)
             text = typed.get("value")
             values[p.get("name")] = {"Real": float, "Integer": int, "String": str}[kind](text)
-        assert values == {k: comp.variables[k].fmi_value(v) for k, v in comp.start.items()}
+        assert values == {k: comp.variables[k].fmi_value(v)
+                          for k, v in exported_start(comp).items()}
     plant = scenario.components["plant"].start
     assert plant["integrator"] == "rk4" and plant["seed"] == 7 and plant["theta0"] == 0.02
+    # libcosim and ecos ignore FMI 2.0 Enumerations: one at the FMU's start is left out
+    assert "integrator" not in exported_start(scenario.components["plant"])
 
 
 def test_value_text_round_trips_each_fmi_type():
@@ -217,7 +221,7 @@ def test_osp_structure(scenario_of, tmp_path):
         kinds = {k: "Integer" if v.type == "Enumeration" else v.type  # an item's value
                  for k, v in comp.variables.items()}
         assert values == {k: (kinds[k], value_text(kinds[k], comp.variables[k].fmi_value(v)))
-                          for k, v in comp.start.items()}
+                          for k, v in exported_start(comp).items()}
     assert root.find("o:Simulators/o:Simulator[@name='controller']", q).get("stepSize") == "0.02"
     assert root.find("o:Simulators/o:Simulator[@name='plant']", q).get("stepSize") is None
     pairs = [tuple((v.get("simulator"), v.get("name")) for v in vc)
@@ -276,3 +280,15 @@ def test_an_event_is_warned_and_not_exported(scenario_of, tmp_path):
         with pytest.warns(ExportWarning, match=rf"events\[0\] \(t = 0\.5 s: plant\.gyro_drift = "
                                                rf"-0\.02\): {target} has no events"):
             write(scenario, tmp_path / f"events.{target.lower()}")
+
+
+def test_an_enumeration_away_from_its_start_is_exported_and_warned(scenario_of, tmp_path):
+    """libcosim and ecos ignore FMI 2.0 Enumerations: law 'linear' (the FMU starts at
+    'modified') is written as ssv:Integer 1 for the engines that set it, with a warning."""
+    scenario = scenario_of(**{"experiment.coupling": "jacobi",
+                              "components.controller.start.law": "linear"})
+    with pytest.warns(ExportWarning, match=r"components\.controller\.start\.law = 'linear': an "
+                      r"FMI 2\.0 Enumeration, which libcosim and ecos ignore \(they run with "
+                      r"its start value 'modified'\); exported as the Integer 1"):
+        write_ssp(scenario, tmp_path / "linear.ssp")
+    assert exported_start(scenario.components["controller"])["law"] == "linear"

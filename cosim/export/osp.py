@@ -22,7 +22,7 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from cosim.engine.model import Scenario
-from cosim.export.ssp import resource_names, value_text, warn_limitations
+from cosim.export.ssp import exported_start, resource_names, value_text, warn_limitations
 from fmukit.archive import serialize_xml
 
 NAMESPACE = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
@@ -50,9 +50,10 @@ def system_structure(scenario: Scenario) -> bytes:
         simulator = _el(simulators, "Simulator", name=comp.name, source=sources[comp.name])
         if comp.step_multiple > 1:
             simulator.set("stepSize", value_text("Real", exp.step * comp.step_multiple))
-        if comp.start:
+        start = exported_start(comp)
+        if start:
             initial = _el(simulator, "InitialValues")
-            for name, value in comp.start.items():
+            for name, value in start.items():
                 var = comp.variables[name]
                 kind = "Integer" if var.type == "Enumeration" else var.type  # as the FMU sets it
                 _el(_el(initial, "InitialValue", variable=name), kind,

@@ -10,7 +10,9 @@ match the prefixes, not the namespaces) and has
 * one ``ssv:ParameterSet`` per component with start values, named :data:`PARAMETER_SET`,
   holding the scenario's start values typed from the modelDescription
   (``ssv:Real``/``Integer``/``Boolean``/``String``, Reals with their unit, an Enumeration as
-  ``ssv:Integer`` of its item's value, as the FMU is set);
+  ``ssv:Integer`` of its item's value, as the FMU is set; an Enumeration at the FMU's own start
+  value is left out: libcosim and ecos ignore FMI 2.0 Enumerations, and libcosim refuses a
+  parameter set that names one, see :func:`exported_start`);
 * the ``ssd:Connections``;
 * ``ssd:DefaultExperiment`` with start and stop time and the communication step as the Open
   Simulation Platform annotation (``com.opensimulationplatform``: ``osp:FixedStepAlgorithm
@@ -81,9 +83,25 @@ def value_text(var_type: str, value) -> str:
     return str(value)
 
 
+def exported_start(comp) -> dict:
+    """The start values of ``comp`` an export writes: all but the Enumerations at the FMU's
+    own start value (libcosim and ecos ignore FMI 2.0 Enumeration variables: such a value
+    gives the same run without them)."""
+    return {name: value for name, value in comp.start.items()
+            if comp.variables[name].type != "Enumeration" or value != comp.variables[name].start}
+
+
 def limitations(scenario: Scenario, target: str) -> list[str]:
     """What the exported ``target`` ("SSP" or "OSP") cannot make engines do, one line each."""
     out = []
+    for comp in scenario.components.values():
+        for name, value in exported_start(comp).items():
+            var = comp.variables[name]
+            if var.type == "Enumeration":
+                out.append(f"components.{comp.name}.start.{name} = {value!r}: an FMI 2.0 "
+                           "Enumeration, which libcosim and ecos ignore (they run with its "
+                           f"start value {var.start!r}); exported as the Integer "
+                           f"{var.fmi_value(value)}")
     for c in scenario.connections:
         if c.delay_steps:
             what = (f"recorded as ssc:Annotation type {DELAY_ANNOTATION!r}, which engines ignore"
@@ -163,13 +181,14 @@ def _component(elements: ET.Element, scenario: Scenario, comp: Component, source
             if name in units:
                 typed.set("unit", units[name])
                 used_units.add(units[name])
-    if comp.start:
+    start = exported_start(comp)
+    if start:
         set_units: set[str] = set()
         binding = _el(_el(element, "ssd:ParameterBindings"), "ssd:ParameterBinding")
         pset = _el(_el(binding, "ssd:ParameterValues"), "ssv:ParameterSet", version="1.0",
                    name=PARAMETER_SET)
         parameters = _el(pset, "ssv:Parameters")
-        for name, value in comp.start.items():
+        for name, value in start.items():
             var = comp.variables[name]
             kind = "Integer" if var.type == "Enumeration" else var.type  # as the FMU sets it
             typed = _el(_el(parameters, "ssv:Parameter", name=name), f"ssv:{kind}",
