@@ -37,9 +37,15 @@ RUNS = 5
 
 
 def _starts(name: str) -> dict[str, str]:
-    """{variable: start value as written in the model description} of an FMU."""
+    """{variable: start value as written in the model description} of an FMU, an
+    Enumeration's as its item's name."""
     md = read_model_description(str(project_fmu(name)))
-    return {v.name: v.start for v in md.modelVariables if v.start is not None}
+
+    def text(v) -> str:
+        if v.type != "Enumeration":
+            return v.start
+        return next(item.name for item in v.declaredType.items if item.value == v.start)
+    return {v.name: text(v) for v in md.modelVariables if v.start is not None}
 
 
 def _same(text: str, value) -> bool:

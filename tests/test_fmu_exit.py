@@ -74,7 +74,7 @@ def test_fmusim_runs_exit_cleanly_with_fmpys_result(fmusim, tmp_path, name):
      {"law": "modified", "eps": 0.05}),
     (NATIVE_PLANT, lambda t: {"steer_torque_input": 0.2 * np.sin(4.0 * t),
                               "drive_torque": 0.5 * np.cos(t)},
-     {"integrator": "rk4", "mode": "torque", "theta0": 0.01}),  # self-stable at 15 rad/s
+     {"integrator": "rk4", "mode": "torque", "theta0": 0.01, "phi_r_dot0": 15.0}),  # self-stable
 ])
 def test_native_fmus_in_fmusim_with_an_input_file(fmusim, tmp_path, name, signals, start):
     """The inputs at every communication point, from a file: FMPy's result with the same

@@ -34,6 +34,7 @@ from hosts import read_csv, run_fmusim
 from cosim.project import CONTROLLER, NATIVE_CONTROLLER, NATIVE_PLANT, PLANT, project_fmu
 from fmu_controller.variables import TABLE as CONTROLLER_TABLE
 from fmu_plant.fmu.variables import TABLE as PLANT_TABLE
+from fmu_plant.fmu.variables import defaults
 from fmukit.table import initial_dependencies
 
 pytestmark = [pytest.mark.usefixtures("project_fmu_cache"), pytest.mark.slow]
@@ -275,7 +276,7 @@ def test_plant_outputs_in_initialization_mode_are_the_starting_state(make, start
     values = dict(zip([v.name for v in PLANT_TABLE if v.causality == "output"], found[PLANT]))
     assert values["theta"] == start["theta0"]
     if "noise_std" not in start:
-        assert values["theta_measured"] == start["theta0"] + start.get("gyro_drift", 0.0)
+        assert values["theta_measured"] == start["theta0"] + start.get("gyro_drift", defaults()["gyro_drift"])
     ideal = start.get("mode", "servo") == "servo" and "wheel_speed_time_constant" not in start
     assert values["phi_r_dot"] == (7.0 if ideal else start["phi_r_dot0"])
     assert math.isfinite(values["steer_torque"]) and values["steer_torque"] != 0.0

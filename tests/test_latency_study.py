@@ -214,10 +214,12 @@ def test_default_latency_sweep_of_modified_straight_agrees_with_the_theory(tmp_p
     with (tmp_path / "modified_straight_latency.csv").open(newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 18
-    away = [r for r in rows if r["near_boundary"] == "false"]
+    assert {r["near_boundary"] for r in rows} <= {"0", "1"}  # the tables' Booleans
+    away = [r for r in rows if r["near_boundary"] == "0"]
+    assert away
     for r in away:
-        assert r["agree"] == "true", r
-    agree = sum(r["agree"] == "true" for r in rows)
+        assert r["agree"] == "1", r
+    agree = sum(r["agree"] == "1" for r in rows)
     assert agree >= 0.9 * len(rows)
     assert {r["observed"] for r in away} == {"stable", "unstable"}
     for r in rows:

@@ -334,7 +334,7 @@ def test_rk4_closed_loop_matches_dop853(h):
     """RK4 (1 ms substeps) against DOP853 (rtol 1e-10): closed loop, wn = 50 rad/s, 5 s."""
     z0 = [0.05, 0.0, 0.0, 0.0, 7.0, 0.0, 0.0, 0.0]
     ref = _closed_loop_in_process(_plant(integrator="dop853"), h, 5.0, z0)
-    got = _closed_loop_in_process(_plant(integrator="rk4"), h, 5.0, z0)
+    got = _closed_loop_in_process(_plant(integrator="rk4", max_substep=1e-3), h, 5.0, z0)
     err = np.max(np.abs(got - ref), axis=0)
     print(f"h = {h}: rk4 - dop853 max errors {np.array2string(err, precision=1)}")
     assert err[0] < 1e-10  # lean (the claim of docs/reference/fmus.md)

@@ -21,7 +21,8 @@ Z = 5.0  # standard errors
 
 
 def _sensor(seed: int, **settings) -> Sensor:
-    return Sensor(defaults() | {"seed": seed, **settings})
+    """The sensor with no drift (the start value has the main job's 0.03 rad) unless set."""
+    return Sensor(defaults() | {"seed": seed, "gyro_drift": 0.0, **settings})
 
 
 def _lag1(x: np.ndarray) -> float:
@@ -86,7 +87,7 @@ def test_bias_walk_through_the_fmu(fmu_instance, project_fmu_cache):
     walk, h, n = 0.01, 0.002, 5000
     inst = fmu_instance(project_fmu("BicyclePlant")).init(
         {"bias_walk_std": walk, "seed": 77, "gyro_drift": 0.02, "integrator": "rk4",
-         "max_substep": h}, {"wheel_speed_command": 15.0})
+         "max_substep": h, "theta0": 0.0}, {"wheel_speed_command": 15.0})
     measured = np.empty(n)
     for k in range(n):
         inst.step(k * h, h)
