@@ -22,6 +22,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from hosts import FMI2_CO_SIMULATION
 
 from fmu_controller.build_native import build_native_controller_fmu
 from fmu_plant.fmu.build_native import build_native_plant_fmu
@@ -33,17 +34,6 @@ macho = pytest.importorskip("macholib.MachO", reason="pip install macholib")
 
 pytestmark = pytest.mark.slow  # two FMU builds for five platforms
 
-#: the FMI 2.0 functions of a co-simulation FMU
-FMI2_CO_SIMULATION = {
-    "fmi2GetTypesPlatform", "fmi2GetVersion", "fmi2SetDebugLogging", "fmi2Instantiate",
-    "fmi2FreeInstance", "fmi2SetupExperiment", "fmi2EnterInitializationMode",
-    "fmi2ExitInitializationMode", "fmi2Terminate", "fmi2Reset", "fmi2GetReal", "fmi2GetInteger",
-    "fmi2GetBoolean", "fmi2GetString", "fmi2SetReal", "fmi2SetInteger", "fmi2SetBoolean",
-    "fmi2SetString", "fmi2GetFMUstate", "fmi2SetFMUstate", "fmi2FreeFMUstate",
-    "fmi2SerializedFMUstateSize", "fmi2SerializeFMUstate", "fmi2DeSerializeFMUstate",
-    "fmi2GetDirectionalDerivative", "fmi2SetRealInputDerivatives",
-    "fmi2GetRealOutputDerivatives", "fmi2DoStep", "fmi2CancelStep", "fmi2GetStatus",
-    "fmi2GetRealStatus", "fmi2GetIntegerStatus", "fmi2GetBooleanStatus", "fmi2GetStringStatus"}
 #: the C library functions the compiler runtime might define (they must come from glibc)
 LIBC_NAMES = {"sin", "cos", "tan", "exp", "log", "pow", "sqrt", "ceil", "floor", "fmod",
               "fmin", "fmax", "hypot", "memcpy", "memset", "memmove", "memcmp", "strlen"}

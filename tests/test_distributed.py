@@ -195,6 +195,24 @@ def _journal_rows(path: Path) -> int:
     return max(0, len(path.read_text().splitlines()) - 1) if path.is_file() else 0
 
 
+def _long_sweep(scenario_dir: Path, values: str, address: str, out: Path) -> subprocess.Popen:
+    """``bikefmu sweep long.toml --set c1=values`` in a subprocess, one run per batch, on the
+    scheduler at ``address``, into ``out``."""
+    return subprocess.Popen([sys.executable, "-m", "cosim.cli", "sweep",
+                             str(scenario_dir / "long.toml"), "--set", f"{C1}={values}",
+                             "--batch-size", "1", "--quiet", "--scheduler", address,
+                             "--output-dir", str(out)], env=client_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for_rows(proc: subprocess.Popen, journal: Path, rows: int) -> None:
+    """Wait until ``journal`` holds ``rows`` rows, ``proc`` still running (CLI_TIMEOUT)."""
+    deadline = time.monotonic() + CLI_TIMEOUT
+    while _journal_rows(journal) < rows:
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.01)
+
+
 def _busy_worker(client) -> str | None:
     """The name of a worker running a task, or None."""
     workers = client.scheduler_info()["workers"]
@@ -249,16 +267,9 @@ def test_ctrl_c_sigterm_and_sighup_exit_128_plus_the_signal_with_every_finished_
     values = ",".join(f"{-4 + 0.05 * i:.2f}" for i in range(40))
     out = tmp_path / "out"
     with _sigint_handled():
-        proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "sweep",
-                                 str(scenario_dir / "long.toml"), "--set", f"{C1}={values}",
-                                 "--batch-size", "1", "--quiet", "--scheduler",
-                                 cluster.address, "--output-dir", str(out)], env=client_env(),
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc = _long_sweep(scenario_dir, values, cluster.address, out)
     try:
-        deadline = time.monotonic() + CLI_TIMEOUT
-        while _journal_rows(out / "long_sweep.csv.partial") < 3:
-            assert proc.poll() is None and time.monotonic() < deadline
-            time.sleep(0.01)
+        _wait_for_rows(proc, out / "long_sweep.csv.partial", 3)
         proc.send_signal(signum)
         stdout, stderr = proc.communicate(timeout=60)
     finally:
@@ -310,16 +321,9 @@ def test_a_lost_scheduler_exits_1_with_the_unfinished_runs_not_run(scenario_dir,
     out = tmp_path / "out"
     try:
         own.start(workers=1)
-        proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "sweep",
-                                 str(scenario_dir / "long.toml"), "--set", f"{C1}={values}",
-                                 "--batch-size", "1", "--quiet", "--scheduler", own.address,
-                                 "--output-dir", str(out)], env=client_env(),
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc = _long_sweep(scenario_dir, values, own.address, out)
         try:
-            deadline = time.monotonic() + CLI_TIMEOUT
-            while _journal_rows(out / "long_sweep.csv.partial") < 2:
-                assert proc.poll() is None and time.monotonic() < deadline
-                time.sleep(0.01)
+            _wait_for_rows(proc, out / "long_sweep.csv.partial", 2)
             os.killpg(own.scheduler.pid, signal.SIGKILL)
             stdout, stderr = proc.communicate(timeout=CLI_TIMEOUT)
         finally:

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from conftest import require_tool
 from fmpy import extract, read_model_description
-from hosts import variables_header
+from hosts import FMI2_CO_SIMULATION, variables_header
 
 from cosim import load_scenario, shipped_scenarios, simulate
 from fmu_controller.build_native import build_native_controller_fmu
@@ -29,17 +29,6 @@ STANDARD_HEADERS = HOSTS / "fmusim" / "include"
 #: the flags of the native FMUs' shared libraries (fmukit.source_fmu.CFLAGS) for an object file
 OBJECT_FLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-c")
 WARNINGS = ("-Wall", "-Wextra", "-pedantic", "-Werror")
-#: the FMI 2.0 functions of a co-simulation FMU (the common ones and those of co-simulation)
-FMI2_CO_SIMULATION = {
-    "fmi2GetTypesPlatform", "fmi2GetVersion", "fmi2SetDebugLogging", "fmi2Instantiate",
-    "fmi2FreeInstance", "fmi2SetupExperiment", "fmi2EnterInitializationMode",
-    "fmi2ExitInitializationMode", "fmi2Terminate", "fmi2Reset", "fmi2GetReal", "fmi2GetInteger",
-    "fmi2GetBoolean", "fmi2GetString", "fmi2SetReal", "fmi2SetInteger", "fmi2SetBoolean",
-    "fmi2SetString", "fmi2GetFMUstate", "fmi2SetFMUstate", "fmi2FreeFMUstate",
-    "fmi2SerializedFMUstateSize", "fmi2SerializeFMUstate", "fmi2DeSerializeFMUstate",
-    "fmi2GetDirectionalDerivative", "fmi2SetRealInputDerivatives",
-    "fmi2GetRealOutputDerivatives", "fmi2DoStep", "fmi2CancelStep", "fmi2GetStatus",
-    "fmi2GetRealStatus", "fmi2GetIntegerStatus", "fmi2GetBooleanStatus", "fmi2GetStringStatus"}
 
 
 @pytest.fixture(scope="module")
